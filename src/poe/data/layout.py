@@ -1,0 +1,33 @@
+"""Names of the fields of the format-v1 HDF5 layout (documented in data/README.md)."""
+
+from __future__ import annotations
+
+FORMAT_VERSION = 1
+
+ROOT_ATTRS = ("format_version", "source", "poe_version", "created", "split_seed", "user_attrs")
+
+FINGER_GROUP = "finger"
+FINGER_DATASETS = ("vertices", "faces", "base_ids", "keypoint_ids")
+
+AUDIO_GROUP = "audio"
+AUDIO_ATTRS = ("sr", "channel_map")
+
+SAMPLES_GROUP = "samples"
+# name -> (per-sample trailing shape keys, dtype). Shape keys are resolved by the writer.
+SAMPLE_FIELDS = {
+    "audio": (("n_mics", "n_clip"), None),  # int16 or float32, fixed by the first sample
+    "servo_positions": ((2,), "int32"),
+    "keypoints": (("n_keypoints", 3), "float32"),
+    "keypoint_visible": (("n_keypoints",), "bool"),
+    "timestamp": ((), "float64"),
+    "trajectory": ((), "int32"),
+    "contact": ((), "bool"),
+    "contact_point": ((3,), "float32"),
+    "contact_depth": ((), "float32"),
+}
+CLOUD_POINTS = "cloud_points"
+CLOUD_OFFSETS = "cloud_offsets"
+MESH_VERTICES = "mesh_vertices"
+N_SAMPLES_ATTR = "n_samples"
+
+SPLIT_GROUP = "split"

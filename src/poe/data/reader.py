@@ -1,0 +1,232 @@
+"""Validating reader of format-v1 datasets."""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..finger import Finger
+from . import layout as L
+from .sample import Sample
+from .split import split_indices
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["PoeDataset", "open_dataset"]
+
+
+class PoeDataset:
+    """A format-v1 dataset opened for reading.
+
+    Small per-sample fields (servo positions, key points, contact, timestamps) are loaded on
+    open; audio clips, clouds and meshes are read on access. The file is validated on open:
+    a missing file is an ``OSError``; a wrong ``format_version``, a missing field, a shape
+    mismatch or NaN where values are required is a ``ValueError`` naming the field.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Attributes
+    ----------
+    finger : Finger
+    sr : int
+    channel_map : (n_mics,) int
+    background : (n_mics, n_bg) int16 or float32
+    servo_positions : (N, 2) int32
+    keypoints : (N, 7, 3) float32 (NaN where hidden)
+    keypoint_visible : (N, 7) bool
+    contact : (N,) bool
+    contact_point : (N, 3) float32
+    contact_depth : (N,) float32
+    timestamp : (N,) float64
+    trajectory : (N,) int32
+    source : str
+    attrs : dict
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        if not self.path.exists():
+            raise FileNotFoundError(f"dataset not found: {self.path}")
+        try:
+            self._file = h5py.File(self.path, "r")
+        except OSError as exc:
+            raise OSError(f"{self.path}: not a readable HDF5 file ({exc})") from exc
+        try:
+            self._load()
+        except Exception:
+            self._file.close()
+            raise
+
+    # -- validation ----------------------------------------------------------------------
+    def _require(self, name: str):
+        if name not in self._file:
+            raise ValueError(f"{self.path}: missing field {name!r} (format v{L.FORMAT_VERSION})")
+        return self._file[name]
+
+    def _load(self) -> None:
+        f = self._file
+        version = f.attrs.get("format_version")
+        if version is None:
+            raise ValueError(f"{self.path}: missing attribute 'format_version'; not a poe dataset")
+        if int(version) != L.FORMAT_VERSION:
+            raise ValueError(f"{self.path}: format_version is {int(version)}, expected {L.FORMAT_VERSION}")
+        self.source = str(f.attrs.get("source", "unknown"))
+        self.attrs = json.loads(f.attrs.get("user_attrs", "{}"))
+        fg = self._require(L.FINGER_GROUP)
+        if "config" not in fg.attrs:
+            raise ValueError(f"{self.path}: missing attribute 'finger/config'")
+        self.finger = Finger.from_metadata(fg.attrs["config"])
+        for name in L.FINGER_DATASETS:
+            stored = np.asarray(self._require(f"{L.FINGER_GROUP}/{name}"))
+            ours = np.asarray(getattr(self.finger, name))
+            if stored.shape != ours.shape or not np.allclose(stored, ours, atol=1e-6):
+                raise ValueError(
+                    f"{self.path}: 'finger/{name}' does not match the mesh generated from 'finger/config' "
+                    f"(stored shape {stored.shape}, generated {ours.shape}); the file was written by an "
+                    "incompatible poe version")
+        ag = self._require(L.AUDIO_GROUP)
+        for name in L.AUDIO_ATTRS:
+            if name not in ag.attrs:
+                raise ValueError(f"{self.path}: missing attribute 'audio/{name}'")
+        self.sr = int(ag.attrs["sr"])
+        self.channel_map = np.asarray(ag.attrs["channel_map"])
+        n_mics = self.finger.n_mics
+        self.background = np.asarray(self._require(f"{L.AUDIO_GROUP}/background"))
+        if self.background.ndim != 2 or self.background.shape[0] != n_mics:
+            raise ValueError(f"{self.path}: 'audio/background': expected shape ({n_mics}, n), got {self.background.shape}")
+        sg = self._require(L.SAMPLES_GROUP)
+        if L.N_SAMPLES_ATTR not in sg.attrs:
+            raise ValueError(f"{self.path}: missing attribute 'samples/n_samples'")
+        n = self._n = int(sg.attrs[L.N_SAMPLES_ATTR])
+        self._samples = sg
+        off = np.asarray(self._require(f"{L.SAMPLES_GROUP}/{L.CLOUD_OFFSETS}"))
+        if off.shape[0] < n + 1:
+            raise ValueError(f"{self.path}: 'samples/cloud_offsets': expected at least {n + 1} entries, got {off.shape[0]}")
+        self._offsets = off[: n + 1]
+        if np.any(np.diff(self._offsets) <= 0) or self._offsets[0] != 0:
+            raise ValueError(f"{self.path}: 'samples/cloud_offsets' must start at 0 and increase strictly")
+        if self._require(f"{L.SAMPLES_GROUP}/{L.CLOUD_POINTS}").shape[0] < self._offsets[-1]:
+            raise ValueError(f"{self.path}: 'samples/cloud_points' is shorter than cloud_offsets says")
+        if n == 0:
+            raise ValueError(f"{self.path}: the dataset has no completed samples")
+        dims = {"n_mics": n_mics, "n_keypoints": self.finger.n_keypoints}
+        for name, (shape, _) in L.SAMPLE_FIELDS.items():
+            ds = self._require(f"{L.SAMPLES_GROUP}/{name}")
+            if ds.shape[0] < n:
+                raise ValueError(f"{self.path}: 'samples/{name}': expected {n} rows, got {ds.shape[0]}")
+            tail = tuple(dims.get(d, ds.shape[1 + k] if d == "n_clip" else d) for k, d in enumerate(shape))
+            if tuple(ds.shape[1:]) != tail:
+                raise ValueError(f"{self.path}: 'samples/{name}': expected shape (N, {', '.join(map(str, tail))}), got {ds.shape}")
+        audio = sg["audio"]
+        if audio.dtype not in (np.int16, np.float32):
+            raise ValueError(f"{self.path}: 'samples/audio': expected int16 or float32, got {audio.dtype}")
+        self.n_clip = int(audio.shape[2])
+        self.servo_positions = np.asarray(sg["servo_positions"][:n])
+        self.keypoints = np.asarray(sg["keypoints"][:n])
+        self.keypoint_visible = np.asarray(sg["keypoint_visible"][:n]).astype(bool)
+        if not np.all(np.isfinite(self.keypoints[self.keypoint_visible])):
+            raise ValueError(f"{self.path}: 'samples/keypoints' has NaN for a visible key point")
+        self.contact = np.asarray(sg["contact"][:n]).astype(bool)
+        self.contact_point = np.asarray(sg["contact_point"][:n])
+        self.contact_depth = np.asarray(sg["contact_depth"][:n])
+        self.timestamp = np.asarray(sg["timestamp"][:n])
+        self.trajectory = np.asarray(sg["trajectory"][:n])
+        for name in ("servo_positions", "contact_depth", "timestamp"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise ValueError(f"{self.path}: 'samples/{name}' contains NaN or inf")
+        self.has_mesh = L.MESH_VERTICES in sg
+        if self.has_mesh and sg[L.MESH_VERTICES].shape[1:] != (self.finger.n_vertices, 3):
+            raise ValueError(f"{self.path}: 'samples/mesh_vertices': expected shape (N, {self.finger.n_vertices}, 3), "
+                             f"got {sg[L.MESH_VERTICES].shape}")
+        self.split = self._load_split()
+
+    def _load_split(self) -> dict[str, np.ndarray]:
+        f = self._file
+        if L.SPLIT_GROUP in f and int(f[L.SPLIT_GROUP].attrs.get("n_samples", -1)) == self._n:
+            return {k: np.asarray(f[L.SPLIT_GROUP][k]) for k in ("train", "test")}
+        if L.SPLIT_GROUP in f:
+            logger.warning("%s: stored split is stale; deriving it from the seed", self.path)
+        return split_indices(self._n, 0.2, int(f.attrs.get("split_seed", 0)))
+
+    # -- access --------------------------------------------------------------------------
+    def __len__(self) -> int:
+        return self._n
+
+    def _index(self, i: int) -> int:
+        i = int(i)
+        if not -self._n <= i < self._n:
+            raise IndexError(f"sample index {i} out of range for {self._n} samples")
+        return i % self._n
+
+    def audio(self, i: int) -> np.ndarray:
+        """(n_mics, n_clip) raw audio clip of sample ``i``."""
+        return np.asarray(self._samples["audio"][self._index(i)])
+
+    def audio_batch(self, indices) -> np.ndarray:
+        """(k, n_mics, n_clip) raw audio of the given samples (in the given order)."""
+        idx = np.asarray(indices, dtype=np.int64)
+        if idx.size == 0:
+            return np.zeros((0, self.finger.n_mics, self.n_clip), self._samples["audio"].dtype)
+        order = np.argsort(idx)
+        uniq, inv = np.unique(idx[order], return_inverse=True)
+        data = self._samples["audio"][uniq]
+        out = np.empty((len(idx), *data.shape[1:]), data.dtype)
+        out[order] = data[inv]
+        return out
+
+    def all_audio(self) -> np.ndarray:
+        """(N, n_mics, n_clip) all clips (loaded at once)."""
+        return np.asarray(self._samples["audio"][: self._n])
+
+    def cloud(self, i: int) -> np.ndarray:
+        """(p_i, 3) float32 observed point cloud of sample ``i`` (mm)."""
+        i = self._index(i)
+        pts = np.asarray(self._samples[L.CLOUD_POINTS][self._offsets[i]: self._offsets[i + 1]])
+        if not np.all(np.isfinite(pts)):
+            raise ValueError(f"{self.path}: 'samples/cloud_points' of sample {i} contains NaN or inf")
+        return pts
+
+    def clouds(self, indices=None) -> list[np.ndarray]:
+        """Observed clouds of ``indices`` (all by default), read in one pass."""
+        idx = np.arange(self._n) if indices is None else np.asarray(indices, dtype=np.int64)
+        allpts = np.asarray(self._samples[L.CLOUD_POINTS][: self._offsets[-1]])
+        return [allpts[self._offsets[i]: self._offsets[i + 1]] for i in idx]
+
+    def mesh_vertices(self, i: int) -> np.ndarray:
+        """(n, 3) float32 ground-truth deformed mesh of sample ``i`` (simulated datasets only)."""
+        if not self.has_mesh:
+            raise ValueError(f"{self.path}: has no 'samples/mesh_vertices' (only simulated datasets do)")
+        return np.asarray(self._samples[L.MESH_VERTICES][self._index(i)])
+
+    def sample(self, i: int) -> Sample:
+        """Sample ``i`` as a :class:`Sample`."""
+        i = self._index(i)
+        return Sample(audio=self.audio(i), servo_positions=self.servo_positions[i], keypoints=self.keypoints[i],
+                      keypoint_visible=self.keypoint_visible[i], cloud=self.cloud(i), timestamp=float(self.timestamp[i]),
+                      trajectory=int(self.trajectory[i]), contact=bool(self.contact[i]),
+                      contact_point=self.contact_point[i], contact_depth=float(self.contact_depth[i]),
+                      mesh_vertices=self.mesh_vertices(i) if self.has_mesh else None)
+
+    def close(self) -> None:
+        self._file.close()
+
+    def __enter__(self) -> "PoeDataset":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return (f"PoeDataset({str(self.path)!r}, n={self._n}, source={self.source!r}, sr={self.sr}, "
+                f"mics={self.finger.n_mics}, mesh={self.has_mesh})")
+
+
+def open_dataset(path) -> PoeDataset:
+    """Open and validate a format-v1 dataset (alias of :class:`PoeDataset`)."""
+    return PoeDataset(path)

@@ -1,0 +1,107 @@
+"""One paired observation of the finger: audio, servo encoders, key points and point cloud."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Sample", "check_array"]
+
+
+def check_array(name: str, value, shape: tuple, *, dtype_kind: str = "f", allow_nan: bool = False) -> np.ndarray:
+    """Return ``value`` as an array after checking its shape, dtype kind and finiteness.
+
+    ``shape`` may contain ``None`` for a free dimension; it is quoted in the error, e.g.
+    ``ValueError: keypoints: expected shape (7, 3), got (6, 3)``.
+    """
+    arr = np.asarray(value)
+    expected = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+        raise ValueError(f"{name}: expected shape {expected}, got {arr.shape}")
+    kinds = {"f": "fiu", "i": "iu", "b": "b", "a": "fiu"}[dtype_kind]
+    if arr.dtype.kind not in kinds:
+        raise ValueError(f"{name}: expected a {'bool' if dtype_kind == 'b' else 'numeric'} array, got dtype {arr.dtype}")
+    if arr.dtype.kind == "f" and not allow_nan and not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: contains NaN or inf")
+    return arr
+
+
+@dataclass
+class Sample:
+    """One sample of a format-v1 dataset (all lengths in mm, in the finger's base frame).
+
+    Attributes
+    ----------
+    audio : (n_mics, n_clip) int16 or float32
+        The microphone clip (0.25 s in the paper), raw as recorded.
+    servo_positions : (2,) int
+        Present positions of the two servos, XC330 encoder ticks (4096 per revolution).
+    keypoints : (7, 3) float
+        Observed marker positions; entries of hidden markers are ignored (stored as NaN).
+    keypoint_visible : (7,) bool
+        Which markers were observed.
+    cloud : (p, 3) float
+        The observed (partial) point cloud of the finger, p >= 1.
+    timestamp : float
+        Seconds since the start of the collection.
+    trajectory : int
+        Id of the trajectory/episode the sample belongs to.
+    contact : bool
+        Whether an external probe touched the finger.
+    contact_point : (3,) float or None
+        Probe contact location (NaN or None when unknown or no contact).
+    contact_depth : float
+        Probe indentation depth in mm (0 without contact).
+    mesh_vertices : (n, 3) float or None
+        Ground-truth deformed rest-mesh vertices (simulation only).
+    """
+
+    audio: np.ndarray
+    servo_positions: np.ndarray
+    keypoints: np.ndarray
+    keypoint_visible: np.ndarray
+    cloud: np.ndarray
+    timestamp: float = 0.0
+    trajectory: int = 0
+    contact: bool = False
+    contact_point: np.ndarray | None = None
+    contact_depth: float = 0.0
+    mesh_vertices: np.ndarray | None = None
+
+    def validated(self, *, n_mics: int, n_keypoints: int, n_vertices: int | None = None,
+                  n_clip: int | None = None) -> "Sample":
+        """Return a copy with checked, normalised arrays; raise ``ValueError`` naming the field."""
+        audio = check_array("audio", self.audio, (n_mics, n_clip), dtype_kind="a")
+        if audio.dtype not in (np.int16, np.float32, np.float64):
+            raise ValueError(f"audio: expected int16 or float32 samples, got dtype {audio.dtype}")
+        if audio.dtype == np.float64:
+            audio = audio.astype(np.float32)
+        servo = check_array("servo_positions", self.servo_positions, (2,), dtype_kind="a")
+        if servo.dtype.kind == "f":
+            if not np.allclose(servo, np.round(servo)):
+                raise ValueError(f"servo_positions: expected integer encoder ticks, got {servo}")
+        servo = servo.astype(np.int32)
+        vis = check_array("keypoint_visible", self.keypoint_visible, (n_keypoints,), dtype_kind="b")
+        kp = check_array("keypoints", self.keypoints, (n_keypoints, 3), allow_nan=True).astype(np.float32)
+        if not np.all(np.isfinite(kp[vis])):
+            raise ValueError("keypoints: a visible key point contains NaN or inf")
+        kp = kp.copy()
+        kp[~vis] = np.nan
+        cloud = check_array("cloud", self.cloud, (None, 3)).astype(np.float32)
+        if len(cloud) == 0:
+            raise ValueError("cloud: expected shape (p, 3) with p >= 1, got an empty cloud")
+        cp = self.contact_point
+        cp = np.full(3, np.nan, np.float32) if cp is None else check_array(
+            "contact_point", cp, (3,), allow_nan=True).astype(np.float32)
+        mesh = self.mesh_vertices
+        if mesh is not None:
+            mesh = check_array("mesh_vertices", mesh, (n_vertices, 3)).astype(np.float32)
+        for name in ("timestamp", "contact_depth"):
+            v = float(getattr(self, name))
+            if not np.isfinite(v):
+                raise ValueError(f"{name}: expected a finite float, got {v}")
+        return Sample(audio=audio, servo_positions=servo, keypoints=kp, keypoint_visible=vis.astype(bool),
+                      cloud=cloud, timestamp=float(self.timestamp), trajectory=int(self.trajectory),
+                      contact=bool(self.contact), contact_point=cp, contact_depth=float(self.contact_depth),
+                      mesh_vertices=mesh)

@@ -1,0 +1,231 @@
+"""Append-only writer of format-v1 datasets, safe against interruption."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import logging
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..finger import Finger
+from . import layout as L
+from .sample import Sample, check_array
+from .split import split_indices
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["DatasetWriter"]
+
+
+class DatasetWriter:
+    """Write a format-v1 dataset sample by sample.
+
+    Every :meth:`append` writes all fields, then bumps ``samples.attrs["n_samples"]`` and
+    flushes, so a writer that is interrupted (Ctrl-C, crash) leaves a file that
+    :class:`~poe.data.PoeDataset` reads with every completed sample. ``resume=True``
+    reopens such a file and continues after its last completed sample.
+
+    Parameters
+    ----------
+    path : str or Path
+    finger : Finger
+        The finger model; its config and rest mesh are stored in the file.
+    sr : int
+        Audio sample rate in Hz.
+    background : (n_mics, n_bg) int16 or float32
+        The background recording made at start-up (1.0 s in the paper).
+    channel_map : sequence of int, optional
+        Device input channel of each microphone (default ``0..n_mics-1``).
+    source : str
+        Who wrote the file, e.g. ``"sim"`` or ``"hardware"``.
+    attrs : dict, optional
+        JSON-serialisable metadata (e.g. the generating config).
+    resume : bool
+        Continue an existing file (which must have the same finger, sr and shapes) instead of
+        refusing to overwrite it.
+    overwrite : bool
+        Replace an existing file.
+    split_seed : int
+        Seed of the 80:20 train/test split written by :meth:`close`.
+    """
+
+    def __init__(self, path, *, finger: Finger, sr: int, background, channel_map=None, source: str = "sim",
+                 attrs: dict | None = None, resume: bool = False, overwrite: bool = False, split_seed: int = 0):
+        self.path = Path(path)
+        self.finger = finger
+        n_mics = finger.n_mics
+        bg = check_array("background", background, (n_mics, None), dtype_kind="a")
+        if bg.dtype not in (np.int16, np.float32, np.float64):
+            raise ValueError(f"background: expected int16 or float32 samples, got dtype {bg.dtype}")
+        if bg.dtype == np.float64:
+            bg = bg.astype(np.float32)
+        if not isinstance(sr, (int, np.integer)) or sr <= 0:
+            raise ValueError(f"sr: expected a positive integer sample rate in Hz, got {sr!r}")
+        channel_map = np.arange(n_mics) if channel_map is None else np.asarray(channel_map)
+        if channel_map.shape != (n_mics,):
+            raise ValueError(f"channel_map: expected shape ({n_mics},), got {channel_map.shape}")
+        self.sr = int(sr)
+        self._n_clip: int | None = None
+        self._has_mesh: bool | None = None
+        if self.path.exists() and resume:
+            self._file = h5py.File(self.path, "a")
+            self._check_compatible(bg, source)
+        else:
+            if self.path.exists() and not overwrite:
+                raise FileExistsError(f"{self.path} exists; pass resume=True to continue it or overwrite=True")
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = h5py.File(self.path, "w")
+            self._create(bg, channel_map, source, attrs or {}, split_seed)
+        self._samples = self._file[L.SAMPLES_GROUP]
+        self._n = int(self._samples.attrs[L.N_SAMPLES_ATTR])
+        self._truncate_to(self._n)
+        if L.MESH_VERTICES in self._samples:
+            self._has_mesh = True
+        if "audio" in self._samples:
+            self._n_clip = int(self._samples["audio"].shape[2])
+        if self._n:
+            self._has_mesh = L.MESH_VERTICES in self._samples
+
+    # -- file structure -------------------------------------------------------------------
+    def _create(self, bg, channel_map, source, attrs, split_seed):
+        from .. import __version__
+
+        f = self._file
+        f.attrs["format_version"] = L.FORMAT_VERSION
+        f.attrs["source"] = source
+        f.attrs["poe_version"] = __version__
+        f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat()
+        f.attrs["split_seed"] = int(split_seed)
+        f.attrs["user_attrs"] = json.dumps(attrs, default=str)
+        g = f.create_group(L.FINGER_GROUP)
+        g.attrs["config"] = self.finger.to_metadata()
+        for name in L.FINGER_DATASETS:
+            g.create_dataset(name, data=np.asarray(getattr(self.finger, name)))
+        a = f.create_group(L.AUDIO_GROUP)
+        a.attrs["sr"] = self.sr
+        a.attrs["channel_map"] = channel_map.astype(np.int32)
+        a.attrs["mic_names"] = json.dumps([f"mic{i + 1}" for i in range(self.finger.n_mics)])
+        a.create_dataset("background", data=bg)
+        s = f.create_group(L.SAMPLES_GROUP)
+        s.attrs[L.N_SAMPLES_ATTR] = 0
+        s.create_dataset(L.CLOUD_OFFSETS, data=np.zeros(1, np.int64), maxshape=(None,), chunks=(4096,))
+        s.create_dataset(L.CLOUD_POINTS, shape=(0, 3), dtype=np.float32, maxshape=(None, 3), chunks=(8192, 3))
+        f.flush()
+
+    def _check_compatible(self, bg, source):
+        f = self._file
+        version = f.attrs.get("format_version")
+        if version != L.FORMAT_VERSION:
+            raise ValueError(f"{self.path}: cannot resume: format_version is {version}, expected {L.FORMAT_VERSION}")
+        if f[L.FINGER_GROUP].attrs["config"] != self.finger.to_metadata():
+            raise ValueError(f"{self.path}: cannot resume: the file was written for a different finger config")
+        if int(f[L.AUDIO_GROUP].attrs["sr"]) != self.sr:
+            raise ValueError(f"{self.path}: cannot resume: sr is {f[L.AUDIO_GROUP].attrs['sr']}, got {self.sr}")
+        if f[L.AUDIO_GROUP]["background"].shape != bg.shape:
+            raise ValueError(f"{self.path}: cannot resume: background shape {f[L.AUDIO_GROUP]['background'].shape} != {bg.shape}")
+
+    def _truncate_to(self, n: int) -> None:
+        """Drop partially written rows after the last completed sample."""
+        s = self._samples
+        for name in (*L.SAMPLE_FIELDS, L.MESH_VERTICES):
+            if name in s and s[name].shape[0] > n:
+                s[name].resize(n, axis=0)
+        off = s[L.CLOUD_OFFSETS]
+        if off.shape[0] > n + 1:
+            off.resize(n + 1, axis=0)
+        end = int(off[n])
+        if s[L.CLOUD_POINTS].shape[0] > end:
+            s[L.CLOUD_POINTS].resize(end, axis=0)
+
+    def _create_sample_datasets(self, sample: Sample) -> None:
+        s = self._samples
+        dims = {"n_mics": self.finger.n_mics, "n_clip": sample.audio.shape[1], "n_keypoints": self.finger.n_keypoints}
+        for name, (shape, dtype) in L.SAMPLE_FIELDS.items():
+            tail = tuple(dims.get(d, d) for d in shape)
+            dt = sample.audio.dtype if name == "audio" else np.dtype(dtype)
+            s.create_dataset(name, shape=(0, *tail), maxshape=(None, *tail), dtype=dt,
+                             chunks=(min(64, 1 if name == "audio" else 64), *tail) if tail else (1024,))
+        if sample.mesh_vertices is not None:
+            n = self.finger.n_vertices
+            s.create_dataset(L.MESH_VERTICES, shape=(0, n, 3), maxshape=(None, n, 3), dtype=np.float32,
+                             chunks=(1, n, 3), compression="gzip", compression_opts=1)
+        self._has_mesh = sample.mesh_vertices is not None
+        self._n_clip = sample.audio.shape[1]
+
+    # -- public API ----------------------------------------------------------------------
+    def __len__(self) -> int:
+        return self._n
+
+    def append(self, sample: Sample) -> int:
+        """Validate and append one sample; returns its index. The file is flushed afterwards."""
+        if self._file is None:
+            raise ValueError("append() on a closed DatasetWriter")
+        sample = sample.validated(n_mics=self.finger.n_mics, n_keypoints=self.finger.n_keypoints,
+                                  n_vertices=self.finger.n_vertices, n_clip=self._n_clip)
+        if "audio" not in self._samples:
+            self._create_sample_datasets(sample)
+        s = self._samples
+        if s["audio"].dtype != sample.audio.dtype:
+            raise ValueError(f"audio: expected dtype {s['audio'].dtype} like the earlier samples, got {sample.audio.dtype}")
+        if self._has_mesh != (sample.mesh_vertices is not None):
+            raise ValueError("mesh_vertices: must be given for every sample or for none")
+        i = self._n
+        values = {
+            "audio": sample.audio, "servo_positions": sample.servo_positions, "keypoints": sample.keypoints,
+            "keypoint_visible": sample.keypoint_visible, "timestamp": sample.timestamp,
+            "trajectory": sample.trajectory, "contact": sample.contact, "contact_point": sample.contact_point,
+            "contact_depth": sample.contact_depth,
+        }
+        if self._has_mesh:
+            values[L.MESH_VERTICES] = sample.mesh_vertices
+        for name, value in values.items():
+            ds = s[name]
+            ds.resize(i + 1, axis=0)
+            ds[i] = value
+        pts = s[L.CLOUD_POINTS]
+        start = pts.shape[0]
+        pts.resize(start + len(sample.cloud), axis=0)
+        pts[start:] = sample.cloud
+        off = s[L.CLOUD_OFFSETS]
+        off.resize(i + 2, axis=0)
+        off[i + 1] = start + len(sample.cloud)
+        # Commit: the sample counts only once every field is written.
+        s.attrs[L.N_SAMPLES_ATTR] = i + 1
+        self._file.flush()
+        self._n = i + 1
+        return i
+
+    def close(self) -> None:
+        """Write the train/test split and close the file (idempotent)."""
+        if self._file is None:
+            return
+        f = self._file
+        if L.SPLIT_GROUP in f:
+            del f[L.SPLIT_GROUP]
+        split = split_indices(self._n, 0.2, int(f.attrs["split_seed"])) if self._n else {
+            "train": np.zeros(0, np.int64), "test": np.zeros(0, np.int64)}
+        g = f.create_group(L.SPLIT_GROUP)
+        g.attrs["test_fraction"] = 0.2
+        g.attrs["n_samples"] = self._n
+        for name, idx in split.items():
+            g.create_dataset(name, data=idx)
+        f.flush()
+        f.close()
+        self._file = None
+
+    def __enter__(self) -> "DatasetWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            if self._file is not None:
+                self._file.flush()
+                self._file.close()
+        except Exception:
+            pass

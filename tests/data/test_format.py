@@ -1,0 +1,185 @@
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+
+from poe.data import DatasetWriter, PoeDataset, Sample, split_indices, validation_split
+
+
+def test_round_trip(synthetic_dataset, finger):
+    path, samples = synthetic_dataset
+    with PoeDataset(path) as ds:
+        assert len(ds) == len(samples)
+        assert ds.sr == 16000 and ds.finger is finger and ds.has_mesh
+        assert ds.attrs == {"kind": "synthetic"} and ds.source == "sim"
+        np.testing.assert_array_equal(ds.channel_map, np.arange(6))
+        for i, s in enumerate(samples):
+            np.testing.assert_array_equal(ds.audio(i), s.audio)
+            np.testing.assert_array_equal(ds.servo_positions[i], s.servo_positions)
+            np.testing.assert_array_equal(ds.keypoint_visible[i], s.keypoint_visible)
+            vis = s.keypoint_visible
+            np.testing.assert_allclose(ds.keypoints[i][vis], s.keypoints[vis], rtol=1e-6)
+            assert np.all(np.isnan(ds.keypoints[i][~vis]))
+            np.testing.assert_allclose(ds.cloud(i), s.cloud, rtol=1e-6)
+            np.testing.assert_allclose(ds.mesh_vertices(i), s.mesh_vertices, rtol=1e-6)
+            assert ds.contact[i] == s.contact and ds.trajectory[i] == s.trajectory
+            assert ds.timestamp[i] == pytest.approx(s.timestamp)
+        idx = [5, 2, 5, 0]
+        np.testing.assert_array_equal(ds.audio_batch(idx), np.stack([samples[i].audio for i in idx]))
+        clouds = ds.clouds([3, 1])
+        np.testing.assert_allclose(clouds[0], samples[3].cloud, rtol=1e-6)
+        back = ds.sample(4)
+        np.testing.assert_array_equal(back.audio, samples[4].audio)
+        with pytest.raises(IndexError):
+            ds.audio(len(samples))
+
+
+def test_split_is_seeded_80_20_and_stored(synthetic_dataset):
+    path, samples = synthetic_dataset
+    with PoeDataset(path) as ds:
+        expected = split_indices(len(samples), 0.2, 0)
+        for k in ("train", "test"):
+            np.testing.assert_array_equal(ds.split[k], expected[k])
+    s = split_indices(1000, 0.2, 3)
+    assert len(s["test"]) == 200 and len(np.intersect1d(s["train"], s["test"])) == 0
+    assert np.array_equal(np.union1d(s["train"], s["test"]), np.arange(1000))
+    assert not np.array_equal(split_indices(1000, 0.2, 4)["test"], s["test"])
+    fit, val = validation_split(s["train"], 0.1)
+    assert len(val) == 80 and len(np.intersect1d(fit, val)) == 0 and len(np.intersect1d(val, s["test"])) == 0
+
+
+def test_torch_dataset_with_workers(synthetic_dataset):
+    torch = pytest.importorskip("torch")
+    from poe.data import TorchPoeDataset
+
+    path, samples = synthetic_dataset
+    tds = TorchPoeDataset(path, indices=[1, 3, 5, 7])
+    loader = torch.utils.data.DataLoader(tds, batch_size=None, num_workers=2)
+    got = {int(item["index"]): item for item in loader}
+    assert sorted(got) == [1, 3, 5, 7]
+    np.testing.assert_array_equal(np.asarray(got[3]["audio"]), samples[3].audio)
+    with pytest.raises(ValueError, match=r"indices: expected values in \[0, 12\)"):
+        TorchPoeDataset(path, indices=[0, 12])
+
+
+def _edit(path, fn):
+    with h5py.File(path, "a") as f:
+        fn(f)
+
+
+@pytest.mark.parametrize("edit, exc, match", [
+    (lambda f: f.attrs.__setitem__("format_version", 2), ValueError, "format_version is 2, expected 1"),
+    (lambda f: f.attrs.__delitem__("format_version"), ValueError, "missing attribute 'format_version'"),
+    (lambda f: f["samples"].__delitem__("servo_positions"), ValueError, "missing field 'samples/servo_positions'"),
+    (lambda f: f.__delitem__("audio"), ValueError, "missing field 'audio'"),
+    (lambda f: (f["samples"].__delitem__("keypoints"), f["samples"].create_dataset("keypoints", data=np.zeros((12, 6, 3)))),
+     ValueError, r"'samples/keypoints': expected shape \(N, 7, 3\)"),
+    (lambda f: f["samples"]["servo_positions"].__setitem__(0, [0, 0]) or f["samples"].__delitem__("timestamp") or
+     f["samples"].create_dataset("timestamp", data=np.full(12, np.nan)), ValueError, "'samples/timestamp' contains NaN"),
+    (lambda f: f["samples"]["keypoints"].__setitem__((0, slice(None)), np.nan) or
+     f["samples"]["keypoint_visible"].__setitem__(0, np.ones(7, bool)), ValueError, "NaN for a visible key point"),
+    (lambda f: f["audio"].__delitem__("background") or f["audio"].create_dataset("background", data=np.zeros((5, 10))),
+     ValueError, r"'audio/background': expected shape \(6, n\)"),
+    (lambda f: f["finger"]["vertices"].__setitem__(0, [9, 9, 9]), ValueError, "does not match the mesh"),
+])
+def test_reader_errors(synthetic_dataset, edit, exc, match):
+    path, _ = synthetic_dataset
+    _edit(path, edit)
+    with pytest.raises(exc, match=match):
+        PoeDataset(path)
+
+
+def test_reader_missing_and_not_hdf5(tmp_path):
+    with pytest.raises(FileNotFoundError, match="dataset not found"):
+        PoeDataset(tmp_path / "nope.h5")
+    bad = tmp_path / "bad.h5"
+    bad.write_text("not hdf5")
+    with pytest.raises(OSError, match="not a readable HDF5 file"):
+        PoeDataset(bad)
+
+
+def test_nan_cloud_is_reported_on_access(synthetic_dataset):
+    path, _ = synthetic_dataset
+    _edit(path, lambda f: f["samples"]["cloud_points"].__setitem__(0, [np.nan, 0, 0]))
+    with PoeDataset(path) as ds:
+        with pytest.raises(ValueError, match="cloud_points' of sample 0 contains NaN"):
+            ds.cloud(0)
+
+
+def _sample(finger, rng, **kw):
+    base = dict(audio=np.zeros((6, 400), np.int16), servo_positions=[2048, 2048], keypoints=finger.keypoint_positions,
+                keypoint_visible=np.ones(7, bool), cloud=rng.normal(size=(20, 3)))
+    base.update(kw)
+    return Sample(**base)
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"audio": np.zeros((5, 400), np.int16)}, r"audio: expected shape \(6, n\)"),
+    ({"audio": np.zeros((6, 400), np.int32)}, "audio: expected int16 or float32"),
+    ({"keypoints": np.zeros((6, 3))}, r"keypoints: expected shape \(7, 3\)"),
+    ({"keypoint_visible": np.ones(7, int)}, "keypoint_visible: expected a bool array"),
+    ({"cloud": np.zeros((0, 3))}, "empty cloud"),
+    ({"cloud": np.full((3, 3), np.nan)}, "cloud: contains NaN"),
+    ({"servo_positions": [1.5, 2.0]}, "integer encoder ticks"),
+    ({"mesh_vertices": np.zeros((10, 3))}, r"mesh_vertices: expected shape \(2544, 3\)"),
+])
+def test_writer_validates_samples(tmp_path, finger, kw, match):
+    rng = np.random.default_rng(0)
+    with DatasetWriter(tmp_path / "w.h5", finger=finger, sr=16000, background=np.zeros((6, 1600), np.int16)) as w:
+        with pytest.raises(ValueError, match=match):
+            w.append(_sample(finger, rng, **kw))
+
+
+def test_writer_rejects_inconsistent_samples_and_overwrite(tmp_path, finger):
+    rng = np.random.default_rng(0)
+    path = tmp_path / "w.h5"
+    with DatasetWriter(path, finger=finger, sr=16000, background=np.zeros((6, 1600), np.int16)) as w:
+        w.append(_sample(finger, rng))
+        with pytest.raises(ValueError, match=r"audio: expected shape \(6, 400\)"):
+            w.append(_sample(finger, rng, audio=np.zeros((6, 401), np.int16)))
+        with pytest.raises(ValueError, match="mesh_vertices: must be given for every sample or for none"):
+            w.append(_sample(finger, rng, mesh_vertices=finger.vertices))
+    with pytest.raises(FileExistsError):
+        DatasetWriter(path, finger=finger, sr=16000, background=np.zeros((6, 1600), np.int16))
+    with pytest.raises(ValueError, match="sr"):
+        DatasetWriter(tmp_path / "x.h5", finger=finger, sr=0, background=np.zeros((6, 16), np.int16))
+    with pytest.raises(ValueError, match="cannot resume: sr is 16000"):
+        DatasetWriter(path, finger=finger, sr=8000, background=np.zeros((6, 1600), np.int16), resume=True)
+
+
+CRASHING_WRITER = textwrap.dedent("""
+    import os, sys
+    import numpy as np
+    from poe.data import DatasetWriter, Sample
+    from poe.finger import default_finger
+    f = default_finger()
+    rng = np.random.default_rng(0)
+    w = DatasetWriter(sys.argv[1], finger=f, sr=16000, background=np.zeros((6, 1600), np.int16), resume=True)
+    start = len(w)
+    for i in range(start, start + 5):
+        w.append(Sample(audio=np.full((6, 400), i, np.int16), servo_positions=[i, i], keypoints=f.keypoint_positions,
+                        keypoint_visible=np.ones(7, bool), cloud=np.full((10 + i, 3), float(i))))
+    # Half of a sixth sample, then a hard crash: no close(), no flush, no exception handling.
+    s = w._samples
+    s["audio"].resize(start + 6, axis=0)
+    s["audio"][start + 5] = 99
+    os._exit(1)
+""")
+
+
+def test_interrupted_writer_keeps_completed_samples_and_resumes(tmp_path, finger):
+    path = tmp_path / "crash.h5"
+    for _ in range(2):
+        proc = subprocess.run([sys.executable, "-c", CRASHING_WRITER, str(path)], capture_output=True, text=True)
+        assert proc.returncode == 1, proc.stderr
+    with PoeDataset(path) as ds:
+        assert len(ds) == 10
+        for i in range(10):
+            assert np.all(ds.audio(i) == i)
+            assert ds.cloud(i).shape == (10 + i, 3) and np.all(ds.cloud(i) == i)
+            assert ds.servo_positions[i, 0] == i
+        # No split was written (crash before close): it is derived from the seed.
+        np.testing.assert_array_equal(ds.split["test"], split_indices(10, 0.2, 0)["test"])
