@@ -140,3 +140,28 @@ def test_check_surface_mesh_errors(finger):
         W = V.copy()
         W[3] = np.nan
         check_surface_mesh(W, F)
+
+
+def test_surface_samples_lie_on_the_outer_surface_and_follow_deformation(finger):
+    samples = finger.surface_samples(4000, seed=1)
+    pts = finger.sample_surface(finger.vertices, samples)
+    assert pts.shape == (4000, 3)
+    r = np.hypot(pts[:, 0], pts[:, 1])
+    # Flat triangles lie at most a sagitta inside the curved outer surface.
+    assert np.all(r <= finger.outer_radius(pts[:, 2]) + 1e-6)
+    wall = pts[:, 2] < finger.config.body_length
+    assert np.all(r[wall] >= finger.outer_radius(pts[wall, 2]) - 0.2)
+    # Area weighting: the fraction of samples on the tip cap matches its area fraction (oracle: trimesh).
+    mesh = trimesh.Trimesh(finger.vertices, finger.faces, process=False)
+    mask = finger.outer_face_mask()
+    cap = mesh.triangles_center[:, 2] > finger.config.body_length
+    frac = mesh.area_faces[mask & cap].sum() / mesh.area_faces[mask].sum()
+    assert np.mean(pts[:, 2] > finger.config.body_length) == pytest.approx(frac, abs=0.03)
+    # Same coordinates on a rigidly moved mesh give the moved points.
+    R = trimesh.transformations.rotation_matrix(0.3, [1, 0, 0])[:3, :3]
+    moved = finger.sample_surface(finger.vertices @ R.T + 5.0, samples)
+    np.testing.assert_allclose(moved, pts @ R.T + 5.0, atol=1e-9)
+    again = finger.sample_surface(finger.vertices, finger.surface_samples(4000, seed=1))
+    np.testing.assert_array_equal(again, pts)
+    with pytest.raises(ValueError, match=r"vertices: expected shape \(2544, 3\)"):
+        finger.sample_surface(finger.vertices[:10], samples)

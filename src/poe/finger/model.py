@@ -127,6 +127,31 @@ class Finger:
         """Inverse of :meth:`to_metadata`."""
         return finger_from_config(config_from_dict(FingerConfig, json.loads(text)))
 
+    def outer_face_mask(self) -> np.ndarray:
+        """(m,) bool: faces whose three vertices are all on the outer wall or tip."""
+        outer = np.zeros(self.n_vertices, bool)
+        outer[self.outer_ids] = True
+        return outer[self.faces].all(axis=1)
+
+    def surface_samples(self, n: int = 8000, *, outer_only: bool = True, seed: int = 0):
+        """Fixed (face_ids (n,), barycentric (n, 3)) samples of the rest surface.
+
+        Apply them to any deformed vertex array with :meth:`sample_surface`.
+        """
+        from .sampling import surface_sample_coords
+
+        mask = self.outer_face_mask() if outer_only else None
+        return surface_sample_coords(self.vertices, self.faces, n, face_mask=mask, seed=seed)
+
+    def sample_surface(self, vertices: np.ndarray, samples) -> np.ndarray:
+        """Dense surface points (n, 3) of a deformed copy ``vertices`` (v, 3) of the rest mesh."""
+        from .sampling import apply_surface_samples
+
+        V = np.asarray(vertices)
+        if V.shape[-2:] != (self.n_vertices, 3):
+            raise ValueError(f"vertices: expected shape ({self.n_vertices}, 3), got {V.shape}")
+        return apply_surface_samples(V, self.faces, *samples)
+
     def volume_mesh(self, edge_length: float = 6.0):
         """Tetrahedral volume mesh of the same outer surface, for FEM (needs ``poe[sim]``).
 
