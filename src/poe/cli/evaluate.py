@@ -1,0 +1,59 @@
+"""``poe-eval``: reproduce the paper's Table I or the ARAP lambda study on the twin (or any dataset).
+
+Examples
+--------
+::
+
+    poe-eval --config configs/table1.yaml
+    poe-eval --config configs/arap_study.yaml arap_study.n_samples=20
+    poe-eval --config configs/table1.yaml data.path=my_robot.h5 name=table1-robot
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+
+from ._logging import setup_logging
+
+logger = logging.getLogger("poe.cli.evaluate")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="poe-eval", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", required=True, help="YAML config (configs/table1.yaml or configs/arap_study.yaml)")
+    p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. data.sim_overrides=[n_samples=200]")
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose)
+    from ..config import load_config
+    from ..experiments import EvalConfig, run
+
+    try:
+        cfg = load_config(EvalConfig, args.config, args.overrides)
+    except (OSError, ValueError) as exc:
+        print(f"poe-eval: {exc}", file=sys.stderr)
+        return 2
+    t0 = time.perf_counter()
+    try:
+        results, out = run(cfg, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print("poe-eval: interrupted; finished runs and the cached dataset are kept, rerun to resume",
+              file=sys.stderr)
+        return 130
+    print()
+    print((out / "table.md").read_text())
+    print(f"results in {out}/ ({time.perf_counter() - t0:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""Configs of the paper-reproduction experiments run by ``poe-eval``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+__all__ = ["DataSource", "TableRow", "Table1Config", "ARAPStudyConfig", "EvalConfig", "default_rows"]
+
+
+@dataclass
+class DataSource:
+    """Where the dataset comes from.
+
+    Attributes
+    ----------
+    path : str or None
+        An existing format-v1 file (a collected dataset, say). Takes precedence.
+    sim_config : str
+        Otherwise, the twin config to simulate (cached by config hash; reused when present).
+    sim_overrides : list of str
+        Dotted overrides for the twin config, e.g. ``["n_samples=200"]``.
+    workers : int or None
+        Simulation worker processes (None: all cores).
+    """
+
+    path: str | None = None
+    sim_config: str = "configs/sim/default.yaml"
+    sim_overrides: list[str] = field(default_factory=list)
+    workers: int | None = None
+
+
+@dataclass
+class TableRow:
+    """One row of Table I: a model config to train (or reuse) and the paper's numbers."""
+
+    label: str
+    config: str
+    input: str = "audio"
+    overrides: list[str] = field(default_factory=list)
+    paper_mean: float | None = None
+    paper_max: float | None = None
+
+
+def default_rows() -> list[TableRow]:
+    return [
+        TableRow("Position-KNN", "configs/position_knn.yaml", "servo positions", [], 5.67, 20.21),
+        TableRow("POE-KNN", "configs/poe_knn.yaml", "audio (all mics)", [], 5.93, 17.02),
+        TableRow("POE-DeepSoRo", "configs/deepsoro.yaml", "audio (all mics)", [], 4.89, 15.33),
+        TableRow("POE-M -mic1", "configs/poem_no_mic1.yaml", "audio (without mic1)", [], 5.46, 13.11),
+        TableRow("POE-M -mic6", "configs/poem_no_mic6.yaml", "audio (without mic6)", [], 5.05, 11.79),
+        TableRow("POE-M", "configs/poem.yaml", "audio (all mics)", [], 4.91, 11.98),
+    ]
+
+
+@dataclass
+class Table1Config:
+    """Table I: unidirectional Chamfer distance of every method on the test split.
+
+    Attributes
+    ----------
+    rows : list of TableRow
+    train_overrides : list of str
+        Dotted overrides applied to every row's training config (e.g. ``["train.epochs=2"]`` in CI).
+    figure_samples : int
+        Test samples shown in the predicted-vs-observed figure (contact cases included).
+    """
+
+    rows: list[TableRow] = field(default_factory=default_rows)
+    train_overrides: list[str] = field(default_factory=list)
+    figure_samples: int = 4
+
+    def __post_init__(self) -> None:
+        if not self.rows:
+            raise ValueError("table1.rows: expected at least one row")
+        labels = [r.label for r in self.rows]
+        if len(set(labels)) != len(labels):
+            raise ValueError(f"table1.rows: labels must be unique, got {labels}")
+        if self.figure_samples < 0:
+            raise ValueError(f"table1.figure_samples must be >= 0, got {self.figure_samples}")
+
+
+@dataclass
+class ARAPStudyConfig:
+    """The paper's simulation study: smoothed ARAP fitted to FEM meshes from their key points.
+
+    Attributes
+    ----------
+    lams : list of float
+        Smoothing weights to compare (paper: 0 and 5e-4, and more).
+    n_samples : int
+        Twin samples used (the most deformed of a seeded random pick from the test split).
+    max_iters : int
+        Iterations per fit (the error-per-iteration curve runs this many).
+    tol : float
+        Stopping tolerance of the fits in the table (0: always ``max_iters``).
+    curve_samples : int
+        Samples in the error-versus-iteration curve.
+    surface_points : int
+        Dense samples on each surface for the Chamfer distances.
+    seed : int
+    """
+
+    lams: list[float] = field(default_factory=lambda: [0.0, 1e-5, 1e-4, 5e-4, 1e-3, 1e-2])
+    n_samples: int = 60
+    max_iters: int = 100
+    tol: float = 0.0
+    curve_samples: int = 12
+    surface_points: int = 6000
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.lams or any(l < 0 for l in self.lams):
+            raise ValueError(f"arap_study.lams: expected non-negative values, got {self.lams}")
+        for name in ("n_samples", "max_iters", "curve_samples", "surface_points"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"arap_study.{name} must be >= 1, got {getattr(self, name)}")
+        if self.tol < 0:
+            raise ValueError(f"arap_study.tol must be >= 0, got {self.tol}")
+
+
+@dataclass
+class EvalConfig:
+    """``poe-eval`` configuration (``configs/table1.yaml``, ``configs/arap_study.yaml``).
+
+    Attributes
+    ----------
+    task : {"table1", "arap_study"}
+    name : str
+        Output folder name under ``out_dir``.
+    out_dir : str
+        Where runs and results go (``runs/``).
+    seed : int
+    data : DataSource
+    table1 : Table1Config
+    arap_study : ARAPStudyConfig
+    """
+
+    task: Literal["table1", "arap_study"] = "table1"
+    name: str = "table1"
+    out_dir: str = "runs"
+    seed: int = 0
+    data: DataSource = field(default_factory=DataSource)
+    table1: Table1Config = field(default_factory=Table1Config)
+    arap_study: ARAPStudyConfig = field(default_factory=ARAPStudyConfig)
+
+    def __post_init__(self) -> None:
+        if not self.name or "/" in self.name:
+            raise ValueError(f"name: expected a folder name without '/', got {self.name!r}")
