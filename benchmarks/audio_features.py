@@ -1,0 +1,98 @@
+"""Speed of the acoustic features (poe.audio) against a direct scipy computation.
+
+Measures, at 16 kHz with the default FeatureConfig (504 values):
+
+- one frame: features of six 0.25 s clips (one (6, 4000) recording) with
+  ``FeatureExtractor.transform``, and the same features computed with
+  ``scipy.signal.spectrogram`` (the reference) in the same run;
+- a batch: ``transform_batch`` on many clips, per clip;
+- streaming: ``StreamingFeatureExtractor.push`` with 1/30 s blocks, per output vector,
+  with and without reuse of the per-frame FFTs.
+
+Run: ``python benchmarks/audio_features.py [--repeat 2000] [--batch 1024]``
+Target (issue 4): well under 1 ms per frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import scipy.signal
+
+from poe.audio import FeatureConfig, FeatureExtractor, StreamingFeatureExtractor
+
+
+def _best_per_call(fn, repeat: int, rounds: int = 5) -> float:
+    """Best-of-``rounds`` mean seconds per call over ``repeat`` calls."""
+    fn()
+    best = float("inf")
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / repeat)
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=1000, help="calls per timing round")
+    ap.add_argument("--batch", type=int, default=1024, help="clips for transform_batch")
+    ap.add_argument("--stream-seconds", type=float, default=10.0)
+    args = ap.parse_args()
+
+    cfg = FeatureConfig()
+    rng = np.random.default_rng(0)
+    background = (0.05 * rng.standard_normal((6, cfg.sr))).clip(-1, 1)
+    clip = (0.1 * rng.standard_normal((6, cfg.clip_samples))).clip(-1, 1)
+    fx = FeatureExtractor(cfg, background, sr=cfg.sr)
+
+    kw = dict(fs=cfg.sr, window=cfg.window_spec, nperseg=cfg.n_fft, noverlap=cfg.n_fft - cfg.hop_length)
+    _, _, s_bg = scipy.signal.spectrogram(background, **kw)
+    bg_db = 10 * np.log10(s_bg.mean(-1))[:, cfg.band]
+
+    def scipy_features():
+        _, _, s = scipy.signal.spectrogram(clip, **kw)
+        return (10 * np.log10(s.mean(-1))[:, cfg.band] - bg_db).ravel()
+
+    np.testing.assert_allclose(fx.transform(clip), scipy_features(), rtol=1e-9, atol=1e-9)
+
+    t_ours = _best_per_call(lambda: fx.transform(clip), args.repeat)
+    t_scipy = _best_per_call(scipy_features, args.repeat)
+    t_construct = _best_per_call(lambda: FeatureExtractor(cfg, background), max(1, args.repeat // 10))
+    clips = (0.1 * rng.standard_normal((args.batch, 6, cfg.clip_samples))).clip(-1, 1)
+    t_batch = _best_per_call(lambda: fx.transform_batch(clips), 1, rounds=3) / args.batch
+
+    n_stream = int(args.stream_seconds * cfg.sr)
+    stream = (0.1 * rng.standard_normal((6, n_stream))).clip(-1, 1)
+    block = int(round(cfg.sr / 30))
+    stream_rows = []
+    for reuse in (True, False):
+        def run(reuse=reuse):
+            sx = StreamingFeatureExtractor(fx, hop_seconds=1 / 30, reuse_frames=reuse)
+            n_out = 0
+            for start in range(0, n_stream, block):
+                n_out += len(sx.push(stream[:, start : start + block]))
+            return sx, n_out
+
+        sx, n_out = run()
+        t_total = _best_per_call(run, 1, rounds=3)
+        stream_rows.append((reuse, sx.hop_samples, n_out, t_total / n_out, t_total / (n_stream / block)))
+
+    print(f"poe.audio features, default config: sr={cfg.sr} Hz, n_fft={cfg.n_fft}, hop={cfg.hop_length}, "
+          f"dim={fx.dim}, {fx.n_frames(cfg.clip_samples)} frames per 0.25 s clip")
+    print(f"{'case':44s} {'time':>12s}")
+    print(f"{'transform, six 0.25 s clips (one frame)':44s} {t_ours * 1e3:9.3f} ms")
+    print(f"{'scipy.signal.spectrogram reference, same':44s} {t_scipy * 1e3:9.3f} ms")
+    print(f"{'  ratio poe / scipy':44s} {t_ours / t_scipy:9.2f} x")
+    print(f"{f'transform_batch, per frame (batch {args.batch})':44s} {t_batch * 1e3:9.3f} ms")
+    print(f"{'FeatureExtractor(config, 1 s background)':44s} {t_construct * 1e3:9.3f} ms")
+    for reuse, hop, n_out, per_out, per_push in stream_rows:
+        name = f"stream, reuse_frames={reuse}, hop {hop} samples"
+        print(f"{name:44s} {per_out * 1e3:9.3f} ms per vector ({n_out} vectors, {per_push * 1e3:.3f} ms per 1/30 s push)")
+
+
+if __name__ == "__main__":
+    main()

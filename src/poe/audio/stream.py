@@ -1,0 +1,210 @@
+"""Streaming features for live use: feed audio blocks, get a feature vector per hop.
+
+:class:`StreamingFeatureExtractor` keeps the latest audio and returns, every
+``hop_seconds``, the feature vector of the latest ``clip_seconds`` window, the
+same vector :meth:`FeatureExtractor.transform` gives for those samples.
+
+With ``reuse_frames=True`` (default) the output hop is rounded to a whole number of
+FFT hops (1/30 s at 16 kHz with hop 84 -> 6 * 84 = 504 samples, 31.5 ms), so every
+window starts on one global frame grid: each FFT frame is computed once and kept in a
+ring buffer of the last ``n_frames`` frame spectra; a window's feature is their mean.
+With ``reuse_frames=False`` the hop is ``round(hop_seconds * sr)`` samples exactly and
+each window is computed from a ring buffer of raw samples.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .features import FeatureExtractor
+from .spectrogram import _frame_power, _frames_view, frame_count
+from .validation import as_float_audio
+
+__all__ = ["StreamingFeatureExtractor"]
+
+
+class _Ring:
+    """Keeps the last ``capacity`` entries along axis 1 of a ``(rows, capacity, *tail)`` array."""
+
+    def __init__(self, rows: int, capacity: int, tail: tuple[int, ...] = ()) -> None:
+        self.data = np.zeros((rows, capacity, *tail))
+        self.capacity = capacity
+        self.pos = 0  # next write position
+        self.count = 0
+
+    def write(self, x: np.ndarray) -> None:
+        n = x.shape[1]
+        if n >= self.capacity:
+            self.data[:] = x[:, n - self.capacity :]
+            self.pos = 0
+        else:
+            end = self.pos + n
+            if end <= self.capacity:
+                self.data[:, self.pos : end] = x
+            else:
+                first = self.capacity - self.pos
+                self.data[:, self.pos :] = x[:, :first]
+                self.data[:, : n - first] = x[:, first:]
+            self.pos = end % self.capacity
+        self.count = min(self.capacity, self.count + n)
+
+    def ordered(self) -> np.ndarray:
+        """Contents oldest first (a copy when wrapped)."""
+        if self.pos == 0:
+            return self.data
+        return np.concatenate([self.data[:, self.pos :], self.data[:, : self.pos]], axis=1)
+
+    def clear(self) -> None:
+        self.pos = 0
+        self.count = 0
+
+
+class StreamingFeatureExtractor:
+    """Feature vectors of the latest window of a live multi-channel stream.
+
+    Parameters
+    ----------
+    extractor : FeatureExtractor
+        Holds config and background.
+    hop_seconds : float
+        Time between outputs (default 1/30 s); see the module doc for rounding.
+    window_seconds : float, optional
+        Window length (default ``extractor.config.clip_seconds``, 0.25 s).
+    reuse_frames : bool
+        Compute every FFT frame once (default True).
+
+    Attributes
+    ----------
+    hop_samples : int
+        Samples between outputs.
+    window_samples : int
+        Samples per window; with ``reuse_frames`` the span its frames cover
+        (``(n_frames - 1) * hop_length + n_fft``: 3948 for a 0.25 s window by default,
+        whose last 52 samples no frame uses).
+    latest : (dim,) float64 or None
+        The most recent feature vector.
+    latest_end : int or None
+        Stream position (samples since start/reset, exclusive) where the latest window ends.
+    """
+
+    def __init__(
+        self,
+        extractor: FeatureExtractor,
+        hop_seconds: float = 1 / 30,
+        *,
+        window_seconds: float | None = None,
+        reuse_frames: bool = True,
+    ) -> None:
+        if not isinstance(extractor, FeatureExtractor):
+            raise ValueError(f"extractor: expected a FeatureExtractor, got {type(extractor).__name__}")
+        c = extractor.config
+        if not float(hop_seconds) > 0:
+            raise ValueError(f"hop_seconds: expected a positive float, got {hop_seconds!r}")
+        window_seconds = c.clip_seconds if window_seconds is None else float(window_seconds)
+        self.window_samples = int(round(window_seconds * c.sr))
+        if self.window_samples < c.n_fft:
+            raise ValueError(
+                f"window_seconds: expected at least n_fft / sr = {c.n_fft / c.sr:.4g} s, got {window_seconds!r}"
+            )
+        self.extractor = extractor
+        self.reuse_frames = bool(reuse_frames)
+        hop = float(hop_seconds) * c.sr
+        if self.reuse_frames:
+            steps = max(1, int(round(hop / c.hop_length)))
+            self.hop_samples = steps * c.hop_length
+            self._frames_per_window = frame_count(self.window_samples, c.n_fft, c.hop_length)
+            # samples actually covered by the window's frames (3948 of 4000 by default)
+            self.window_samples = (self._frames_per_window - 1) * c.hop_length + c.n_fft
+            self._unit_step = steps
+            self._first_emit = self._frames_per_window
+        else:
+            self.hop_samples = max(1, int(round(hop)))
+            self._unit_step = self.hop_samples
+            self._first_emit = self.window_samples
+        self._n_mics = len(c.mic_indices)
+        self.reset()
+
+    @property
+    def hop_seconds(self) -> float:
+        """The hop actually used, in seconds."""
+        return self.hop_samples / self.extractor.config.sr
+
+    def reset(self) -> None:
+        """Forget all audio (e.g. after a gap in the stream)."""
+        c = self.extractor.config
+        if self.reuse_frames:
+            self._ring = _Ring(self._n_mics, self._frames_per_window, (c.n_freqs,))
+            self._pending = np.zeros((self._n_mics, 0))
+        else:
+            self._ring = _Ring(self._n_mics, self.window_samples)
+        self._units_done = 0
+        self._next_emit = self._first_emit
+        self.samples_seen = 0
+        self.latest: np.ndarray | None = None
+        self.latest_end: int | None = None
+
+    def _new_units(self, x: np.ndarray) -> np.ndarray:
+        """Frame spectra (mics, n, n_freqs) or raw samples (mics, n) that ``x`` completes."""
+        if not self.reuse_frames:
+            return x
+        c = self.extractor.config
+        buf = np.concatenate([self._pending, x], axis=1) if self._pending.shape[1] else x
+        n = frame_count(buf.shape[1], c.n_fft, c.hop_length)
+        if n == 0:
+            self._pending = buf.copy()  # never keep a view of the caller's block
+            return np.zeros((self._n_mics, 0, c.n_freqs))
+        frames = _frames_view(buf[:, : (n - 1) * c.hop_length + c.n_fft], c.n_fft, c.hop_length)
+        power = _frame_power(frames, self.extractor._win, c.detrend, self.extractor._band)
+        self._pending = buf[:, n * c.hop_length :].copy()
+        return power
+
+    def _emit(self) -> np.ndarray:
+        fx = self.extractor
+        if self.reuse_frames:
+            power = self._ring.data.mean(axis=1) * fx._scale
+        else:
+            power = fx._mean_power(self._ring.ordered())
+        return fx.features_from_power(power)
+
+    def push(self, block) -> list[np.ndarray]:
+        """Add audio and return the feature vectors of all windows completed by it.
+
+        Parameters
+        ----------
+        block : (n_channels, n) int16 or float array
+            The next ``n >= 0`` samples of every channel.
+
+        Returns
+        -------
+        features : list of (dim,) float64
+            Oldest first; empty until the first full window and between hops.
+        """
+        fx = self.extractor
+        c = fx.config
+        x = as_float_audio(block, "block", ndim=2, n_channels=c.n_channels, min_samples=0)
+        if not fx._all_mics:
+            x = x[fx._mics]
+        self.samples_seen += x.shape[1]
+        units = self._new_units(x)
+        out = []
+        pos, n = 0, units.shape[1]
+        while pos < n:
+            take = min(self._next_emit - self._units_done, n - pos)
+            self._ring.write(units[:, pos : pos + take])
+            pos += take
+            self._units_done += take
+            if self._units_done == self._next_emit:
+                out.append(self._emit())
+                self._next_emit += self._unit_step
+                self.latest_end = self._window_end()
+        if out:
+            self.latest = out[-1]
+        return out
+
+    def _window_end(self) -> int:
+        """Stream position where the window just emitted ends."""
+        if self.reuse_frames:
+            c = self.extractor.config
+            first_frame = self._units_done - self._frames_per_window
+            return first_frame * c.hop_length + self.window_samples
+        return self._units_done
