@@ -1,0 +1,130 @@
+"""``poe-collect``: collect a format-v1 dataset with the real POE (servos, microphones, camera).
+
+Examples
+--------
+::
+
+    poe-collect --config configs/collect.yaml
+    poe-collect --config configs/collect.yaml servo.port=/dev/ttyUSB1 trajectory.samples=2000
+    poe-collect --config configs/collect.yaml --dry-run output=data/dry.h5
+
+Ctrl-C (or a crash, or an unplugged servo) keeps every completed sample and switches the
+servos' torque off; rerunning the same command resumes after the last completed sample.
+``--dry-run`` replaces the hardware by the servo emulator on a pseudo-terminal, a synthetic
+camera and a replayed noise recording (a FAKE audio stream), to check the whole chain.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+
+from ._logging import setup_logging
+
+logger = logging.getLogger("poe.cli.collect")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="poe-collect", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
+    p.add_argument("--config", required=True, help="YAML config (configs/collect.yaml)")
+    p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. servo.port=/dev/ttyUSB1")
+    p.add_argument("--dry-run", action="store_true",
+                   help="emulated servos, synthetic camera and fake audio instead of the hardware")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    return p
+
+
+def _sigterm_to_interrupt(signum, frame):  # pragma: no cover - signal path
+    raise KeyboardInterrupt
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose)
+    from ..config import load_config, save_config
+    from ..hardware.config import CollectConfig
+
+    try:
+        cfg = load_config(CollectConfig, args.config, args.overrides)
+    except (OSError, ValueError) as exc:
+        print(f"poe-collect: {exc}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, _sigterm_to_interrupt)
+    from ..hardware.collect import collect
+
+    emulator = None
+    kwargs = {}
+    try:
+        if args.dry_run:
+            kwargs, emulator = _dry_run(cfg)
+        bar = None
+        if cfg.progress and not args.no_progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=cfg.trajectory.samples, unit="sample", desc="poe-collect", dynamic_ncols=True)
+
+            def progress(done, total, info):
+                bar.n = done
+                bar.set_postfix(info, refresh=False)
+                bar.update(0)
+
+            kwargs["progress"] = progress
+        try:
+            result = collect(cfg, **kwargs)
+        finally:
+            if bar is not None:
+                bar.close()
+        save_config(cfg, cfg.output.with_suffix(".collect.yaml"))
+        logger.info("%s: %d samples (%d new) at %.2f samples/s; %d clips re-recorded after overflows, "
+                    "%d clouds re-captured", result.path, result.n_total, result.n_written, result.rate_hz,
+                    result.audio_retries, result.cloud_retries)
+        return 0
+    except KeyboardInterrupt:
+        logger.warning("interrupted: completed samples are kept in %s, servos are torque-off; "
+                       "rerun the same command to resume", cfg.output)
+        return 130
+    except Exception as exc:
+        logger.error("poe-collect failed: %s", exc)
+        logger.error("completed samples are kept in %s; fix the cause and rerun to resume", cfg.output)
+        if args.verbose:
+            raise
+        return 1
+    finally:
+        if emulator is not None:
+            emulator.stop()
+
+
+def _dry_run(cfg):
+    """Swap in the emulator, a synthetic camera and a replayed noise recording."""
+    import numpy as np
+
+    from ..hardware.camera import SyntheticCamera
+    from ..hardware.emulator import ServoEmulator
+    from ..hardware.microphones import ReplayStream
+
+    emulator = ServoEmulator(ids=cfg.servo.ids)
+    cfg.servo.port = emulator.start()
+    cfg.servo.latency_timer_ms = max(cfg.servo.latency_timer_ms, 50.0)  # the emulator is another process
+    cfg.pointcloud.calibration = None
+    logger.warning("DRY RUN: emulated servos on %s, synthetic camera, FAKE audio (replayed noise)", cfg.servo.port)
+    rng = np.random.default_rng(0)
+    noise = rng.normal(0, 1500, (cfg.audio.samplerate * 2, cfg.audio.input_channels)).astype(np.int16)
+
+    def stream(**kw):
+        return ReplayStream(noise, kw["samplerate"], 256, kw["callback"], output_channels=kw["channels"][1],
+                            realtime=True, dtype=kw["dtype"])
+
+    def camera(bus):
+        from ..finger import default_finger
+
+        return SyntheticCamera(default_finger(), bus.read_positions)
+
+    return {"camera": camera, "audio_stream_factory": stream}, emulator
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

@@ -1,0 +1,96 @@
+"""``poe-live``: estimate the finger's shape from its microphones, continuously.
+
+Examples
+--------
+::
+
+    poe-live --run runs/poem
+    poe-live --run runs/poem --config configs/live.yaml display=headless output=live_frames duration_s=30
+    poe-live --run runs/poem --replay data/hardware.h5      # recorded clips instead of the microphones
+
+After a 1.0 s background recording, overlapping 0.25 s windows (every ``hop_s``, 1/30 s)
+go through the features and the model; the mesh is shown in an open3d window, or written
+as frames when headless. Latency per stage is reported every ``report_every_s``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from ._logging import setup_logging
+
+logger = logging.getLogger("poe.cli.live")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="poe-live", description=__doc__.split("\n\n")[0],
+                                formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
+    p.add_argument("--run", required=True, help="run directory of a trained acoustic model (runs/<poem-run>)")
+    p.add_argument("--config", default=None, help="YAML config (configs/live.yaml)")
+    p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. audio.device=ReSpeaker display=headless")
+    p.add_argument("--replay", default=None,
+                   help="format-v1 file whose background and clips are replayed (a FAKE stream) instead of the mics")
+    p.add_argument("-v", "--verbose", action="count", default=0)
+    return p
+
+
+def replay_factory(path, input_channels: int, channel_map):
+    """A ReplayStream factory playing a dataset's background and clips back as device channels."""
+    import numpy as np
+
+    from ..data import open_dataset
+    from ..hardware.microphones import ReplayStream
+
+    with open_dataset(path) as ds:
+        parts = [np.asarray(ds.background)] + [ds.audio(i) for i in range(len(ds))]
+    mics = np.concatenate(parts, axis=1)  # (6, n)
+    device = np.zeros((mics.shape[1], input_channels), dtype=mics.dtype)
+    device[:, list(channel_map)] = mics.T
+
+    def factory(**kw):
+        return ReplayStream(device, kw["samplerate"], 256, kw["callback"], output_channels=kw["channels"][1],
+                            realtime=True, dtype=kw["dtype"])
+
+    return factory
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose)
+    from ..config import load_config
+    from ..hardware.config import LiveConfig
+
+    try:
+        cfg = load_config(LiveConfig, args.config, [*args.overrides, f"run={args.run}"])
+    except (OSError, ValueError) as exc:
+        print(f"poe-live: {exc}", file=sys.stderr)
+        return 2
+    from ..hardware.live import ModelPredictor, run_live
+    from ..hardware.microphones import DuplexAudio
+
+    try:
+        predictor = ModelPredictor.from_run(cfg.run)
+        sr = predictor.feature_config.sr
+        if sr != cfg.audio.samplerate:
+            logger.info("using the model's sample rate %d Hz (audio.samplerate was %d)", sr, cfg.audio.samplerate)
+            cfg.audio.samplerate = sr
+        factory = None
+        if args.replay:
+            logger.warning("REPLAY: audio comes from %s (a FAKE stream), not from the microphones", args.replay)
+            factory = replay_factory(args.replay, cfg.audio.input_channels, cfg.audio.channel_map)
+        stats = run_live(cfg, predictor, audio=DuplexAudio(cfg.audio, stream_factory=factory))
+    except KeyboardInterrupt:
+        return 130
+    except Exception as exc:
+        logger.error("poe-live failed: %s", exc)
+        if args.verbose:
+            raise
+        return 1
+    logger.info("poe-live: %s", stats.summary())
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())

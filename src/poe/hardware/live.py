@@ -1,0 +1,344 @@
+"""``poe-live``: background, then audio -> features -> model -> mesh, continuously.
+
+The loop reads the newest microphone samples from a :class:`DuplexAudio`,
+pushes them into a :class:`poe.audio.StreamingFeatureExtractor` (overlapping
+0.25 s windows every ``hop_s``), runs the predictor on the windows that are
+ready (at most ``max_backlog`` of them, newest last; older ones are counted as
+dropped, never queued up), and hands
+the shape to a sink: an open3d window, a folder of frames, or nothing.
+Latency per stage is measured and reported.
+
+Any object with this interface is a predictor (:class:`LivePredictor`)::
+
+    extractor(background, sr) -> poe.audio.FeatureExtractor
+    predict(features (dim,)) -> (n, 3) float vertices or points, mm
+    faces -> (m, 3) int or None
+
+:class:`ModelPredictor` adapts a fitted ``poe.models`` acoustic model
+(:func:`poe.models.load`); :class:`KeypointARAPPredictor` builds one from any
+features -> key points function and :mod:`poe.arap`.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Protocol
+
+import numpy as np
+
+from .config import LiveConfig
+from .microphones import DuplexAudio
+
+__all__ = [
+    "LivePredictor",
+    "ModelPredictor",
+    "KeypointARAPPredictor",
+    "FrameWriter",
+    "Open3DViewer",
+    "LiveStats",
+    "run_live",
+]
+
+logger = logging.getLogger(__name__)
+STAGES = ("audio", "features", "model", "output", "total")
+
+
+class LivePredictor(Protocol):
+    faces: np.ndarray | None
+
+    def extractor(self, background, sr: int):
+        """A poe.audio.FeatureExtractor holding this session's background."""
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        """(n, 3) float vertices (or points) in mm for one feature vector."""
+
+
+class ModelPredictor:
+    """A fitted acoustic ``poe.models`` model (POE-M: meshes; others: point clouds)."""
+
+    def __init__(self, model) -> None:
+        if getattr(getattr(model, "input", None), "kind", "") != "audio":
+            raise ValueError(f"model: {type(model).__name__} does not take audio input; poe-live needs an acoustic model")
+        self.model = model
+        self.faces = np.asarray(model.finger.faces) if hasattr(model, "predict_meshes") else None
+
+    @classmethod
+    def from_run(cls, run_dir) -> "ModelPredictor":
+        from ..models import load
+
+        return cls(load(run_dir))
+
+    @property
+    def feature_config(self):
+        return self.model.input.config
+
+    def extractor(self, background, sr: int):
+        return self.model.input.extractor(background, sr)
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        x = np.asarray(features)[None]
+        if self.faces is not None:
+            return self.model.predict_meshes(x)[0]
+        return self.model.predict_inputs(x)[0]
+
+
+class KeypointARAPPredictor:
+    """Features -> key points (any callable) -> smoothed-ARAP mesh of the finger.
+
+    Parameters
+    ----------
+    finger : poe.finger.Finger
+    keypoints : callable
+        ``keypoints(features (dim,)) -> (7, 3)`` positions in mm.
+    feature_config : poe.audio.FeatureConfig
+    max_iters : int
+        ARAP iterations per frame (warm-started from the previous frame).
+    """
+
+    def __init__(self, finger, keypoints: Callable[[np.ndarray], np.ndarray], feature_config, *,
+                 lam: float = 5e-4, max_iters: int = 3) -> None:
+        from ..arap import SmoothedARAP
+
+        self.finger = finger
+        self.keypoints = keypoints
+        self.feature_config = feature_config
+        self.max_iters = max_iters
+        self.faces = np.asarray(finger.faces)
+        handles = np.concatenate([finger.keypoint_ids, finger.base_ids])
+        self._base = np.asarray(finger.vertices)[finger.base_ids]
+        self._solver = SmoothedARAP(finger.vertices, finger.faces, handles, lam=lam)
+
+    def extractor(self, background, sr: int):
+        from ..audio import FeatureExtractor
+
+        return FeatureExtractor(self.feature_config, background, sr=sr)
+
+    def predict(self, features: np.ndarray) -> np.ndarray:
+        kp = np.asarray(self.keypoints(features), dtype=np.float64)
+        if kp.shape != (self.finger.n_keypoints, 3):
+            raise ValueError(f"keypoints: expected shape ({self.finger.n_keypoints}, 3), got {kp.shape}")
+        return self._solver.solve(np.concatenate([kp, self._base]), max_iters=self.max_iters, warm_start=True).vertices
+
+
+class FrameWriter:
+    """Write every ``every``-th frame to ``directory`` as ``frame_000123.npz`` (vertices, faces, t) or ``.ply``."""
+
+    def __init__(self, directory, faces=None, every: int = 1, fmt: str = "npz") -> None:
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.faces, self.every, self.fmt = faces, every, fmt
+        self.count = 0
+        self.written = 0
+
+    def __call__(self, vertices: np.ndarray, t: float) -> bool:
+        k, self.count = self.count, self.count + 1
+        if k % self.every:
+            return True
+        path = self.directory / f"frame_{k:06d}.{self.fmt}"
+        if self.fmt == "npz":
+            arrays = {"vertices": np.asarray(vertices, np.float32), "t": np.float64(t)}
+            if self.faces is not None:
+                arrays["faces"] = np.asarray(self.faces, np.int32)
+            np.savez(path, **arrays)
+        else:
+            import trimesh
+
+            if self.faces is not None:
+                trimesh.Trimesh(vertices, self.faces, process=False).export(path)
+            else:
+                trimesh.PointCloud(vertices).export(path)
+        self.written += 1
+        return True
+
+    def close(self) -> None:
+        pass
+
+
+class Open3DViewer:
+    """Show the shape in an open3d window; returns False from a call once the window is closed."""
+
+    def __init__(self, faces=None, title: str = "poe-live") -> None:
+        from .._optional import require_package
+
+        o3d = require_package("open3d", extra="hardware", purpose="showing the live mesh")
+        self._o3d = o3d
+        self.faces = faces
+        self._vis = o3d.visualization.Visualizer()
+        if not self._vis.create_window(window_name=title, width=800, height=800):
+            raise RuntimeError("open3d could not open a window (no display?)")
+        self._geom = None
+
+    def __call__(self, vertices: np.ndarray, t: float) -> bool:
+        o3d = self._o3d
+        vec = o3d.utility.Vector3dVector(np.asarray(vertices, np.float64))
+        if self._geom is None:
+            if self.faces is not None:
+                self._geom = o3d.geometry.TriangleMesh(vec, o3d.utility.Vector3iVector(np.asarray(self.faces, np.int32)))
+                self._geom.compute_vertex_normals()
+            else:
+                self._geom = o3d.geometry.PointCloud(vec)
+            self._vis.add_geometry(self._geom)
+        else:
+            if self.faces is not None:
+                self._geom.vertices = vec
+                self._geom.compute_vertex_normals()
+            else:
+                self._geom.points = vec
+            self._vis.update_geometry(self._geom)
+        alive = self._vis.poll_events()
+        self._vis.update_renderer()
+        return bool(alive)
+
+    def close(self) -> None:
+        self._vis.destroy_window()
+
+
+@dataclass
+class LiveStats:
+    """What a live run measured.
+
+    Attributes
+    ----------
+    frames : int
+        Shapes produced.
+    dropped : int
+        Windows skipped because the loop was behind.
+    duration_s : float
+        From the first to the last shape.
+    latency_ms : dict
+        Per stage (audio wait, features, model, output, total): mean and 95th percentile (ms).
+    overflows : int
+        Input overflows of the audio stream.
+    """
+
+    frames: int = 0
+    dropped: int = 0
+    duration_s: float = 0.0
+    overflows: int = 0
+    latency_ms: dict = field(default_factory=dict)
+
+    @property
+    def rate_hz(self) -> float:
+        return (self.frames - 1) / self.duration_s if self.frames > 1 and self.duration_s > 0 else 0.0
+
+    def summary(self) -> str:
+        parts = [f"{self.frames} frames at {self.rate_hz:.1f} Hz ({self.dropped} windows dropped, "
+                 f"{self.overflows} input overflows)"]
+        for stage, (mean, p95) in self.latency_ms.items():
+            parts.append(f"{stage} {mean:.1f}/{p95:.1f} ms")
+        return "; ".join(parts) + " (mean/p95)"
+
+
+def _latency(samples: dict[str, list[float]]) -> dict:
+    return {k: (1000 * float(np.mean(v)), 1000 * float(np.percentile(v, 95))) for k, v in samples.items() if v}
+
+
+def make_sink(config: LiveConfig, faces):
+    """The sink ``config.display`` asks for: an open3d window, a FrameWriter, or None."""
+    want = config.display
+    if want == "auto":
+        want = "window" if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") else "headless"
+    if want == "window":
+        try:
+            return Open3DViewer(faces)
+        except Exception as exc:
+            if config.display == "window":
+                raise
+            logger.warning("no open3d window (%s); running headless", exc)
+    if config.output is not None:
+        return FrameWriter(config.output, faces, config.save_every, config.save_format)
+    return None
+
+
+def run_live(config: LiveConfig, predictor, *, audio: DuplexAudio | None = None, sink=None,
+             stop: threading.Event | None = None, on_report: Callable[[LiveStats], None] | None = None) -> LiveStats:
+    """Run the live loop until ``config.duration_s`` (0: forever), ``stop`` is set, or Ctrl-C.
+
+    Parameters
+    ----------
+    config : LiveConfig
+    predictor : LivePredictor
+    audio : DuplexAudio, optional
+        Default: a duplex stream on ``config.audio``. Started here if not running.
+    sink : callable, optional
+        ``sink(vertices, t) -> bool`` (False stops); default from :func:`make_sink`.
+    on_report : callable, optional
+        Called with the running stats every ``report_every_s``.
+
+    Returns
+    -------
+    LiveStats
+    """
+    from ..audio import StreamingFeatureExtractor
+
+    audio = DuplexAudio(config.audio) if audio is None else audio
+    sink = make_sink(config, getattr(predictor, "faces", None)) if sink is None else sink
+    stats = LiveStats()
+    timings: dict[str, list[float]] = {s: [] for s in STAGES}
+    own_stream = audio._stream is None
+    t_first = t_last = None
+    if own_stream:
+        audio.start()
+    try:
+        background = audio.background()
+        extractor = predictor.extractor(background, config.audio.samplerate)
+        hop_s = config.hop_s
+        stream = StreamingFeatureExtractor(extractor, hop_s)
+        logger.info("live: background recorded; windows of %d samples every %d samples (%.1f ms)",
+                    stream.window_samples, stream.hop_samples, 1000 * stream.hop_seconds)
+        frame = audio.frames_received
+        t_report = time.monotonic()
+        t_end = time.monotonic() + config.duration_s if config.duration_s > 0 else None
+        while stop is None or not stop.is_set():
+            t0 = time.monotonic()
+            if t_end is not None and t0 >= t_end:
+                break
+            block, frame = audio.read_since(frame, timeout_s=max(2.0, 10 * hop_s))
+            t1 = time.monotonic()
+            features = stream.push(block)
+            t2 = time.monotonic()
+            if not features:
+                continue
+            keep = features[-config.max_backlog:]
+            stats.dropped += len(features) - len(keep)
+            keep_going = True
+            for k, feature in enumerate(keep):
+                t2 = time.monotonic() if k else t2
+                shape = predictor.predict(feature)
+                t3 = time.monotonic()
+                keep_going = True if sink is None else sink(shape, t3)
+                t4 = time.monotonic()
+                for stage, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t1)):
+                    if k == 0 or stage in ("model", "output"):
+                        timings[stage].append(dt)
+                stats.frames += 1
+                t_first = t4 if t_first is None else t_first
+                t_last = t4
+                if keep_going is False:
+                    break
+            if t4 - t_report >= config.report_every_s:
+                stats.duration_s, stats.latency_ms = t_last - t_first, _latency(timings)
+                stats.overflows = audio.input_overflows
+                logger.info("live: %s", stats.summary())
+                if on_report is not None:
+                    on_report(stats)
+                t_report = t4
+            if keep_going is False:
+                break
+    except KeyboardInterrupt:
+        logger.info("live: interrupted")
+    finally:
+        if own_stream:
+            audio.stop()
+        if sink is not None and hasattr(sink, "close"):
+            sink.close()
+    if t_first is not None:
+        stats.duration_s = t_last - t_first
+    stats.latency_ms = _latency(timings)
+    stats.overflows = audio.input_overflows
+    return stats

@@ -1,0 +1,105 @@
+"""poe-collect / poe-live entry points."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pathlib import Path
+
+from poe.cli import collect as collect_cli
+from poe.cli import live as live_cli
+
+# a hung device must fail the test, not the CI run
+pytestmark = pytest.mark.timeout(120)
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+COLLECT_YAML = str(CONFIGS / "collect.yaml")
+LIVE_YAML = str(CONFIGS / "live.yaml")
+
+
+def test_collect_dry_run_writes_a_readable_dataset_and_resumes(tmp_path):
+    from poe.data import open_dataset
+
+    out = tmp_path / "dry.h5"
+    args = ["--config", COLLECT_YAML, "--dry-run", "--no-progress", f"output={out}",
+            "trajectory.samples=3", "trajectory.dwell_s=0", "servo.profile_velocity=0", "audio.background_s=0.3"]
+    assert collect_cli.main(args) == 0
+    assert collect_cli.main([*args[:-4], "trajectory.samples=4", *args[-3:]]) == 0
+    with open_dataset(out) as ds:
+        assert len(ds) == 4 and ds.sr == 16000
+        s = ds.sample(3)
+        assert s.audio.shape == (6, 4000) and s.keypoint_visible.any() and len(s.cloud) > 1000
+    assert (tmp_path / "dry.collect.yaml").is_file()
+
+
+def test_collect_rejects_a_bad_config(tmp_path, capsys):
+    assert collect_cli.main(["--config", COLLECT_YAML, "servo.baudrate=12345"]) == 2
+    assert "servo.baudrate: expected one of" in capsys.readouterr().err
+    assert collect_cli.main(["--config", COLLECT_YAML, "servo.prot=1"]) == 2
+    assert "unknown key 'servo.prot'" in capsys.readouterr().err
+
+
+def test_collect_without_hardware_fails_cleanly(tmp_path):
+    args = ["--config", COLLECT_YAML, "--no-progress", f"output={tmp_path / 'x.h5'}",
+            f"servo.port={tmp_path / 'ttyUSB7'}", "audio.device=poe-no-such-device"]
+    assert collect_cli.main(args) == 1
+
+
+def test_live_missing_run_fails_cleanly(tmp_path):
+    assert live_cli.main(["--run", str(tmp_path / "nope"), "--config", LIVE_YAML]) == 1
+
+
+def test_replay_factory_puts_dataset_audio_on_the_mapped_device_channels(tmp_path):
+    from poe.data import DatasetWriter, Sample
+    from poe.finger import default_finger
+
+    finger = default_finger()
+    path = tmp_path / "rec.h5"
+    rng = np.random.default_rng(0)
+    bg = rng.integers(-100, 100, (6, 1600)).astype(np.int16)
+    clip = rng.integers(-100, 100, (6, 400)).astype(np.int16)
+    with DatasetWriter(path, finger=finger, sr=16000, background=bg) as w:
+        w.append(Sample(audio=clip, servo_positions=[2048, 2048], keypoints=finger.keypoint_positions,
+                        keypoint_visible=np.ones(7, bool), cloud=np.zeros((5, 3))))
+    factory = live_cli.replay_factory(path, 8, (7, 6, 5, 4, 3, 2))
+    got = []
+    stream = factory(samplerate=16000, callback=lambda i, o, n, t, s: got.append(i.copy()), channels=(8, 1),
+                     dtype="int16", blocksize=0)
+    stream.realtime = False
+    stream.start()
+    import time
+
+    while sum(len(g) for g in got) < 2000:
+        time.sleep(0.001)
+    stream.stop()
+    device = np.concatenate(got)[:2000]
+    np.testing.assert_array_equal(device[:1600, 7], bg[0])
+    np.testing.assert_array_equal(device[1600:2000, 2], clip[5])
+    assert np.all(device[:, :2] == 0)
+
+
+def test_collect_train_live_chain_with_a_real_poem_run(tmp_path):
+    """poe-collect --dry-run -> a POE-M run (poe.models) -> poe-live --replay, headless frames."""
+    from poe.data import open_dataset
+    from poe.finger import default_finger
+    from poe.models.config import POEMConfig, RunConfig, TrainConfig
+    from poe.models.train import train_run
+
+    data = tmp_path / "d.h5"
+    assert collect_cli.main(["--config", COLLECT_YAML, "--dry-run", "--no-progress", f"output={data}",
+                             "trajectory.samples=10", "trajectory.dwell_s=0", "servo.profile_velocity=0",
+                             "audio.settle_s=0.0"]) == 0
+    cfg = RunConfig(name="p", model="poem", poem=POEMConfig(max_iters=2, surface_points=300),
+                    train=TrainConfig(epochs=1, progress=False, val_chamfer=False, device="cpu"))
+    with open_dataset(data) as ds:
+        train_run(cfg, ds, tmp_path / "run")
+    frames = tmp_path / "frames"
+    assert live_cli.main(["--run", str(tmp_path / "run"), "--config", LIVE_YAML, "--replay", str(data),
+                          "display=headless", "duration_s=0.8", f"output={frames}"]) == 0
+    files = sorted(frames.glob("frame_*.npz"))
+    assert files
+    finger = default_finger()
+    frame = np.load(files[0])
+    assert frame["vertices"].shape == (finger.n_vertices, 3)
+    np.testing.assert_array_equal(frame["faces"], finger.faces)

@@ -1,0 +1,131 @@
+"""poe-collect end to end: emulated servos (real dynamixel-sdk), virtual ALSA array, a directory of clouds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from poe.finger import default_finger
+from poe.hardware.camera import DirectoryCamera
+from poe.hardware.collect import collect, plan_trajectory
+from poe.hardware.config import (
+    AudioConfig,
+    CameraConfig,
+    CollectConfig,
+    ServoConfig,
+    TrajectoryConfig,
+)
+from poe.hardware.servos import ServoCommunicationError
+from poe.hardware.synthetic import bend, pose_from_servos, render_cloud, write_ply
+
+# a hung device must fail the test, not the CI run
+pytestmark = pytest.mark.timeout(120)
+
+
+def test_trajectory_is_deterministic_and_inside_limits():
+    servo = ServoConfig(min_positions=(1600, 1700), max_positions=(2400, 2300))
+    traj = TrajectoryConfig(samples=50, steps_per_waypoint=4, seed=3)
+    a, ids = plan_trajectory(servo, traj)
+    b, _ = plan_trajectory(servo, traj)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (50, 2) and ids.tolist() == [i // 4 for i in range(50)]
+    assert np.all(a >= [1600, 1700]) and np.all(a <= [2400, 2300])
+    # steps are evenly spaced toward each waypoint
+    np.testing.assert_allclose(a[1] - a[0], a[2] - a[1], atol=1)
+
+
+class RenderingTrigger:
+    """Plays the camera software: on each trigger, exports a PLY of the finger at the servos' pose."""
+
+    def __init__(self, emulator, finger, directory, fail_at=None, fail=None):
+        self.emulator, self.finger, self.directory = emulator, finger, directory
+        self.count, self.fail_at, self.fail = 0, fail_at, fail
+        self.truth = []
+
+    def __call__(self):
+        self.count += 1
+        if self.fail_at is not None and self.count == self.fail_at:
+            self.fail()
+        positions = [self.emulator.register(i, "present_position") for i in (1, 2)]
+        angle, direction = pose_from_servos(positions)
+        vertices = bend(self.finger.vertices, angle, direction, self.finger.config.length)
+        self.truth.append(vertices[self.finger.keypoint_ids])
+        points, colors = render_cloud(self.finger, vertices, view_dir=(-1, 0.2, -0.6), density=1.5, seed=self.count)
+        write_ply(self.directory / f"capture_{self.count:04d}.ply", points, colors)
+
+
+def make_config(emulator, virtual_array, tmp_path, samples=6) -> CollectConfig:
+    return CollectConfig(
+        output=tmp_path / "robot.h5",
+        servo=ServoConfig(port=emulator.port, profile_velocity=0, min_positions=(1748, 1748),
+                          max_positions=(2348, 2348), position_tolerance=3,
+                          latency_timer_ms=50.0),
+        audio=AudioConfig(device=virtual_array.name, samplerate=virtual_array.samplerate, channel_map=(2, 3, 4, 5, 6, 7),
+                          settle_s=0.05, latency="low"),
+        camera=CameraConfig(directory=tmp_path / "captures", timeout_s=5.0, settle_s=0.01),
+        trajectory=TrajectoryConfig(samples=samples, steps_per_waypoint=2, dwell_s=0.0, seed=1),
+    )
+
+
+def test_collect_interrupt_unplug_and_resume(emulator, virtual_array, tmp_path):
+    from poe.data import open_dataset
+
+    finger = default_finger()
+    cfg = make_config(emulator, virtual_array, tmp_path)
+    targets, _ = plan_trajectory(cfg.servo, cfg.trajectory)
+
+    def interrupt():
+        raise KeyboardInterrupt
+
+    # 1) Ctrl-C while the 3rd cloud is being taken: 2 completed samples, torque off
+    trigger = RenderingTrigger(emulator, finger, cfg.camera.directory, fail_at=3, fail=interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        collect(cfg, finger=finger, camera=DirectoryCamera(cfg.camera, trigger=trigger),
+                audio_stream_factory=virtual_array.stream_factory)
+    assert [emulator.register(i, "torque_enable") for i in (1, 2)] == [0, 0]
+    with open_dataset(cfg.output) as ds:
+        assert len(ds) == 2
+        first = [ds.sample(i) for i in range(2)]
+
+    # 2) the servo bus is unplugged during the 2nd capture of the rerun: that sample (the 4th)
+    #    completes, the next move fails
+    trigger = RenderingTrigger(emulator, finger, cfg.camera.directory, fail_at=2,
+                               fail=lambda: emulator.set_unplugged(True))
+    with pytest.raises(ServoCommunicationError):
+        collect(cfg, finger=finger, camera=DirectoryCamera(cfg.camera, trigger=trigger),
+                audio_stream_factory=virtual_array.stream_factory)
+    emulator.set_unplugged(False)
+    with open_dataset(cfg.output) as ds:
+        assert len(ds) == 4
+
+    # 3) resume to the end
+    trigger = RenderingTrigger(emulator, finger, cfg.camera.directory)
+    result = collect(cfg, finger=finger, camera=DirectoryCamera(cfg.camera, trigger=trigger),
+                audio_stream_factory=virtual_array.stream_factory)
+    assert (result.n_before, result.n_written, result.n_total) == (4, 2, 6)
+    assert [emulator.register(i, "torque_enable") for i in (1, 2)] == [0, 0]
+    # resuming with another channel map is refused before anything moves
+    other = make_config(emulator, virtual_array, tmp_path)
+    other.audio.channel_map = (0, 1, 2, 3, 4, 5)
+    with pytest.raises(ValueError, match=r"cannot resume: recorded with audio.channel_map \[2, 3, 4, 5, 6, 7\]"):
+        collect(other, finger=finger, camera=DirectoryCamera(cfg.camera, trigger=trigger))
+
+    with open_dataset(cfg.output) as ds:
+        assert len(ds) == 6
+        samples = [ds.sample(i) for i in range(6)]
+    # nothing of the interrupted runs was lost or changed
+    for a, b in zip(first, samples):
+        np.testing.assert_array_equal(a.audio, b.audio)
+        np.testing.assert_array_equal(a.cloud, b.cloud)
+    for i, s in enumerate(samples):
+        # the encoders read the planned target (within the move tolerance)
+        assert np.all(np.abs(s.servo_positions - targets[i]) <= cfg.servo.position_tolerance)
+        # mic k carries device channel channel_map[k] of the virtual array
+        for k, ch in enumerate(cfg.audio.channel_map):
+            ramp = s.audio[k].astype(int) - (ch + 1) * 1000
+            assert np.all((ramp >= 0) & (ramp < 500))
+        assert s.audio.shape == (6, 4000) and len(s.cloud) > 1000
+    # key points match the rendered truth of the final run's samples (visible ones within 1 mm)
+    for s, truth in zip(samples[4:], trigger.truth):
+        err = np.linalg.norm(s.keypoints - truth, axis=1)[s.keypoint_visible]
+        assert s.keypoint_visible.sum() >= 3 and np.all(err < 1.0), err
