@@ -165,3 +165,23 @@ def test_surface_samples_lie_on_the_outer_surface_and_follow_deformation(finger)
     np.testing.assert_array_equal(again, pts)
     with pytest.raises(ValueError, match=r"vertices: expected shape \(2544, 3\)"):
         finger.sample_surface(finger.vertices[:10], samples)
+
+
+def test_envelope_shares_the_outer_wall_and_is_watertight(finger):
+    env = finger.envelope
+    mesh = trimesh.Trimesh(env.vertices, env.faces, process=False)
+    assert mesh.is_watertight and mesh.is_winding_consistent and mesh.euler_number == 2
+    cfg = finger.config
+    # Oracle: the analytic volume of the solid of revolution without the cavity.
+    zb, r1, r2 = cfg.body_length, cfg.base_radius, cfg.tip_radius
+    solid = np.pi / 3 * zb * (r1**2 + r1 * r2 + r2**2) + 2 / 3 * np.pi * r2**2 * cfg.tip_cap_height
+    assert mesh.volume == pytest.approx(solid, rel=0.01)
+    shared = env.full_ids >= 0
+    np.testing.assert_array_equal(env.vertices[shared], finger.vertices[env.full_ids[shared]])
+    assert set(finger.outer_ids) <= set(env.full_ids[shared])
+    np.testing.assert_array_equal(env.vertices[env.keypoint_ids], finger.keypoint_positions)
+    assert np.all(env.vertices[env.base_ids, 2] == 0) and np.all(env.vertices[~shared, 2] == 0)
+    bent = finger.vertices + np.array([1.0, 2.0, 0.0]) * finger.vertices[:, 2:3] / 100
+    out = env.from_full(bent)
+    np.testing.assert_allclose(out[shared], bent[env.full_ids[shared]])
+    np.testing.assert_array_equal(out[~shared], env.vertices[~shared])

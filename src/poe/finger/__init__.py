@@ -8,10 +8,11 @@
 
 from .config import FingerConfig
 from .mesh_checks import check_surface_mesh, edge_face_counts
-from .model import Finger, default_finger, finger_from_config
+from .model import Envelope, Finger, default_finger, finger_from_config
 from .profile import cavity_radius, outer_radius
 
 __all__ = [
+    "Envelope",
     "Finger",
     "FingerConfig",
     "cavity_radius",

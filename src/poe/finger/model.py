@@ -13,11 +13,51 @@ from ..config import config_from_dict, config_hash, config_to_dict
 from .config import FingerConfig
 from .mesh_checks import check_surface_mesh
 from .profile import cavity_radius, outer_radius
-from .surface import surface_mesh
+from .surface import envelope_mesh, surface_mesh
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Finger", "default_finger", "finger_from_config"]
+__all__ = ["Envelope", "Finger", "default_finger", "finger_from_config"]
+
+
+@dataclass(frozen=True, eq=False)
+class Envelope:
+    """The finger's outer envelope: outer wall and tip closed by a flat base disk, no cavity.
+
+    This is the watertight mesh that POE-M deforms with ARAP. The cavity wall of the full mesh
+    joins the outside only through the clamped base, so surface ARAP driven by outside key points
+    could never move it; the envelope leaves it out. Its outer-wall and tip vertices are exactly
+    the full mesh's ``outer_ids`` vertices.
+
+    Attributes
+    ----------
+    vertices : (ne, 3) float64
+    faces : (me, 3) int64
+    base_ids : (be,) int64
+        Envelope vertices on the base plane (clamped).
+    keypoint_ids : (7,) int64
+        Envelope vertex of each marker.
+    full_ids : (ne,) int64
+        The full-mesh vertex of each envelope vertex, ``-1`` for base-disk vertices that the full
+        mesh does not have (they sit in the clamped base plane).
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    base_ids: np.ndarray
+    keypoint_ids: np.ndarray
+    full_ids: np.ndarray
+
+    def from_full(self, full_vertices: np.ndarray) -> np.ndarray:
+        """Envelope vertices (ne, 3) of a deformed full mesh ``full_vertices`` (n, 3).
+
+        Base-disk vertices keep their rest positions (the base is clamped).
+        """
+        V = np.asarray(full_vertices)
+        out = np.array(self.vertices, dtype=np.result_type(V.dtype, np.float64))
+        shared = self.full_ids >= 0
+        out[shared] = V[self.full_ids[shared]]
+        return out
 
 
 def _on_outer_surface(cfg: FingerConfig, height: float, angle_deg: float) -> np.ndarray:
@@ -126,6 +166,24 @@ class Finger:
     def from_metadata(text: str) -> "Finger":
         """Inverse of :meth:`to_metadata`."""
         return finger_from_config(config_from_dict(FingerConfig, json.loads(text)))
+
+    @functools.cached_property
+    def envelope(self) -> Envelope:
+        """The outer envelope mesh (see :class:`Envelope`), built on first use."""
+        from scipy.spatial import cKDTree
+
+        E, G = envelope_mesh(self.config)
+        check_surface_mesh(E, G)
+        dist, idx = cKDTree(self.vertices).query(E)
+        full_ids = np.where(dist < 1e-9, idx, -1).astype(np.int64)
+        if np.any(full_ids[E[:, 2] > 1e-9] < 0):
+            raise RuntimeError("envelope and full mesh disagree on the outer wall")  # a poe bug
+        inv = {int(f): k for k, f in enumerate(full_ids) if f >= 0}
+        kp = np.array([inv[int(i)] for i in self.keypoint_ids], dtype=np.int64)
+        base = np.flatnonzero(E[:, 2] <= self.config.base_clamp_height + 1e-9)
+        for arr in (E, G, base, kp, full_ids):
+            arr.setflags(write=False)
+        return Envelope(vertices=E, faces=G, base_ids=base, keypoint_ids=kp, full_ids=full_ids)
 
     def outer_face_mask(self) -> np.ndarray:
         """(m,) bool: faces whose three vertices are all on the outer wall or tip."""

@@ -7,7 +7,7 @@ import numpy as np
 from .config import FingerConfig
 from .profile import meridian_pieces
 
-__all__ = ["resample_polyline", "revolve_meridian", "surface_mesh"]
+__all__ = ["resample_polyline", "revolve_meridian", "surface_mesh", "envelope_mesh"]
 
 
 def resample_polyline(points: np.ndarray, spacing: float) -> np.ndarray:
@@ -60,7 +60,7 @@ def _stitch(a: np.ndarray, ta: np.ndarray, b: np.ndarray, tb: np.ndarray) -> lis
     return tris
 
 
-def revolve_meridian(meridian: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
+def revolve_meridian(meridian: np.ndarray, spacing: float, parity: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Revolve a pole-to-pole meridian about +z into a closed triangle mesh.
 
     Parameters
@@ -69,6 +69,8 @@ def revolve_meridian(meridian: np.ndarray, spacing: float) -> tuple[np.ndarray, 
         (r, z) samples; the first and last have r = 0 (poles).
     spacing : float
         Target distance between neighbouring vertices along each ring.
+    parity : int
+        Ring ``k`` is rotated by half a step when ``k + parity`` is odd.
 
     Returns
     -------
@@ -83,7 +85,7 @@ def revolve_meridian(meridian: np.ndarray, spacing: float) -> tuple[np.ndarray, 
             n = 1
         else:
             n = max(3, int(round(2 * np.pi * r / spacing)))
-        offset = 0.5 * (k % 2)
+        offset = 0.5 * ((k + parity) % 2)
         t = (np.arange(n) + offset) / n if n > 1 else np.zeros(1)
         theta = 2 * np.pi * t
         ring_r = 0.0 if n == 1 else r
@@ -102,6 +104,22 @@ def revolve_meridian(meridian: np.ndarray, spacing: float) -> tuple[np.ndarray, 
     return V, F
 
 
+def _meridian(cfg: FingerConfig, envelope: bool) -> tuple[np.ndarray, int]:
+    """Resampled pole-to-pole meridian and the index of the base outer edge in it."""
+    pieces = meridian_pieces(cfg)
+    if envelope:  # a base disk from the axis to the outer edge replaces cavity + annulus
+        pieces = [np.stack([np.linspace(0.0, cfg.base_radius, 64), np.zeros(64)], axis=1), *pieces[2:]]
+        inner = 1
+    else:
+        inner = 2
+    merid = [resample_polyline(p, cfg.edge_length * np.sqrt(3) / 2) for p in pieces]
+    corner = sum(len(m) for m in merid[:inner]) - inner
+    merid = np.concatenate([merid[0]] + [m[1:] for m in merid[1:]])
+    merid[0, 0] = 0.0
+    merid[-1, 0] = 0.0
+    return merid, corner
+
+
 def surface_mesh(cfg: FingerConfig) -> tuple[np.ndarray, np.ndarray]:
     """The rest surface mesh of the finger: cavity wall, base annulus, outer wall and tip.
 
@@ -110,9 +128,20 @@ def surface_mesh(cfg: FingerConfig) -> tuple[np.ndarray, np.ndarray]:
     vertices : (n, 3) float64, mm, base plane at z = 0
     faces : (m, 3) int64, outward oriented, watertight
     """
-    pieces = meridian_pieces(cfg)
-    merid = [resample_polyline(p, cfg.edge_length * np.sqrt(3) / 2) for p in pieces]
-    merid = np.concatenate([merid[0]] + [m[1:] for m in merid[1:]])
-    merid[0, 0] = 0.0
-    merid[-1, 0] = 0.0
+    merid, _ = _meridian(cfg, envelope=False)
     return revolve_meridian(merid, cfg.edge_length)
+
+
+def envelope_mesh(cfg: FingerConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The finger's outer envelope: outer wall and tip closed by a base disk (no cavity).
+
+    Its outer-wall and tip vertices coincide exactly with those of :func:`surface_mesh`.
+
+    Returns
+    -------
+    vertices : (n, 3) float64, mm
+    faces : (m, 3) int64, outward oriented, watertight
+    """
+    _, full_corner = _meridian(cfg, envelope=False)
+    merid, corner = _meridian(cfg, envelope=True)
+    return revolve_meridian(merid, cfg.edge_length, parity=(full_corner - corner) % 2)

@@ -1,0 +1,165 @@
+"""Benchmark poe.arap against Open3D (smoothed ARAP) and libigl (spokes ARAP) in one process.
+
+Run from the repository root::
+
+    python benchmarks/arap.py            # full table (2k, 8k, 20k vertices + finger streaming)
+    python benchmarks/arap.py --quick    # 2k only
+
+Every timing is the best of ``--repeats`` runs, the methods taking turns (the machine is shared;
+the minimum is the least disturbed). Ratios < 1 mean poe.arap is faster. Targets (issue 3): per 50 iterations <= 0.5x
+Open3D smoothed and <= 0.8x libigl; precomputation <= 2x libigl's; >= 200 converged fits per
+second when streaming on the default finger mesh with targets moving <= 1 mm per frame.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from poe.arap import SmoothedARAP
+
+
+def capsule_problem(count):
+    import trimesh
+
+    m = trimesh.creation.capsule(height=80.0, radius=12.0, count=[count, count])
+    V = np.asarray(m.vertices, dtype=np.float64)
+    F = np.asarray(m.faces, dtype=np.int64)
+    z = V[:, 2]
+    base = np.flatnonzero(z <= z.min() + 0.1 * np.ptp(z))
+    tip = np.flatnonzero(z >= z.max() - 0.1 * np.ptp(z))
+    ids = np.concatenate([base, tip])
+    targets = V[ids].copy()
+    targets[len(base):] += [25.0, 0.0, -10.0]
+    return V, F, ids, targets
+
+
+def interleaved(fns, repeats):
+    """Best-of-``repeats`` times of several callables, run in turns so they share the load."""
+    best = {k: np.inf for k in fns}
+    for _ in range(repeats):
+        for k, fn in fns.items():
+            t = time.perf_counter()
+            fn()
+            best[k] = min(best[k], time.perf_counter() - t)
+    return best
+
+
+def bench_mesh(count, repeats, iters=50):
+    import igl
+
+    from poe.arap.open3d_compat import open3d_deform
+
+    V, F, ids, targets = capsule_problem(count)
+    n = len(V)
+    solver = SmoothedARAP(V, F, ids, lam=5e-4)
+    solver0 = SmoothedARAP(V, F, ids, lam=0.0)
+    compat = SmoothedARAP(V, F, ids, lam=5e-4, compat="open3d")
+    data = igl.ARAPData()
+    data.energy = igl.ARAP_ENERGY_TYPE_SPOKES
+    data.max_iter = iters
+    F64, b32 = np.ascontiguousarray(F), ids.astype(np.int32)
+    igl.arap_precomputation(V, F64, 3, b32, data)
+    fns = {
+        # plain local/global steps (anderson=0): the same kind of iteration as Open3D and libigl
+        "smooth": lambda: solver.solve(targets, max_iters=iters, tol=0, warm_start=False, anderson=0),
+        "plain": lambda: solver0.solve(targets, max_iters=iters, tol=0, warm_start=False, anderson=0),
+        # the default (Anderson-accelerated) iteration
+        "accel": lambda: solver.solve(targets, max_iters=iters, tol=0, warm_start=False),
+        "compat": lambda: compat.solve(targets, max_iters=iters),
+        "o3d": lambda: open3d_deform(V, F, ids, targets, lam=5e-4, max_iters=iters),
+        "igl": lambda: igl.arap_solve(targets, data, V),
+        "pre": lambda: SmoothedARAP(V, F, ids, lam=5e-4),
+        "igl_pre": lambda: igl.arap_precomputation(V, F64, 3, b32, igl.ARAPData()),
+    }
+    r = interleaved(fns, repeats)
+    # the energy reached in 50 iterations, relative to the converged one
+    acc = solver.solve(targets, max_iters=iters, tol=0, warm_start=False)
+    plain = solver.solve(targets, max_iters=iters, tol=0, warm_start=False, anderson=0)
+    ref = solver.solve(targets, max_iters=3000, tol=1e-10, warm_start=False)
+    r.update(n=n, gap_plain=plain.energies[-1] / ref.energies[-1] - 1,
+             gap_accel=acc.energies[-1] / ref.energies[-1] - 1)
+    return r
+
+
+def bend_keypoints(points, angle, z0, length):
+    """Bend points about an axis parallel to x at height z0 (constant curvature over length)."""
+    if abs(angle) < 1e-12:
+        return points.copy()
+    rho = length / angle
+    out = points.copy()
+    s = np.clip(points[:, 2] - z0, 0.0, None)
+    phi = s / rho
+    out[:, 1] = rho - (rho - points[:, 1]) * np.cos(phi)
+    out[:, 2] = z0 + (rho - points[:, 1]) * np.sin(phi)
+    return out
+
+
+def bench_streaming(repeats, frames=120, step_mm=1.0):
+    from poe.finger import default_finger
+
+    finger = default_finger()
+    V, F = finger.vertices, finger.faces
+    ids = np.concatenate([finger.base_ids, finger.keypoint_ids])
+    z0 = V[finger.base_ids, 2].max()
+    length = V[:, 2].max() - z0
+    dangle = step_mm / length  # the tip moves about 1 mm per frame
+    rest_kp = V[finger.keypoint_ids]
+    seq = [bend_keypoints(rest_kp, k * dangle, z0, length) for k in range(1, frames + 1)]
+    moves = [np.linalg.norm(b - a, axis=1).max() for a, b in zip([rest_kp] + seq[:-1], seq)]
+    base_pos = V[finger.base_ids]
+    solver = SmoothedARAP(V, F, ids, lam=5e-4)
+
+    def run():
+        solver.reset()
+        first = solver.solve(np.vstack([base_pos, seq[0]]), max_iters=1000)
+        its, conv = [], []
+        t = time.perf_counter()
+        for kp in seq[1:]:
+            r = solver.solve(np.vstack([base_pos, kp]), max_iters=1000)
+            its.append(r.iterations)
+            conv.append(r.converged)
+        return (time.perf_counter() - t), its, conv, first
+
+    results = [run() for _ in range(repeats)]
+    elapsed, its, conv, _ = min(results, key=lambda r: r[0])
+    return dict(n=len(V), fps=(frames - 1) / elapsed, mean_iters=float(np.mean(its)), all_converged=all(conv),
+                max_move=float(max(moves)))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="2k vertices only")
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args(argv)
+    repeats = args.repeats
+    counts = [45] if args.quick else [45, 90, 140]
+    print("per 50 iterations, best of", repeats, "(ms); ratios < 1: poe.arap faster")
+    print("plain = anderson=0 (one local + one global step per iteration, like Open3D/libigl); "
+          "accel = default (safeguarded Anderson);")
+    print("E gap = energy after 50 iterations / converged energy - 1 (lam=5e-4)")
+    print(f"{'n':>6} | {'plain 5e-4':>10} {'Open3D sm':>9} {'ratio':>5} | {'plain 0':>7} {'libigl':>7} "
+          f"{'ratio':>5} | {'compat':>7} {'ratio':>5} | {'accel':>7} {'ratio':>5} | {'E gap plain':>11} "
+          f"{'accel':>8} | {'pre':>6} {'pre igl':>7} {'ratio':>5}")
+    for c in counts:
+        r = bench_mesh(c, repeats)
+        print(f"{r['n']:>6} | {r['smooth'] * 1e3:>10.1f} {r['o3d'] * 1e3:>9.1f} {r['smooth'] / r['o3d']:>5.2f} | "
+              f"{r['plain'] * 1e3:>7.1f} {r['igl'] * 1e3:>7.1f} {r['plain'] / r['igl']:>5.2f} | "
+              f"{r['compat'] * 1e3:>7.1f} {r['compat'] / r['o3d']:>5.2f} | "
+              f"{r['accel'] * 1e3:>7.1f} {r['accel'] / r['o3d']:>5.2f} | {r['gap_plain']:>11.2e} "
+              f"{r['gap_accel']:>8.2e} | "
+              f"{r['pre'] * 1e3:>6.1f} {r['igl_pre'] * 1e3:>7.1f} {r['pre'] / r['igl_pre']:>5.2f}", flush=True)
+    try:
+        s = bench_streaming(repeats=min(repeats, 3))
+    except ImportError as exc:  # poe.finger missing
+        print("streaming skipped:", exc)
+        return
+    print(f"streaming on the default finger ({s['n']} vertices, lam=5e-4, tol=1e-6, warm start, "
+          f"targets move <= {s['max_move']:.2f} mm/frame): {s['fps']:.0f} converged fits/s, "
+          f"{s['mean_iters']:.1f} iterations/fit, all converged: {s['all_converged']}")
+
+
+if __name__ == "__main__":
+    main()

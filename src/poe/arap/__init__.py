@@ -1,0 +1,29 @@
+"""Smoothed-rotation as-rigid-as-possible (ARAP) mesh deformation in numpy/scipy.sparse.
+
+Imports nothing of poe and no optional package (no torch, no open3d), so notebooks can use it
+alone::
+
+    from poe.arap import deform, SmoothedARAP
+    result = deform(V, F, handle_ids, handle_positions, lam=5e-4)
+    solver = SmoothedARAP(V, F, handle_ids, lam=5e-4)   # factorise once
+    for targets in stream:
+        result = solver.solve(targets)                  # warm start from the previous frame
+
+See docs/arap.md for the energy, the weight conventions and the Open3D compatibility mode.
+"""
+
+from .polar import fit_rotations, fit_rotations_svd
+from .solver import ARAPResult, SmoothedARAP, deform
+from .weights import cotangent_laplacian, cotangent_weights, surface_area, validate_mesh
+
+__all__ = [
+    "ARAPResult",
+    "SmoothedARAP",
+    "deform",
+    "fit_rotations",
+    "fit_rotations_svd",
+    "cotangent_weights",
+    "cotangent_laplacian",
+    "surface_area",
+    "validate_mesh",
+]

@@ -1,0 +1,208 @@
+"""Default scheme of poe.arap: closed forms, rigid motions, descent, stopping, warm start."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from poe.arap import SmoothedARAP, deform
+from poe.arap.polar import fit_rotations_svd
+from poe.arap.weights import cotangent_weights, surface_area
+
+
+def _fan(k=6):
+    t = 2 * np.pi * np.arange(k) / k
+    V = np.vstack([[0.0, 0.0, 0.0], np.stack([np.cos(t), np.sin(t), np.zeros(k)], axis=1)])
+    F = np.array([[0, 1 + j, 1 + (j + 1) % k] for j in range(k)])
+    return V, F
+
+
+@pytest.mark.parametrize("lam", [0.0, 1e-2])
+@pytest.mark.parametrize("k", [6, 9])
+def test_fan_scaled_about_centre_closed_form(lam, k):
+    V, F = _fan(k)
+    s = 1.3
+    res = deform(V, F, np.arange(1, k + 1), s * V[1:], lam=lam, max_iters=20, tol=0)
+    theta = 2 * np.pi / k
+    beta = (np.pi - theta) / 2
+    # spokes: mean of two cot(beta); ring (boundary) edges: cot(theta), length 2 sin(theta/2)
+    rest_sum = 2 * k * (1 / np.tan(beta) + 4 * np.sin(theta / 2) ** 2 / np.tan(theta))
+    assert np.allclose(res.vertices[0], 0.0, atol=1e-12)
+    assert np.allclose(res.rotations, np.eye(3), atol=1e-12)
+    assert res.energies[-1] == pytest.approx((s - 1) ** 2 * rest_sum, rel=1e-12)
+
+
+def _naive_cells(V, F):
+    edges, w = cotangent_weights(V, F)
+    nbrs = [dict() for _ in range(len(V))]
+    for (i, j), x in zip(edges, w):
+        nbrs[i][j] = x
+        nbrs[j][i] = x
+    return nbrs
+
+
+def _naive_rotation(V, P, nbrs, k, extra=None):
+    S = sum(x * np.outer(V[k] - V[j], P[k] - P[j]) for j, x in nbrs[k].items())
+    M = S.T if extra is None else S.T + extra
+    return fit_rotations_svd(M[None])[0]
+
+
+@pytest.mark.parametrize("lam", [0.0, 1e-2])
+def test_single_free_vertex_first_iteration(icosphere, lam):
+    V, F = icosphere
+    rng = np.random.default_rng(4)
+    free = 17
+    ids = np.setdiff1d(np.arange(len(V)), [free])
+    targets = V[ids] * 1.1 + 0.05 * rng.normal(size=(len(ids), 3))
+    res = deform(V, F, ids, targets, lam=lam, max_iters=1, tol=0)  # no acceleration in step 1
+    nbrs = _naive_cells(V, F)
+    P = V.copy()
+    P[ids] = targets
+    ring = [free, *nbrs[free]]
+    R0 = {k: _naive_rotation(V, P, nbrs, k) for k in range(len(V))}
+    if lam == 0:
+        R = {k: R0[k] for k in ring}
+    else:  # one majorised smoothing step: c_kl = (1/|N(k)| + 1/|N(l)|) / 2
+        lamA = lam * surface_area(V, F)
+        R = {}
+        for k in ring:
+            c = {l: 0.5 * (1 / len(nbrs[k]) + 1 / len(nbrs[l])) for l in nbrs[k]}
+            extra = 2 * lamA * (sum(c.values()) * R0[k] + sum(c[l] * R0[l] for l in c))
+            R[k] = _naive_rotation(V, P, nbrs, k, extra)
+    num = sum(x * (P[j] + 0.5 * (R[free] + R[j]) @ (V[free] - V[j])) for j, x in nbrs[free].items())
+    expected = num / sum(nbrs[free].values())
+    assert np.allclose(res.vertices[free], expected, atol=1e-12)
+    assert np.array_equal(res.vertices[ids], targets)
+    assert np.allclose(res.rotations[free], R[free], atol=1e-10)
+
+
+@pytest.mark.parametrize("lam", [0.0, 5e-4])
+def test_rigid_motion_gives_rigid_result(icosphere, bend, rotation, lam):
+    V, F = icosphere
+    rng = np.random.default_rng(5)
+    Q = rotation(rng)
+    t = rng.normal(size=3)
+    ids, _ = bend(V)
+    solver = SmoothedARAP(V, F, ids, lam=lam)
+    moved = V @ Q.T + t
+    # exact fixed point
+    res = solver.solve(moved[ids], initial=moved, max_iters=3, tol=0)
+    assert np.abs(res.vertices - moved).max() < 1e-10
+    assert np.abs(res.rotations - Q).max() < 1e-10
+    assert abs(res.energies).max() < 1e-12 * solver.energy(V * 2.0, np.broadcast_to(np.eye(3), (len(V), 3, 3)))
+    # from the rest pose it converges to the same rigid motion
+    res = solver.solve(moved[ids], warm_start=False, max_iters=400, tol=1e-14)
+    assert np.abs(res.vertices - moved).max() < 1e-6
+    assert res.energies[-1] < 1e-9 * res.energies[0]
+
+
+@pytest.mark.parametrize("anderson", [0, 5])
+@pytest.mark.parametrize("mesh", ["icosphere", "capsule", "open_cylinder"])
+@pytest.mark.parametrize("lam", [0.0, 5e-4, 1e-2, 0.3])
+def test_energy_never_increases(mesh, lam, anderson, request, bend):
+    V, F = request.getfixturevalue(mesh)
+    ids, targets = bend(V, shift=(0.6, 0.2, -0.3))
+    solver = SmoothedARAP(V, F, ids, lam=lam)
+    res = solver.solve(targets, max_iters=60, tol=0, anderson=anderson)
+    E = res.energies
+    assert len(E) == 60 and res.iterations == 60
+    assert np.all(np.diff(E) <= 1e-11 * E[0])
+    assert E[-1] < E[0]
+    # the reported energy equals a direct edge-by-edge evaluation
+    assert E[-1] == pytest.approx(solver.energy(res.vertices, res.rotations), rel=1e-9)
+    assert np.array_equal(res.vertices[ids], targets)
+    assert np.all(np.isfinite(res.vertices))
+
+
+def test_rotation_weight_variants_descend(capsule, bend):
+    V, F = capsule
+    ids, targets = bend(V)
+    for rw in ("cotangent", "uniform"):
+        solver = SmoothedARAP(V, F, ids, lam=1e-2, rotation_weights=rw)
+        res = solver.solve(targets, max_iters=30, tol=0)
+        assert np.all(np.diff(res.energies) <= 1e-11 * res.energies[0])
+        assert res.energies[-1] == pytest.approx(solver.energy(res.vertices, res.rotations), rel=1e-9)
+
+
+def test_acceleration_converges_faster(capsule, bend):
+    V, F = capsule
+    ids, targets = bend(V, shift=(0.8, 0.0, -0.3))
+    solver = SmoothedARAP(V, F, ids, lam=5e-4)
+    plain = solver.solve(targets, max_iters=2000, tol=1e-8, warm_start=False, anderson=0)
+    fast = solver.solve(targets, max_iters=2000, tol=1e-8, warm_start=False)
+    assert plain.converged and fast.converged
+    assert fast.iterations < plain.iterations / 2
+    assert fast.energies[-1] <= plain.energies[-1] * (1 + 1e-6)
+
+
+def test_tolerance_and_iteration_count(icosphere, bend):
+    V, F = icosphere
+    ids, targets = bend(V)
+    res = deform(V, F, ids, targets, max_iters=7, tol=0)
+    assert res.iterations == 7 and len(res.energies) == 7 and not res.converged
+    res = deform(V, F, ids, targets, max_iters=500, tol=1e-4)
+    assert res.converged and res.iterations < 500
+    E = res.energies
+    assert E[-2] - E[-1] <= 1e-4 * E[-2]
+    assert np.all(E[:-2] - E[1:-1] > 1e-4 * E[:-2])
+
+
+def test_warm_start_reuses_solution(icosphere, bend):
+    V, F = icosphere
+    ids, targets = bend(V)
+    solver = SmoothedARAP(V, F, ids, lam=5e-4)
+    first = solver.solve(targets, max_iters=3000, tol=1e-6)
+    assert first.converged
+    moved = targets.copy()
+    moved[len(ids) // 2:] += [0.01, 0.0, 0.0]
+    warm = solver.solve(moved, max_iters=3000, tol=1e-6)
+    cold = solver.solve(moved, max_iters=3000, tol=1e-6, warm_start=False)
+    assert warm.converged and cold.converged
+    assert warm.iterations < cold.iterations / 2
+    assert warm.energies[0] < 0.5 * cold.energies[0]
+    scale = np.ptp(V, axis=0).max()
+    assert np.abs(warm.vertices - cold.vertices).max() < 1e-3 * scale
+    assert warm.energies[-1] == pytest.approx(cold.energies[-1], rel=1e-3)
+
+
+def test_degenerate_targets_never_nan(icosphere, bend):
+    V, F = icosphere
+    ids, targets = bend(V)
+    for t in (np.zeros_like(targets), targets * 1e6, -targets):
+        for compat in (None, "open3d"):
+            res = deform(V, F, ids, t, lam=1e-2, max_iters=10, tol=0, compat=compat)
+            assert np.all(np.isfinite(res.vertices)) and np.all(np.isfinite(res.rotations))
+            assert np.all(np.isfinite(res.energies))
+
+
+def test_streaming_warm_start_and_reset(icosphere, bend):
+    V, F = icosphere
+    ids, targets = bend(V)
+    solver = SmoothedARAP(V, F, ids, lam=5e-4)
+    tip = slice(len(ids) // 2, None)
+    frames = []
+    for k in range(6):  # the tip moves a little each frame
+        t = targets.copy()
+        t[tip] += [0.005 * k, 0.0, 0.0]
+        frames.append(t)
+    warm = [solver.solve(t, max_iters=2000, tol=1e-8) for t in frames]
+    assert all(r.converged for r in warm)
+    # later frames (extrapolated start) need fewer iterations than the first one
+    assert max(r.iterations for r in warm[2:]) < warm[0].iterations
+    fresh = SmoothedARAP(V, F, ids, lam=5e-4)
+    for t, r in zip(frames, warm):
+        cold = fresh.solve(t, max_iters=2000, tol=1e-8, warm_start=False)
+        assert np.abs(r.vertices - cold.vertices).max() < 1e-3
+        assert r.energies[-1] == pytest.approx(cold.energies[-1], rel=1e-4)
+    solver.reset()
+    again = solver.solve(frames[0], max_iters=2000, tol=1e-8)
+    assert np.array_equal(again.vertices, warm[0].vertices)
+
+
+def test_cholmod_factorization_gives_the_same_answer(capsule, bend):
+    pytest.importorskip("sksparse.cholmod")
+    V, F = capsule
+    ids, targets = bend(V)
+    a = SmoothedARAP(V, F, ids, factorization="splu").solve(targets, max_iters=20, tol=0)
+    b = SmoothedARAP(V, F, ids, factorization="cholmod").solve(targets, max_iters=20, tol=0)
+    assert np.abs(a.vertices - b.vertices).max() < 1e-9
