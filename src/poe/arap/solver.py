@@ -249,7 +249,7 @@ class SmoothedARAP:
         return arap + self.lam * self.area * float(np.sum(cw * np.einsum("eab,eab->e", dr, dr)))
 
     def solve(self, handle_positions, *, max_iters: int = 50, tol: float = 1e-6, initial=None,
-              warm_start: bool = True, anderson: int = 5) -> ARAPResult:
+              warm_start: bool = True, anderson: int = 5, callback=None) -> ARAPResult:
         """Deform so that the handles reach ``handle_positions``.
 
         Parameters
@@ -271,11 +271,17 @@ class SmoothedARAP:
             History length of the safeguarded Anderson acceleration of the default scheme
             (``0``: plain local/global iterations). An accelerated step is kept only if it lowers
             the energy, otherwise the plain (descent) step is taken, so the energy never increases.
+        callback : callable, optional
+            Default scheme only: ``callback(iteration, vertices, energy)`` after every iteration
+            (``iteration`` from 1; ``vertices`` (n, 3) is the current iterate, do not modify it),
+            e.g. to record the error per iteration.
 
         Returns
         -------
         ARAPResult
         """
+        if callback is not None and not callable(callback):
+            raise ValueError(f"callback: expected a callable or None, got {type(callback).__name__}")
         k = len(self.handle_ids)
         targets = np.asarray(handle_positions)
         if targets.ndim != 2 or targets.shape[1] != 3 or targets.shape[0] != k:
@@ -292,6 +298,8 @@ class SmoothedARAP:
         if self.compat == "open3d":
             if initial is not None:
                 raise ValueError("initial: not supported with compat='open3d' (Open3D starts at the rest pose)")
+            if callback is not None:
+                raise ValueError("callback: not supported with compat='open3d'")
             return self._solve_open3d(targets, LPh, int(max_iters))
         R0 = q0 = None
         if initial is not None:
@@ -310,7 +318,7 @@ class SmoothedARAP:
         P[self.handle_ids] = targets
         if isinstance(anderson, bool) or not isinstance(anderson, (int, np.integer)) or anderson < 0:
             raise ValueError(f"anderson: expected an integer >= 0, got {anderson!r}")
-        result, q_final = self._solve_default(P, R0, q0, LPh, int(max_iters), tol, int(anderson))
+        result, q_final = self._solve_default(P, R0, q0, LPh, int(max_iters), tol, int(anderson), callback)
         streaming = self._last is not None and initial is None and warm_start
         self._prev_q = self._last[2] if streaming else None
         self._last = (result.vertices.copy(), np.ascontiguousarray(result.rotations.transpose(1, 2, 0)), q_final)
@@ -353,7 +361,7 @@ class SmoothedARAP:
             E += self._smooth_const - float(np.einsum("abn,abn->", R, RQ))
         return P, MS, RQ, E
 
-    def _solve_default(self, P0, R, q, LPh, max_iters, tol, anderson):
+    def _solve_default(self, P0, R, q, LPh, max_iters, tol, anderson, callback=None):
         # The iteration is a fixed-point map on the rotations: psi(R) = min_P E(P, R) (exact global
         # step) and Phi(R) = local step at argmin_P E(P, R) from R; psi(Phi(R)) <= psi(R).
         # Anderson acceleration works on the unit quaternions of the rotations (4 numbers each,
@@ -383,6 +391,8 @@ class SmoothedARAP:
                 P, MS, RQ, E = self._evaluate(R, LPh, P0)
             R_acc, q_acc = R, q
             energies.append(E)
+            if callback is not None:
+                callback(len(energies), P, E)
             if tol > 0 and prev is not None and (prev - E <= tol * abs(prev) or E <= 1e-15 * self._energy_scale):
                 converged = True
                 break

@@ -1,8 +1,9 @@
 """The paper's simulation study: smoothed ARAP fitted to FEM-deformed twin meshes from key points.
 
-For each twin sample with a ground-truth mesh, the rest mesh is deformed by :mod:`poe.arap`
-with the seven key-point vertices (at their FEM positions) and the clamped base as handles,
-and compared with the FEM surface:
+For each twin sample with a ground-truth mesh, the finger's rest envelope (outer wall and tip
+closed by the base disk, :attr:`poe.finger.Finger.envelope`, the mesh POE-M deforms) is deformed
+by :mod:`poe.arap` with the seven key-point vertices (at their FEM positions) and the clamped base
+as handles, and compared with the FEM surface:
 
 - ``chamfer``: the unidirectional Chamfer distance (mm) from dense samples of the FEM outer
   surface to dense samples of the fitted surface (the same metric as Table I);
@@ -21,6 +22,7 @@ import numpy as np
 from ..arap import SmoothedARAP
 from ..data import PoeDataset
 from ..eval import summarize, unidirectional_chamfer
+from ..finger.sampling import apply_surface_samples, surface_sample_coords
 from .config import ARAPStudyConfig
 
 logger = logging.getLogger(__name__)
@@ -45,10 +47,16 @@ def pick_samples(ds: PoeDataset, n: int, seed: int) -> np.ndarray:
     return np.sort(test[order[:n]])
 
 
-def _fit_errors(finger, gt, fitted, samples) -> tuple[float, float]:
-    observed = finger.sample_surface(gt, samples)
-    predicted = finger.sample_surface(fitted, samples)
+def _fit_errors(env, gt, fitted, samples) -> tuple[float, float]:
+    observed = apply_surface_samples(gt, env.faces, *samples)
+    predicted = apply_surface_samples(fitted, env.faces, *samples)
     return unidirectional_chamfer(observed, predicted), float(np.linalg.norm(fitted - gt, axis=1).mean())
+
+
+def _outer_samples(env, n: int, seed: int):
+    """Surface samples on the envelope's outer wall and tip (not the base disk)."""
+    on_base = env.vertices[env.faces, 2].max(axis=1) <= 1e-9
+    return surface_sample_coords(env.vertices, env.faces, n, face_mask=~on_base, seed=seed)
 
 
 def run_arap_study(ds: PoeDataset, cfg: ARAPStudyConfig, out_dir: Path, *, progress: bool = True) -> dict:
@@ -57,21 +65,22 @@ def run_arap_study(ds: PoeDataset, cfg: ARAPStudyConfig, out_dir: Path, *, progr
 
     out_dir.mkdir(parents=True, exist_ok=True)
     finger = ds.finger
+    env = finger.envelope
     idx = pick_samples(ds, cfg.n_samples, cfg.seed)
-    gts = {int(i): ds.mesh_vertices(i).astype(np.float64) for i in idx}
-    handles = np.concatenate([finger.keypoint_ids, np.setdiff1d(finger.base_ids, finger.keypoint_ids)])
-    samples = finger.surface_samples(cfg.surface_points, seed=cfg.seed)
+    gts = {int(i): env.from_full(ds.mesh_vertices(i).astype(np.float64)) for i in idx}
+    handles = np.concatenate([env.keypoint_ids, np.setdiff1d(env.base_ids, env.keypoint_ids)])
+    samples = _outer_samples(env, cfg.surface_points, cfg.seed)
     rows = []
     per_sample = {}
     fitted_examples = {}
     bar = tqdm(total=len(cfg.lams) * len(idx), desc="ARAP study", disable=not progress)
     for lam in cfg.lams:
         t0 = time.perf_counter()
-        solver = SmoothedARAP(finger.vertices, finger.faces, handles, lam=lam)
+        solver = SmoothedARAP(env.vertices, env.faces, handles, lam=lam)
         chamfers, verrs, iters = [], [], []
         for i in idx:
             res = solver.solve(gts[int(i)][handles], max_iters=cfg.max_iters, tol=cfg.tol, warm_start=False)
-            c, v = _fit_errors(finger, gts[int(i)], res.vertices, samples)
+            c, v = _fit_errors(env, gts[int(i)], res.vertices, samples)
             chamfers.append(c)
             verrs.append(v)
             iters.append(res.iterations)
@@ -85,34 +94,34 @@ def run_arap_study(ds: PoeDataset, cfg: ARAPStudyConfig, out_dir: Path, *, progr
                      "seconds_per_fit": elapsed / len(idx), "paper_max": PAPER_MAX.get(float(lam))})
         per_sample[str(lam)] = chamfers
     bar.close()
-    curves = _iteration_curves(ds, finger, idx[: cfg.curve_samples], gts, handles, samples, cfg, progress)
+    curves = _iteration_curves(env, idx[: cfg.curve_samples], gts, handles, samples, cfg, progress)
     results = {"dataset": str(ds.path), "n_samples": int(len(idx)), "sample_indices": idx.tolist(),
                "max_iters": cfg.max_iters, "tol": cfg.tol, "rows": rows, "per_sample_chamfer": per_sample,
                "curves": curves}
     (out_dir / "results.json").write_text(json.dumps(results, indent=1))
     (out_dir / "table.md").write_text(study_markdown(results))
-    _figures(results, finger, gts[int(idx[0])], fitted_examples, out_dir)
+    _figures(results, env, gts[int(idx[0])], fitted_examples, out_dir)
     return results
 
 
-def _iteration_curves(ds, finger, idx, gts, handles, samples, cfg, progress) -> dict:
+def _iteration_curves(env, idx, gts, handles, samples, cfg, progress) -> dict:
     """Mean Chamfer after each iteration (1..max_iters), for lam = 0 and the paper's 5e-4."""
     from tqdm.auto import tqdm
 
     curves = {}
     lams = sorted({0.0, 5e-4} | ({float(cfg.lams[-1])} if cfg.lams else set()))
     for lam in tqdm(lams, desc="ARAP iterations", disable=not progress):
-        solver = SmoothedARAP(finger.vertices, finger.faces, handles, lam=lam)
+        solver = SmoothedARAP(env.vertices, env.faces, handles, lam=lam)
         errors = np.zeros((len(idx), cfg.max_iters))
         energies = np.zeros((len(idx), cfg.max_iters))
         for row, i in enumerate(idx):
-            target = gts[int(i)][handles]
-            res = solver.solve(target, max_iters=1, tol=0.0, warm_start=False)
-            for it in range(cfg.max_iters):
-                if it:
-                    res = solver.solve(target, max_iters=1, tol=0.0, warm_start=True)
-                errors[row, it] = _fit_errors(finger, gts[int(i)], res.vertices, samples)[0]
-                energies[row, it] = res.energies[-1]
+            gt = gts[int(i)]
+
+            def record(it, P, E, row=row, gt=gt):
+                errors[row, it - 1] = _fit_errors(env, gt, P, samples)[0]
+                energies[row, it - 1] = E
+
+            solver.solve(gt[handles], max_iters=cfg.max_iters, tol=0.0, warm_start=False, callback=record)
         curves[str(lam)] = {"chamfer_mean": errors.mean(axis=0).tolist(),
                             "energy_mean": energies.mean(axis=0).tolist()}
     return curves
@@ -134,7 +143,7 @@ def study_markdown(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _figures(results, finger, gt, fitted_examples, out_dir: Path) -> None:
+def _figures(results, env, gt, fitted_examples, out_dir: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -173,9 +182,9 @@ def _figures(results, finger, gt, fitted_examples, out_dir: Path) -> None:
         panels = [("FEM (ground truth)", gt)] + [(f"ARAP lambda={l:g}", fitted_examples[l]) for l in shown]
         for k, (title, V) in enumerate(panels):
             ax = fig.add_subplot(1, len(panels), k + 1, projection="3d")
-            ax.plot_trisurf(V[:, 0], V[:, 1], V[:, 2], triangles=finger.faces, linewidth=0.05, edgecolor="k",
+            ax.plot_trisurf(V[:, 0], V[:, 1], V[:, 2], triangles=env.faces, linewidth=0.05, edgecolor="k",
                             color="tab:orange", alpha=1.0, shade=True)
-            ax.scatter(*V[finger.keypoint_ids].T, color="red", s=18, depthshade=False)
+            ax.scatter(*V[env.keypoint_ids].T, color="red", s=18, depthshade=False)
             ax.set_title(title, fontsize=9)
             ax.set_box_aspect((1, 1, 1.6))
             ax.view_init(elev=12, azim=-60)
