@@ -101,5 +101,5 @@ def test_collect_train_live_chain_with_a_real_poem_run(tmp_path):
     assert files
     finger = default_finger()
     frame = np.load(files[0])
-    assert frame["vertices"].shape == (finger.n_vertices, 3)
-    np.testing.assert_array_equal(frame["faces"], finger.faces)
+    assert frame["vertices"].shape == finger.envelope.vertices.shape  # POE-M's mesh is the outer envelope
+    np.testing.assert_array_equal(frame["faces"], finger.envelope.faces)

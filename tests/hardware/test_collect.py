@@ -16,7 +16,7 @@ from poe.hardware.config import (
     TrajectoryConfig,
 )
 from poe.hardware.servos import ServoCommunicationError
-from poe.hardware.synthetic import bend, pose_from_servos, render_cloud, write_ply
+from poe.hardware.synthetic import bend, pose_from_servos, render_cloud, toward_markers, write_ply
 
 # a hung device must fail the test, not the CI run
 pytestmark = pytest.mark.timeout(120)
@@ -50,7 +50,7 @@ class RenderingTrigger:
         angle, direction = pose_from_servos(positions)
         vertices = bend(self.finger.vertices, angle, direction, self.finger.config.length)
         self.truth.append(vertices[self.finger.keypoint_ids])
-        points, colors = render_cloud(self.finger, vertices, view_dir=(-1, 0.2, -0.6), density=1.5, seed=self.count)
+        points, colors = render_cloud(self.finger, vertices, view_dir=toward_markers(self.finger, (-1, 0.2, -0.6)), density=1.5, seed=self.count)
         write_ply(self.directory / f"capture_{self.count:04d}.ply", points, colors)
 
 

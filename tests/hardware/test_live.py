@@ -57,7 +57,7 @@ def test_live_on_recorded_stream_reaches_30_hz(tmp_path):
     files = sorted((tmp_path / "frames").glob("frame_*.npz"))
     assert len(files) == sink.written >= 5
     frame = np.load(files[-1])
-    assert frame["vertices"].shape == (finger.n_vertices, 3) and frame["faces"].shape == finger.faces.shape
+    assert frame["vertices"].shape == finger.envelope.vertices.shape and frame["faces"].shape == finger.envelope.faces.shape
 
 
 def test_live_shapes_follow_the_features_like_offline_extraction():

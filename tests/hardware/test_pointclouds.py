@@ -18,8 +18,9 @@ from poe.hardware.pointclouds import (
     rgb_to_hsv,
     save_calibration,
 )
-from poe.hardware.synthetic import bend, render_cloud, write_ply
+from poe.hardware.synthetic import bend, render_cloud, toward_markers, write_ply
 
+# Views for a finger whose markers face +x; toward_markers() turns them to the real markers' side.
 OBLIQUE_VIEWS = [(-1.0, 0.0, -0.6), (1.0, 0.3, -0.6), (0.0, -1.0, -0.5), (-1.0, -1.0, -1.0)]
 
 
@@ -101,6 +102,7 @@ def test_markers_recovered_within_1mm_through_calibration(finger, view, angle):
     vertices = bend(finger.vertices, angle, 0.4, finger.config.length)
     truth = vertices[finger.keypoint_ids]
     calib = random_pose(hash((view, angle)) % 1000)
+    view = toward_markers(finger, view)
     points, colors = render_cloud(finger, vertices, view_dir=view, base_from_camera=calib, noise=0.05, seed=3)
     proc = CloudProcessor(PointCloudConfig(), finger.keypoint_positions, base_from_camera=calib)
     # the previous sample's key points (a few mm off) guide the assignment when bent
@@ -118,9 +120,9 @@ def test_markers_recovered_within_1mm_through_calibration(finger, view, angle):
 
 
 def test_segmentation_keeps_finger_and_drops_table_and_clutter(finger):
-    points, colors = render_cloud(finger, view_dir=(-1, 0, -0.6), seed=5, clutter=False)
+    points, colors = render_cloud(finger, view_dir=toward_markers(finger, (-1, 0, -0.6)), seed=5, clutter=False)
     n_finger = len(points)
-    cloudy = render_cloud(finger, view_dir=(-1, 0, -0.6), seed=5, clutter=True)
+    cloudy = render_cloud(finger, view_dir=toward_markers(finger, (-1, 0, -0.6)), seed=5, clutter=True)
     obs = CloudProcessor(PointCloudConfig(), finger.keypoint_positions).process(cloudy)
     assert abs(len(obs.cloud) - n_finger) <= 0.01 * n_finger
     # every kept point lies on the finger's surface (independent check: distance to the mesh)
@@ -132,8 +134,8 @@ def test_segmentation_keeps_finger_and_drops_table_and_clutter(finger):
 
 def test_two_cameras_see_all_seven(finger):
     calib = np.eye(4)
-    a = render_cloud(finger, view_dir=(-1, 0.2, -0.6), seed=1)
-    b = render_cloud(finger, view_dir=(1, -0.2, -0.6), seed=2)
+    a = render_cloud(finger, view_dir=toward_markers(finger, (-1, 0.2, -0.6)), seed=1)
+    b = render_cloud(finger, view_dir=toward_markers(finger, (1, -0.2, -0.6)), seed=2)
     merged = (np.vstack([a[0], b[0]]), np.vstack([a[1], b[1]]))
     obs = CloudProcessor(PointCloudConfig(), finger.keypoint_positions, base_from_camera=calib).process(merged)
     assert obs.keypoint_visible.all()
@@ -142,7 +144,7 @@ def test_two_cameras_see_all_seven(finger):
 
 def test_ply_file_and_open3d_cloud_inputs_agree(finger, tmp_path):
     o3d = pytest.importorskip("open3d")
-    points, colors = render_cloud(finger, view_dir=(-1, 0, -0.6), seed=7)
+    points, colors = render_cloud(finger, view_dir=toward_markers(finger, (-1, 0, -0.6)), seed=7)
     write_ply(tmp_path / "cloud.ply", points, colors)
     read_points, read_colors = read_cloud(tmp_path / "cloud.ply")
     np.testing.assert_allclose(read_points, points, atol=1e-4)

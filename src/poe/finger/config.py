@@ -21,12 +21,15 @@ def _default_mic_angles() -> tuple[float, ...]:
 
 
 def _default_marker_heights() -> tuple[float, ...]:
-    # Six markers spiral up the outer wall; the seventh sits on the tip pole.
-    return (25.0, 40.0, 55.0, 70.0, 85.0, 98.0, 110.0)
+    # Six markers zig-zag up the outer wall; the seventh sits on the tip cap.
+    return (25.0, 40.0, 55.0, 70.0, 85.0, 98.0, 106.0)
 
 
 def _default_marker_angles() -> tuple[float, ...]:
-    return (0.0, 120.0, 240.0, 60.0, 180.0, 300.0, 0.0)
+    # Markers must face the (single, fixed) structured-light camera to be observed at all; the
+    # twin's camera looks from azimuth ~235 degrees, so the markers alternate 40 degrees either
+    # side of it (a marker on the far side would never be seen and could not supervise POE-M).
+    return (195.0, 275.0, 215.0, 255.0, 195.0, 275.0, 235.0)
 
 
 @dataclass

@@ -135,15 +135,18 @@ class SyntheticCamera:
         Returns the present servo positions (2,), e.g. ``bus.read_positions``.
     base_from_camera : (4, 4) float, optional
         Pose of the virtual camera (the calibration a real setup would measure).
-    view_dir : (3,) float
+    view_dir : (3,) float, optional
+        Viewing direction (default: from the markers' side, slightly from above).
     """
 
     def __init__(self, finger, positions: Callable[[], object], base_from_camera=None,
-                 view_dir=(-1.0, 0.0, -0.6), density: float = 2.0) -> None:
+                 view_dir=None, density: float = 2.0) -> None:
+        from .synthetic import toward_markers
+
         self.finger = finger
         self.positions = positions
         self.base_from_camera = base_from_camera
-        self.view_dir = view_dir
+        self.view_dir = toward_markers(finger) if view_dir is None else view_dir
         self.density = density
         self._count = 0
 

@@ -65,7 +65,7 @@ class ModelPredictor:
         if getattr(getattr(model, "input", None), "kind", "") != "audio":
             raise ValueError(f"model: {type(model).__name__} does not take audio input; poe-live needs an acoustic model")
         self.model = model
-        self.faces = np.asarray(model.finger.faces) if hasattr(model, "predict_meshes") else None
+        self.faces = np.asarray(model.faces) if hasattr(model, "predict_meshes") else None
 
     @classmethod
     def from_run(cls, run_dir) -> "ModelPredictor":
@@ -83,7 +83,7 @@ class ModelPredictor:
     def predict(self, features: np.ndarray) -> np.ndarray:
         x = np.asarray(features)[None]
         if self.faces is not None:
-            return self.model.predict_meshes(x)[0]
+            return self.model.predict_meshes(x, max_iters=self.model.config.poem.stream_max_iters)[0]
         return self.model.predict_inputs(x)[0]
 
 
@@ -108,10 +108,11 @@ class KeypointARAPPredictor:
         self.keypoints = keypoints
         self.feature_config = feature_config
         self.max_iters = max_iters
-        self.faces = np.asarray(finger.faces)
-        handles = np.concatenate([finger.keypoint_ids, finger.base_ids])
-        self._base = np.asarray(finger.vertices)[finger.base_ids]
-        self._solver = SmoothedARAP(finger.vertices, finger.faces, handles, lam=lam)
+        env = finger.envelope  # the outer envelope, as POE-M deforms it
+        self.faces = np.asarray(env.faces)
+        handles = np.concatenate([env.keypoint_ids, env.base_ids])
+        self._base = np.asarray(env.vertices)[env.base_ids]
+        self._solver = SmoothedARAP(env.vertices, env.faces, handles, lam=lam)
 
     def extractor(self, background, sr: int):
         from ..audio import FeatureExtractor

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["bend", "pose_from_servos", "render_cloud", "write_ply"]
+__all__ = ["bend", "pose_from_servos", "render_cloud", "toward_markers", "write_ply"]
 
 FINGER_RGB = (0.15, 0.55, 0.75)
 MARKER_RGB = (0.85, 0.08, 0.08)
@@ -48,6 +48,25 @@ def pose_from_servos(positions, centre: int = 2048, rad_per_pulse: float = 0.001
     """(bend angle, bend direction) for servo positions (2,): one servo per bending plane."""
     dx, dy = (np.asarray(positions, dtype=np.float64)[:2] - centre) * rad_per_pulse
     return float(np.hypot(dx, dy)), float(np.arctan2(dy, dx))
+
+
+def toward_markers(finger, view=(-1.0, 0.0, -0.6)) -> np.ndarray:
+    """A camera viewing direction on the markers' side of ``finger``.
+
+    ``view`` is given for a finger whose markers face +x (a camera on the +x side looks along
+    -x); it is turned about z by the circular mean azimuth of the finger's markers.
+
+    Returns
+    -------
+    (3,) float64
+    """
+    kp = np.asarray(finger.keypoint_positions, dtype=np.float64)
+    off_axis = np.hypot(kp[:, 0], kp[:, 1]) > 1e-6
+    phi = float(np.arctan2(np.sin(np.arctan2(kp[off_axis, 1], kp[off_axis, 0])).sum(),
+                           np.cos(np.arctan2(kp[off_axis, 1], kp[off_axis, 0])).sum()))
+    c, s = np.cos(phi), np.sin(phi)
+    v = np.asarray(view, dtype=np.float64)
+    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1], v[2]])
 
 
 def render_cloud(finger, vertices=None, *, view_dir=(1.0, 0.0, 0.0), density: float = 4.0,

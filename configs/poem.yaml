@@ -1,0 +1,31 @@
+# POE-M: two-layer MLP (features -> 7 key-point displacements) + smoothed ARAP (lam 5e-4) of the rest mesh.
+# poe-train --config configs/poem.yaml
+name: poem
+model: poem
+features:
+  mics: null            # all six microphones
+poem:
+  mlp:
+    hidden: [256]
+    dropout: 0.2             # chosen on the validation split (RMSE 4.7 -> 4.3 mm on the default twin)
+  lam: 5.0e-4
+  max_iters: 25            # per test sample, starting from the nearest anchor pose
+  tol: 1.0e-6
+  stream_max_iters: 3      # per live frame, warm-started from the previous frame
+  warm_start: true
+  eval_start: anchor       # anchor | rest | previous
+  eval_anchors: 16
+  anchor_iters: 100
+  min_visible_fraction: 0.02
+  surface_points: 8000
+  surface: outer
+train:
+  epochs: 300
+  batch_size: 32
+  lr: 1.0e-3
+  weight_decay: 1.0e-5
+  patience: 30
+  val_fraction: 0.1
+  seed: 0
+  threads: 1            # a 504-256-21 MLP runs fastest on one thread
+  max_minutes: 1.0

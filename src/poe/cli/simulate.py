@@ -1,0 +1,50 @@
+"""``poe-simulate``: generate a twin dataset in format v1.
+
+Examples
+--------
+poe-simulate --config configs/sim/default.yaml
+poe-simulate --config configs/sim/tiny.yaml n_samples=30 seed=3 --workers 2 --out /tmp/tiny.h5
+poe-simulate --config configs/sim/paper.yaml --backend ray
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ._logging import setup_logging
+
+__all__ = ["main", "build_parser"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="poe-simulate", description="Generate a POE digital-twin dataset (format v1).")
+    p.add_argument("--config", default="configs/sim/default.yaml", help="YAML file of a SimConfig")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all CPUs)")
+    p.add_argument("--backend", choices=("process", "ray"), default="process",
+                   help="local process pool or Ray tasks (pip install 'poe[ray]')")
+    p.add_argument("--out", default=None, help="output .h5 (default data/sim/<name>-<hash>.h5)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="debug logging")
+    p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. n_samples=200 fem.youngs_modulus=0.4")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    setup_logging(args.verbose)
+    from ..config import load_config
+    from ..sim import SimConfig, simulate
+
+    try:
+        cfg = load_config(SimConfig, args.config, args.overrides)
+    except (OSError, ValueError) as exc:
+        print(f"poe-simulate: error: {exc}", file=sys.stderr)
+        return 2
+    path = simulate(cfg, out_path=args.out, workers=args.workers, progress=not args.no_progress, backend=args.backend)
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

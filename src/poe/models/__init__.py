@@ -1,0 +1,65 @@
+"""Shape models of the POE finger: Position-KNN, POE-KNN, POE-DeepSoRo and POE-M.
+
+Every model predicts, for a dataset sample, a point cloud (P, 3) in mm in the finger base
+frame (:meth:`ShapeModel.predict_clouds`), compared with the observed cloud by
+``poe.eval.unidirectional_chamfer(observed, predicted)``.
+
+>>> from poe.models import load
+>>> model = load("runs/poem")                       # any run or model directory
+>>> clouds = model.predict_clouds(ds, ds.split["test"])
+
+Training: :func:`poe.models.train.train_run` (and the ``poe-train`` command).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .base import ShapeModel, read_model_json
+from .config import (
+    MODEL_KINDS,
+    DeepSoRoConfig,
+    KeypointMLPConfig,
+    KNNConfig,
+    POEMConfig,
+    RunConfig,
+    TrainConfig,
+)
+from .deepsoro import POEDeepSoRo
+from .knn import POEKNN, NearestNeighborModel, PositionKNN
+from .poem import POEM
+from .proprioceptor import Proprioceptor
+
+__all__ = [
+    "MODEL_KINDS",
+    "DeepSoRoConfig",
+    "KNNConfig",
+    "KeypointMLPConfig",
+    "NearestNeighborModel",
+    "POEDeepSoRo",
+    "POEKNN",
+    "POEM",
+    "POEMConfig",
+    "PositionKNN",
+    "Proprioceptor",
+    "RunConfig",
+    "ShapeModel",
+    "TrainConfig",
+    "load",
+    "model_class",
+]
+
+_CLASSES = {"position_knn": PositionKNN, "poe_knn": POEKNN, "deepsoro": POEDeepSoRo, "poem": POEM}
+
+
+def model_class(kind: str) -> type[ShapeModel]:
+    """The model class of a ``RunConfig.model`` value."""
+    if kind not in _CLASSES:
+        raise ValueError(f"model: expected one of {list(_CLASSES)}, got {kind!r}")
+    return _CLASSES[kind]
+
+
+def load(run_dir) -> ShapeModel:
+    """A ready predictor from a run directory (``runs/<name>/``) or a ``model.save`` folder."""
+    meta = read_model_json(Path(run_dir))
+    return model_class(meta["kind"]).load(run_dir)

@@ -1,0 +1,175 @@
+"""The common interface of all shape models, and their checkpoint files.
+
+A model directory (a run folder ``runs/<name>/`` or any folder passed to ``save``) holds
+
+- ``config.yaml``: the resolved :class:`~poe.models.config.RunConfig`;
+- ``model.json``: the model kind, the finger geometry (its config as JSON) and input sizes;
+- ``checkpoint.pt`` (torch models): a flat ``dict[str, Tensor]`` with the network's
+  ``state_dict`` and the normalisation statistics, read with ``torch.load(weights_only=True)``;
+  or ``knn.npz`` (nearest-neighbour models), read with ``np.load(allow_pickle=False)``.
+
+No pickled Python objects are written.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from abc import ABC, abstractmethod
+from pathlib import Path
+
+import numpy as np
+
+from ..config import config_from_dict, save_config
+from ..finger import Finger
+from .config import RunConfig
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["ShapeModel", "read_model_json", "CHECKPOINT_FORMAT"]
+
+#: Version of the model-directory layout.
+CHECKPOINT_FORMAT = 1
+
+
+def read_model_json(directory) -> dict:
+    """The parsed ``model.json`` of a model directory (OSError if missing, ValueError if invalid)."""
+    path = Path(directory) / "model.json"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: not found; is {directory} a saved poe model or run directory?")
+    try:
+        meta = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: not valid JSON ({exc})") from exc
+    if meta.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path}: checkpoint format {meta.get('format')!r}, expected {CHECKPOINT_FORMAT}")
+    for key in ("kind", "finger"):
+        if key not in meta:
+            raise ValueError(f"{path}: missing key {key!r}")
+    return meta
+
+
+class ShapeModel(ABC):
+    """A model that predicts the finger's point cloud (mm, base frame) for dataset samples.
+
+    Subclasses implement :meth:`fit`, :meth:`inputs`, :meth:`predict_inputs`, and the
+    checkpoint hooks :meth:`_save_weights` / :meth:`_load_weights`.
+
+    Parameters
+    ----------
+    config : RunConfig
+    finger : Finger
+        The finger the model predicts (rest mesh, markers, base).
+    """
+
+    #: ``RunConfig.model`` value of the subclass.
+    kind: str = ""
+
+    def __init__(self, config: RunConfig, finger: Finger):
+        if not isinstance(config, RunConfig):
+            raise ValueError(f"config: expected a RunConfig, got {type(config).__name__}")
+        if config.model != self.kind:
+            raise ValueError(f"config.model: expected {self.kind!r} for {type(self).__name__}, got {config.model!r}")
+        self.config = config
+        self.finger = finger
+        self.fitted = False
+
+    # -- interface -------------------------------------------------------------------------
+    @abstractmethod
+    def fit(self, ds, fit_indices, val_indices, *, metrics=None) -> dict:
+        """Train on samples ``fit_indices`` of ``ds``, validating (early stopping) on ``val_indices``.
+
+        ``metrics``: optional callable taking one JSON-able dict per epoch.
+        Returns a dict of summary numbers (epochs, best validation loss, ...).
+        """
+
+    @abstractmethod
+    def inputs(self, ds, indices) -> np.ndarray:
+        """Model inputs of samples ``indices`` of ``ds``: (k, input_dim) float32."""
+
+    @abstractmethod
+    def predict_inputs(self, x) -> list[np.ndarray]:
+        """Predicted clouds for inputs ``x`` (k, input_dim): list of k (p_i, 3) float arrays (mm)."""
+
+    @property
+    @abstractmethod
+    def input_dim(self) -> int:
+        """Length of one input vector."""
+
+    def predict_clouds(self, ds, indices) -> list[np.ndarray]:
+        """Predicted point clouds of samples ``indices`` of ``ds``.
+
+        Returns
+        -------
+        list of k (p_i, 3) float arrays, mm in the finger base frame, to be compared with
+        ``ds.cloud(i)`` by ``poe.eval.unidirectional_chamfer(observed, predicted)``.
+        """
+        self._check_fitted()
+        return self.predict_inputs(self.inputs(ds, indices))
+
+    def check_inputs(self, x) -> np.ndarray:
+        """``x`` as (k, input_dim) float32, or a ValueError quoting the expected shape."""
+        x = np.asarray(x, np.float32)
+        if x.ndim == 1:
+            x = x[None]
+        if x.ndim != 2 or x.shape[1] != self.input_dim:
+            raise ValueError(f"inputs: expected shape (k, {self.input_dim}), got {np.shape(x)}"
+                             f" (feature dimension {np.shape(x)[-1] if np.ndim(x) else 0} does not match the model)")
+        return x
+
+    def check_dataset(self, ds) -> None:
+        """Raise ValueError if ``ds`` was recorded with a different finger geometry."""
+        if ds.finger.to_metadata() != self.finger.to_metadata():
+            raise ValueError(f"{getattr(ds, 'path', 'dataset')}: finger geometry differs from the model's "
+                             "(the model was trained on another FingerConfig)")
+
+    def _check_fitted(self) -> None:
+        if not self.fitted:
+            raise ValueError(f"{type(self).__name__}: not fitted; call fit() or load a checkpoint first")
+
+    # -- checkpoints -----------------------------------------------------------------------
+    def _model_json(self) -> dict:
+        return {"format": CHECKPOINT_FORMAT, "kind": self.kind, "finger": self.finger.to_metadata(),
+                "input_dim": self.input_dim}
+
+    @abstractmethod
+    def _save_weights(self, directory: Path) -> None:
+        """Write the weight file(s) into ``directory``."""
+
+    @abstractmethod
+    def _load_weights(self, directory: Path) -> None:
+        """Read the weight file(s) from ``directory`` (set up everything :meth:`fit` would)."""
+
+    def save(self, directory) -> Path:
+        """Write ``config.yaml``, ``model.json`` and the weights into ``directory``."""
+        self._check_fitted()
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        save_config(self.config, directory / "config.yaml")
+        self._save_weights(directory)
+        (directory / "model.json").write_text(json.dumps(self._model_json(), indent=1))
+        return directory
+
+    @classmethod
+    def load(cls, directory) -> "ShapeModel":
+        """Rebuild a fitted model from a directory written by :meth:`save`."""
+        import yaml
+
+        directory = Path(directory)
+        meta = read_model_json(directory)
+        if meta["kind"] != cls.kind:
+            raise ValueError(f"{directory}: holds a {meta['kind']!r} model, not {cls.kind!r}")
+        cfg_path = directory / "config.yaml"
+        if not cfg_path.is_file():
+            raise FileNotFoundError(f"{cfg_path}: not found")
+        config = config_from_dict(RunConfig, yaml.safe_load(cfg_path.read_text()) or {})
+        model = cls(config, Finger.from_metadata(meta["finger"]))
+        model._load_weights(directory)
+        model.fitted = True
+        if model.input_dim != meta.get("input_dim", model.input_dim):
+            raise ValueError(f"{directory}: weights have input size {model.input_dim}, model.json says {meta['input_dim']}")
+        return model
+
+    def __repr__(self) -> str:
+        state = f"input_dim={self.input_dim}" if self.fitted else "not fitted"
+        return f"{type(self).__name__}({state})"

@@ -1,0 +1,282 @@
+"""Typed configs of the four model families and of training, composed into one :class:`RunConfig`.
+
+A YAML file in ``configs/`` fills a :class:`RunConfig`; only the section of the chosen
+``model`` is used (the others keep their defaults and are saved for the record).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from ..audio import FeatureConfig
+
+__all__ = ["KNNConfig", "DeepSoRoConfig", "KeypointMLPConfig", "POEMConfig", "TrainConfig", "RunConfig",
+           "MODEL_KINDS"]
+
+#: Model families, in the order of the paper's table.
+MODEL_KINDS = ("position_knn", "poe_knn", "deepsoro", "poem")
+
+
+def _positive_int(name: str, value) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise ValueError(f"{name}: expected an int >= 1, got {value!r}")
+
+
+def _positive_float(name: str, value, *, allow_zero: bool = False) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        raise ValueError(f"{name}: expected a float {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+
+
+def _widths(name: str, value) -> None:
+    if any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in value):
+        raise ValueError(f"{name}: expected layer widths >= 1, got {value!r}")
+
+
+@dataclass
+class KNNConfig:
+    """Nearest-neighbour retrieval (Position-KNN and POE-KNN).
+
+    Attributes
+    ----------
+    k : int
+        Neighbours looked up. ``k = 1`` predicts the cloud of the nearest training sample;
+        ``k > 1`` predicts the cloud of the *medoid* of the k neighbours (the neighbour with the
+        smallest summed input distance to the other k - 1), which rejects isolated outliers.
+    metric : {"euclidean", "manhattan", "cosine"}
+    standardize : bool
+        Scale every input dimension to zero mean and unit variance on the training split.
+    """
+
+    k: int = 1
+    metric: Literal["euclidean", "manhattan", "cosine"] = "euclidean"
+    standardize: bool = True
+
+    def __post_init__(self) -> None:
+        _positive_int("knn.k", self.k)
+        if self.metric not in ("euclidean", "manhattan", "cosine"):
+            raise ValueError(f"knn.metric: expected 'euclidean', 'manhattan' or 'cosine', got {self.metric!r}")
+
+
+@dataclass
+class DeepSoRoConfig:
+    """POE-DeepSoRo: MLP encoder -> codeword; folding decoder of a fixed prototype cloud.
+
+    Attributes
+    ----------
+    encoder_hidden : tuple of int
+        Hidden widths of the encoder MLP (feature vector -> ... -> codeword).
+    codeword : int
+        Codeword size (512, as DeepSoRo).
+    point_hidden : tuple of int
+        Widths of the per-point prototype MLP ``3 -> 256 -> 512``.
+    fold_hidden : tuple of int
+        Hidden widths of the fold MLP ``(point + codeword) -> 512 -> 512 -> 3``.
+    prototype_points : int
+        Prototype points sampled on the rest finger's outer surface (1,000 by default to fit the
+        reproduction budget; 3,000 is the paper-like setting).
+    residual : bool
+        Output ``prototype + fold(...)`` instead of ``fold(...)`` (the original predicts the points
+        directly; the residual form converges in far fewer steps).
+    target_points : int
+        Observed-cloud points drawn per sample and epoch for the training Chamfer loss.
+    scale_mm : float
+        Coordinates are divided by this inside the network (mm -> network units).
+    """
+
+    encoder_hidden: tuple[int, ...] = (512, 512)
+    codeword: int = 512
+    point_hidden: tuple[int, ...] = (256, 512)
+    fold_hidden: tuple[int, ...] = (512, 512)
+    prototype_points: int = 1000
+    residual: bool = True
+    target_points: int = 512
+    scale_mm: float = 50.0
+
+    def __post_init__(self) -> None:
+        for name in ("encoder_hidden", "point_hidden", "fold_hidden"):
+            _widths(f"deepsoro.{name}", getattr(self, name))
+        if not self.point_hidden:
+            raise ValueError("deepsoro.point_hidden: expected at least one width, got ()")
+        for name in ("codeword", "prototype_points", "target_points"):
+            _positive_int(f"deepsoro.{name}", getattr(self, name))
+        _positive_float("deepsoro.scale_mm", self.scale_mm)
+
+
+@dataclass
+class KeypointMLPConfig:
+    """The key-point regressor of POE-M: feature vector -> hidden -> 21 displacements.
+
+    Attributes
+    ----------
+    hidden : tuple of int
+        Hidden widths; ``(256,)`` is the paper's two-layer MLP (two weight layers).
+    dropout : float
+        Dropout after every hidden layer (0 disables).
+    """
+
+    hidden: tuple[int, ...] = (256,)
+    dropout: float = 0.0
+
+    def __post_init__(self) -> None:
+        _widths("poem.mlp.hidden", self.hidden)
+        if not 0.0 <= float(self.dropout) < 1.0:
+            raise ValueError(f"poem.mlp.dropout: expected a float in [0, 1), got {self.dropout!r}")
+
+
+@dataclass
+class POEMConfig:
+    """POE-M: key-point MLP + smoothed ARAP of the rest mesh.
+
+    Attributes
+    ----------
+    mlp : KeypointMLPConfig
+    lam : float
+        Smoothed-ARAP rotation smoothing weight (5e-4, the paper's value).
+    max_iters : int
+        Local-global iterations per sample (dataset predictions start near the answer, see
+        ``eval_start``).
+    tol : float
+        Relative energy change that stops the solver.
+    stream_max_iters : int
+        Iterations per frame in streaming use (:class:`~poe.models.proprioceptor.Proprioceptor`),
+        warm-started from the previous frame: a few iterations per frame keep up with a moving
+        finger (see ``benchmarks/poem_inference.py``).
+    warm_start : bool
+        Streaming use (:class:`~poe.models.proprioceptor.Proprioceptor`, ``predict_meshes``): start
+        each frame from the previous frame's solution.
+    eval_start : {"anchor", "rest", "previous"}
+        Where dataset predictions (``predict_clouds``) start the solver. ``"anchor"`` (default):
+        from the converged mesh of the nearest of ``eval_anchors`` anchor poses (chosen by
+        farthest-point sampling of the training predictions, solved once with ``anchor_iters``);
+        ``"rest"``: from the rest mesh. Both make a sample's prediction independent of the other
+        samples requested. ``"previous"``: in (trajectory, timestamp) order, from the previous
+        sample of the same trajectory (order-dependent).
+    eval_anchors : int
+        Number of anchor poses for ``eval_start="anchor"``.
+    anchor_iters : int
+        Iterations (from the rest mesh, tol 1e-9) of each anchor solve.
+    surface_points : int
+        Fixed surface samples of the deformed mesh compared with observed clouds.
+    surface : {"outer", "all"}
+        Sample only the outer wall and tip (what a camera sees) or every face.
+    min_visible_fraction : float
+        A key point is an ARAP handle only if it was visible in at least this share of the
+        training samples (markers the camera never saw have no supervision; they are left free).
+    """
+
+    mlp: KeypointMLPConfig = field(default_factory=KeypointMLPConfig)
+    lam: float = 5e-4
+    max_iters: int = 25
+    tol: float = 1e-6
+    stream_max_iters: int = 3
+    warm_start: bool = True
+    eval_start: Literal["anchor", "rest", "previous"] = "anchor"
+    eval_anchors: int = 16
+    anchor_iters: int = 100
+    surface_points: int = 8000
+    surface: Literal["outer", "all"] = "outer"
+    min_visible_fraction: float = 0.02
+
+    def __post_init__(self) -> None:
+        _positive_float("poem.lam", self.lam, allow_zero=True)
+        if not 0.0 <= float(self.min_visible_fraction) <= 1.0:
+            raise ValueError(f"poem.min_visible_fraction: expected a float in [0, 1], got {self.min_visible_fraction!r}")
+        _positive_int("poem.max_iters", self.max_iters)
+        _positive_int("poem.stream_max_iters", self.stream_max_iters)
+        _positive_int("poem.eval_anchors", self.eval_anchors)
+        _positive_int("poem.anchor_iters", self.anchor_iters)
+        if self.eval_start not in ("anchor", "rest", "previous"):
+            raise ValueError(f"poem.eval_start: expected 'anchor', 'rest' or 'previous', got {self.eval_start!r}")
+        _positive_float("poem.tol", self.tol, allow_zero=True)
+        _positive_int("poem.surface_points", self.surface_points)
+        if self.surface not in ("outer", "all"):
+            raise ValueError(f"poem.surface: expected 'outer' or 'all', got {self.surface!r}")
+
+
+@dataclass
+class TrainConfig:
+    """Optimisation and bookkeeping (ignored by the KNNs except ``seed`` and ``val_fraction``).
+
+    Attributes
+    ----------
+    epochs : int
+        Maximum epochs.
+    batch_size : int
+    lr, weight_decay : float
+        Adam parameters.
+    patience : int
+        Stop after this many epochs without a better validation loss (the best state is kept).
+    val_fraction : float
+        Share of the training split held out for validation (the test split is never used).
+    seed : int
+    device : {"auto", "cpu", "cuda"}
+        ``auto``: CUDA when available, else CPU.
+    threads : int
+        torch CPU threads (0: torch's default).
+    max_minutes : float
+        Wall-clock budget of the epoch loop: training stops before an epoch that would end past it
+        (judged by the mean epoch time so far; 0: no limit).
+    progress : bool
+        Show a tqdm progress bar.
+    val_chamfer : bool
+        After training, report the mean unidirectional Chamfer distance on the validation split.
+    """
+
+    epochs: int = 100
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    patience: int = 20
+    val_fraction: float = 0.1
+    seed: int = 0
+    device: Literal["auto", "cpu", "cuda"] = "auto"
+    threads: int = 0
+    max_minutes: float = 0.0
+    progress: bool = True
+    val_chamfer: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size", "patience"):
+            _positive_int(f"train.{name}", getattr(self, name))
+        _positive_float("train.lr", self.lr)
+        _positive_float("train.weight_decay", self.weight_decay, allow_zero=True)
+        _positive_float("train.max_minutes", self.max_minutes, allow_zero=True)
+        if not 0.0 < float(self.val_fraction) < 1.0:
+            raise ValueError(f"train.val_fraction: expected a float in (0, 1), got {self.val_fraction!r}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"train.device: expected 'auto', 'cpu' or 'cuda', got {self.device!r}")
+        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 0:
+            raise ValueError(f"train.threads: expected an int >= 0, got {self.threads!r}")
+
+
+@dataclass
+class RunConfig:
+    """One training run: which model, its section, the audio features and training.
+
+    Attributes
+    ----------
+    name : str
+        Run name: the folder ``runs/<name>/`` (empty: the config file's stem).
+    model : {"position_knn", "poe_knn", "deepsoro", "poem"}
+    features : FeatureConfig
+        Audio features (``features.mics`` selects microphones for the ablations); ``sr`` and
+        ``n_channels`` are taken from the dataset.
+    knn, deepsoro, poem : the model sections
+    train : TrainConfig
+    """
+
+    name: str = ""
+    model: Literal["position_knn", "poe_knn", "deepsoro", "poem"] = "poem"
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    knn: KNNConfig = field(default_factory=KNNConfig)
+    deepsoro: DeepSoRoConfig = field(default_factory=DeepSoRoConfig)
+    poem: POEMConfig = field(default_factory=POEMConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    def __post_init__(self) -> None:
+        if self.model not in MODEL_KINDS:
+            raise ValueError(f"model: expected one of {list(MODEL_KINDS)}, got {self.model!r}")
+        if any(c in self.name for c in "/\\") or self.name in (".", ".."):
+            raise ValueError(f"name: expected a plain folder name, got {self.name!r}")

@@ -1,0 +1,211 @@
+"""POE-DeepSoRo: the DeepSoRo encoder-decoder moved from images to audio.
+
+- Encoder: MLP from the standardised feature vector to a 512-d codeword
+  (``dim -> 512 -> 512 -> 512``).
+- Folding decoder: a fixed prototype cloud (``deepsoro.prototype_points`` points sampled on the
+  rest finger's outer surface) goes through a per-point MLP ``3 -> 256 -> 512``, is
+  concatenated with the codeword, and a fold MLP ``1024 -> 512 -> 512 -> 3`` outputs the points
+  (plus the prototype when ``deepsoro.residual``).
+- Loss: squared Chamfer distance in both directions (pytorch3d's default, as the anchors),
+  :func:`poe.eval.chamfer_distance`, against ``deepsoro.target_points`` points redrawn from
+  each observed cloud at every step.
+
+The first fold layer is evaluated as ``W_p f(p) + W_c c + b`` (the two halves of the weight
+of the concatenated input): identical to the concatenation, but the prototype half is computed
+once per batch instead of once per sample.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from .base import ShapeModel
+from .inputs import AudioInput, Standardizer, check_indices
+from .keypoint_mlp import build_mlp
+from .surface_samples import SurfaceSamples
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["DeepSoRoNet", "POEDeepSoRo", "prototype_cloud"]
+
+
+def prototype_cloud(finger, n: int, seed: int = 0) -> np.ndarray:
+    """(n, 3) float64 seeded area-weighted samples of the rest finger's outer surface (mm)."""
+    s = SurfaceSamples(finger.vertices, finger.faces, n, seed=seed, face_mask=finger.outer_face_mask())
+    return s.points(finger.vertices)
+
+
+def _torch_module():
+    import torch.nn as nn
+
+    return nn.Module
+
+
+class DeepSoRoNet(_torch_module()):
+    """Encoder + folding decoder (network units: mm / ``scale_mm`` around ``center``).
+
+    Parameters
+    ----------
+    input_dim : int
+    prototype : (P, 3) float
+        Prototype cloud in network units.
+    config : DeepSoRoConfig
+    """
+
+    def __init__(self, input_dim: int, prototype, config):
+        import torch
+
+        super().__init__()
+        self.input_dim = int(input_dim)
+        self.residual = bool(config.residual)
+        self.register_buffer("prototype", torch.as_tensor(np.asarray(prototype), dtype=torch.float32))
+        self.encoder = build_mlp([self.input_dim, *config.encoder_hidden, config.codeword])
+        self.point_mlp = build_mlp([3, *config.point_hidden], final_activation=True)
+        self.point_dim = config.point_hidden[-1]
+        self.fold = build_mlp([self.point_dim + config.codeword, *config.fold_hidden, 3])
+
+    def decode(self, code):
+        """Codewords (B, c) -> clouds (B, P, 3) in network units."""
+        import torch
+
+        first = self.fold[0]
+        w_point, w_code = first.weight[:, : self.point_dim], first.weight[:, self.point_dim:]
+        pf = self.point_mlp(self.prototype) @ w_point.T  # (P, h)
+        cf = code @ w_code.T + first.bias  # (B, h)
+        h = pf.unsqueeze(0) + cf.unsqueeze(1)
+        out = self.fold[1:](h) if len(self.fold) > 1 else h
+        return out + self.prototype if self.residual else out
+
+    def forward(self, z):
+        """Standardised features (B, input_dim) -> clouds (B, P, 3) in network units."""
+        return self.decode(self.encoder(z))
+
+
+class POEDeepSoRo(ShapeModel):
+    """POE-DeepSoRo: acoustic features -> point cloud (no mesh, no physics)."""
+
+    kind = "deepsoro"
+
+    def __init__(self, config, finger):
+        super().__init__(config, finger)
+        self.input = AudioInput(config.features)
+        self.x_norm = Standardizer(np.zeros(self.input.dim), np.ones(self.input.dim))
+        self._build()
+
+    def _build(self) -> None:
+        c = self.config.deepsoro
+        proto = prototype_cloud(self.finger, c.prototype_points)
+        self.center = np.array([0.0, 0.0, float(proto[:, 2].mean())])
+        self.scale = float(c.scale_mm)
+        self.net = DeepSoRoNet(self.input.dim, (proto - self.center) / self.scale, c)
+        self.net.eval()
+
+    @property
+    def input_dim(self) -> int:
+        return self.input.dim
+
+    def inputs(self, ds, indices) -> np.ndarray:
+        self.check_dataset(ds)
+        return self.input(ds, indices)
+
+    def _padded_clouds(self, ds, idx, device):
+        import torch
+
+        clouds = ds.clouds(idx)
+        lengths = np.array([len(c) for c in clouds])
+        pad = np.zeros((len(clouds), int(lengths.max(initial=1)), 3), np.float32)
+        for k, c in enumerate(clouds):
+            pad[k, : len(c)] = (c - self.center) / self.scale
+        return torch.as_tensor(pad, device=device), torch.as_tensor(lengths, device=device)
+
+    def fit(self, ds, fit_indices, val_indices, *, metrics=None) -> dict:
+        """Train encoder and decoder with the squared bidirectional Chamfer loss."""
+        import torch
+
+        from ..eval import chamfer_distance
+        from .train import resolve_device, train_loop
+
+        fit_idx, val_idx = check_indices(ds, fit_indices), check_indices(ds, val_indices)
+        if len(fit_idx) == 0:
+            raise ValueError("fit_indices: expected at least one training sample, got 0")
+        self.finger = ds.finger
+        self.input.fit(ds)
+        self.config.features = self.input.config
+        self._build()
+        x, xv = self.input(ds, fit_idx), self.input(ds, val_idx)
+        self.x_norm = Standardizer.fit(x)
+        dev = resolve_device(self.config.train.device)
+        self.net.to(dev)
+        X = torch.as_tensor(self.x_norm.transform(x), device=dev)
+        XV = torch.as_tensor(self.x_norm.transform(xv), device=dev)
+        Y, YL = self._padded_clouds(ds, fit_idx, dev)
+        YV, YVL = self._padded_clouds(ds, val_idx, dev) if len(val_idx) else (None, None)
+        m = self.config.deepsoro.target_points
+        gen = torch.Generator(device=dev).manual_seed(self.config.train.seed)
+        bs = self.config.train.batch_size
+
+        def batch_loss(idx):
+            idx = idx.to(dev)
+            pick = (torch.rand(len(idx), m, generator=gen, device=dev) * YL[idx, None]).long()
+            target = torch.gather(Y[idx], 1, pick[..., None].expand(-1, -1, 3))
+            return chamfer_distance(self.net(X[idx]), target, squared=True, bidirectional=True)
+
+        def val_loss():
+            if YV is None:
+                return float("nan")
+            total = 0.0
+            with torch.no_grad():
+                for s in range(0, len(XV), bs):
+                    pred = self.net(XV[s: s + bs])
+                    total += float(chamfer_distance(pred, YV[s: s + bs], y_lengths=YVL[s: s + bs], squared=True,
+                                                    bidirectional=True, reduction="sum"))
+            return total / len(XV) * self.scale**2  # mm^2
+
+        info = train_loop(self.net, len(X), batch_loss, val_loss, self.config.train, metrics=metrics,
+                          desc="deepsoro")
+        info["loss"] = "squared bidirectional chamfer (train: network units; val: mm^2)"
+        self.net.to("cpu")
+        self.fitted = True
+        return info
+
+    def predict_inputs(self, x, batch_size: int = 64) -> list[np.ndarray]:
+        import torch
+
+        self._check_fitted()
+        z = self.x_norm.transform(self.check_inputs(x))
+        out = []
+        with torch.no_grad():
+            for s in range(0, len(z), batch_size):
+                pred = self.net(torch.as_tensor(z[s: s + batch_size])).numpy().astype(np.float64)
+                out.extend(p * self.scale + self.center for p in pred)
+        return out
+
+    # -- checkpoint --------------------------------------------------------------------------
+    def _save_weights(self, directory: Path) -> None:
+        import torch
+
+        sd = {f"net.{k}": v.detach().cpu().clone() for k, v in self.net.state_dict().items()}
+        sd["input_mean"] = torch.as_tensor(self.x_norm.mean)
+        sd["input_std"] = torch.as_tensor(self.x_norm.std)
+        sd.update({k: torch.as_tensor(v) for k, v in self.input.state().items()})
+        torch.save(sd, directory / "checkpoint.pt")
+
+    def _load_weights(self, directory: Path) -> None:
+        import torch
+
+        path = directory / "checkpoint.pt"
+        if not path.is_file():
+            raise FileNotFoundError(f"{path}: not found")
+        sd = torch.load(path, map_location="cpu", weights_only=True)
+        self.input = AudioInput(self.config.features)
+        self.input.load_state({"background_power": sd["background_power"].numpy()})
+        self._build()
+        try:
+            self.net.load_state_dict({k[4:]: v for k, v in sd.items() if k.startswith("net.")})
+        except RuntimeError as exc:
+            raise ValueError(f"{path}: does not match the configured POE-DeepSoRo network: {exc}") from exc
+        self.x_norm = Standardizer(sd["input_mean"].numpy(), sd["input_std"].numpy())
+        self.net.eval()

@@ -1,0 +1,247 @@
+"""Speaker-to-microphone transfer functions of the deformed finger, and the recorded audio.
+
+Three physical ingredients, all evaluated on the deformed rest-mesh vertices:
+
+1. **Cavity duct.** The cavity wall rings of the rest mesh are cut along the deformed centre line;
+   each ring gives a station (centroid) and a cross-section (vector area of the ring polygon), so
+   bending, stretching and probe indentation change segment lengths and areas.  Plane waves
+   (:mod:`poe.sim.duct`), speaker as a volume-velocity source at the base, rigid apex.
+2. **Per-microphone coupling.** The duct pressure at the mic's station crosses the local wall
+   (loss growing with the deformed half-thickness and ~sqrt(f)); local axial stretch at the mic
+   scales the coupling; a probe near a mic adds local damping.
+3. **Structure-borne path** through the silicone from the speaker to the mic along the deformed
+   wall (speed ``structure_speed``, attenuation growing with frequency and path length).
+
+Each mic point is a Gaussian-weighted combination of nearby rest vertices (of the cavity and the
+outer wall), so mirror-symmetric states give exactly mirrored inputs.  Nuisances (gain and
+response scatter, self-noise, room noise, servo whine, temperature drift of c) are added in
+:meth:`AcousticModel.record`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from ..finger import Finger
+from .config import AcousticsConfig
+from .duct import duct_pressures, speed_of_sound
+
+__all__ = ["AcousticModel", "surface_point_weights"]
+
+
+def surface_point_weights(rest: np.ndarray, ids: np.ndarray, targets: np.ndarray, sigma: float = 1.5,
+                          k: int = 12) -> sp.csr_matrix:
+    """Rows of Gaussian weights over the rest vertices ``ids`` nearest to each target (t, 3).
+
+    Returns a (t, n) matrix whose rows sum to 1; ``W @ V`` follows the targets on a deformed mesh.
+    """
+    tree = cKDTree(rest[ids])
+    d, j = tree.query(targets, k=min(k, len(ids)))
+    w = np.exp(-(d / sigma) ** 2)
+    w /= w.sum(axis=1, keepdims=True)
+    rows = np.repeat(np.arange(len(targets)), j.shape[1])
+    return sp.csr_matrix((w.ravel(), (rows, ids[j].ravel())), shape=(len(targets), len(rest)))
+
+
+class AcousticModel:
+    """Transfer functions and audio of one finger.
+
+    Parameters
+    ----------
+    finger : Finger
+    config : AcousticsConfig
+    seed : int
+        Seeds the device constants (per-mic gain and response scatter), fixed for a dataset.
+    """
+
+    def __init__(self, finger: Finger, config: AcousticsConfig, seed: int = 0):
+        self.finger = finger
+        self.config = config
+        V = np.asarray(finger.vertices)
+        r = np.hypot(V[:, 0], V[:, 1])
+        z = V[:, 2]
+        fc = finger.config
+        cav = (np.abs(r - finger.cavity_radius(z)) < 1e-6) & (z <= fc.cavity_depth + 1e-9)
+        cav_ids = np.flatnonzero(cav)
+        zr = np.round(z[cav_ids], 6)
+        rings = []
+        for level in np.unique(zr):
+            ids = cav_ids[zr == level]
+            if len(ids) < 3:
+                continue  # the apex pole closes the duct
+            ang = np.arctan2(V[ids, 1], V[ids, 0])
+            rings.append(ids[np.argsort(ang)])
+        self.rings = rings
+        self.apex_id = int(cav_ids[np.argmax(z[cav_ids])])   # the duct closes at the apex pole
+        self.ring_heights = np.array([z[ring[0]] for ring in rings])
+        self._ring_ptr = np.cumsum([0] + [len(rg) for rg in rings])
+        self._ring_ids = np.concatenate(rings)
+        self._ring_next = np.concatenate([np.roll(np.arange(a, b), -1)
+                                          for a, b in zip(self._ring_ptr[:-1], self._ring_ptr[1:])])
+        self._ring_of = np.repeat(np.arange(len(rings)), [len(rg) for rg in rings])
+        # Mic stations and embedded points.
+        mh = np.asarray(fc.mic_heights)
+        ma = np.radians(fc.mic_angles)
+        self.mic_station = np.interp(mh, self.ring_heights, np.arange(len(rings)))
+        outer_ids = np.asarray(finger.outer_ids)
+        u = np.stack([np.cos(ma), np.sin(ma), np.zeros_like(ma)], axis=1)
+        cav_pts = u * finger.cavity_radius(mh)[:, None] + np.stack([0 * mh, 0 * mh, mh], axis=1)
+        out_pts = u * finger.outer_radius(mh)[:, None] + np.stack([0 * mh, 0 * mh, mh], axis=1)
+        self.W_mic_cavity = surface_point_weights(V, cav_ids, cav_pts)
+        self.W_mic_outer = surface_point_weights(V, outer_ids, out_pts)
+        # Axial neighbours on the cavity wall (stretch) and the structure path along the wall.
+        dz = 3.0
+        self.W_up = surface_point_weights(V, cav_ids, cav_pts + [0, 0, dz])
+        self.W_down = surface_point_weights(V, cav_ids, np.maximum(cav_pts - [0, 0, dz], [-1e9, -1e9, 0.5]))
+        self._stretch_rest = None
+        path_rows = []
+        self.path_segments = 10
+        for j in range(len(mh)):
+            hs = np.linspace(0.5, mh[j], self.path_segments + 1)
+            pc = u[j] * finger.cavity_radius(hs)[:, None] + np.outer(hs, [0, 0, 1])
+            po = u[j] * finger.outer_radius(hs)[:, None] + np.outer(hs, [0, 0, 1])
+            path_rows.append(0.5 * (surface_point_weights(V, cav_ids, pc) + surface_point_weights(V, outer_ids, po)))
+        self.W_path = sp.vstack(path_rows).tocsr()
+        # Device constants: per-mic gain and a smooth response ripple (log-frequency cosines).
+        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7001]))
+        n_mics = finger.n_mics
+        self.gain_db = rng.normal(0.0, config.gain_scatter_db, n_mics)
+        self._ripple = rng.normal(0.0, config.response_scatter_db / np.sqrt(2), (n_mics, 3, 2))
+        self.rest_geometry = self.geometry(V)
+        self._duct_ref: float | None = None
+        self._scale: float | None = None
+        self._scale = self._reference_scale(V)
+
+    # -- geometry of a deformed state -----------------------------------------------------
+    def geometry(self, vertices: np.ndarray) -> dict:
+        """Duct stations/areas and per-mic wall quantities of deformed ``vertices`` (n, 3)."""
+        V = np.asarray(vertices, dtype=np.float64)
+        P = V[self._ring_ids]
+        n_r = len(self.rings)
+        cent = np.stack([np.bincount(self._ring_of, P[:, d], n_r) for d in range(3)], axis=1)
+        cent /= np.bincount(self._ring_of, minlength=n_r)[:, None]
+        rel = P - cent[self._ring_of]
+        cross = np.cross(rel, rel[self._ring_next])
+        vec_area = 0.5 * np.stack([np.bincount(self._ring_of, cross[:, d], n_r) for d in range(3)], axis=1)
+        areas = np.linalg.norm(vec_area, axis=1)
+        cent = np.vstack([cent, V[self.apex_id]])
+        areas = np.append(areas, 0.0)
+        lengths = np.linalg.norm(np.diff(cent, axis=0), axis=1)
+        seg_area = 0.5 * (areas[:-1] + areas[1:])
+        mic_c = self.W_mic_cavity @ V
+        mic_o = self.W_mic_outer @ V
+        thickness = np.linalg.norm(mic_o - mic_c, axis=1)
+        stretch = np.linalg.norm(self.W_up @ V - self.W_down @ V, axis=1)
+        path = (self.W_path @ V).reshape(len(thickness), self.path_segments + 1, 3)
+        path_len = np.linalg.norm(np.diff(path, axis=1), axis=2).sum(axis=1)
+        return {"lengths": lengths, "areas": seg_area, "ring_areas": areas, "centres": cent,
+                "thickness": thickness, "stretch": stretch, "path": path_len, "mic_outer": mic_o}
+
+    # -- transfer functions -----------------------------------------------------------------
+    def transfer(self, vertices: np.ndarray, freqs: np.ndarray, temperature: float | None = None,
+                 contact_point: np.ndarray | None = None, contact_depth: float = 0.0,
+                 device: bool = True) -> np.ndarray:
+        """Complex speaker-to-mic transfer functions (n_mics, f) at ``freqs`` (f,) Hz.
+
+        ``device=False`` leaves out the per-mic gain/response scatter.
+        """
+        cfg = self.config
+        g = self.geometry(vertices)
+        rest = self.rest_geometry
+        c = speed_of_sound(cfg.temperature if temperature is None else temperature)
+        f = np.maximum(np.asarray(freqs, dtype=float), 1.0)
+        p = duct_pressures(g["lengths"], g["areas"], f, c, loss=cfg.duct_loss, far_end=cfg.radiation_end)
+        st = self.mic_station
+        i0 = np.clip(np.floor(st).astype(int), 0, len(p) - 2)
+        t = (st - i0)[:, None]
+        duct = (1 - t) * p[i0] + t * p[i0 + 1]                          # (m, f)
+        fk = f[None, :] / 1000.0
+        half_wall = 0.5 * g["thickness"][:, None]
+        coupling = np.exp(-cfg.wall_loss * half_wall * np.sqrt(fk)) * (g["stretch"] / rest["stretch"])[:, None]
+        if self._duct_ref is None:  # the first call (rest state) fixes the structure-path level
+            self._duct_ref = float(np.median(np.abs(duct * coupling)))
+        ref = self._duct_ref
+        s = g["path"][:, None]
+        struct = cfg.structure_level * ref * np.exp(-cfg.structure_loss * s * fk) * (rest["path"][:, None] / s) \
+            * np.exp(-2j * np.pi * f[None, :] * (s * 1e-3) / cfg.structure_speed)
+        H = coupling * duct + struct
+        if contact_point is not None and contact_depth > 0 and cfg.contact_damping > 0:
+            d = np.linalg.norm(g["mic_outer"] - np.asarray(contact_point)[None, :], axis=1)
+            strength = cfg.contact_damping * (1 - np.exp(-contact_depth / 3.0)) * np.exp(-(d / cfg.contact_width) ** 2)
+            H = H * (1 - strength[:, None] * (0.5 + 0.5 * np.minimum(fk / 8.0, 1.0)))
+        if device:
+            lf = np.log2(f / 125.0)[None, :]
+            ripple = sum(self._ripple[:, q, 0:1] * np.cos((q + 1) * lf) + self._ripple[:, q, 1:2] * np.sin((q + 1) * lf)
+                         for q in range(3))
+            H = H * 10 ** ((self.gain_db[:, None] + ripple) / 20)
+        if self._scale is not None:
+            H = H * self._scale
+        return H
+
+    def _reference_scale(self, rest_vertices: np.ndarray) -> float:
+        f = np.fft.rfftfreq(2048, 1 / self.config.sr)
+        H = self.transfer(rest_vertices, f, device=False)
+        rms = np.sqrt(np.mean(np.abs(H[:, 1:]) ** 2))           # white-noise output rms per unit input
+        return 1.0 / rms
+
+    # -- audio ----------------------------------------------------------------------------
+    def excitation(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """Speaker signal (n,) float64 with unit rms (white noise or a log chirp)."""
+        cfg = self.config
+        if cfg.excitation == "white":
+            return rng.standard_normal(n)
+        t = np.arange(n) / cfg.sr
+        f0, f1 = cfg.chirp_band
+        T = n / cfg.sr
+        k = np.log(f1 / f0)
+        return np.sqrt(2) * np.sin(2 * np.pi * f0 * T / k * (np.exp(t / T * k) - 1))
+
+    def record(self, vertices: np.ndarray, n_samples: int, rng: np.random.Generator, *,
+               temperature: float | None = None, contact_point: np.ndarray | None = None,
+               contact_depth: float = 0.0, servo_load: float = 0.0, nuisances: bool = True) -> np.ndarray:
+        """Simulated recording (n_mics, n_samples) float64 in full-scale units (|x| <= 1 fits int16).
+
+        Parameters
+        ----------
+        vertices : (n, 3) float
+            Deformed rest-mesh vertices.
+        n_samples : int
+        rng : numpy Generator
+            Draws the excitation and the noises (same seed, same audio).
+        servo_load : float
+            Total tendon tension (N), which sets the servo whine level.
+        nuisances : bool
+            False gives the clean filtered excitation (for validation).
+        """
+        cfg = self.config
+        pad = 512
+        n = n_samples + pad
+        e = self.excitation(n, rng) * cfg.level
+        f = np.fft.rfftfreq(n, 1 / cfg.sr)
+        H = self.transfer(vertices, f, temperature=temperature, contact_point=contact_point,
+                          contact_depth=contact_depth, device=nuisances)
+        y = np.fft.irfft(np.fft.rfft(e)[None, :] * H, n=n, axis=1)[:, pad:]
+        if not nuisances:
+            return y
+        m = y.shape[0]
+        y = y + cfg.self_noise * rng.standard_normal((m, n_samples))
+        # Room noise: one pink-ish source reaching every mic with a slightly different gain.
+        w = np.fft.rfft(rng.standard_normal(n_samples))
+        fr = np.fft.rfftfreq(n_samples, 1 / cfg.sr)
+        pink = np.fft.irfft(w / np.sqrt(np.maximum(fr, 20.0) / 20.0), n=n_samples)
+        pink *= cfg.room_noise / max(pink.std(), 1e-12)
+        y = y + pink[None, :] * (1 + 0.1 * rng.standard_normal((m, 1)))
+        if cfg.servo_noise > 0 and servo_load > 0:
+            t = np.arange(n_samples) / cfg.sr
+            f0 = cfg.servo_fundamental * (1 + 0.01 * rng.standard_normal())
+            whine = sum(np.sin(2 * np.pi * h * f0 * t + rng.uniform(0, 2 * np.pi)) / h for h in range(1, 5))
+            y = y + cfg.servo_noise * servo_load * whine[None, :] * (1 + 0.2 * rng.standard_normal((m, 1)))
+        return y
+
+    def to_dtype(self, y: np.ndarray) -> np.ndarray:
+        """Convert full-scale float audio to the configured raw dtype (int16 scale 32768)."""
+        if self.config.dtype == "float32":
+            return y.astype(np.float32)
+        return np.clip(np.round(y * 32768.0), -32768, 32767).astype(np.int16)

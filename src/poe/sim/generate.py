@@ -1,0 +1,248 @@
+"""Generate a twin dataset: shards on a process pool (or Ray), resumable, cached by config hash.
+
+Layout while running (next to the output ``<out>.h5``):
+
+- ``<out>.partial.h5``: the format-v1 file being written (samples appended in shard order);
+- ``<out>.shards-<hash>/shard_00012.npz``: finished shards not yet appended (plain arrays, no pickles).
+
+An interrupted run resumes: the partial file keeps every completed sample, cached shards are
+reused, and only the missing shards are simulated again.  When every sample is written the
+partial file is renamed to ``<out>.h5``; asking again for the same config returns it at once.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import os
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .._optional import require_package
+from ..config import config_hash, config_to_dict
+from ..data import DatasetWriter, PoeDataset, Sample
+from ..finger import finger_from_config
+from .config import SimConfig
+from .shard import background_recording, shard_layout, simulate_shard, trajectory_lengths
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["simulate", "default_output_path", "is_complete"]
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def default_output_path(cfg: SimConfig, root: str | Path = "data/sim") -> Path:
+    """``<root>/<name>-<config hash>.h5`` (relative to the working directory by default)."""
+    return Path(root) / f"{cfg.name}-{config_hash(cfg)}.h5"
+
+
+def is_complete(path: Path, cfg: SimConfig) -> bool:
+    """Whether ``path`` is a finished dataset of exactly this config."""
+    if not path.is_file():
+        return False
+    try:
+        with PoeDataset(path) as ds:
+            return len(ds) == cfg.n_samples and ds.attrs.get("config_hash") == config_hash(cfg)
+    except (OSError, ValueError, KeyError):
+        return False
+
+
+def _same_config(path: Path, h: str) -> bool:
+    try:
+        with PoeDataset(path) as ds:
+            return ds.attrs.get("config_hash") == h
+    except (OSError, ValueError, KeyError):
+        return False
+
+
+@contextlib.contextmanager
+def _single_threaded_children():
+    old = {k: os.environ.get(k) for k in _THREAD_VARS}
+    for k in _THREAD_VARS:
+        os.environ[k] = "1"
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _save_shard(path: Path, arrays: dict) -> None:
+    tmp = path.with_name(path.stem + f".{os.getpid()}.tmp.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def _load_shard(path: Path) -> dict | None:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def _samples(arrays: dict, store_mesh: bool):
+    off = arrays["cloud_offsets"]
+    for i in range(len(arrays["timestamp"])):
+        cp = arrays["contact_point"][i]
+        yield Sample(audio=arrays["audio"][i], servo_positions=arrays["servo_positions"][i],
+                     keypoints=arrays["keypoints"][i], keypoint_visible=arrays["keypoint_visible"][i],
+                     cloud=arrays["cloud_points"][off[i]:off[i + 1]], timestamp=float(arrays["timestamp"][i]),
+                     trajectory=int(arrays["trajectory"][i]), contact=bool(arrays["contact"][i]),
+                     contact_point=None if not np.all(np.isfinite(cp)) else cp,
+                     contact_depth=float(arrays["contact_depth"][i]),
+                     mesh_vertices=arrays["mesh_vertices"][i] if store_mesh else None)
+
+
+def _run_shards(cfg_json: str, todo: list[int], workers: int, backend: str):
+    """Yield (shard index, arrays) as shards finish, in any order."""
+    if not todo:
+        return
+    if backend == "ray":
+        ray = require_package("ray", extra="ray", purpose="running twin shards on a Ray cluster")
+        if not ray.is_initialized():
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        remote = ray.remote(num_cpus=1)(simulate_shard)
+        pending = {remote.remote(cfg_json, s): s for s in todo}
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                yield pending.pop(ref), ray.get(ref)
+        return
+    if workers <= 1:
+        for s in todo:
+            yield s, simulate_shard(cfg_json, s)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    context = mp.get_context("spawn")
+    with _single_threaded_children(), ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        futures = {}
+        queue = list(todo)
+        # Keep a bounded number of shards in flight so finished ones are written promptly.
+        while queue or futures:
+            while queue and len(futures) < 2 * workers:
+                s = queue.pop(0)
+                futures[pool.submit(simulate_shard, cfg_json, s)] = s
+            done, _ = wait(list(futures), return_when=FIRST_COMPLETED)
+            for fut in done:
+                yield futures.pop(fut), fut.result()
+
+
+def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int | None = None,
+             progress: bool = True, backend: str = "process") -> Path:
+    """Generate (or reuse) the twin dataset of ``config``; returns the format-v1 file path.
+
+    Parameters
+    ----------
+    config : SimConfig
+    out_path : path, optional
+        Output file; default :func:`default_output_path` (``data/sim/<name>-<hash>.h5``).
+    workers : int, optional
+        Worker processes (default: all CPUs, at most the number of shards); 0 or 1 runs in-process.
+    progress : bool
+        Show a tqdm progress bar with ETA.
+    backend : {"process", "ray"}
+        ``"ray"`` runs the same shards as Ray tasks (``pip install 'poe[ray]'``).
+
+    Returns
+    -------
+    Path of the finished file; the same config and seed give the same samples.
+    """
+    if not isinstance(config, SimConfig):
+        raise ValueError(f"config: expected a SimConfig, got {type(config).__name__}")
+    if backend not in ("process", "ray"):
+        raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
+    cfg = config
+    out = Path(out_path) if out_path is not None else default_output_path(cfg)
+    h = config_hash(cfg)
+    if is_complete(out, cfg):
+        logger.info("reusing cached twin dataset %s", out)
+        return out
+    shards = shard_layout(cfg)
+    lengths = trajectory_lengths(cfg)
+    shard_sizes = [sum(lengths[t] for t in traj) for traj in shards]
+    shard_start = np.concatenate([[0], np.cumsum(shard_sizes)])
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    workers = max(1, min(workers, len(shards)))
+    cfg_json = json.dumps(config_to_dict(cfg), sort_keys=True)
+    finger = finger_from_config(cfg.finger)
+    partial = out.with_name(out.stem + ".partial.h5")
+    shard_dir = out.with_name(out.stem + f".shards-{h}")
+    if partial.exists() and not _same_config(partial, h):
+        logger.warning("discarding %s: it was written for another config", partial)
+        partial.unlink()
+    shard_dir.mkdir(parents=True, exist_ok=True)
+    attrs = {"config": config_to_dict(cfg), "config_hash": h, "generator": "poe.sim",
+             "audio_scale": 1.0 / 32768 if cfg.acoustics.dtype == "int16" else 1.0,
+             "units": {"length": "mm", "time": "s", "servo_positions": "XC330 ticks (4096/rev)"}}
+    tic = time.perf_counter()
+    background = background_recording(cfg_json)
+    writer = DatasetWriter(partial, finger=finger, sr=cfg.acoustics.sr, background=background, source="sim",
+                           attrs=attrs, resume=partial.exists(), overwrite=not partial.exists(),
+                           split_seed=cfg.seed)
+    bar = None
+    try:
+        done = len(writer)
+        next_shard = int(np.searchsorted(shard_start, done, side="right") - 1)
+        todo, ready = [], {}
+        for s in range(next_shard, len(shards)):
+            cached = _load_shard(shard_dir / f"shard_{s:05d}.npz")
+            if cached is not None:
+                ready[s] = cached
+            else:
+                todo.append(s)
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=cfg.n_samples, initial=done, unit="sample", desc=f"poe-simulate {cfg.name}")
+        logger.info("%d of %d samples done; simulating %d shards on %d %s worker(s)", done, cfg.n_samples,
+                    len(todo), workers, backend)
+
+        def flush():
+            nonlocal next_shard
+            while next_shard in ready:
+                arrays = ready.pop(next_shard)
+                skip = len(writer) - int(shard_start[next_shard])  # samples of a half-written shard
+                for k, sample in enumerate(_samples(arrays, cfg.store_mesh)):
+                    if k >= skip:
+                        writer.append(sample)
+                        if bar is not None:
+                            bar.update(1)
+                (shard_dir / f"shard_{next_shard:05d}.npz").unlink(missing_ok=True)
+                next_shard += 1
+
+        flush()
+        stats = {"iterations": [], "converged": [], "seconds": []}
+        for s, arrays in _run_shards(cfg_json, todo, workers, backend):
+            _save_shard(shard_dir / f"shard_{s:05d}.npz", arrays)
+            for key in stats:
+                stats[key].append(arrays[key])
+            ready[s] = arrays
+            flush()
+        if stats["iterations"]:
+            it = np.concatenate(stats["iterations"])
+            logger.info("FEM: %.1f Newton iterations per sample on average (max %d), %.1f%% converged; "
+                        "%.3f s compute per sample", it.mean(), it.max(),
+                        100 * np.concatenate(stats["converged"]).mean(), np.concatenate(stats["seconds"]).mean())
+        flush()
+        n_written = len(writer)
+    finally:
+        if bar is not None:
+            bar.close()
+        writer.close()
+    if n_written != cfg.n_samples:
+        raise RuntimeError(f"twin dataset incomplete: {n_written} of {cfg.n_samples} samples written")
+    os.replace(partial, out)
+    shutil.rmtree(shard_dir, ignore_errors=True)
+    logger.info("wrote %s (%d samples) in %.1f s", out, n_written, time.perf_counter() - tic)
+    return out

@@ -1,0 +1,73 @@
+import numpy as np
+import pytest
+import torch
+
+from poe.data import PoeDataset, validation_split
+from poe.eval import chamfer_distance, unidirectional_chamfer
+from poe.models import DeepSoRoConfig, POEDeepSoRo, load
+from poe.models.deepsoro import DeepSoRoNet, prototype_cloud
+
+from .conftest import displacement, fast_config
+
+
+def test_decoder_equals_explicit_concatenation():
+    torch.manual_seed(0)
+    cfg = DeepSoRoConfig(encoder_hidden=(16,), codeword=8, point_hidden=(6, 10), fold_hidden=(12, 12),
+                         residual=False)
+    proto = torch.randn(20, 3)
+    net = DeepSoRoNet(5, proto, cfg)
+    z = torch.randn(4, 5)
+    code = net.encoder(z)
+    pf = net.point_mlp(proto)
+    cat = torch.cat([pf.expand(4, -1, -1), code[:, None].expand(-1, 20, -1)], dim=2)  # (4, 20, 18)
+    np.testing.assert_allclose(net(z).detach().numpy(), net.fold(cat).detach().numpy(), rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("residual, steps, max_ucd", [(True, 150, 0.5), (False, 300, 4.0)])
+def test_decoder_overfits_one_cloud(finger, residual, steps, max_ucd):
+    torch.manual_seed(0)
+    proto = prototype_cloud(finger, 200)
+    center, scale = np.array([0, 0, 55.0]), 50.0
+    target_mm = proto + displacement(proto, np.array([0.8, -0.5]), finger) + np.array([0, 0, 3.0])
+    target = torch.as_tensor((target_mm - center) / scale, dtype=torch.float32)[None]
+    cfg = DeepSoRoConfig(encoder_hidden=(16,), codeword=32, point_hidden=(32, 64), fold_hidden=(64, 64),
+                         residual=residual)
+    net = DeepSoRoNet(4, (proto - center) / scale, cfg)
+    z = torch.ones(1, 4)
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    start = float(chamfer_distance(net(z), target))
+    ucd0 = unidirectional_chamfer(target_mm, net(z).detach().numpy()[0] * scale + center)
+    for _ in range(steps):
+        loss = chamfer_distance(net(z), target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    pred_mm = net(z).detach().numpy()[0] * scale + center
+    ucd = unidirectional_chamfer(target_mm, pred_mm)
+    assert float(loss) < 0.05 * start
+    assert ucd < max_ucd and ucd < 0.2 * ucd0, (ucd, ucd0)  # mm; the target moved by up to ~12 mm
+
+
+def test_fit_predict_save_load(learnable, tmp_path):
+    path, _ = learnable
+    cfg = fast_config("deepsoro", epochs=4, lr=1e-3)
+    cfg.deepsoro = DeepSoRoConfig(encoder_hidden=(64,), codeword=64, point_hidden=(32, 64), fold_hidden=(64,),
+                                  prototype_points=200, target_points=128)
+    with PoeDataset(path) as ds:
+        model = POEDeepSoRo(cfg, ds.finger)
+        fit, val = validation_split(ds.split["train"], 0.2)
+        info = model.fit(ds, fit, val)
+        assert info["epochs"] == 4 and np.isfinite(info["best_val_loss"])
+        test = ds.split["test"][:4]
+        preds = model.predict_clouds(ds, test)
+        assert all(p.shape == (200, 3) for p in preds)
+        # predictions near the finger (not a collapsed or exploded cloud)
+        assert all(unidirectional_chamfer(ds.cloud(i), p) < 10 for i, p in zip(test, preds))
+        model.save(tmp_path / "ds")
+        back = load(tmp_path / "ds")
+        for a, b in zip(preds, back.predict_clouds(ds, test)):
+            np.testing.assert_array_equal(a, b)
+        with pytest.raises(ValueError, match=r"inputs: expected shape \(k, 504\), got \(2, 7\)"):
+            model.predict_inputs(np.zeros((2, 7)))
+    sd = torch.load(tmp_path / "ds" / "checkpoint.pt", weights_only=True)
+    assert all(isinstance(v, torch.Tensor) for v in sd.values())

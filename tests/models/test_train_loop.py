@@ -1,0 +1,69 @@
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from poe.models import TrainConfig
+from poe.models.train import MetricsLog, resolve_device, train_loop
+
+
+def _toy():
+    torch.manual_seed(0)
+    net = torch.nn.Linear(3, 1)
+    x = torch.randn(20, 3)
+    y = x @ torch.tensor([[1.0], [-2.0], [0.5]])
+    return net, (lambda idx: ((net(x[idx]) - y[idx]) ** 2).mean())
+
+
+def test_early_stopping_restores_the_best_state(tmp_path):
+    net, loss = _toy()
+    scripted = iter([3.0, 2.0, 1.0, 2.0, 2.5, 9.0, 9.0])
+    snapshots = []
+
+    def val():
+        snapshots.append({k: v.clone() for k, v in net.state_dict().items()})
+        return next(scripted)
+
+    log = MetricsLog(tmp_path / "m.jsonl")
+    info = train_loop(net, 20, loss, val, TrainConfig(epochs=7, patience=2, batch_size=8, progress=False,
+                                                      device="cpu"), metrics=log)
+    assert info["stopped"] == "early" and info["epochs"] == 5 and info["best_epoch"] == 3
+    assert info["best_val_loss"] == 1.0
+    for k, v in net.state_dict().items():
+        torch.testing.assert_close(v, snapshots[2][k])
+    rows = [json.loads(line) for line in (tmp_path / "m.jsonl").read_text().splitlines()]
+    assert [r["val_loss"] for r in rows] == [3.0, 2.0, 1.0, 2.0, 2.5]
+    assert [r["best_val_loss"] for r in rows] == [3.0, 2.0, 1.0, 1.0, 1.0]
+
+
+def test_seeded_training_is_reproducible_and_learns():
+    results = []
+    for _ in range(2):
+        net, loss = _toy()
+        info = train_loop(net, 20, loss, lambda: float(loss(torch.arange(20))),
+                          TrainConfig(epochs=60, lr=0.05, batch_size=8, progress=False, device="cpu", seed=3))
+        results.append((info["best_val_loss"], net.weight.detach().clone()))
+    assert results[0][0] == results[1][0]
+    torch.testing.assert_close(results[0][1], results[1][1])
+    np.testing.assert_allclose(results[0][1].numpy().ravel(), [1.0, -2.0, 0.5], atol=0.05)
+
+
+def test_budget_and_device_errors():
+    net, loss = _toy()
+    info = train_loop(net, 20, loss, lambda: 1.0, TrainConfig(epochs=10 ** 6, max_minutes=1e-4, patience=10 ** 6,
+                                                              progress=False, device="cpu"))
+    assert info["stopped"] == "budget" and info["epochs"] < 10 ** 6
+    assert str(resolve_device("cpu")) == "cpu"
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="'cuda' requested"):
+            resolve_device("cuda")
+    with pytest.raises(ValueError, match=r"train.lr: expected a float > 0"):
+        TrainConfig(lr=0)
+
+
+def test_without_validation_data_all_epochs_run():
+    net, loss = _toy()
+    info = train_loop(net, 20, loss, lambda: float("nan"), TrainConfig(epochs=6, patience=1, progress=False,
+                                                                       device="cpu"))
+    assert info["epochs"] == 6 and info["stopped"] == "epochs" and info["best_epoch"] == 0
