@@ -1,0 +1,67 @@
+"""The main job end to end on a tiny twin dataset: every Table I row and the ARAP study."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from poe.cli import evaluate
+
+REPO = Path(__file__).resolve().parents[2]
+FAST = ["train.epochs=2", "train.max_minutes=0", "deepsoro.prototype_points=128", "deepsoro.target_points=128",
+        "poem.eval_anchors=2", "poem.anchor_iters=10", "poem.max_iters=5", "poem.surface_points=1000"]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    from poe.sim.testing import tiny_dataset
+
+    return tiny_dataset(tmp_path_factory.mktemp("tiny"))
+
+
+def test_table1_every_row_finite_and_files_written(tiny, tmp_path, capsys):
+    overrides = [f"data.path={tiny}", f"out_dir={tmp_path}", "table1.figure_samples=2",
+                 "table1.train_overrides=[" + ", ".join(FAST) + "]"]
+    assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "--no-progress", *overrides]) == 0
+    out = tmp_path / "table1"
+    results = json.loads((out / "results.json").read_text())
+    labels = [r["label"] for r in results["rows"]]
+    assert labels == ["Position-KNN", "POE-KNN", "POE-DeepSoRo", "POE-M -mic1", "POE-M -mic6", "POE-M"]
+    for row in results["rows"]:
+        for key in ("mean", "max", "median", "q1", "q3"):
+            assert np.isfinite(row[key]), (row["label"], key)
+        assert row["q1"] <= row["median"] <= row["q3"] <= row["max"]
+        per = np.asarray(results["per_sample"][row["label"]])
+        assert len(per) == results["n_test"] and per.mean() == pytest.approx(row["mean"])
+    for name in ("table.md", "table.tex", "boxplot.png", "config.yaml", "predictions_poe_m.png",
+                 "predictions_position_knn.png"):
+        assert (out / name).is_file(), name
+    assert (out / "models" / "poe_m" / "checkpoint.pt").is_file()
+    printed = capsys.readouterr().out
+    assert "| POE-M | audio (all mics) |" in printed and "paper mean (real)" in printed
+    # a second run reuses every finished model run
+    assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "--no-progress", *overrides]) == 0
+    again = json.loads((out / "results.json").read_text())
+    assert all(r["reused"] for r in again["rows"])
+    assert [r["mean"] for r in again["rows"]] == pytest.approx([r["mean"] for r in results["rows"]])
+
+
+def test_arap_study_from_a_simulated_config(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # the twin's cache (data/sim/) goes here
+    overrides = [f"data.sim_config={REPO / 'configs/sim/tiny.yaml'}", "data.sim_overrides=[n_samples=15]",
+                 "data.workers=1", "arap_study.n_samples=2", "arap_study.max_iters=6", "arap_study.curve_samples=1",
+                 "arap_study.surface_points=500", "arap_study.lams=[0.0, 5.0e-4]"]
+    assert evaluate.main(["--config", str(REPO / "configs/arap_study.yaml"), "--no-progress", *overrides]) == 0
+    out = tmp_path / "runs" / "arap_study"
+    results = json.loads((out / "results.json").read_text())
+    assert [r["lam"] for r in results["rows"]] == [0.0, 5e-4]
+    assert all(np.isfinite(r["chamfer_mean"]) and np.isfinite(r["chamfer_max"]) for r in results["rows"])
+    assert list((tmp_path / "data" / "sim").glob("tiny-*.h5"))
+    assert "| 0.0005 |" in capsys.readouterr().out
+
+
+def test_bad_config_is_a_clean_error(tmp_path, capsys):
+    assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "table1.nope=1"]) == 2
+    assert "unknown key 'table1.nope'" in capsys.readouterr().err
+    assert evaluate.main(["--config", str(tmp_path / "missing.yaml")]) == 2
