@@ -71,7 +71,7 @@ def main(argv=None) -> int:
     fx = FeatureExtractor(model.input.config, ds.background, sr=ds.sr)
     solver = model.solver  # factorise before timing
     print(f"POE-M inference, {len(test)} samples of {data} streamed as ~{args.upsample}x frames; mesh "
-          f"{model.finger.n_vertices} vertices, {len(model.handle_ids)} handles; 1 thread")
+          f"{len(model.rest_vertices)} vertices (the envelope), {len(model.handle_ids)} handles; 1 thread")
 
     t = time.perf_counter()
     feats = np.stack([fx.transform(c) for c in clips])
@@ -80,7 +80,7 @@ def main(argv=None) -> int:
     kps = np.stack([model.regressor.predict_one(f) for f in feats])
     t_mlp = (time.perf_counter() - t) / len(clips)
     used = model.keypoints_used
-    base = np.asarray(model.finger.vertices)[model.handle_ids[used.sum():]]
+    base = model.rest_vertices[model.handle_ids[used.sum():]]
     kps = np.asarray(model.finger.keypoint_positions)[None] + kps
     k = max(1, args.upsample)
     same = ds.trajectory[test][1:] == ds.trajectory[test][:-1]
@@ -108,7 +108,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     solver.solve(targets[0], max_iters=50, tol=0.0, warm_start=False)
     per_it = (time.perf_counter() - t0) / 50
-    ref = _igl_per_iteration(model.finger.vertices, model.finger.faces, model.handle_ids, targets[0])
+    ref = _igl_per_iteration(model.rest_vertices, model.faces, model.handle_ids, targets[0])
     msg = f"  poe.arap {1e3 * per_it:.2f} ms/iteration"
     if ref is not None:
         msg += f"; libigl arap {1e3 * ref:.2f} ms/iteration (ratio poe/libigl {per_it / ref:.2f})"
