@@ -26,7 +26,7 @@ from .config import RunConfig
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["ShapeModel", "read_model_json", "CHECKPOINT_FORMAT"]
+__all__ = ["ShapeModel", "read_model_json", "read_checkpoint", "write_checkpoint", "CHECKPOINT_FORMAT"]
 
 #: Version of the model-directory layout.
 CHECKPOINT_FORMAT = 1
@@ -47,6 +47,25 @@ def read_model_json(directory) -> dict:
         if key not in meta:
             raise ValueError(f"{path}: missing key {key!r}")
     return meta
+
+
+def write_checkpoint(directory, tensors: dict) -> Path:
+    """Save a flat ``dict[str, Tensor]`` as ``directory/checkpoint.pt``."""
+    import torch
+
+    path = Path(directory) / "checkpoint.pt"
+    torch.save(tensors, path)
+    return path
+
+
+def read_checkpoint(directory) -> tuple[dict, Path]:
+    """The tensors of ``directory/checkpoint.pt`` (read with ``weights_only=True``) and its path."""
+    import torch
+
+    path = Path(directory) / "checkpoint.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: not found")
+    return torch.load(path, map_location="cpu", weights_only=True), path
 
 
 class ShapeModel(ABC):

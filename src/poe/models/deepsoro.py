@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import ShapeModel
+from .base import ShapeModel, read_checkpoint, write_checkpoint
 from .inputs import AudioInput, Standardizer, check_indices
 from .keypoint_mlp import build_mlp
 from .surface_samples import SurfaceSamples
@@ -191,15 +191,10 @@ class POEDeepSoRo(ShapeModel):
         sd["input_mean"] = torch.as_tensor(self.x_norm.mean)
         sd["input_std"] = torch.as_tensor(self.x_norm.std)
         sd.update({k: torch.as_tensor(v) for k, v in self.input.state().items()})
-        torch.save(sd, directory / "checkpoint.pt")
+        write_checkpoint(directory, sd)
 
     def _load_weights(self, directory: Path) -> None:
-        import torch
-
-        path = directory / "checkpoint.pt"
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: not found")
-        sd = torch.load(path, map_location="cpu", weights_only=True)
+        sd, path = read_checkpoint(directory)
         self.input = AudioInput(self.config.features)
         self.input.load_state({"background_power": sd["background_power"].numpy()})
         self._build()

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import ShapeModel
+from .base import ShapeModel, read_checkpoint, write_checkpoint
 from .inputs import AudioInput, check_indices, keypoint_targets
 from .keypoint_mlp import KeypointRegressor
 from .surface_samples import SurfaceSamples, envelope_outer_face_mask
@@ -234,15 +234,10 @@ class POEM(ShapeModel):
         sd.update({k: torch.as_tensor(v) for k, v in self.input.state().items()})
         sd["keypoints_used"] = torch.as_tensor(self.keypoints_used)
         sd["anchor_keypoints"] = torch.as_tensor(self.anchor_keypoints)
-        torch.save(sd, directory / "checkpoint.pt")
+        write_checkpoint(directory, sd)
 
     def _load_weights(self, directory: Path) -> None:
-        import torch
-
-        path = directory / "checkpoint.pt"
-        if not path.is_file():
-            raise FileNotFoundError(f"{path}: not found")
-        sd = torch.load(path, map_location="cpu", weights_only=True)
+        sd, path = read_checkpoint(directory)
         self.input = AudioInput(self.config.features)
         self.input.load_state({"background_power": sd["background_power"].numpy()})
         self.regressor = KeypointRegressor(self.input.dim, self.finger.n_keypoints, self.config.poem.mlp)
