@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install $(PIP_OPTS) -q --upgrade pip
 	$(PY) -m pip install $(PIP_OPTS) -q -c constraints.txt torch==2.13.0
-	$(PY) -m pip install $(PIP_OPTS) -q -c constraints.txt -e '.[test,sim]'
+	$(PY) -m pip install $(PIP_OPTS) -q -c constraints.txt -e '.[test,sim,fem-check]'
 	touch $(STAMP)
 
 venv: $(STAMP)
