@@ -17,7 +17,7 @@ __version__ = "0.1.0"
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
-_SUBPACKAGES = ("arap", "audio", "config", "data", "eval", "finger", "models", "sim", "hardware")
+_SUBPACKAGES = ("arap", "audio", "config", "data", "eval", "experiments", "finger", "models", "sim", "hardware")
 
 
 def __getattr__(name: str):
