@@ -183,3 +183,19 @@ def test_interrupted_writer_keeps_completed_samples_and_resumes(tmp_path, finger
             assert ds.servo_positions[i, 0] == i
         # No split was written (crash before close): it is derived from the seed.
         np.testing.assert_array_equal(ds.split["test"], split_indices(10, 0.2, 0)["test"])
+
+
+def test_trajectory_split_keeps_trajectories_whole():
+    from poe.data import trajectory_split
+
+    rng = np.random.default_rng(0)
+    traj = np.repeat(np.arange(40), rng.integers(5, 40, 40))
+    s = trajectory_split(traj, 0.2, seed=1)
+    assert len(np.intersect1d(s["train"], s["test"])) == 0
+    assert np.array_equal(np.union1d(s["train"], s["test"]), np.arange(len(traj)))
+    assert not set(traj[s["train"]]) & set(traj[s["test"]])
+    # at least the asked share, and less than one more trajectory beyond it
+    assert 0.2 * len(traj) <= len(s["test"]) < 0.2 * len(traj) + np.bincount(traj).max()
+    assert not np.array_equal(trajectory_split(traj, 0.2, seed=2)["test"], s["test"])
+    with pytest.raises(ValueError, match="at least 2 trajectories"):
+        trajectory_split(np.zeros(10, int))

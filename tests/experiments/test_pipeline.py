@@ -45,6 +45,18 @@ def test_table1_every_row_finite_and_files_written(tiny, tmp_path, capsys):
     again = json.loads((out / "results.json").read_text())
     assert all(r["reused"] for r in again["rows"])
     assert [r["mean"] for r in again["rows"]] == pytest.approx([r["mean"] for r in results["rows"]])
+    # a split by trajectory retrains (the training split changed) and keeps trajectories apart
+    assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "--no-progress", *overrides,
+                          "split=trajectory"]) == 0
+    by_traj = json.loads((out / "results.json").read_text())
+    assert by_traj["split"] == "trajectory" and not any(r["reused"] for r in by_traj["rows"])
+    from poe.data import PoeDataset, trajectory_split
+
+    with PoeDataset(tiny) as ds:
+        expected = trajectory_split(ds.trajectory, 0.2, 0)
+        assert by_traj["test_indices"] == expected["test"].tolist()
+        assert not set(ds.trajectory[expected["train"]]) & set(ds.trajectory[expected["test"]])
+    assert "split by trajectory" in (out / "table.md").read_text()
 
 
 def test_arap_study_from_a_simulated_config(tmp_path, monkeypatch, capsys):

@@ -6,7 +6,7 @@ See ``data/README.md`` for the field-by-field description.
 from .layout import FORMAT_VERSION
 from .reader import PoeDataset, open_dataset
 from .sample import Sample
-from .split import split_indices, validation_split
+from .split import split_indices, trajectory_split, validation_split
 from .writer import DatasetWriter
 
 
@@ -19,4 +19,4 @@ def __getattr__(name):
 
 
 __all__ = ["FORMAT_VERSION", "DatasetWriter", "PoeDataset", "Sample", "TorchPoeDataset", "open_dataset",
-           "split_indices", "validation_split"]
+           "split_indices", "trajectory_split", "validation_split"]

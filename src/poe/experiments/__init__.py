@@ -22,10 +22,14 @@ def run(cfg: EvalConfig, *, progress: bool = True):
     save_config(cfg, out / "config.yaml")
     path = resolve_dataset(cfg.data, progress=progress)
     with PoeDataset(path) as ds:
+        if cfg.split == "trajectory":
+            from ..data import trajectory_split
+
+            ds.split = trajectory_split(ds.trajectory, 0.2, cfg.seed)
         if cfg.task == "table1":
             from .table1 import run_table1
 
-            return run_table1(ds, cfg.table1, out, seed=cfg.seed), out
+            return run_table1(ds, cfg.table1, out, seed=cfg.seed, split_name=cfg.split), out
         from .arap_study import run_arap_study
 
         return run_arap_study(ds, cfg.arap_study, out, progress=progress), out

@@ -131,6 +131,10 @@ class EvalConfig:
     out_dir : str
         Where runs and results go (``runs/``).
     seed : int
+    split : {"stored", "trajectory"}
+        ``stored``: the dataset's own 80:20 split, random over samples as in the paper.
+        ``trajectory``: whole trajectories go to the test part (``poe.data.trajectory_split``,
+        20 %, seeded by ``seed``), so no test sample has a training sample from its own trajectory.
     data : DataSource
     table1 : Table1Config
     arap_study : ARAPStudyConfig
@@ -140,6 +144,7 @@ class EvalConfig:
     name: str = "table1"
     out_dir: str = "runs"
     seed: int = 0
+    split: Literal["stored", "trajectory"] = "stored"
     data: DataSource = field(default_factory=DataSource)
     table1: Table1Config = field(default_factory=Table1Config)
     arap_study: ARAPStudyConfig = field(default_factory=ARAPStudyConfig)

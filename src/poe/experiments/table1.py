@@ -25,9 +25,15 @@ def _slug(label: str) -> str:
     return re.sub(r"[^a-z0-9]+", "_", label.lower()).strip("_")
 
 
+def _split_key(ds: PoeDataset) -> str:
+    import hashlib
+
+    return hashlib.sha256(np.asarray(ds.split["train"], np.int64).tobytes()).hexdigest()[:16]
+
+
 def train_or_reuse(row: TableRow, extra_overrides: list[str], ds: PoeDataset, run_dir: Path):
     """The fitted model of ``row``: loaded from ``run_dir`` when a finished run with the same
-    resolved config and dataset is there, trained (and saved there) otherwise.
+    resolved config, dataset and training split is there, trained (and saved there) otherwise.
 
     Returns
     -------
@@ -38,14 +44,16 @@ def train_or_reuse(row: TableRow, extra_overrides: list[str], ds: PoeDataset, ru
     from ..models.train import train_run
 
     cfg = load_config(RunConfig, row.config, [*row.overrides, *extra_overrides, f"name={run_dir.name}"])
-    summary_path = run_dir / "summary.json"
-    if summary_path.is_file():
+    summary_path, split_path = run_dir / "summary.json", run_dir / "split.json"
+    if summary_path.is_file() and split_path.is_file():
         summary = json.loads(summary_path.read_text())
-        if summary.get("config_hash") == config_hash(cfg) and summary.get("dataset") == str(ds.path):
+        if (summary.get("config_hash") == config_hash(cfg) and summary.get("dataset") == str(ds.path)
+                and json.loads(split_path.read_text()).get("train_sha256") == _split_key(ds)):
             logger.info("%s: reusing finished run %s", row.label, run_dir)
             return load(run_dir), summary, True
-        logger.info("%s: run %s is stale (config or dataset changed); retraining", row.label, run_dir)
+        logger.info("%s: run %s is stale (config, dataset or split changed); retraining", row.label, run_dir)
     model, summary = train_run(cfg, ds, run_dir)
+    split_path.write_text(json.dumps({"train_sha256": _split_key(ds), "n_train": int(len(ds.split["train"]))}))
     return model, summary, False
 
 
@@ -59,8 +67,12 @@ def _pick_figure_samples(contact: np.ndarray, n: int, seed: int) -> np.ndarray:
     return np.asarray(sorted(picks), dtype=int)
 
 
-def run_table1(ds: PoeDataset, cfg: Table1Config, out_dir: Path, *, seed: int = 0) -> dict:
-    """Evaluate every row on the test split; write results, tables and figures into ``out_dir``."""
+def run_table1(ds: PoeDataset, cfg: Table1Config, out_dir: Path, *, seed: int = 0,
+               split_name: str = "stored") -> dict:
+    """Evaluate every row on ``ds.split["test"]``; write results, tables and figures into ``out_dir``.
+
+    ``split_name`` only labels the tables (``"stored"``: the dataset's random 80:20 split).
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
     test = ds.split["test"]
     observed = ds.clouds(test)
@@ -91,7 +103,7 @@ def run_table1(ds: PoeDataset, cfg: Table1Config, out_dir: Path, *, seed: int = 
         logger.info("%s: mean %.2f mm, max %.2f mm over %d test samples", row.label, stats["mean"], stats["max"],
                     stats["n"])
     claims = check_claims(per_sample, contact)
-    results = {"dataset": str(ds.path), "source": ds.source, "n_test": int(len(test)),
+    results = {"dataset": str(ds.path), "source": ds.source, "split": split_name, "n_test": int(len(test)),
                "n_train": int(len(ds.split["train"])), "n_test_contact": int(contact.sum()), "rows": rows_out,
                "claims": claims, "per_sample": {k: v.tolist() for k, v in per_sample.items()},
                "test_indices": test.tolist()}
@@ -105,9 +117,11 @@ def run_table1(ds: PoeDataset, cfg: Table1Config, out_dir: Path, *, seed: int = 
 def table_markdown(results: dict) -> str:
     """Table I as Markdown: ours (twin or collected data) next to the paper's real-robot numbers."""
     where = "digital twin" if results["source"] == "sim" else results["source"]
+    split = ("split by trajectory" if results.get("split") == "trajectory"
+             else "random 80:20 split over samples, as in the paper")
     lines = [
         f"Unidirectional Chamfer distance on the test split ({results['n_test']} samples, "
-        f"{results['n_test_contact']} with contact; {where}), mm. "
+        f"{results['n_test_contact']} with contact; {where}; {split}), mm. "
         "Paper columns: the real robot (Yoo et al., ICRA 2024, Table I), not comparable sample for sample.",
         "",
         "| method | input | mean | max | median | Q1 | Q3 | paper mean (real) | paper max (real) |",
