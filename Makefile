@@ -12,7 +12,8 @@ PIP_OPTS ?=
 
 .PHONY: venv test test-fast reproduce reproduce-paper bench clean-runs
 
-$(STAMP): pyproject.toml constraints.txt
+$(STAMP): pyproject.toml constraints.txt scripts/install_system_deps.sh
+	bash scripts/install_system_deps.sh
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install $(PIP_OPTS) -q --upgrade pip
 	$(PY) -m pip install $(PIP_OPTS) -q -c constraints.txt torch==2.13.0
