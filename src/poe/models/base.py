@@ -71,8 +71,9 @@ def read_checkpoint(directory) -> tuple[dict, Path]:
 class ShapeModel(ABC):
     """A model that predicts the finger's point cloud (mm, base frame) for dataset samples.
 
-    Subclasses implement :meth:`fit`, :meth:`inputs`, :meth:`predict_inputs`, and the
-    checkpoint hooks :meth:`_save_weights` / :meth:`_load_weights`.
+    Subclasses set ``self.input`` (an input builder such as :class:`~poe.models.inputs.AudioInput`)
+    and implement :meth:`fit`, :meth:`predict_inputs`, and the checkpoint hooks
+    :meth:`_save_weights` / :meth:`_load_weights`.
 
     Parameters
     ----------
@@ -102,18 +103,19 @@ class ShapeModel(ABC):
         Returns a dict of summary numbers (epochs, best validation loss, ...).
         """
 
-    @abstractmethod
     def inputs(self, ds, indices) -> np.ndarray:
-        """Model inputs of samples ``indices`` of ``ds``: (k, input_dim) float32."""
+        """Model inputs of samples ``indices`` of ``ds``: (k, input_dim) float32 (from ``self.input``)."""
+        self.check_dataset(ds)
+        return self.input(ds, indices)
 
     @abstractmethod
     def predict_inputs(self, x) -> list[np.ndarray]:
         """Predicted clouds for inputs ``x`` (k, input_dim): list of k (p_i, 3) float arrays (mm)."""
 
     @property
-    @abstractmethod
     def input_dim(self) -> int:
-        """Length of one input vector."""
+        """Length of one input vector (``self.input.dim``)."""
+        return self.input.dim
 
     def predict_clouds(self, ds, indices) -> list[np.ndarray]:
         """Predicted point clouds of samples ``indices`` of ``ds``.

@@ -103,14 +103,6 @@ class POEDeepSoRo(ShapeModel):
         self.net = DeepSoRoNet(self.input.dim, (proto - self.center) / self.scale, c)
         self.net.eval()
 
-    @property
-    def input_dim(self) -> int:
-        return self.input.dim
-
-    def inputs(self, ds, indices) -> np.ndarray:
-        self.check_dataset(ds)
-        return self.input(ds, indices)
-
     def _padded_clouds(self, ds, idx, device):
         import torch
 

@@ -52,14 +52,6 @@ class NearestNeighborModel(ShapeModel):
     def _make_input(self):
         raise NotImplementedError
 
-    @property
-    def input_dim(self) -> int:
-        return self.input.dim
-
-    def inputs(self, ds, indices) -> np.ndarray:
-        self.check_dataset(ds)
-        return self.input(ds, indices)
-
     # -- fitting -------------------------------------------------------------------------
     def fit(self, ds, fit_indices, val_indices=None, *, metrics=None) -> dict:
         """Store the inputs and observed clouds of ``fit_indices`` (``val_indices`` is unused)."""

@@ -55,14 +55,6 @@ class POEM(ShapeModel):
         self._solver = None
         self._samples = None
 
-    @property
-    def input_dim(self) -> int:
-        return self.input.dim
-
-    def inputs(self, ds, indices) -> np.ndarray:
-        self.check_dataset(ds)
-        return self.input(ds, indices)
-
     # -- geometry helpers --------------------------------------------------------------------
     @property
     def rest_vertices(self) -> np.ndarray:
