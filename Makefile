@@ -38,7 +38,11 @@ reproduce-paper: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m pip install $(PIP_OPTS) -q -c constraints.txt -e '.[bench]'
-	for b in benchmarks/*.py; do $(PY) $$b || exit 1; done
+	$(PY) benchmarks/arap.py
+	$(PY) benchmarks/audio_features.py
+	$(PY) benchmarks/chamfer_memory.py
+	if [ -d runs/table1/models/poe_m ]; then $(PY) benchmarks/poem_inference.py; \
+	else echo "benchmarks/poem_inference.py needs a trained POE-M: run make reproduce first"; fi
 
 clean-runs:
 	rm -rf runs

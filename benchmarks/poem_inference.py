@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     from poe.models import POEM, load
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--run", default="runs/poem", help="a trained POE-M run directory")
+    ap.add_argument("--run", default="runs/table1/models/poe_m", help="a trained POE-M run directory (make reproduce writes this one)")
     ap.add_argument("--data", default=None, help="dataset (default: the run's summary.json 'dataset')")
     ap.add_argument("--frames", type=int, default=100, help="dataset samples streamed")
     ap.add_argument("--upsample", type=int, default=10, help="frames per dataset sample (interpolated)")
