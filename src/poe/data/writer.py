@@ -82,11 +82,8 @@ class DatasetWriter:
         self._samples = self._file[L.SAMPLES_GROUP]
         self._n = int(self._samples.attrs[L.N_SAMPLES_ATTR])
         self._truncate_to(self._n)
-        if L.MESH_VERTICES in self._samples:
-            self._has_mesh = True
-        if "audio" in self._samples:
+        if "audio" in self._samples:  # the per-sample datasets are created together, at the first append
             self._n_clip = int(self._samples["audio"].shape[2])
-        if self._n:
             self._has_mesh = L.MESH_VERTICES in self._samples
 
     # -- file structure -------------------------------------------------------------------

@@ -84,7 +84,8 @@ def run_arap_study(ds: PoeDataset, cfg: ARAPStudyConfig, out_dir: Path, *, progr
             chamfers.append(c)
             verrs.append(v)
             iters.append(res.iterations)
-            fitted_examples.setdefault(float(lam), res.vertices) if i == idx[0] else None
+            if i == idx[0]:
+                fitted_examples[float(lam)] = res.vertices
             bar.update()
         elapsed = time.perf_counter() - t0
         s = summarize(np.asarray(chamfers))

@@ -7,10 +7,6 @@ import numpy as np
 __all__ = ["check_claims"]
 
 
-def _find(rows: dict, label: str):
-    return rows.get(label)
-
-
 def check_claims(per_sample: dict[str, np.ndarray], contact: np.ndarray) -> list[dict]:
     """Evaluate the paper's claims on per-sample errors.
 
@@ -26,7 +22,7 @@ def check_claims(per_sample: dict[str, np.ndarray], contact: np.ndarray) -> list
     list of dict(claim, holds (bool or None if not measurable), evidence (str))
     """
     claims = []
-    deep, poem = _find(per_sample, "POE-DeepSoRo"), _find(per_sample, "POE-M")
+    deep, poem = per_sample.get("POE-DeepSoRo"), per_sample.get("POE-M")
     if deep is not None and poem is not None:
         claims.append({
             "claim": "POE-M has a lower maximum error than POE-DeepSoRo (paper: 11.98 vs 15.33 mm, -23.1%)",
@@ -34,7 +30,7 @@ def check_claims(per_sample: dict[str, np.ndarray], contact: np.ndarray) -> list
             "evidence": f"max POE-M {np.max(poem):.2f} mm vs POE-DeepSoRo {np.max(deep):.2f} mm "
                         f"({100 * (np.max(poem) / np.max(deep) - 1):+.1f}%)",
         })
-    m1, m6 = _find(per_sample, "POE-M -mic1"), _find(per_sample, "POE-M -mic6")
+    m1, m6 = per_sample.get("POE-M -mic1"), per_sample.get("POE-M -mic6")
     if m1 is not None and m6 is not None and poem is not None:
         claims.append({
             "claim": "Dropping mic1 hurts more than dropping mic6, and all mics are best "
@@ -44,7 +40,7 @@ def check_claims(per_sample: dict[str, np.ndarray], contact: np.ndarray) -> list
         })
     contact = np.asarray(contact, bool)
     for label in ("Position-KNN", "POE-KNN"):
-        v = _find(per_sample, label)
+        v = per_sample.get(label)
         if v is None:
             continue
         if contact.any() and (~contact).any():
@@ -58,7 +54,7 @@ def check_claims(per_sample: dict[str, np.ndarray], contact: np.ndarray) -> list
         else:
             claims.append({"claim": f"{label} fails more under contact", "holds": None,
                            "evidence": "the test split lacks contact or contact-free samples"})
-    pos, aknn = _find(per_sample, "Position-KNN"), _find(per_sample, "POE-KNN")
+    pos, aknn = per_sample.get("Position-KNN"), per_sample.get("POE-KNN")
     if pos is not None and aknn is not None:
         claims.append({
             "claim": "POE-KNN has a lower maximum error than Position-KNN (paper: 17.02 vs 20.21 mm)",

@@ -110,7 +110,7 @@ def run_table1(ds: PoeDataset, cfg: Table1Config, out_dir: Path, *, seed: int = 
     (out_dir / "results.json").write_text(json.dumps(results, indent=1))
     (out_dir / "table.md").write_text(table_markdown(results))
     (out_dir / "table.tex").write_text(table_latex(results))
-    _figures(ds, test, observed, per_sample, predictions, fig_pos, contact, out_dir)
+    _figures(test, observed, per_sample, predictions, fig_pos, contact, out_dir)
     return results
 
 
@@ -150,7 +150,7 @@ def table_latex(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _figures(ds, test, observed, per_sample, predictions, fig_pos, contact, out_dir: Path) -> None:
+def _figures(test, observed, per_sample, predictions, fig_pos, contact, out_dir: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
