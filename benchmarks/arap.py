@@ -2,13 +2,25 @@
 
 Run from the repository root::
 
-    python benchmarks/arap.py            # full table (2k, 8k, 20k vertices + finger streaming)
-    python benchmarks/arap.py --quick    # 2k only
+    python benchmarks/arap.py                   # both problems at 2k, 8k, 20k vertices + streaming
+    python benchmarks/arap.py --quick           # 2k only
+    python benchmarks/arap.py --problem finger  # one problem
+
+Problems (same meshes and handles for every library):
+
+* ``finger``: the POE finger's outer envelope (the mesh POE-M deforms), resolution set by its edge
+  length, handles = the base disk + the 7 key points, the key points bent by 0.6 rad; about 90 % of
+  the vertices are free;
+* ``capsule``: a trimesh capsule with the bottom and top 10 % of its height as handles (its caps
+  hold most of the vertices, so only about 10 % are free at 2k: mostly a test of the local step).
 
 Every timing is the best of ``--repeats`` runs, the methods taking turns (the machine is shared;
-the minimum is the least disturbed). Ratios < 1 mean poe.arap is faster. Targets (issue 3): per 50 iterations <= 0.5x
-Open3D smoothed and <= 0.8x libigl; precomputation <= 2x libigl's; >= 200 converged fits per
-second when streaming on the default finger mesh with targets moving <= 1 mm per frame.
+the minimum is the least disturbed). Ratios < 1 mean poe.arap is faster. Open3D builds its
+weights and factorisation inside every call, so its 50 iterations are measured as
+``(T(50 iterations) - T(1 iteration)) * 50 / 49``; poe.arap and libigl are timed without their
+precomputation, which has its own columns. Targets (issue 3): per 50 iterations <= 0.5x Open3D
+smoothed and <= 0.8x libigl; precomputation <= 2x libigl's; >= 200 converged fits per second when
+streaming on the default finger mesh with targets moving <= 1 mm per frame.
 """
 
 from __future__ import annotations
@@ -19,6 +31,10 @@ import time
 import numpy as np
 
 from poe.arap import SmoothedARAP
+
+# finger envelope edge lengths (mm) giving about 2k, 8k and 20k vertices; capsule counts
+FINGER_EDGES = (2.26, 1.13, 0.715)
+CAPSULE_COUNTS = (45, 90, 140)
 
 
 def capsule_problem(count):
@@ -36,6 +52,20 @@ def capsule_problem(count):
     return V, F, ids, targets
 
 
+def finger_problem(edge_length, angle=0.6):
+    from poe.finger import FingerConfig
+    from poe.finger.model import finger_from_config
+
+    env = finger_from_config(FingerConfig(edge_length=edge_length)).envelope
+    V = np.array(env.vertices, dtype=np.float64)  # writeable copies (Open3D wants them)
+    F = np.array(env.faces, dtype=np.int64)
+    ids = np.concatenate([env.base_ids, env.keypoint_ids])
+    z0 = V[env.base_ids, 2].max()
+    length = V[:, 2].max() - z0
+    targets = np.vstack([V[env.base_ids], bend_keypoints(V[env.keypoint_ids], angle, z0, length)])
+    return V, F, ids, targets
+
+
 def interleaved(fns, repeats):
     """Best-of-``repeats`` times of several callables, run in turns so they share the load."""
     best = {k: np.inf for k in fns}
@@ -47,12 +77,11 @@ def interleaved(fns, repeats):
     return best
 
 
-def bench_mesh(count, repeats, iters=50):
+def bench_mesh(V, F, ids, targets, repeats, iters=50):
     import igl
 
     from poe.arap.open3d_compat import open3d_deform
 
-    V, F, ids, targets = capsule_problem(count)
     n = len(V)
     solver = SmoothedARAP(V, F, ids, lam=5e-4)
     solver0 = SmoothedARAP(V, F, ids, lam=0.0)
@@ -70,17 +99,19 @@ def bench_mesh(count, repeats, iters=50):
         "accel": lambda: solver.solve(targets, max_iters=iters, tol=0, warm_start=False),
         "compat": lambda: compat.solve(targets, max_iters=iters),
         "o3d": lambda: open3d_deform(V, F, ids, targets, lam=5e-4, max_iters=iters),
+        "o3d_1": lambda: open3d_deform(V, F, ids, targets, lam=5e-4, max_iters=1),
         "igl": lambda: igl.arap_solve(targets, data, V),
         "pre": lambda: SmoothedARAP(V, F, ids, lam=5e-4),
         "igl_pre": lambda: igl.arap_precomputation(V, F64, 3, b32, igl.ARAPData()),
     }
     r = interleaved(fns, repeats)
+    r["o3d_iters"] = (r["o3d"] - r["o3d_1"]) * iters / (iters - 1)
     # the energy reached in 50 iterations, relative to the converged one
     acc = solver.solve(targets, max_iters=iters, tol=0, warm_start=False)
     plain = solver.solve(targets, max_iters=iters, tol=0, warm_start=False, anderson=0)
     ref = solver.solve(targets, max_iters=3000, tol=1e-10, warm_start=False)
-    r.update(n=n, gap_plain=plain.energies[-1] / ref.energies[-1] - 1,
-             gap_accel=acc.energies[-1] / ref.energies[-1] - 1)
+    r.update(n=n, free=1.0 - len(ids) / n, factorization=solver.factorization,
+             gap_plain=plain.energies[-1] / ref.energies[-1] - 1, gap_accel=acc.energies[-1] / ref.energies[-1] - 1)
     return r
 
 
@@ -132,25 +163,33 @@ def bench_streaming(repeats, frames=120, step_mm=1.0):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="2k vertices only")
+    ap.add_argument("--problem", choices=("finger", "capsule", "both"), default="both")
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)
     repeats = args.repeats
-    counts = [45] if args.quick else [45, 90, 140]
+    problems = []
+    if args.problem in ("finger", "both"):
+        problems += [("finger", lambda e=e: finger_problem(e)) for e in FINGER_EDGES[:1 if args.quick else 3]]
+    if args.problem in ("capsule", "both"):
+        problems += [("capsule", lambda c=c: capsule_problem(c)) for c in CAPSULE_COUNTS[:1 if args.quick else 3]]
     print("per 50 iterations, best of", repeats, "(ms); ratios < 1: poe.arap faster")
     print("plain = anderson=0 (one local + one global step per iteration, like Open3D/libigl); "
-          "accel = default (safeguarded Anderson);")
-    print("E gap = energy after 50 iterations / converged energy - 1 (lam=5e-4)")
-    print(f"{'n':>6} | {'plain 5e-4':>10} {'Open3D sm':>9} {'ratio':>5} | {'plain 0':>7} {'libigl':>7} "
-          f"{'ratio':>5} | {'compat':>7} {'ratio':>5} | {'accel':>7} {'ratio':>5} | {'E gap plain':>11} "
-          f"{'accel':>8} | {'pre':>6} {'pre igl':>7} {'ratio':>5}")
-    for c in counts:
-        r = bench_mesh(c, repeats)
-        print(f"{r['n']:>6} | {r['smooth'] * 1e3:>10.1f} {r['o3d'] * 1e3:>9.1f} {r['smooth'] / r['o3d']:>5.2f} | "
+          "accel = default (safeguarded Anderson); O3D call = Open3D incl. its set-up, O3D 50 it = without")
+    print("E gap = energy after 50 iterations / converged energy - 1 (lam=5e-4); fact = poe.arap's factorisation")
+    print(f"{'problem':>7} {'n':>6} {'free':>4} | {'plain 5e-4':>10} {'O3D call':>8} {'O3D 50 it':>9} {'ratio':>5} | "
+          f"{'plain 0':>7} {'libigl':>7} {'ratio':>5} | {'compat':>7} {'ratio':>5} | {'accel':>7} {'ratio':>5} | "
+          f"{'E gap plain':>11} {'accel':>9} | {'pre':>6} {'pre igl':>7} {'ratio':>5} | fact")
+    for name, make in problems:
+        r = bench_mesh(*make(), repeats)
+        o3d = r["o3d_iters"]
+        print(f"{name:>7} {r['n']:>6} {r['free']:>4.0%} | {r['smooth'] * 1e3:>10.1f} {r['o3d'] * 1e3:>8.1f} "
+              f"{o3d * 1e3:>9.1f} {r['smooth'] / o3d:>5.2f} | "
               f"{r['plain'] * 1e3:>7.1f} {r['igl'] * 1e3:>7.1f} {r['plain'] / r['igl']:>5.2f} | "
-              f"{r['compat'] * 1e3:>7.1f} {r['compat'] / r['o3d']:>5.2f} | "
-              f"{r['accel'] * 1e3:>7.1f} {r['accel'] / r['o3d']:>5.2f} | {r['gap_plain']:>11.2e} "
-              f"{r['gap_accel']:>8.2e} | "
-              f"{r['pre'] * 1e3:>6.1f} {r['igl_pre'] * 1e3:>7.1f} {r['pre'] / r['igl_pre']:>5.2f}", flush=True)
+              f"{r['compat'] * 1e3:>7.1f} {r['compat'] / o3d:>5.2f} | "
+              f"{r['accel'] * 1e3:>7.1f} {r['accel'] / o3d:>5.2f} | {r['gap_plain']:>11.2e} "
+              f"{r['gap_accel']:>9.2e} | "
+              f"{r['pre'] * 1e3:>6.1f} {r['igl_pre'] * 1e3:>7.1f} {r['pre'] / r['igl_pre']:>5.2f} | "
+              f"{r['factorization']}", flush=True)
     try:
         s = bench_streaming(repeats=min(repeats, 3))
     except ImportError as exc:  # poe.finger missing

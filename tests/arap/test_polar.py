@@ -77,3 +77,51 @@ def test_quaternions_match_rotations():
     assert np.abs(quaternions_to_rotations(q) - R).max() < 1e-12
     ref = fit_rotations_svd(M.transpose(2, 0, 1)).transpose(1, 2, 0)
     assert np.abs(R[:, :, 2:] - ref[:, :, 2:]).max() < 1e-10
+
+
+def test_polar_polynomial_identity_on_diagonal_matrices():
+    """The closed form maps each singular value to 1: check on diag(a, b, c) against R = sign fix."""
+    M = np.zeros((4, 3, 3))
+    M[0] = np.diag([3.0, 2.0, 1.0])
+    M[1] = np.diag([1.0, 2.0, -3.0])  # det < 0: the best rotation turns the axes of 1 and -3
+    M[2] = np.diag([1.0, 1.0, 1.0]) * 7.0
+    M[3] = np.diag([2.0, 0.5, 0.0])  # rank two
+    R = fit_rotations(M)
+    expected = np.stack([np.eye(3), np.diag([-1.0, 1.0, -1.0]), np.eye(3), np.eye(3)])
+    assert np.abs(R - expected).max() < 1e-13
+
+
+def test_fitter_warm_sequence_matches_svd():
+    """Warm-started fits of a slowly and then suddenly changing sequence stay exact."""
+    from poe.arap.polar import RotationFitter
+
+    rng = np.random.default_rng(7)
+    n = 400
+    base = fit_rotations_svd(rng.normal(size=(n, 3, 3))) * rng.uniform(0.5, 2.0, size=(n, 1, 1))
+    fitter = RotationFitter(n)
+    for step in range(8):
+        noise = 0.02 * step if step < 6 else 1.0  # small drift, then a jump
+        M = base + noise * rng.normal(size=(n, 3, 3))
+        M[0] = 0.0 if step == 3 else M[0]  # a zero matrix in the middle of the sequence
+        soa = np.ascontiguousarray(M.transpose(1, 2, 0))
+        R = fitter.fit(soa).transpose(2, 0, 1)
+        ref = fit_rotations_svd(M)
+        if step == 3:
+            assert np.allclose(R[0], np.eye(3))
+            R, ref = R[1:], ref[1:]
+        _check_rotations(R)
+        assert np.abs(R - ref).max() < 1e-10
+
+
+def test_fitter_writes_into_strided_out_and_checks_shape():
+    from poe.arap.polar import RotationFitter
+
+    rng = np.random.default_rng(8)
+    M = rng.normal(size=(3, 3, 50))
+    buf = np.zeros((150, 3))  # the solver's (3n, 3) layout
+    view = buf.reshape(3, 50, 3).transpose(2, 0, 1)
+    fitter = RotationFitter(50)
+    fitter.fit(M, out=view)
+    assert np.abs(view.transpose(2, 0, 1) - fit_rotations_svd(M.transpose(2, 0, 1))).max() < 1e-10
+    with pytest.raises(ValueError, match=r"M: expected shape \(3, 3, 50\), got \(3, 3, 49\)"):
+        fitter.fit(M[:, :, :49])

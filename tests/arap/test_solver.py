@@ -206,3 +206,57 @@ def test_cholmod_factorization_gives_the_same_answer(capsule, bend):
     a = SmoothedARAP(V, F, ids, factorization="splu").solve(targets, max_iters=20, tol=0)
     b = SmoothedARAP(V, F, ids, factorization="cholmod").solve(targets, max_iters=20, tol=0)
     assert np.abs(a.vertices - b.vertices).max() < 1e-9
+
+
+@pytest.mark.parametrize("mesh", ["capsule", "open_cylinder"])
+def test_factorizations_give_the_same_answer(mesh, request, bend):
+    V, F = request.getfixturevalue(mesh)
+    ids, targets = bend(V)
+    results = {}
+    for kind in ("splu", "banded", "auto"):
+        solver = SmoothedARAP(V, F, ids, factorization=kind)
+        assert solver.factorization == (kind if kind != "auto" else solver.factorization)
+        assert solver.factorization in ("splu", "banded")
+        results[kind] = solver.solve(targets, max_iters=20, tol=0)
+    for kind in ("banded", "auto"):
+        assert np.abs(results[kind].vertices - results["splu"].vertices).max() < 1e-9
+
+
+def test_operators_match_per_edge_sums(capsule, bend):
+    """B @ Rmat and G @ X of poe.arap.operators against loops over the ordered edges."""
+    V, F = capsule
+    ids, _ = bend(V)
+    rng = np.random.default_rng(3)
+    solver = SmoothedARAP(V, F, ids, lam=1e-2)
+    ops, n = solver._ops, len(V)
+    P = V[ops.perm] + 0.05 * rng.normal(size=V.shape)  # positions in the solver's order
+    R = np.stack([_naive_rotation_from_quat(rng.normal(size=4)) for _ in range(n)])  # (n, 3, 3)
+    X = ops.new_buffer()
+    X[:n] = P
+    ops.rotations_view(X)[...] = R.transpose(1, 2, 0)
+    Vp = ops.rest
+    edges = ops.iperm[solver.edges]
+    w = solver.weights
+    nbrs = [[] for _ in range(n)]
+    for (i, j), wij in zip(edges, w):
+        nbrs[i].append((j, wij))
+        nbrs[j].append((i, wij))
+    b_ref = np.zeros((n, 3))
+    S_ref = np.zeros((n, 3, 3))
+    for k in range(n):
+        for j, wkj in nbrs[k]:
+            e, d = Vp[k] - Vp[j], P[k] - P[j]
+            b_ref[k] += 0.5 * wkj * (R[k] + R[j]) @ e
+            S_ref[k] += wkj * np.outer(d, e)  # S_k^T
+    assert np.abs(ops.B @ X[n:] - b_ref).max() < 1e-12 * max(1.0, np.abs(b_ref).max())
+    M = ops.local_view(ops.K @ X[:n]).transpose(2, 0, 1)
+    assert np.abs(M - S_ref).max() < 1e-12 * max(1.0, np.abs(S_ref).max())
+    # sum_k <R_k, S_k^T> = 2 <P, B R>
+    assert np.einsum("kab,kab->", R, S_ref) == pytest.approx(2.0 * np.einsum("ka,ka->", P, b_ref), rel=1e-12)
+
+
+def _naive_rotation_from_quat(q):
+    w, x, y, z = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])

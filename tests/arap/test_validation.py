@@ -64,7 +64,7 @@ def test_part_without_handle():
         (dict(lam=np.nan), r"lam: expected a finite number >= 0, got nan"),
         (dict(compat="igl"), r"compat: expected None or 'open3d', got 'igl'"),
         (dict(rotation_weights="x"), r"rotation_weights: expected one of"),
-        (dict(factorization="lu"), r"factorization: expected 'splu' or 'cholmod', got 'lu'"),
+        (dict(factorization="lu"), r"factorization: expected one of \('auto', 'splu', 'banded', 'cholmod'\), got 'lu'"),
     ],
 )
 def test_bad_options(kwargs, match):

@@ -35,7 +35,7 @@ def test_decoder_overfits_one_cloud(finger, residual, steps, max_ucd):
     net = DeepSoRoNet(4, (proto - center) / scale, cfg)
     z = torch.ones(1, 4)
     opt = torch.optim.Adam(net.parameters(), lr=3e-3)
-    start = float(chamfer_distance(net(z), target))
+    start = float(chamfer_distance(net(z), target).detach())
     ucd0 = unidirectional_chamfer(target_mm, net(z).detach().numpy()[0] * scale + center)
     for _ in range(steps):
         loss = chamfer_distance(net(z), target)
@@ -44,7 +44,7 @@ def test_decoder_overfits_one_cloud(finger, residual, steps, max_ucd):
         opt.step()
     pred_mm = net(z).detach().numpy()[0] * scale + center
     ucd = unidirectional_chamfer(target_mm, pred_mm)
-    assert float(loss) < 0.05 * start
+    assert float(loss.detach()) < 0.05 * start
     assert ucd < max_ucd and ucd < 0.2 * ucd0, (ucd, ucd0)  # mm; the target moved by up to ~12 mm
 
 

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
-__all__ = ["AndersonAccelerator", "factorize"]
+__all__ = ["AndersonAccelerator", "FACTORIZATIONS", "factorize"]
 
 
 class AndersonAccelerator:
@@ -60,18 +61,74 @@ class AndersonAccelerator:
         return g - np.einsum("i,ij->j", theta, self.dG[:k])
 
 
-def factorize(A: sp.csc_matrix, kind: str):
-    """Return ``(solve, name)`` for the SPD matrix ``A``; ``solve`` takes an ``(n, 3)`` array."""
-    if kind not in ("splu", "cholmod"):
-        raise ValueError(f"factorization: expected 'splu' or 'cholmod', got {kind!r}")
+FACTORIZATIONS = ("auto", "splu", "banded", "cholmod")
+
+# "auto" picks the banded Cholesky when its solve touches fewer than this many band entries per
+# nonzero of the sparse LU factors (measured here: LAPACK's banded solve costs about 3-4 ns per
+# band entry and column, SuperLU's about 7 ns per factor nonzero), and its factorisation
+# (about n * bandwidth^2 flops) stays small.
+_BANDED_PER_LU_NNZ = 1.5
+_BANDED_MAX_FLOPS = 3e7
+
+
+def factorize(A: sp.spmatrix, kind: str = "auto"):
+    """Factorise the SPD matrix ``A`` once; return ``(solve, name)``.
+
+    Parameters
+    ----------
+    A : (m, m) sparse, symmetric positive definite
+        Best given in a bandwidth-reducing order (the solver passes its free vertices in reverse
+        Cuthill-McKee order).
+    kind : {"auto", "splu", "banded", "cholmod"}
+        ``"splu"``: scipy's SuperLU (minimum-degree ordering on ``A + A^T``, symmetric mode, no
+        pivoting); ``"banded"``: LAPACK's banded Cholesky (``scipy.linalg.cholesky_banded``) in the
+        given order; ``"cholmod"``: CHOLMOD from the optional scikit-sparse; ``"auto"``: banded
+        where its solve is cheaper than SuperLU's (small meshes), else SuperLU.
+
+    Returns
+    -------
+    solve : callable
+        ``solve(b)`` for ``b (m,)`` or ``(m, k)``.
+    name : str
+        The factorisation used.
+    """
+    if kind not in FACTORIZATIONS:
+        raise ValueError(f"factorization: expected one of {FACTORIZATIONS}, got {kind!r}")
     if kind == "cholmod":
         try:
             from sksparse.cholmod import cholesky  # optional accelerator
         except ImportError:
             raise ImportError("factorization='cholmod' needs scikit-sparse (pip install scikit-sparse)") from None
-        return cholesky(A), "cholmod"
+        return cholesky(sp.csc_matrix(A)), "cholmod"
+    m = A.shape[0]
+    coo = sp.coo_matrix(A)
+    bandwidth = int(np.max(np.abs(coo.row - coo.col))) if coo.nnz else 0
+    if kind == "banded" or (kind == "auto" and m * bandwidth ** 2 <= _BANDED_MAX_FLOPS):
+        banded = _banded_cholesky(coo, m, bandwidth)
+        if kind == "banded":
+            return banded, "banded"
     try:
-        lu = spla.splu(A, permc_spec="COLAMD", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+        lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
     except RuntimeError as exc:  # exactly singular
         raise ValueError(f"the free-vertex Laplacian is singular ({exc}); every part of the mesh needs a handle") from exc
+    if kind == "auto" and m * bandwidth ** 2 <= _BANDED_MAX_FLOPS and \
+            m * (bandwidth + 1) <= _BANDED_PER_LU_NNZ * (lu.L.nnz + lu.U.nnz):
+        return banded, "banded"
     return lu.solve, "splu"
+
+
+def _banded_cholesky(coo: sp.coo_matrix, m: int, bandwidth: int):
+    """Banded Cholesky of an SPD matrix given as COO; returns ``solve(b)``."""
+    lower = coo.row >= coo.col
+    ab = np.zeros((bandwidth + 1, m))
+    np.add.at(ab, (coo.row[lower] - coo.col[lower], coo.col[lower]), coo.data[lower])
+    try:
+        c = sla.cholesky_banded(ab, lower=True, check_finite=False)
+    except np.linalg.LinAlgError as exc:
+        raise ValueError(f"the free-vertex Laplacian is singular ({exc}); every part of the mesh needs a handle") from exc
+
+    def solve(b):
+        return sla.cho_solve_banded((c, True), b, check_finite=False)
+
+    return solve

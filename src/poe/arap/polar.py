@@ -1,15 +1,23 @@
 """Batched best-fit rotations: ``R = argmax_{R in SO(3)} trace(R.T @ M)`` for many 3x3 matrices.
 
 The maximiser is the rotation polar factor ``U diag(1, 1, det(U V^T)) V^T`` of ``M = U S V^T``
-(what Open3D and libigl compute with one SVD per vertex). Here it is computed for all matrices at
-once with Horn's quaternion method: ``trace(R(q).T @ M) = q^T N(M) q`` for a unit quaternion ``q``
-and a symmetric traceless 4x4 matrix ``N``, so the optimal ``q`` is the eigenvector of the largest
-eigenvalue of ``N``. That eigenvalue is the largest root of the characteristic quartic
-``l^4 - 2 |M|_F^2 l^2 - 8 det(M) l + det(N)``, found by Newton's method from an upper bound
-(monotone convergence, the quartic is convex there), and the eigenvector is a column of the
-adjugate of ``N - l I``. Every operation works on ``(n,)`` arrays, and the result is a proper
-rotation also when ``det(M) <= 0``. Matrices whose largest eigenvalue is (nearly) repeated, where
-the adjugate vanishes, fall back to ``numpy.linalg.svd``.
+(what Open3D and libigl compute with one SVD per vertex). Here it comes in closed form from a few
+invariants of ``M``, for all matrices at once, with no SVD:
+
+* write the singular values with the sign of ``det(M)`` on the smallest, ``a >= b >= |c|``; the
+  optimum is ``lam = trace(R.T @ M) = a + b + c``, the largest root of Horn's characteristic quartic
+  ``l^4 - 2 |M|_F^2 l^2 - 8 det(M) l + (|M|_F^4 - 4 |cof(M)|_F^2)`` (``cof``: cofactor matrix), found
+  by Newton's method from an upper bound (monotone convergence: the quartic is convex there);
+* with ``e2 = ab + ac + bc = (lam^2 - |M|_F^2) / 2`` and ``e3 = abc = det(M)``, the polar factor is
+  the matrix polynomial ``R = ((e2 - lam^2) M - lam cof(M) + M M^T M) / (e3 - lam e2)``: it maps
+  each singular value ``s`` of ``M`` to ``((e2 - lam^2) s - lam e3 / s + s^3) / (e3 - lam e2) = 1``
+  because ``a, b, c`` and ``-lam`` are the roots of ``x^4 + (e2 - lam^2) x^2 + (lam e2 - e3) x - lam e3``;
+* the denominator is ``-(a + b)(a + c)(b + c)``: it vanishes exactly where the maximiser is not
+  unique (``b + c = 0``). Matrices where it is small (relative to ``|M|_F^3``) fall back to
+  ``numpy.linalg.svd``, so the result is a proper rotation also when ``det(M) <= 0``.
+
+About 60 whole-array operations for any number of matrices (the quaternion and SVD routes need
+several times more), which is what makes the ARAP local step cheap in numpy.
 
 Layout: the fast entry point :func:`fit_rotations_soa` takes "structure of arrays" ``(3, 3, n)``
 (``M[a, b]`` is the ``(n,)`` array of entries ``(a, b)``); :func:`fit_rotations` takes ``(n, 3, 3)``.
@@ -19,10 +27,24 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["fit_rotations", "fit_rotations_soa", "fit_rotations_svd", "quaternions_to_rotations"]
+__all__ = [
+    "fit_rotations",
+    "fit_rotations_soa",
+    "fit_rotations_svd",
+    "RotationFitter",
+    "quaternions_to_rotations",
+    "rotations_to_quaternions",
+]
 
 _SQRT3 = float(np.sqrt(3.0))
 _TINY = float(np.finfo(np.float64).tiny)
+# below this |(a + b)(a + c)(b + c)| / |M|_F^3 the closed form loses digits: SVD instead
+_DENOM_MIN = 1e-2
+# rows of the flattened (9, n) matrix used by the cofactors: cof[i, j] = M[i+1, j+1] M[i+2, j+2]
+# - M[i+1, j+2] M[i+2, j+1] (indices mod 3)
+_COF_IDX = np.array([[3 * ((i + 1) % 3) + (j + 1) % 3, 3 * ((i + 2) % 3) + (j + 2) % 3,
+                      3 * ((i + 1) % 3) + (j + 2) % 3, 3 * ((i + 2) % 3) + (j + 1) % 3]
+                     for i in range(3) for j in range(3)]).T.copy()
 
 
 def fit_rotations_svd(M: np.ndarray) -> np.ndarray:
@@ -66,102 +88,177 @@ def fit_rotations(M: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(fit_rotations_soa(soa).transpose(2, 0, 1))
 
 
-def fit_rotations_soa(M: np.ndarray, *, newton_tol: float = 1e-15, max_newton: int = 60,
-                      return_quaternions: bool = False):
-    """Best-fit rotations, structure-of-arrays layout.
+def fit_rotations_soa(M: np.ndarray, *, out: np.ndarray | None = None, newton_tol: float = 1e-10,
+                      max_newton: int = 8, return_quaternions: bool = False):
+    """Best-fit rotations, structure-of-arrays layout (one-off; see :class:`RotationFitter`).
 
     Parameters
     ----------
     M : (3, 3, n) float64
-        ``M[a, b]`` holds entry ``(a, b)`` of all ``n`` matrices.
+        ``M[a, b]`` holds entry ``(a, b)`` of all ``n`` matrices (any strides).
+    out : (3, 3, n) float64, optional
+        Where to write the rotations (any strides, e.g. a transposed view of a solver buffer).
     newton_tol : float
-        Relative step below which the eigenvalue iteration stops.
+        Newton step (relative to ``|M|_F``) at which the optimum ``lam`` counts as converged; the
+        error left after it is of order ``newton_tol**2`` divided by the eigenvalue gap.
     max_newton : int
-        Cap on the Newton iterations.
+        Cap on the Newton iterations; matrices not converged by then go to the SVD fallback.
     return_quaternions : bool
         Also return the unit quaternions ``(4, n)`` (w, x, y, z; sign arbitrary).
 
     Returns
     -------
     R : (3, 3, n) float64
+        ``out`` when given.
     q : (4, n) float64, only with ``return_quaternions``
     """
-    n = M.shape[2]
-    scale = np.sqrt(np.einsum("abn,abn->n", M, M))
-    zero = scale <= _TINY
-    inv = 1.0 / np.where(zero, 1.0, scale)
-    m00, m01, m02 = M[0, 0] * inv, M[0, 1] * inv, M[0, 2] * inv
-    m10, m11, m12 = M[1, 0] * inv, M[1, 1] * inv, M[1, 2] * inv
-    m20, m21, m22 = M[2, 0] * inv, M[2, 1] * inv, M[2, 2] * inv
-    # Horn's symmetric 4x4 matrix N, quaternion order (w, x, y, z)
-    n00 = m00 + m11 + m22
-    n11 = m00 - m11 - m22
-    n22 = m11 - m00 - m22
-    n33 = m22 - m00 - m11
-    n01 = m21 - m12
-    n02 = m02 - m20
-    n03 = m10 - m01
-    n12 = m01 + m10
-    n13 = m02 + m20
-    n23 = m12 + m21
-    # characteristic quartic l^4 + c2 l^2 + c1 l + c0 (|M|_F = 1 after scaling)
-    detm = m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20) + m02 * (m10 * m21 - m11 * m20)
-    c2 = -2.0
-    c1 = -8.0 * detm
-    s0, s1, s2, s3, s4, s5, k0, k1, k2, k3, k4, k5 = _minors(n00, n01, n02, n03, n11, n12, n13, n22, n23, n33)
-    c0 = s0 * k5 - s1 * k4 + s2 * k3 + s3 * k2 - s4 * k1 + s5 * k0
-    lam = np.full(n, _SQRT3)
-    for _ in range(max_newton):
-        l2 = lam * lam
-        p = (l2 + c2) * l2 + c1 * lam + c0
-        dp = (4.0 * l2 + 2.0 * c2) * lam + c1
-        # p' > 0 right of a simple largest root; stop where it is not (repeated root)
-        p /= np.where(dp > 0, dp, np.inf)
-        lam -= p
-        if np.max(np.abs(p)) <= newton_tol:
-            break
-    # adjugate of A = N - lam I (symmetric, rank one): its columns are multiples of the
-    # eigenvector q. Column 0 is q_w * q (up to a factor); it is used where |q_w| is not small.
-    a00, a11, a22, a33 = n00 - lam, n11 - lam, n22 - lam, n33 - lam
-    k5 = a22 * a33 - n23 * n23
-    k4 = n12 * a33 - n13 * n23
-    k3 = n12 * n23 - n13 * a22
-    s3 = n01 * n12 - a11 * n02
-    s4 = n01 * n13 - a11 * n03
-    s5 = n02 * n13 - n12 * n03
-    q = np.empty((4, n))
-    q[0] = a11 * k5 - n12 * k4 + n13 * k3
-    q[1] = n02 * k4 - n01 * k5 - n03 * k3
-    q[2] = n13 * s5 - n23 * s4 + a33 * s3
-    q[3] = a22 * s4 - n12 * s5 - n23 * s3
-    qn = np.sqrt(np.einsum("an,an->n", q, q))
-    # |q_w| = |adj00| / |column 0|; ||adj|| >= (product of eigenvalue gaps) / 4
-    slow = ~(np.abs(q[0]) > 0.3 * qn) | ~(qn > 1e-9)
-    if slow.any():
-        idx = np.flatnonzero(slow)
-        q[:, idx] = _eigvec_full(a00[idx], n01[idx], n02[idx], n03[idx], a11[idx], n12[idx], n13[idx],
-                                 a22[idx], n23[idx], a33[idx])
-        qn[idx] = np.sqrt(np.einsum("an,an->n", q[:, idx], q[:, idx]))
-    bad = ~(qn > 1e-9)
-    q /= np.where(bad, 1.0, qn)
-    R = quaternions_to_rotations(q)
-    bad &= ~zero
-    if bad.any():
-        idx = np.flatnonzero(bad)
-        R[:, :, idx] = fit_rotations_svd(M[:, :, idx].transpose(2, 0, 1)).transpose(1, 2, 0)
-        q[:, idx] = _rotations_to_quaternions(R[:, :, idx])
-    if zero.any():
-        R[:, :, zero] = np.eye(3)[:, :, None]
-        q[:, zero] = np.array([1.0, 0.0, 0.0, 0.0])[:, None]
+    M = np.asarray(M, dtype=np.float64)
+    if M.ndim != 3 or M.shape[:2] != (3, 3):
+        raise ValueError(f"M: expected shape (3, 3, n), got {M.shape}")
+    fitter = RotationFitter(M.shape[2], newton_tol=newton_tol, max_newton=max_newton)
+    R = fitter.fit(M, out=out)
     if return_quaternions:
-        return R, q
+        return R, rotations_to_quaternions(R)
     return R
 
 
-def quaternions_to_rotations(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices ``(3, 3, n)`` of unit quaternions ``q (4, n)`` (order w, x, y, z)."""
+class RotationFitter:
+    """Repeated best-fit rotations of ``n`` matrices at a time, with reused work arrays.
+
+    Successive calls (the local steps of an ARAP solve) start Newton's method from the previous
+    optimum plus a bound on how far it can have moved: ``lam`` is the largest eigenvalue of
+    Horn's matrix ``N(m)``, which is linear in the normalised matrix ``m``, and
+    ``|lam(m) - lam(m')| <= ||N(m - m')||_2 <= sqrt(3) |m - m'|_F`` (Weyl), so the start stays an upper
+    bound and the iteration stays monotone; near convergence it takes one or two steps.
+
+    Parameters
+    ----------
+    n : int
+        Number of matrices per call.
+    newton_tol, max_newton
+        See :func:`fit_rotations_soa`.
+    """
+
+    def __init__(self, n: int, *, newton_tol: float = 1e-10, max_newton: int = 8):
+        self.n = int(n)
+        self.newton_tol = float(newton_tol)
+        self.max_newton = int(max_newton)
+        # two normalised copies (5 x 5: rows and columns repeated cyclically, so that the cofactors
+        # are products of shifted views), used in turn: the previous one is the warm start
+        self._mm = [np.empty((5, 5, n)), np.empty((5, 5, n))]
+        self._cur = 0
+        self._lam = [np.empty(n), np.empty(n)]
+        self._warm = False
+        self._w9 = [np.empty((3, 3, n)) for _ in range(4)]  # cof, tmp, mmt, num
+        self._w1 = [np.empty(n) for _ in range(9)]
+
+    def reset(self) -> None:
+        """Forget the previous optimum (the next fit starts from the cold bound)."""
+        self._warm = False
+
+    def fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Rotations ``(3, 3, n)`` maximising ``trace(R.T @ M)`` for ``M (3, 3, n)`` (any strides),
+        written into ``out`` when given."""
+        n, tol = self.n, self.newton_tol
+        if M.shape != (3, 3, n):
+            raise ValueError(f"M: expected shape (3, 3, {n}), got {M.shape}")
+        mm = self._mm[self._cur]
+        m = mm[:3, :3]
+        cof, tmp, mmt, num = self._w9
+        s2, det, cof2, c1, c0, b, dp, p, t = self._w1
+        lam, lam_prev = self._lam[self._cur], self._lam[1 - self._cur]
+        np.einsum("abn,abn->n", M, M, out=s2)
+        zero = s2 <= _TINY
+        has_zero = bool(zero.any())
+        np.sqrt(s2, out=t)
+        if has_zero:
+            t[zero] = 1.0
+        np.divide(1.0, t, out=t)
+        np.multiply(M, t, out=m)  # |m|_F = 1
+        mm[3:, :3] = mm[:2, :3]
+        mm[:, 3:] = mm[:, :2]
+        np.multiply(mm[1:4, 1:4], mm[2:5, 2:5], out=cof)
+        np.multiply(mm[1:4, 2:5], mm[2:5, 1:4], out=tmp)
+        cof -= tmp
+        np.einsum("an,an->n", m[0], cof[0], out=det)
+        np.einsum("abn,abn->n", cof, cof, out=cof2)  # ab^2 + ac^2 + bc^2 (singular values a, b, c)
+        np.multiply(det, -8.0, out=c1)
+        np.multiply(cof2, -4.0, out=c0)
+        c0 += 1.0
+        if self._warm:
+            np.subtract(m, self._mm[1 - self._cur][:3, :3], out=tmp)
+            np.einsum("abn,abn->n", tmp, tmp, out=t)
+            np.sqrt(t, out=t)
+            t *= _SQRT3
+            t += lam_prev
+            np.minimum(t, _SQRT3, out=lam)
+        else:
+            # (ab + ac + bc)^2 = cof2 + 2 det lam with 1/sqrt(3) <= lam <= sqrt(3), and
+            # lam^2 = 1 + 2 (ab + ac + bc), give an upper bound; one refinement with it
+            w = np.where(det > 0.0, _SQRT3, 1.0 / _SQRT3)
+            lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * w, 0.0)))
+            lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * np.minimum(w, lam), 0.0)))
+        # Newton on p(l) = l^4 - 2 l^2 + c1 l + c0 from above: monotone
+        p[...] = np.inf
+        for _ in range(self.max_newton):
+            np.multiply(lam, lam, out=b)
+            b -= 2.0
+            b *= lam  # l^3 - 2 l
+            np.add(b, lam, out=dp)
+            dp *= 4.0
+            dp += c1  # p'(l) > 0 right of a simple largest root
+            np.add(b, c1, out=p)
+            p *= lam
+            p += c0
+            # a (nearly) repeated root makes p' ~ 0: such steps are damped, never overshoot, and
+            # the matrices concerned go to the SVD fallback below
+            np.maximum(dp, 1e-6, out=dp)
+            p /= dp
+            lam -= p
+            if p.max() <= tol:
+                break
+        # R = ((M M^T + (e2 - lam^2) I) M - lam cof) / denom, e2 = ab + ac + bc,
+        # denom = det - lam e2 = -(a + b)(a + c)(b + c)
+        l2, e2, inv = b, dp, t
+        np.multiply(lam, lam, out=l2)
+        np.subtract(l2, 1.0, out=e2)
+        e2 *= 0.5
+        np.multiply(lam, e2, out=inv)
+        np.subtract(det, inv, out=inv)  # denom
+        bad = ~(np.abs(inv) >= _DENOM_MIN) | ~(p <= tol)  # also NaN
+        if has_zero:
+            bad |= zero
+        has_bad = bool(bad.any())
+        if has_bad:
+            inv[bad] = 1.0
+        np.divide(1.0, inv, out=inv)
+        np.einsum("ian,jan->ijn", m, m, out=mmt)
+        e2 -= l2  # alpha = e2 - lam^2
+        for i in range(3):
+            mmt[i, i] += e2
+        mmt *= inv
+        np.einsum("ijn,jbn->ibn", mmt, m, out=num)
+        inv *= lam
+        cof *= inv
+        R = np.subtract(num, cof, out=out)
+        if has_bad:
+            lam[bad] = _SQRT3  # a valid (cold) upper bound for the next warm start
+            svd = bad & ~zero
+            if svd.any():
+                idx = np.flatnonzero(svd)
+                R[:, :, idx] = fit_rotations_svd(M[:, :, idx].transpose(2, 0, 1)).transpose(1, 2, 0)
+            if has_zero:
+                R[:, :, zero] = np.eye(3)[:, :, None]
+        self._cur = 1 - self._cur
+        self._warm = True
+        return R
+
+
+def quaternions_to_rotations(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """Rotation matrices ``(3, 3, n)`` of unit quaternions ``q (4, n)`` (order w, x, y, z), written
+    into ``out`` (any strides) when given."""
     w, x, y, z = q
-    R = np.empty((3, 3, q.shape[1]))
+    R = np.empty((3, 3, q.shape[1])) if out is None else out
     ww, xx, yy, zz = w * w, x * x, y * y, z * z
     xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
     R[0, 0] = ww + xx - yy - zz
@@ -176,61 +273,39 @@ def quaternions_to_rotations(q: np.ndarray) -> np.ndarray:
     return R
 
 
-def _rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
-    """Unit quaternions ``(4, k)`` of rotations ``(3, 3, k)`` (largest-component formula)."""
+def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(4, n)`` (w, x, y, z; ``w >= 0`` where it is not small) of rotations
+    ``R (3, 3, n)``.
+
+    Uses ``q ~ (1 + trace, R21 - R12, R02 - R20, R10 - R01)`` where ``1 + trace >= 0.5`` (angles below
+    about 138 degrees) and the largest-component formula elsewhere.
+    """
+    n = R.shape[2]
     tr = R[0, 0] + R[1, 1] + R[2, 2]
-    cand = np.stack([1 + tr, 1 + R[0, 0] - R[1, 1] - R[2, 2], 1 - R[0, 0] + R[1, 1] - R[2, 2],
-                     1 - R[0, 0] - R[1, 1] + R[2, 2]])
-    j = np.argmax(cand, axis=0)
-    q = np.empty((4, R.shape[2]))
-    for c in range(R.shape[2]):
-        r = R[:, :, c]
-        if j[c] == 0:
-            v = [1 + tr[c], r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]]
-        elif j[c] == 1:
-            v = [r[2, 1] - r[1, 2], 1 + r[0, 0] - r[1, 1] - r[2, 2], r[0, 1] + r[1, 0], r[0, 2] + r[2, 0]]
-        elif j[c] == 2:
-            v = [r[0, 2] - r[2, 0], r[0, 1] + r[1, 0], 1 - r[0, 0] + r[1, 1] - r[2, 2], r[1, 2] + r[2, 1]]
-        else:
-            v = [r[1, 0] - r[0, 1], r[0, 2] + r[2, 0], r[1, 2] + r[2, 1], 1 - r[0, 0] - r[1, 1] + r[2, 2]]
-        v = np.asarray(v)
-        q[:, c] = v / np.linalg.norm(v)
+    q = np.empty((4, n))
+    np.add(tr, 1.0, out=q[0])
+    np.subtract(R[2, 1], R[1, 2], out=q[1])
+    np.subtract(R[0, 2], R[2, 0], out=q[2])
+    np.subtract(R[1, 0], R[0, 1], out=q[3])
+    large = ~(q[0] >= 0.5)
+    if large.any():
+        q[:, large] = _quaternions_largest_component(R[:, :, large])
+    q /= np.sqrt(np.einsum("an,an->n", q, q))
     return q
 
 
-def _eigvec_full(a00, a01, a02, a03, a11, a12, a13, a22, a23, a33):
-    """Largest column of the adjugate of a symmetric rank-one-adjugate 4x4 matrix, (4, k)."""
-    s0, s1, s2, s3, s4, s5, k0, k1, k2, k3, k4, k5 = _minors(a00, a01, a02, a03, a11, a12, a13, a22, a23, a33)
-    adj = np.empty((4, 4, a00.shape[0]))
-    adj[0, 0] = a11 * k5 - a12 * k4 + a13 * k3
-    adj[0, 1] = -a01 * k5 + a02 * k4 - a03 * k3
-    adj[0, 2] = a13 * s5 - a23 * s4 + a33 * s3
-    adj[0, 3] = -a12 * s5 + a22 * s4 - a23 * s3
-    adj[1, 1] = a00 * k5 - a02 * k2 + a03 * k1
-    adj[1, 2] = -a03 * s5 + a23 * s2 - a33 * s1
-    adj[1, 3] = a02 * s5 - a22 * s2 + a23 * s1
-    adj[2, 2] = a03 * s4 - a13 * s2 + a33 * s0
-    adj[2, 3] = -a02 * s4 + a12 * s2 - a23 * s0
-    adj[3, 3] = a02 * s3 - a12 * s1 + a22 * s0
-    adj[1, 0], adj[2, 0], adj[3, 0] = adj[0, 1], adj[0, 2], adj[0, 3]
-    adj[2, 1], adj[3, 1], adj[3, 2] = adj[1, 2], adj[1, 3], adj[2, 3]
-    diag = np.abs(np.stack([adj[0, 0], adj[1, 1], adj[2, 2], adj[3, 3]]))
-    j = np.argmax(diag, axis=0)
-    return adj[:, j, np.arange(a00.shape[0])]
-
-
-def _minors(a00, a01, a02, a03, a11, a12, a13, a22, a23, a33):
-    """2x2 minors of rows (0, 1) and rows (2, 3) of a symmetric 4x4 matrix."""
-    s0 = a00 * a11 - a01 * a01
-    s1 = a00 * a12 - a01 * a02
-    s2 = a00 * a13 - a01 * a03
-    s3 = a01 * a12 - a11 * a02
-    s4 = a01 * a13 - a11 * a03
-    s5 = a02 * a13 - a12 * a03
-    k5 = a22 * a33 - a23 * a23
-    k4 = a12 * a33 - a13 * a23
-    k3 = a12 * a23 - a13 * a22
-    k2 = a02 * a33 - a03 * a23
-    k1 = a02 * a23 - a03 * a22
-    k0 = a02 * a13 - a03 * a12
-    return s0, s1, s2, s3, s4, s5, k0, k1, k2, k3, k4, k5
+def _quaternions_largest_component(R: np.ndarray) -> np.ndarray:
+    """Unnormalised quaternions ``(4, k)`` of rotations ``(3, 3, k)``, built on their largest
+    component (stable for any angle)."""
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    diag4 = np.stack([1 + tr, 1 + R[0, 0] - R[1, 1] - R[2, 2], 1 - R[0, 0] + R[1, 1] - R[2, 2],
+                      1 - R[0, 0] - R[1, 1] + R[2, 2]])
+    # each row: a multiple of q by q_j (column j of 4 q q^T)
+    cols = np.stack([
+        np.stack([diag4[0], R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]),
+        np.stack([R[2, 1] - R[1, 2], diag4[1], R[0, 1] + R[1, 0], R[0, 2] + R[2, 0]]),
+        np.stack([R[0, 2] - R[2, 0], R[0, 1] + R[1, 0], diag4[2], R[1, 2] + R[2, 1]]),
+        np.stack([R[1, 0] - R[0, 1], R[0, 2] + R[2, 0], R[1, 2] + R[2, 1], diag4[3]]),
+    ])  # (4 candidates, 4 components, k)
+    j = np.argmax(diag4, axis=0)
+    return cols[j, :, np.arange(R.shape[2])].T

@@ -40,8 +40,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
-from .linalg import AndersonAccelerator, factorize
-from .polar import fit_rotations_soa, quaternions_to_rotations
+from .linalg import FACTORIZATIONS, AndersonAccelerator, factorize
+from .operators import ARAPOperators
+from .polar import RotationFitter, quaternions_to_rotations, rotations_to_quaternions
 from .weights import (
     cotangent_laplacian,
     cotangent_weights,
@@ -109,20 +110,22 @@ class SmoothedARAP:
         rest pose, runs exactly ``max_iters``, reports Open3D's energy with uniform weights).
     rotation_weights : {"valence", "cotangent", "uniform"}
         Coupling weights ``c_kl`` of the smoothing term (default scheme only).
-    factorization : {"splu", "cholmod"}
-        Sparse factorisation of the free-vertex Laplacian, computed once: scipy's SuperLU (COLAMD
-        ordering, symmetric mode, no pivoting; measured as fast as CHOLMOD here) or CHOLMOD from
-        the optional scikit-sparse.
+    factorization : {"auto", "splu", "banded", "cholmod"}
+        Factorisation of the free-vertex Laplacian, computed once (see
+        :func:`poe.arap.linalg.factorize`): scipy's SuperLU (minimum-degree ordering, symmetric
+        mode, no pivoting), LAPACK's banded Cholesky on the reverse Cuthill-McKee order, CHOLMOD
+        from the optional scikit-sparse, or ``"auto"``: banded where that is cheaper (small
+        meshes), else SuperLU. The attribute ``factorization`` tells which one was used.
     """
 
     def __init__(self, vertices, faces, handle_ids, *, lam: float = 5e-4, compat: str | None = None,
-                 rotation_weights: str = "valence", factorization: str = "splu"):
+                 rotation_weights: str = "valence", factorization: str = "auto"):
         if compat not in _COMPAT:
             raise ValueError(f"compat: expected None or 'open3d', got {compat!r}")
         if rotation_weights not in _ROTATION_WEIGHTS:
             raise ValueError(f"rotation_weights: expected one of {_ROTATION_WEIGHTS}, got {rotation_weights!r}")
-        if factorization not in ("splu", "cholmod"):
-            raise ValueError(f"factorization: expected 'splu' or 'cholmod', got {factorization!r}")
+        if factorization not in FACTORIZATIONS:
+            raise ValueError(f"factorization: expected one of {FACTORIZATIONS}, got {factorization!r}")
         lam = float(lam)
         if not np.isfinite(lam) or lam < 0:
             raise ValueError(f"lam: expected a finite number >= 0, got {lam}")
@@ -145,51 +148,36 @@ class SmoothedARAP:
         is_handle[h] = True
         self.free_ids = np.flatnonzero(~is_handle)
         self._check_components(edges, w, is_handle)
-
-        i, j = edges[:, 0], edges[:, 1]
-        src = np.concatenate([i, j])
-        dst = np.concatenate([j, i])
-        wd = np.concatenate([w, w])
-        e = V[src] - V[dst]  # rest edge of cell src towards dst
-        self._adjacency = sp.csr_matrix((np.ones(len(src)), (src, dst)), shape=(n, n))
-        valence = np.asarray(self._adjacency.sum(axis=1)).ravel()
+        valence = np.bincount(edges.ravel(), minlength=n).astype(np.float64)
         self.valence = valence
-        # covariance operator: (C @ P)[a*n + k, b] = (S_k)[a, b],  S_k = sum_j w_kj e_kj e'_kj^T
-        rows = np.concatenate([a * n + np.concatenate([src, src]) for a in range(3)])
-        cols = np.tile(np.concatenate([src, dst]), 3)
-        vals = np.concatenate([np.concatenate([wd * e[:, a], -wd * e[:, a]]) for a in range(3)])
-        self._cov = sp.csr_matrix((vals, (rows, cols)), shape=(3 * n, n))
-        # right-hand side operator: b[i, a] = sum_c sum_k B[i, c*n + k] R_k[a, c]
-        # b_i = sum_j (w_ij / 2) (R_i + R_j) (p_i - p_j)
-        rows = np.tile(np.concatenate([src, src]), 3)
-        cols = np.concatenate([c * n + np.concatenate([src, dst]) for c in range(3)])
-        vals = np.concatenate([np.concatenate([0.5 * wd * e[:, c], 0.5 * wd * e[:, c]]) for c in range(3)])
-        B = sp.csr_matrix((vals, (rows, cols)), shape=(n, 3 * n))
-        free = self.free_ids
-        self._rhs_op_T = B[free].tocsr()  # (n_free, 3n): rhs = this @ R.reshape(3, 3n).T
-        Lc = self.L.tocsc()
-        self._L_fh = Lc[free][:, h].tocsr()
-        self._L_hh = Lc[h][:, h].tocsr()
-        self._chh = 0.0
-        L_ff = Lc[free][:, free].tocsc()
-        self._factor_solve, self.factorization = factorize(L_ff, factorization)
-        self._rest_term = 2.0 * float(np.einsum("ij,ij->", V, self.L @ V))
-        self._energy_scale = max(self._rest_term, np.finfo(float).tiny)
-        # smoothing operators
-        lamA = lam * self.area
+        src = np.concatenate([edges[:, 0], edges[:, 1]])
+        dst = np.concatenate([edges[:, 1], edges[:, 0]])
         if rotation_weights == "valence":
             cw = 0.5 * (1.0 / valence[src] + 1.0 / valence[dst])
         elif rotation_weights == "cotangent":
-            cw = wd
+            cw = np.concatenate([w, w])
         else:
             cw = np.ones(len(src))
-        C = sp.csr_matrix((cw, (src, dst)), shape=(n, n))
-        d = np.asarray(C.sum(axis=1)).ravel()
-        self._smooth_const = 12.0 * lamA * float(d.sum())
-        self._Q = (2.0 * lamA * (C + sp.diags(d))).tocsr()  # symmetric
-        # Open3D: (4 lam A / |N(k)|) sum_l R_l ; R.reshape(9, n) @ Qc_T
-        self._Qc_T = (sp.diags(4.0 * lamA / valence) @ self._adjacency).T.tocsr()
-        self._last: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        lamA = lam * self.area
+        # free vertices in reverse Cuthill-McKee order: a small band for the factorisation and
+        # neighbours close in memory for the sparse products
+        free = self.free_ids
+        L_free = self.L[free][:, free].tocsr()
+        order = csgraph.reverse_cuthill_mckee(L_free, symmetric_mode=True)
+        ops = ARAPOperators(V, edges, w, free[order], h, cw if lam > 0 else None, lamA)
+        self._ops = ops
+        nf = ops.nf
+        Lp = self.L[ops.perm][:, ops.perm].tocsr()
+        self._L_fh = Lp[:nf, nf:].tocsr()
+        self._L_hh = Lp[nf:, nf:].tocsr()
+        self._factor_solve, self.factorization = factorize(Lp[:nf, :nf].tocsc(), factorization)
+        self._G = ops.compat_G(lamA, valence) if compat == "open3d" else ops.G
+        self._fitter = RotationFitter(n)  # reused work arrays, warm-started from the last fit
+        self._rest_term = 2.0 * float(np.einsum("ij,ij->", V, self.L @ V))
+        self._energy_scale = max(self._rest_term, np.finfo(float).tiny)
+        self._smooth_const = 12.0 * lamA * ops.coupling_sum
+        # previous solution: the buffer X (positions, rotations; new vertex order), quaternions (4, n)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
         self._prev_q: np.ndarray | None = None
         logger.debug("SmoothedARAP: n=%d, handles=%d, edges=%d, lam=%g, area=%g", n, len(h), len(edges), lam, self.area)
 
@@ -207,19 +195,38 @@ class SmoothedARAP:
                 f"weights) have no handle, e.g. vertices {example}; add a handle in each part"
             )
 
-    # ------------------------------------------------------------------ operators
-    def _covariance_T(self, P: np.ndarray) -> np.ndarray:
-        """``S_k^T`` for all cells, layout (3, 3, n)."""
-        out = self._cov @ P  # (3n, 3): [a*n + k, b] = S_k[a, b]
-        return np.ascontiguousarray(out.reshape(3, self.n, 3).transpose(2, 0, 1))
+    # ------------------------------------------------------------------ iteration pieces
+    def _evaluate(self, X: np.ndarray, LPh: np.ndarray, chh: float):
+        """Global step for the rotations in ``X[n:]``; writes the free positions into ``X[:nf]``.
 
-    def _global_step(self, R: np.ndarray, P: np.ndarray, LPh: np.ndarray) -> None:
-        rhs = self._rhs_op_T @ np.ascontiguousarray(R.reshape(3, 3 * self.n).T)  # (n_free, 3)
-        P[self.free_ids] = self._factor_solve(rhs - LPh.T)
+        Returns ``(Mo, E)``: the local-step matrices ``G @ X`` (layout of ``Rmat``) and the energy
+        ``E(P, R) = psi(R)`` (ARAP plus smoothing term).
+        """
+        ops, nf, n = self._ops, self._ops.nf, self.n
+        BR = ops.B @ X[n:]  # (n, 3)
+        Bq = BR[:nf]
+        Pf = self._factor_solve(Bq - LPh)
+        X[:nf] = Pf
+        Mo = self._G @ X
+        # <P, L P> from the solved system L_ff P_f = B_f R - L_fh P_h; sum_k <R_k, S_k^T> = 2 <P, B R>.
+        # einsum, not np.vdot/np.dot: multi-threaded BLAS workers spin and slow the rest down
+        quad = float(np.einsum("ia,ia->", Pf, Bq)) + float(np.einsum("ia,ia->", Pf, LPh)) + chh
+        cross = 2.0 * float(np.einsum("ia,ia->", X[:n], BR))
+        # E = 2 quad + rest - 2 <R, S^T> + (smooth_const - <R, R Q>), <R, Mo> = <R, S^T> + <R, R Q>
+        E = 2.0 * quad + self._rest_term + self._smooth_const - cross - float(np.einsum("ia,ia->", X[n:], Mo))
+        return Mo, E
 
-    def _arap_energy(self, P: np.ndarray, R: np.ndarray, MS: np.ndarray) -> float:
-        return 2.0 * float(np.einsum("ij,ij->", P, self.L @ P)) + self._rest_term - 2.0 * float(
-            np.einsum("abn,abn->", R, MS))
+    def _initial_rotations(self, X: np.ndarray) -> None:
+        """Local step at the positions ``X[:n]`` from scratch, written into ``X[n:]`` (a plain fit,
+        then one smoothing step when lam > 0)."""
+        ops = self._ops
+        Rv = ops.rotations_view(X)
+        self._fitter.fit(ops.local_view(ops.K @ X[:self.n]), out=Rv)
+        if self.lam > 0:
+            self._fitter.fit(ops.local_view(self._G @ X), out=Rv)
+
+    def _to_original(self, X: np.ndarray) -> np.ndarray:
+        return X[:self.n][self._ops.iperm]
 
     # ------------------------------------------------------------------ public
     def energy(self, vertices, rotations) -> float:
@@ -292,174 +299,155 @@ class SmoothedARAP:
         tol = float(tol)
         if not np.isfinite(tol) or tol < 0:
             raise ValueError(f"tol: expected a finite number >= 0, got {tol}")
-        LPh = np.ascontiguousarray((self._L_fh @ targets).T)
-        self._chh = float(np.einsum("ia,ia->", targets, self._L_hh @ targets))
-        self._LPh_T = np.ascontiguousarray(LPh.T)
+        if isinstance(anderson, bool) or not isinstance(anderson, (int, np.integer)) or anderson < 0:
+            raise ValueError(f"anderson: expected an integer >= 0, got {anderson!r}")
+        ops, n = self._ops, self.n
+        LPh = self._L_fh @ targets  # (n_free, 3)
+        chh = float(np.einsum("ia,ia->", targets, self._L_hh @ targets))
+        X = ops.new_buffer()  # positions (solver's vertex order, free first) and rotations
         if self.compat == "open3d":
             if initial is not None:
                 raise ValueError("initial: not supported with compat='open3d' (Open3D starts at the rest pose)")
             if callback is not None:
                 raise ValueError("callback: not supported with compat='open3d'")
-            return self._solve_open3d(targets, LPh, int(max_iters))
-        R0 = q0 = None
+            return self._solve_open3d(X, targets, LPh, chh, int(max_iters))
+        Rv = ops.rotations_view(X)
+        q0 = None
+        have_rotations = False
         if initial is not None:
-            P = validate_positions("initial", initial, self.n).copy()
+            X[:n] = validate_positions("initial", initial, n)[ops.perm]
         elif warm_start and self._last is not None:
-            P, R0, q0 = self._last[0].copy(), self._last[1], self._last[2]
+            X[...] = self._last[0]
+            q0 = self._last[1]
+            have_rotations = True
             if self._prev_q is not None:  # streaming: extrapolate the rotations linearly in time
                 q_prev = self._prev_q * np.where(np.einsum("an,an->n", self._prev_q, q0) < 0, -1.0, 1.0)
                 q_ext = 2.0 * q0 - q_prev
                 norm = np.sqrt(np.einsum("an,an->n", q_ext, q_ext))
                 if np.all(norm > 0.5):
                     q0 = q_ext / norm
-                    R0 = quaternions_to_rotations(q0)
+                    quaternions_to_rotations(q0, out=Rv)
         else:
-            P = self.rest.copy()
-        P[self.handle_ids] = targets
-        if isinstance(anderson, bool) or not isinstance(anderson, (int, np.integer)) or anderson < 0:
-            raise ValueError(f"anderson: expected an integer >= 0, got {anderson!r}")
-        result, q_final = self._solve_default(P, R0, q0, LPh, int(max_iters), tol, int(anderson), callback)
+            X[:n] = ops.rest
+        X[ops.nf:n] = targets
+        if not have_rotations:  # a cold start gives the same answer whatever came before
+            self._fitter.reset()
+            self._initial_rotations(X)
+        result, q_final = self._solve_default(X, q0, LPh, chh, int(max_iters), tol, int(anderson), callback)
         streaming = self._last is not None and initial is None and warm_start
-        self._prev_q = self._last[2] if streaming else None
-        self._last = (result.vertices.copy(), np.ascontiguousarray(result.rotations.transpose(1, 2, 0)), q_final)
+        self._prev_q = self._last[1] if streaming else None
+        self._last = (X, q_final)
         return result
 
     def reset(self) -> None:
         """Forget the previous solutions (the next :meth:`solve` starts from the rest pose)."""
         self._last = None
         self._prev_q = None
+        self._fitter.reset()
 
     # ------------------------------------------------------------------ schemes
-    def _rot_Q(self, R: np.ndarray) -> np.ndarray:
-        # Q is symmetric: R @ Q = (Q @ R^T)^T (a CSR product, cheaper than dense @ sparse)
-        out = self._Q @ np.ascontiguousarray(R.reshape(9, self.n).T)
-        return np.ascontiguousarray(out.T).reshape(3, 3, self.n)
-
-    def _initial_rotations(self, P: np.ndarray) -> np.ndarray:
-        """Local step at ``P`` from scratch (plain fit, then one smoothing step when lam > 0)."""
-        MS = self._covariance_T(P)
-        R = fit_rotations_soa(MS)
-        if self.lam > 0:
-            R = fit_rotations_soa(MS + self._rot_Q(R))
-        return R
-
-    def _evaluate(self, R: np.ndarray, LPh: np.ndarray, template: np.ndarray):
-        """Global step for rotations ``R``: returns ``(P, MS, RQ, E)``, ``E = E(P, R) = psi(R)``."""
-        P = template.copy()
-        free = self.free_ids
-        Bq = self._rhs_op_T @ np.ascontiguousarray(R.reshape(3, 3 * self.n).T)  # (n_free, 3): B_f R
-        Pf = self._factor_solve(Bq - self._LPh_T)
-        P[free] = Pf
-        # <P, L P> from the solved system: L_ff P_f = B_f R - L_fh P_h
-        # einsum, not np.vdot/np.dot: multi-threaded BLAS workers spin and slow the rest down
-        quad = float(np.einsum("ia,ia->", Pf, Bq)) + float(np.einsum("ia,ia->", Pf, self._LPh_T)) + self._chh
-        MS = self._covariance_T(P)
-        E = 2.0 * quad + self._rest_term - 2.0 * float(np.einsum("abn,abn->", R, MS))
-        RQ = None
-        if self.lam > 0:
-            RQ = self._rot_Q(R)
-            E += self._smooth_const - float(np.einsum("abn,abn->", R, RQ))
-        return P, MS, RQ, E
-
-    def _solve_default(self, P0, R, q, LPh, max_iters, tol, anderson, callback=None):
+    def _solve_default(self, X, q, LPh, chh, max_iters, tol, anderson, callback=None):
         # The iteration is a fixed-point map on the rotations: psi(R) = min_P E(P, R) (exact global
         # step) and Phi(R) = local step at argmin_P E(P, R) from R; psi(Phi(R)) <= psi(R).
         # Anderson acceleration works on the unit quaternions of the rotations (4 numbers each,
         # signs aligned with the current ones); a candidate is normalised back onto SO(3).
-        # Returns the result and the quaternions of its rotations.
-        if R is None:
-            R = self._initial_rotations(P0)
-            q = None
+        # X[n:] holds the current rotations; returns the result and their quaternions.
+        ops, n = self._ops, self.n
+        Rv = ops.rotations_view(X)
         accel = AndersonAccelerator(anderson) if anderson > 0 else None
-        if q is None:
-            q = fit_rotations_soa(R, return_quaternions=True)[1]
+        if accel is not None and q is None:
+            q = rotations_to_quaternions(Rv)
         energies: list[float] = []
         converged = False
         rejected = 0
         prev = None
         is_candidate = False
-        R_default = R
-        q_default = q
-        R_acc, q_acc = R, q
-        P = P0
-        for _ in range(max_iters):
-            P, MS, RQ, E = self._evaluate(R, LPh, P0)
+        R_default = q_default = None
+        for it in range(max_iters):
+            Mo, E = self._evaluate(X, LPh, chh)
             if is_candidate and not E <= prev:  # safeguard: fall back to the plain descent step
                 rejected += 1
                 accel.reset()
-                R, q = R_default, q_default
-                P, MS, RQ, E = self._evaluate(R, LPh, P0)
-            R_acc, q_acc = R, q
+                Rv[...] = R_default
+                q = q_default
+                Mo, E = self._evaluate(X, LPh, chh)
             energies.append(E)
             if callback is not None:
-                callback(len(energies), P, E)
+                callback(len(energies), self._to_original(X), E)
             if tol > 0 and prev is not None and (prev - E <= tol * abs(prev) or E <= 1e-15 * self._energy_scale):
                 converged = True
                 break
+            if it == max_iters - 1:
+                break
             prev = E
-            M = MS + RQ if RQ is not None else MS
             is_candidate = False
-            R_default, q_default = fit_rotations_soa(M, return_quaternions=True)
-            if accel is None:
-                R, q = R_default, q_default
+            if accel is None:  # plain local step, straight into the buffer
+                self._fitter.fit(ops.local_view(Mo), out=Rv)
                 continue
+            R_default = self._fitter.fit(ops.local_view(Mo))
+            q_default = rotations_to_quaternions(R_default)
             q_default *= np.where(np.einsum("an,an->n", q_default, q) < 0, -1.0, 1.0)
             cand = accel.step(q.ravel(), q_default.ravel())
+            norm = None
+            if cand is not None:
+                cand = cand.reshape(4, n)
+                norm = np.sqrt(np.einsum("an,an->n", cand, cand))
+                if not np.all(norm > 1e-8):
+                    accel.reset()
+                    cand = None
             if cand is None:
-                R, q = R_default, q_default
-                continue
-            cand = cand.reshape(4, self.n)
-            norm = np.sqrt(np.einsum("an,an->n", cand, cand))
-            if not np.all(norm > 1e-8):
-                accel.reset()
-                R, q = R_default, q_default
+                Rv[...] = R_default
+                q = q_default
                 continue
             q = cand / norm
-            R = quaternions_to_rotations(q)
+            quaternions_to_rotations(q, out=Rv)
             is_candidate = True
-        res = self._result(P, R_acc, energies, converged)
+        if q is None:
+            q = rotations_to_quaternions(Rv)
+        res = self._result(X, energies, converged)
         res.extra["anderson_rejected"] = rejected
-        return res, q_acc
+        return res, q
 
-    def _solve_open3d(self, targets, LPh, max_iters) -> ARAPResult:
-        P = self.rest.copy()
-        smooth = self.lam > 0
+    def _solve_open3d(self, X, targets, LPh, chh, max_iters) -> ARAPResult:
+        ops, n, nf = self._ops, self.n, self._ops.nf
         lamA = self.lam * self.area
+        Rv = ops.rotations_view(X)
+        X[:n] = ops.rest  # Open3D starts at the rest pose, handles included
+        self._fitter.reset()
         energies: list[float] = []
-        R = None
-        for it in range(max_iters + 1):
-            MS = self._covariance_T(P)
-            RN = None
-            if R is not None:
-                E = self._arap_energy(P, R, MS)
-                if smooth:
-                    RN = (R.reshape(9, self.n) @ self._Qc_T).reshape(3, 3, self.n)
-                    # sum_k sum_{l in N(k)} <R_k, R_l> from RN = (4 lam A / |N(k)|) sum_l R_l
-                    cross = float(np.einsum("abn,abn,n->", R, RN, self.valence)) / (4.0 * lamA)
-                    E += lamA * (6.0 * float(self.valence.sum()) - 2.0 * cross)
-                energies.append(E)
-            if it == max_iters:
-                break
-            if RN is not None:
-                M = 2.0 * MS + RN
-            else:
-                M = MS
-            R = fit_rotations_soa(M)
-            self._global_step(R, P, LPh)
-            P[self.handle_ids] = targets
-        return self._result(P, R, energies, False)
+        for it in range(max_iters):
+            # local step from the previous iterate (Jacobi); no smoothing in the first iteration
+            # (X[n:] is zero then), where the covariance is not doubled either (same polar factor)
+            self._fitter.fit(ops.local_view(self._G @ X), out=Rv)
+            # global step, handle rows replaced by identity rows
+            BR = ops.B @ X[n:]
+            Bq = BR[:nf]
+            Pf = self._factor_solve(Bq - LPh)
+            X[:nf] = Pf
+            X[nf:n] = targets
+            # Open3D's energy of (P, R): ARAP plus lam A sum_k sum_{l in N(k)} |R_k - R_l|^2
+            quad = float(np.einsum("ia,ia->", Pf, Bq)) + float(np.einsum("ia,ia->", Pf, LPh)) + chh
+            E = 2.0 * quad + self._rest_term - 4.0 * float(np.einsum("ia,ia->", X[:n], BR))
+            if self.lam > 0:
+                R9 = np.ascontiguousarray(Rv.reshape(9, n).T)
+                cross = float(np.einsum("ia,ia->", R9, ops.adjacency @ R9))
+                E += lamA * (6.0 * float(self.valence.sum()) - 2.0 * cross)
+            energies.append(E)
+        return self._result(X, energies, False)
 
-    def _result(self, P, R, energies, converged) -> ARAPResult:
-        if not (np.all(np.isfinite(P)) and np.all(np.isfinite(R))):
+    def _result(self, X, energies, converged) -> ARAPResult:
+        ops, n = self._ops, self.n
+        V = X[:n][ops.iperm]
+        R = np.ascontiguousarray(ops.rotations_view(X)[:, :, ops.iperm].transpose(2, 0, 1))
+        if not (np.all(np.isfinite(V)) and np.all(np.isfinite(R))):
             raise FloatingPointError("ARAP produced non-finite values; check the mesh and handle positions")
-        return ARAPResult(vertices=P, rotations=np.ascontiguousarray(R.transpose(2, 0, 1)),
-                          energies=np.asarray(energies, dtype=np.float64), iterations=len(energies),
-                          converged=bool(converged))
+        return ARAPResult(vertices=V, rotations=R, energies=np.asarray(energies, dtype=np.float64),
+                          iterations=len(energies), converged=bool(converged))
 
 
 def deform(vertices, faces, handle_ids, handle_positions, *, lam: float = 5e-4, max_iters: int = 50,
            tol: float = 1e-6, compat: str | None = None, rotation_weights: str = "valence",
-           factorization: str = "splu", anderson: int = 5) -> ARAPResult:
+           factorization: str = "auto", anderson: int = 5) -> ARAPResult:
     """Deform a mesh as rigidly as possible with smoothed rotations (one-shot).
 
     Parameters

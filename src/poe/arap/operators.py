@@ -1,0 +1,117 @@
+"""Sparse operators of the ARAP iteration, in a vertex order with the free vertices first.
+
+:class:`ARAPOperators` renumbers the vertices so that the free ones come first and the handles
+last (``perm[new] = old``), which makes every "free rows" selection a slice. The iteration keeps
+one buffer ``X (4n, 3)``: rows ``[0, n)`` hold the positions ``P`` in the new order, rows
+``[n, 4n)`` the rotations as ``Rmat[(b * n + l), a] = R_l[a, b]``. With it, one iteration is
+
+* right-hand sides for every vertex, ``BR = B @ X[n:]`` with
+  ``b_k = sum_j (w_kj / 2)(R_k + R_j)(p_k - p_j)``;
+* the solve for the free rows;
+* the local-step matrices of all cells in one product ``Mo = G @ X``: ``G = [K | I_3 (x) Q]`` gives
+  ``S_k^T + sum_l Q_kl R_l`` laid out like ``Rmat``, where ``K @ P`` are the transposed covariances
+  ``S_k^T = sum_j w_kj e'_kj e_kj^T`` (``e`` rest and ``e'`` deformed edge vectors).
+
+Two identities keep the energy cheap: ``B = K^T / 2``, so ``sum_k <R_k, S_k^T> = 2 <P, B R>``, and
+``|R_k|_F^2 = 3`` for rotations. (Measured here: this layout, three columns per product, ran
+faster inside the iteration than per-edge products with nine columns, whose intermediate arrays
+do not stay in cache.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["ARAPOperators"]
+
+
+class ARAPOperators:
+    """Permuted operators of one mesh and handle set.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Rest positions (original order).
+    edges : (e, 2) int64
+        Undirected edges (original numbering).
+    weights : (e,) float64
+        Their clamped cotangent weights.
+    free_ids : (n - k,) int64
+        The free vertices, in the order wanted for them.
+    handle_ids : (k,) int64
+    coupling : (2e,) float64 or None
+        Rotation-coupling weights ``c_kl`` of the ordered edges ``(edges[:, 0], edges[:, 1])``
+        followed by the reversed ones; None for no coupling (plain ARAP).
+    lamA : float
+        ``lam * area``.
+
+    Attributes
+    ----------
+    perm, iperm : (n,) int64
+        ``perm[new] = old``, ``iperm[old] = new``.
+    nf : int
+        Number of free vertices (rows ``[0, nf)`` in the new order).
+    rest : (n, 3) float64
+        Rest positions in the new order.
+    B : (n, 3n) csr
+        Right-hand-side operator acting on ``Rmat``.
+    K : (3n, n) csr
+        Transposed covariances acting on ``P``: ``(K @ P)[b * n + k, a] = S_k^T[a, b]``.
+    G : (3n, 4n) csr
+        ``[K | I_3 (x) Q]`` with ``Q = 2 lam A (C + diag(C 1))``, ``C_kl = c_kl``.
+    adjacency : (n, n) csr
+        Unweighted neighbour matrix (new order).
+    """
+
+    def __init__(self, V, edges, weights, free_ids, handle_ids, coupling, lamA):
+        n = V.shape[0]
+        free = np.asarray(free_ids, dtype=np.int64)
+        self.perm = np.concatenate([free, np.asarray(handle_ids, dtype=np.int64)])
+        self.iperm = np.empty(n, dtype=np.int64)
+        self.iperm[self.perm] = np.arange(n)
+        self.n, self.nf = n, len(free)
+        self.rest = V[self.perm]
+        ep = self.iperm[edges]
+        src = np.concatenate([ep[:, 0], ep[:, 1]])
+        dst = np.concatenate([ep[:, 1], ep[:, 0]])
+        wd = np.concatenate([weights, weights])
+        e = self.rest[src] - self.rest[dst]  # rest edge of cell src towards dst
+        self.adjacency = sp.csr_matrix((np.ones(len(src)), (src, dst)), shape=(n, n))
+        # K: (K @ P)[b * n + k, a] = sum_j w_kj (p_k - p_j)[a] e_kj[b]
+        rows = np.concatenate([b * n + np.concatenate([src, src]) for b in range(3)])
+        cols = np.tile(np.concatenate([src, dst]), 3)
+        vals = np.concatenate([np.concatenate([wd * e[:, b], -wd * e[:, b]]) for b in range(3)])
+        self.K = sp.csr_matrix((vals, (rows, cols)), shape=(3 * n, n))
+        # B: (B @ Rmat)[k, a] = sum_c sum_j (w_kj / 2)(R_k + R_j)[a, c] e_kj[c]
+        rows = np.tile(np.concatenate([src, src]), 3)
+        cols = np.concatenate([c * n + np.concatenate([src, dst]) for c in range(3)])
+        vals = np.concatenate([np.concatenate([0.5 * wd * e[:, c], 0.5 * wd * e[:, c]]) for c in range(3)])
+        self.B = sp.csr_matrix((vals, (rows, cols)), shape=(n, 3 * n))
+        self.coupling_sum = 0.0
+        if coupling is None or lamA == 0:
+            self.G = sp.hstack([self.K, sp.csr_matrix((3 * n, 3 * n))], format="csr")
+        else:
+            C = sp.csr_matrix((coupling, (src, dst)), shape=(n, n))
+            d = np.asarray(C.sum(axis=1)).ravel()
+            self.coupling_sum = float(d.sum())
+            Q = (2.0 * lamA * (C + sp.diags(d))).tocsr()
+            self.G = sp.hstack([self.K, sp.block_diag([Q, Q, Q])], format="csr")
+
+    def compat_G(self, lamA: float, valence: np.ndarray) -> sp.csr_matrix:
+        """Open3D's local-step operator ``[2 K | I_3 (x) Qc]``, ``Qc = diag(4 lam A / |N(k)|) A``
+        (``valence`` in the original order)."""
+        Qc = (sp.diags(4.0 * lamA / valence[self.perm]) @ self.adjacency).tocsr()
+        return sp.hstack([2.0 * self.K, sp.block_diag([Qc, Qc, Qc])], format="csr")
+
+    def new_buffer(self) -> np.ndarray:
+        """Work array ``X (4n, 3)``: positions (new order), then the rotations (``Rmat``), zero."""
+        return np.zeros((4 * self.n, 3))
+
+    def rotations_view(self, X: np.ndarray) -> np.ndarray:
+        """``(3, 3, n)`` view ``R[a, b, l]`` of the rotation rows of the buffer ``X (4n, 3)``."""
+        return X[self.n:].reshape(3, self.n, 3).transpose(2, 0, 1)
+
+    def local_view(self, Mo: np.ndarray) -> np.ndarray:
+        """``(3, 3, n)`` view of a ``(3n, 3)`` product laid out like ``Rmat``."""
+        return Mo.reshape(3, self.n, 3).transpose(2, 0, 1)
