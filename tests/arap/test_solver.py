@@ -260,3 +260,29 @@ def _naive_rotation_from_quat(q):
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def test_plain_streaming_extrapolates_from_the_last_rotations(icosphere, bend):
+    """With anderson=0 a stream of identical targets stays at the converged solution (the warm
+    start and its extrapolation use the rotations of the last solve, not older ones)."""
+    V, F = icosphere
+    ids, targets = bend(V)
+    ref = SmoothedARAP(V, F, ids, lam=5e-4).solve(targets, max_iters=3000, tol=1e-12, warm_start=False)
+    solver = SmoothedARAP(V, F, ids, lam=5e-4)
+    moved = targets.copy()
+    moved[len(ids) // 2:] += [0.05, 0.0, 0.0]
+    solver.solve(moved, max_iters=3000, tol=1e-12, anderson=0)  # a different pose first
+    for _ in range(3):
+        r = solver.solve(targets, max_iters=3000, tol=1e-12, anderson=0)
+    assert np.abs(r.vertices - ref.vertices).max() < 1e-5
+    last = solver.solve(targets, max_iters=1, tol=0, anderson=0)
+    assert np.abs(last.vertices - ref.vertices).max() < 1e-5
+
+
+def test_every_vertex_a_handle(icosphere):
+    V, F = icosphere
+    rng = np.random.default_rng(0)
+    targets = V + 0.01 * rng.normal(size=V.shape)
+    res = SmoothedARAP(V, F, np.arange(len(V))).solve(targets, max_iters=5)
+    assert np.array_equal(res.vertices, targets)
+    assert np.all(np.isfinite(res.energies))

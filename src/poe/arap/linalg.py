@@ -90,7 +90,7 @@ def factorize(A: sp.spmatrix, kind: str = "auto"):
     solve : callable
         ``solve(b)`` for ``b (m,)`` or ``(m, k)``.
     name : str
-        The factorisation used.
+        The factorisation used (``"none"`` for an empty matrix).
     """
     if kind not in FACTORIZATIONS:
         raise ValueError(f"factorization: expected one of {FACTORIZATIONS}, got {kind!r}")
@@ -101,6 +101,8 @@ def factorize(A: sp.spmatrix, kind: str = "auto"):
             raise ImportError("factorization='cholmod' needs scikit-sparse (pip install scikit-sparse)") from None
         return cholesky(sp.csc_matrix(A)), "cholmod"
     m = A.shape[0]
+    if m == 0:  # every vertex is a handle
+        return (lambda b: np.empty((0,) + np.shape(b)[1:])), "none"
     coo = sp.coo_matrix(A)
     bandwidth = int(np.max(np.abs(coo.row - coo.col))) if coo.nnz else 0
     if kind == "banded" or (kind == "auto" and m * bandwidth ** 2 <= _BANDED_MAX_FLOPS):

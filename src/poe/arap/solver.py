@@ -163,7 +163,7 @@ class SmoothedARAP:
         # neighbours close in memory for the sparse products
         free = self.free_ids
         L_free = self.L[free][:, free].tocsr()
-        order = csgraph.reverse_cuthill_mckee(L_free, symmetric_mode=True)
+        order = csgraph.reverse_cuthill_mckee(L_free, symmetric_mode=True) if len(free) else free
         ops = ARAPOperators(V, edges, w, free[order], h, cw if lam > 0 else None, lamA)
         self._ops = ops
         nf = ops.nf
@@ -402,7 +402,7 @@ class SmoothedARAP:
             q = cand / norm
             quaternions_to_rotations(q, out=Rv)
             is_candidate = True
-        if q is None:
+        if accel is None or q is None:  # plain steps do not track the quaternions
             q = rotations_to_quaternions(Rv)
         res = self._result(X, energies, converged)
         res.extra["anderson_rejected"] = rejected
