@@ -91,8 +91,8 @@ def test_polar_polynomial_identity_on_diagonal_matrices():
     assert np.abs(R - expected).max() < 1e-13
 
 
-def test_fitter_warm_sequence_matches_svd():
-    """Warm-started fits of a slowly and then suddenly changing sequence stay exact."""
+def test_fitter_reused_over_a_sequence_matches_svd():
+    """One fitter (reused work arrays) over a slowly and then suddenly changing sequence."""
     from poe.arap.polar import RotationFitter
 
     rng = np.random.default_rng(7)

@@ -42,9 +42,9 @@ _TINY = float(np.finfo(np.float64).tiny)
 _DENOM_MIN = 1e-2
 # rows of the flattened (9, n) matrix used by the cofactors: cof[i, j] = M[i+1, j+1] M[i+2, j+2]
 # - M[i+1, j+2] M[i+2, j+1] (indices mod 3)
-_COF_IDX = np.array([[3 * ((i + 1) % 3) + (j + 1) % 3, 3 * ((i + 2) % 3) + (j + 2) % 3,
-                      3 * ((i + 1) % 3) + (j + 2) % 3, 3 * ((i + 2) % 3) + (j + 1) % 3]
-                     for i in range(3) for j in range(3)]).T.copy()
+_COF_ROWS = [(3 * ((i + 1) % 3) + (j + 1) % 3, 3 * ((i + 2) % 3) + (j + 2) % 3,
+              3 * ((i + 1) % 3) + (j + 2) % 3, 3 * ((i + 2) % 3) + (j + 1) % 3)
+             for i in range(3) for j in range(3)]
 
 
 def fit_rotations_svd(M: np.ndarray) -> np.ndarray:
@@ -123,13 +123,12 @@ def fit_rotations_soa(M: np.ndarray, *, out: np.ndarray | None = None, newton_to
 
 
 class RotationFitter:
-    """Repeated best-fit rotations of ``n`` matrices at a time, with reused work arrays.
+    """Repeated best-fit rotations of ``n`` matrices at a time, with reused work arrays (the
+    local steps of an ARAP solve: no allocation per call, the same memory every time).
 
-    Successive calls (the local steps of an ARAP solve) start Newton's method from the previous
-    optimum plus a bound on how far it can have moved: ``lam`` is the largest eigenvalue of
-    Horn's matrix ``N(m)``, which is linear in the normalised matrix ``m``, and
-    ``|lam(m) - lam(m')| <= ||N(m - m')||_2 <= sqrt(3) |m - m'|_F`` (Weyl), so the start stays an upper
-    bound and the iteration stays monotone; near convergence it takes one or two steps.
+    (Starting Newton's method from the previous call's optimum plus a Weyl bound on its change,
+    ``sqrt(3) |m - m_prev|_F``, saved about one Newton step per call but cost more than that step
+    in the measurements here, so every call starts from the bound below.)
 
     Parameters
     ----------
@@ -143,63 +142,48 @@ class RotationFitter:
         self.n = int(n)
         self.newton_tol = float(newton_tol)
         self.max_newton = int(max_newton)
-        # two normalised copies (5 x 5: rows and columns repeated cyclically, so that the cofactors
-        # are products of shifted views), used in turn: the previous one is the warm start
-        self._mm = [np.empty((5, 5, n)), np.empty((5, 5, n))]
-        self._cur = 0
-        self._lam = [np.empty(n), np.empty(n)]
-        self._warm = False
+        self._m = np.empty((3, 3, n))  # normalised copy of M
+        self._lam = np.empty(n)
         self._w9 = [np.empty((3, 3, n)) for _ in range(4)]  # cof, tmp, mmt, num
         self._w1 = [np.empty(n) for _ in range(9)]
 
-    def reset(self) -> None:
-        """Forget the previous optimum (the next fit starts from the cold bound)."""
-        self._warm = False
-
     def fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Rotations ``(3, 3, n)`` maximising ``trace(R.T @ M)`` for ``M (3, 3, n)`` (any strides),
-        written into ``out`` when given."""
+        written into ``out`` (any strides, not overlapping ``M``) when given."""
         n, tol = self.n, self.newton_tol
         if M.shape != (3, 3, n):
             raise ValueError(f"M: expected shape (3, 3, {n}), got {M.shape}")
-        mm = self._mm[self._cur]
-        m = mm[:3, :3]
+        m, lam = self._m, self._lam
         cof, tmp, mmt, num = self._w9
         s2, det, cof2, c1, c0, b, dp, p, t = self._w1
-        lam, lam_prev = self._lam[self._cur], self._lam[1 - self._cur]
-        np.einsum("abn,abn->n", M, M, out=s2)
+        m[...] = M  # contiguous copy (M is often a strided view)
+        mf = m.reshape(9, n)
+        np.einsum("an,an->n", mf, mf, out=s2)
         zero = s2 <= _TINY
         has_zero = bool(zero.any())
         np.sqrt(s2, out=t)
         if has_zero:
             t[zero] = 1.0
         np.divide(1.0, t, out=t)
-        np.multiply(M, t, out=m)  # |m|_F = 1
-        mm[3:, :3] = mm[:2, :3]
-        mm[:, 3:] = mm[:, :2]
-        np.multiply(mm[1:4, 1:4], mm[2:5, 2:5], out=cof)
-        np.multiply(mm[1:4, 2:5], mm[2:5, 1:4], out=tmp)
+        m *= t  # |m|_F = 1
+        # cofactors cof[i, j] = m[i+1, j+1] m[i+2, j+2] - m[i+1, j+2] m[i+2, j+1] (indices mod 3)
+        cf, tf = cof.reshape(9, n), tmp.reshape(9, n)
+        for k, (r, q, u, v) in enumerate(_COF_ROWS):
+            np.multiply(mf[r], mf[q], out=cf[k])
+            np.multiply(mf[u], mf[v], out=tf[k])
         cof -= tmp
         np.einsum("an,an->n", m[0], cof[0], out=det)
-        np.einsum("abn,abn->n", cof, cof, out=cof2)  # ab^2 + ac^2 + bc^2 (singular values a, b, c)
+        np.einsum("an,an->n", cf, cf, out=cof2)  # ab^2 + ac^2 + bc^2 (singular values a, b, c)
         np.multiply(det, -8.0, out=c1)
         np.multiply(cof2, -4.0, out=c0)
         c0 += 1.0
-        if self._warm:
-            np.subtract(m, self._mm[1 - self._cur][:3, :3], out=tmp)
-            np.einsum("abn,abn->n", tmp, tmp, out=t)
-            np.sqrt(t, out=t)
-            t *= _SQRT3
-            t += lam_prev
-            np.minimum(t, _SQRT3, out=lam)
-        else:
-            # (ab + ac + bc)^2 = cof2 + 2 det lam with 1/sqrt(3) <= lam <= sqrt(3), and
-            # lam^2 = 1 + 2 (ab + ac + bc), give an upper bound; one refinement with it
-            w = np.where(det > 0.0, _SQRT3, 1.0 / _SQRT3)
-            lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * w, 0.0)))
-            lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * np.minimum(w, lam), 0.0)))
+        # start: (ab + ac + bc)^2 = cof2 + 2 det lam with 1/sqrt(3) <= lam <= sqrt(3), and
+        # lam^2 = 1 + 2 (ab + ac + bc), give an upper bound; one refinement with it
+        w = np.where(det > 0.0, _SQRT3, 1.0 / _SQRT3)
+        lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * w, 0.0)))
+        lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * np.minimum(w, lam), 0.0)))
         # Newton on p(l) = l^4 - 2 l^2 + c1 l + c0 from above: monotone
-        p[...] = np.inf
+        converged = False
         for _ in range(self.max_newton):
             np.multiply(lam, lam, out=b)
             b -= 2.0
@@ -216,6 +200,7 @@ class RotationFitter:
             p /= dp
             lam -= p
             if p.max() <= tol:
+                converged = True
                 break
         # R = ((M M^T + (e2 - lam^2) I) M - lam cof) / denom, e2 = ab + ac + bc,
         # denom = det - lam e2 = -(a + b)(a + c)(b + c)
@@ -225,7 +210,9 @@ class RotationFitter:
         e2 *= 0.5
         np.multiply(lam, e2, out=inv)
         np.subtract(det, inv, out=inv)  # denom
-        bad = ~(np.abs(inv) >= _DENOM_MIN) | ~(p <= tol)  # also NaN
+        bad = ~(np.abs(inv) >= _DENOM_MIN)  # also NaN
+        if not converged:
+            bad |= ~(p <= tol)
         if has_zero:
             bad |= zero
         has_bad = bool(bad.any())
@@ -242,15 +229,12 @@ class RotationFitter:
         cof *= inv
         R = np.subtract(num, cof, out=out)
         if has_bad:
-            lam[bad] = _SQRT3  # a valid (cold) upper bound for the next warm start
             svd = bad & ~zero
             if svd.any():
                 idx = np.flatnonzero(svd)
                 R[:, :, idx] = fit_rotations_svd(M[:, :, idx].transpose(2, 0, 1)).transpose(1, 2, 0)
             if has_zero:
                 R[:, :, zero] = np.eye(3)[:, :, None]
-        self._cur = 1 - self._cur
-        self._warm = True
         return R
 
 

@@ -172,7 +172,7 @@ class SmoothedARAP:
         self._L_hh = Lp[nf:, nf:].tocsr()
         self._factor_solve, self.factorization = factorize(Lp[:nf, :nf].tocsc(), factorization)
         self._G = ops.compat_G(lamA, valence) if compat == "open3d" else ops.G
-        self._fitter = RotationFitter(n)  # reused work arrays, warm-started from the last fit
+        self._fitter = RotationFitter(n)  # reused work arrays
         self._rest_term = 2.0 * float(np.einsum("ij,ij->", V, self.L @ V))
         self._energy_scale = max(self._rest_term, np.finfo(float).tiny)
         self._smooth_const = 12.0 * lamA * ops.coupling_sum
@@ -330,8 +330,7 @@ class SmoothedARAP:
         else:
             X[:n] = ops.rest
         X[ops.nf:n] = targets
-        if not have_rotations:  # a cold start gives the same answer whatever came before
-            self._fitter.reset()
+        if not have_rotations:
             self._initial_rotations(X)
         result, q_final = self._solve_default(X, q0, LPh, chh, int(max_iters), tol, int(anderson), callback)
         streaming = self._last is not None and initial is None and warm_start
@@ -343,7 +342,6 @@ class SmoothedARAP:
         """Forget the previous solutions (the next :meth:`solve` starts from the rest pose)."""
         self._last = None
         self._prev_q = None
-        self._fitter.reset()
 
     # ------------------------------------------------------------------ schemes
     def _solve_default(self, X, q, LPh, chh, max_iters, tol, anderson, callback=None):
@@ -413,7 +411,6 @@ class SmoothedARAP:
         lamA = self.lam * self.area
         Rv = ops.rotations_view(X)
         X[:n] = ops.rest  # Open3D starts at the rest pose, handles included
-        self._fitter.reset()
         energies: list[float] = []
         for it in range(max_iters):
             # local step from the previous iterate (Jacobi); no smoothing in the first iteration
