@@ -41,7 +41,7 @@ def test_seeded_training_is_reproducible_and_learns():
     results = []
     for _ in range(2):
         net, loss = _toy()
-        info = train_loop(net, 20, loss, lambda: float(loss(torch.arange(20))),
+        info = train_loop(net, 20, loss, lambda: float(loss(torch.arange(20)).detach()),
                           TrainConfig(epochs=60, lr=0.05, batch_size=8, progress=False, device="cpu", seed=3))
         results.append((info["best_val_loss"], net.weight.detach().clone()))
     assert results[0][0] == results[1][0]
