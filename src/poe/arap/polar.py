@@ -16,8 +16,8 @@ invariants of ``M``, for all matrices at once, with no SVD:
   unique (``b + c = 0``). Matrices where it is small (relative to ``|M|_F^3``) fall back to
   ``numpy.linalg.svd``, so the result is a proper rotation also when ``det(M) <= 0``.
 
-About 60 whole-array operations for any number of matrices (the quaternion and SVD routes need
-several times more), which is what makes the ARAP local step cheap in numpy.
+About 80 whole-array operations for any number of matrices (the quaternion-eigenvector route it
+replaced took about 250), which is what makes the ARAP local step cheap in numpy.
 
 Layout: the fast entry point :func:`fit_rotations_soa` takes "structure of arrays" ``(3, 3, n)``
 (``M[a, b]`` is the ``(n,)`` array of entries ``(a, b)``); :func:`fit_rotations` takes ``(n, 3, 3)``.
