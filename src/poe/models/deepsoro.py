@@ -69,8 +69,6 @@ class DeepSoRoNet(_torch_module()):
 
     def decode(self, code):
         """Codewords (B, c) -> clouds (B, P, 3) in network units."""
-        import torch
-
         first = self.fold[0]
         w_point, w_code = first.weight[:, : self.point_dim], first.weight[:, self.point_dim:]
         pf = self.point_mlp(self.prototype) @ w_point.T  # (P, h)
