@@ -222,7 +222,7 @@ def test_factorizations_give_the_same_answer(mesh, request, bend):
         assert np.abs(results[kind].vertices - results["splu"].vertices).max() < 1e-9
 
 
-def test_operators_match_per_edge_sums(capsule, bend):
+def test_operators_match_per_edge_sums(capsule, bend, rotation):
     """B @ Rmat and G @ X of poe.arap.operators against loops over the ordered edges."""
     V, F = capsule
     ids, _ = bend(V)
@@ -230,7 +230,7 @@ def test_operators_match_per_edge_sums(capsule, bend):
     solver = SmoothedARAP(V, F, ids, lam=1e-2)
     ops, n = solver._ops, len(V)
     P = V[ops.perm] + 0.05 * rng.normal(size=V.shape)  # positions in the solver's order
-    R = np.stack([_naive_rotation_from_quat(rng.normal(size=4)) for _ in range(n)])  # (n, 3, 3)
+    R = np.stack([rotation(rng) for _ in range(n)])  # (n, 3, 3)
     X = ops.new_buffer()
     X[:n] = P
     ops.rotations_view(X)[...] = R.transpose(1, 2, 0)
@@ -253,13 +253,6 @@ def test_operators_match_per_edge_sums(capsule, bend):
     assert np.abs(M - S_ref).max() < 1e-12 * max(1.0, np.abs(S_ref).max())
     # sum_k <R_k, S_k^T> = 2 <P, B R>
     assert np.einsum("kab,kab->", R, S_ref) == pytest.approx(2.0 * np.einsum("ka,ka->", P, b_ref), rel=1e-12)
-
-
-def _naive_rotation_from_quat(q):
-    w, x, y, z = q / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 def test_plain_streaming_extrapolates_from_the_last_rotations(icosphere, bend):

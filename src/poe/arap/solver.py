@@ -409,6 +409,7 @@ class SmoothedARAP:
     def _solve_open3d(self, X, targets, LPh, chh, max_iters) -> ARAPResult:
         ops, n, nf = self._ops, self.n, self._ops.nf
         lamA = self.lam * self.area
+        rotation_norms = 6.0 * float(self.valence.sum())  # sum_k sum_{l in N(k)} (|R_k|^2 + |R_l|^2)
         Rv = ops.rotations_view(X)
         X[:n] = ops.rest  # Open3D starts at the rest pose, handles included
         energies: list[float] = []
@@ -426,9 +427,9 @@ class SmoothedARAP:
             quad = float(np.einsum("ia,ia->", Pf, Bq)) + float(np.einsum("ia,ia->", Pf, LPh)) + chh
             E = 2.0 * quad + self._rest_term - 4.0 * float(np.einsum("ia,ia->", X[:n], BR))
             if self.lam > 0:
-                R9 = np.ascontiguousarray(Rv.reshape(9, n).T)
+                R9 = X[n:].reshape(3, n, 3).transpose(1, 0, 2).reshape(n, 9)  # one copy: rows per vertex
                 cross = float(np.einsum("ia,ia->", R9, ops.adjacency @ R9))
-                E += lamA * (6.0 * float(self.valence.sum()) - 2.0 * cross)
+                E += lamA * (rotation_norms - 2.0 * cross)
             energies.append(E)
         return self._result(X, energies, False)
 
