@@ -128,7 +128,14 @@ def bend_keypoints(points, angle, z0, length):
     return out
 
 
-def bench_streaming(repeats, frames=120, step_mm=1.0):
+def bend_sequence(rest_kp, dangle, frames, z0, length):
+    """Key points bent by ``dangle`` more each frame; returns them and the largest move per frame."""
+    seq = [bend_keypoints(rest_kp, k * dangle, z0, length) for k in range(1, frames + 1)]
+    moves = [np.linalg.norm(b - a, axis=1).max() for a, b in zip([rest_kp] + seq[:-1], seq)]
+    return seq, float(max(moves))
+
+
+def bench_streaming(repeats, frames=60, step_mm=1.0):
     from poe.finger import default_finger
 
     finger = default_finger()
@@ -136,10 +143,14 @@ def bench_streaming(repeats, frames=120, step_mm=1.0):
     ids = np.concatenate([finger.base_ids, finger.keypoint_ids])
     z0 = V[finger.base_ids, 2].max()
     length = V[:, 2].max() - z0
-    dangle = step_mm / length  # the tip moves about 1 mm per frame
     rest_kp = V[finger.keypoint_ids]
-    seq = [bend_keypoints(rest_kp, k * dangle, z0, length) for k in range(1, frames + 1)]
-    moves = [np.linalg.norm(b - a, axis=1).max() for a, b in zip([rest_kp] + seq[:-1], seq)]
+    # bend step chosen so that the key point moving most moves just under step_mm per frame
+    dangle = step_mm / length
+    _, move = bend_sequence(rest_kp, dangle, frames, z0, length)
+    dangle *= 0.999 * step_mm / move
+    seq, max_move = bend_sequence(rest_kp, dangle, frames, z0, length)
+    if max_move > step_mm:
+        raise RuntimeError(f"streaming set-up: the key points move {max_move:.3f} mm > {step_mm} mm per frame")
     base_pos = V[finger.base_ids]
     solver = SmoothedARAP(V, F, ids, lam=5e-4)
 
@@ -157,7 +168,7 @@ def bench_streaming(repeats, frames=120, step_mm=1.0):
     results = [run() for _ in range(repeats)]
     elapsed, its, conv, _ = min(results, key=lambda r: r[0])
     return dict(n=len(V), fps=(frames - 1) / elapsed, mean_iters=float(np.mean(its)), all_converged=all(conv),
-                max_move=float(max(moves)))
+                max_move=max_move, total_angle=frames * dangle)
 
 
 def main(argv=None):
@@ -196,7 +207,8 @@ def main(argv=None):
         print("streaming skipped:", exc)
         return
     print(f"streaming on the default finger ({s['n']} vertices, lam=5e-4, tol=1e-6, warm start, "
-          f"targets move <= {s['max_move']:.2f} mm/frame): {s['fps']:.0f} converged fits/s, "
+          f"key points move <= {s['max_move']:.2f} mm/frame, {s['total_angle']:.2f} rad in all): "
+          f"{s['fps']:.0f} converged fits/s, "
           f"{s['mean_iters']:.1f} iterations/fit, all converged: {s['all_converged']}")
 
 
