@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -43,8 +45,15 @@ def test_move_to_reaches_goal_and_reads_back(emulator):
         # the emulator's own state is the oracle
         assert emulator.register(1, "goal_position") == 2300
         assert emulator.register(2, "goal_position") == 1800
-        assert bus.read_positions().tolist() == [emulator.register(1, "present_position"),
-                                                 emulator.register(2, "present_position")]
+        # move_to returns once within tolerance, possibly still moving: compare the read-back with
+        # the emulator's state only after both servos have stopped (otherwise the two reads race)
+        deadline = time.monotonic() + 10.0
+        while any(emulator.register(i, "moving") for i in (1, 2)):
+            assert time.monotonic() < deadline, "the emulated servos did not stop within 10 s"
+            time.sleep(0.01)
+        truth = [emulator.register(1, "present_position"), emulator.register(2, "present_position")]
+        assert truth == [2300, 1800]
+        assert bus.read_positions().tolist() == truth
 
 
 def test_goal_outside_limits_is_rejected_before_sending(emulator):
