@@ -6,10 +6,14 @@
   feature vector (504 values by default, see ``docs/audio.md``).
 - :class:`StreamingFeatureExtractor`: the same features from a live stream at a fixed hop.
 
+:class:`AudioFormat` (sample rate, microphones, clip and background lengths) is shared by the
+twin, the robot and the features.
+
 Audio arrays are ``(channels, samples)``, int16 (scaled by 1/32768) or float in [-1, 1].
 Microphone index 0 is the paper's ``mic1`` (:data:`MIC_NAMES`).
 """
 
+from .audio_format import AudioFormat
 from .features import MIC_NAMES, FeatureConfig, FeatureExtractor, mic_index, mic_name
 from .spectrogram import (
     average_spectrogram,
@@ -24,6 +28,7 @@ from .stream import StreamingFeatureExtractor
 from .validation import INT16_FULL_SCALE, as_float_audio
 
 __all__ = [
+    "AudioFormat",
     "MIC_NAMES",
     "FeatureConfig",
     "FeatureExtractor",
