@@ -199,3 +199,80 @@ def test_trajectory_split_keeps_trajectories_whole():
     assert not np.array_equal(trajectory_split(traj, 0.2, seed=2)["test"], s["test"])
     with pytest.raises(ValueError, match="at least 2 trajectories"):
         trajectory_split(np.zeros(10, int))
+
+
+def test_file_without_contact_force_reads_it_as_absent(synthetic_dataset):
+    path, samples = synthetic_dataset  # written without contact_force, like the collector without a force sensor
+    with h5py.File(path, "r") as f:
+        assert "contact_force" not in f["samples"]
+    with PoeDataset(path) as ds:
+        assert ds.contact_force is None and not ds.has_contact_force
+        assert ds.sample(0).contact_force is None
+        assert "contact_force=False" in repr(ds)
+
+
+def test_contact_force_round_trips(tmp_path, finger):
+    rng = np.random.default_rng(1)
+    path = tmp_path / "force.h5"
+    forces = [0.0, 1.25, 0.5, 3.0]
+    with DatasetWriter(path, finger=finger, sr=16000, background=np.zeros((6, 1600), np.int16)) as w:
+        for k, force in enumerate(forces):
+            w.append(_sample(finger, rng, contact=force > 0, contact_depth=force / 2, contact_force=force, timestamp=k))
+        with pytest.raises(ValueError, match="contact_force: must be given for every sample or for none"):
+            w.append(_sample(finger, rng))
+    with h5py.File(path, "r") as f:  # the stored field itself, independent of the reader
+        assert f["samples/contact_force"].dtype == np.float32 and f["samples/contact_force"].shape == (4,)
+    with PoeDataset(path) as ds:
+        assert ds.has_contact_force and ds.contact_force.dtype == np.float32
+        np.testing.assert_array_equal(ds.contact_force, np.asarray(forces, np.float32))
+        assert ds.sample(1).contact_force == 1.25
+    # resuming keeps the rule: a file with forces takes only samples with forces
+    with DatasetWriter(path, finger=finger, sr=16000, background=np.zeros((6, 1600), np.int16), resume=True) as w:
+        with pytest.raises(ValueError, match="this file has contact_force"):
+            w.append(_sample(finger, rng))
+        w.append(_sample(finger, rng, contact_force=2.0))
+    with PoeDataset(path) as ds:
+        np.testing.assert_array_equal(ds.contact_force, np.asarray(forces + [2.0], np.float32))
+
+
+@pytest.mark.parametrize("force, exc, match", [
+    (np.nan, ValueError, "contact_force: expected a finite float, got nan"),
+    ("1 N", TypeError, "contact_force: expected a number, got str"),
+])
+def test_writer_validates_contact_force(tmp_path, finger, force, exc, match):
+    rng = np.random.default_rng(0)
+    with DatasetWriter(tmp_path / "w.h5", finger=finger, sr=16000, background=np.zeros((6, 1600), np.int16)) as w:
+        with pytest.raises(exc, match=match):
+            w.append(_sample(finger, rng, contact_force=force))
+
+
+def test_reader_names_samples_with_nan_contact_force(tmp_path, finger):
+    rng = np.random.default_rng(0)
+    path = tmp_path / "f.h5"
+    with DatasetWriter(path, finger=finger, sr=16000, background=np.zeros((6, 1600), np.int16)) as w:
+        for _ in range(4):
+            w.append(_sample(finger, rng, contact_force=1.0))
+    _edit(path, lambda f: f["samples/contact_force"].__setitem__(slice(1, 4, 2), np.nan))
+    with pytest.raises(ValueError, match=r"'samples/contact_force' contains NaN or inf in samples \[1, 3\]"):
+        PoeDataset(path)
+
+
+def test_audio_format_describes_the_recordings(tmp_path, finger):
+    from poe.audio import AudioFormat
+
+    rng = np.random.default_rng(0)
+    path = tmp_path / "fmt.h5"
+    with DatasetWriter(path, finger=finger, sr=8000, background=np.zeros((6, 4000), np.int16)) as w:
+        w.append(_sample(finger, rng, audio=np.zeros((6, 1600), np.int16)))
+    with PoeDataset(path) as ds:
+        fmt = ds.audio_format
+    # 1600 samples at 8 kHz = 0.2 s; 4000 background samples = 0.5 s
+    assert fmt == AudioFormat(sr=8000, n_channels=6, clip_s=0.2, background_s=0.5)
+    assert fmt.clip_samples == 1600 and fmt.background_samples == 4000
+
+
+def test_sample_nan_error_names_the_entries(finger):
+    cloud = np.zeros((4, 3))
+    cloud[2, 1] = np.nan
+    with pytest.raises(ValueError, match=r"cloud: contains NaN or inf at index \[\(2, 1\)\]"):
+        _sample(finger, np.random.default_rng(0), cloud=cloud).validated(n_mics=6, n_keypoints=7)

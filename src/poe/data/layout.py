@@ -25,6 +25,8 @@ SAMPLE_FIELDS = {
     "contact_point": ((3,), "float32"),
     "contact_depth": ((), "float32"),
 }
+# Optional per-sample fields: present for every sample of a file or absent from it.
+CONTACT_FORCE = "contact_force"  # (N,) float32, newtons (the twin writes it; the collector only with a force sensor)
 CLOUD_POINTS = "cloud_points"
 CLOUD_OFFSETS = "cloud_offsets"
 MESH_VERTICES = "mesh_vertices"

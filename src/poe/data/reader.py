@@ -9,6 +9,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
+from ..audio.audio_format import AudioFormat
 from ..finger import Finger
 from . import layout as L
 from .sample import Sample
@@ -17,6 +18,13 @@ from .split import split_indices
 logger = logging.getLogger(__name__)
 
 __all__ = ["PoeDataset", "open_dataset"]
+
+
+def _ids(indices, limit: int = 10) -> str:
+    """``[3, 17, ...]`` with at most ``limit`` entries and a count of the rest."""
+    idx = [int(i) for i in indices]
+    more = f" and {len(idx) - limit} more" if len(idx) > limit else ""
+    return f"{idx[:limit]}{more}"
 
 
 class PoeDataset:
@@ -43,6 +51,12 @@ class PoeDataset:
     contact : (N,) bool
     contact_point : (N, 3) float32
     contact_depth : (N,) float32
+    contact_force : (N,) float32 or None
+        Normal contact force in newtons; ``None`` when the file has none (hardware without a
+        force sensor, files written before the field existed); see ``has_contact_force``.
+    has_contact_force : bool
+    audio_format : poe.audio.AudioFormat
+        sr, microphone count, clip and background lengths of the recordings.
     timestamp : (N,) float64
     trajectory : (N,) int32
     source : str
@@ -137,14 +151,30 @@ class PoeDataset:
         self.contact_depth = np.asarray(sg["contact_depth"][:n])
         self.timestamp = np.asarray(sg["timestamp"][:n])
         self.trajectory = np.asarray(sg["trajectory"][:n])
-        for name in ("servo_positions", "contact_depth", "timestamp"):
-            if not np.all(np.isfinite(getattr(self, name))):
-                raise ValueError(f"{self.path}: 'samples/{name}' contains NaN or inf")
+        self.has_contact_force = L.CONTACT_FORCE in sg
+        self.contact_force = None
+        if self.has_contact_force:
+            force = sg[L.CONTACT_FORCE]
+            if force.ndim != 1 or force.shape[0] < n:
+                raise ValueError(f"{self.path}: 'samples/{L.CONTACT_FORCE}': expected shape (N,) with N = {n}, "
+                                 f"got {force.shape}")
+            self.contact_force = np.asarray(force[:n], dtype=np.float32)
+        for name in ("servo_positions", "contact_depth", "timestamp", "contact_force"):
+            value = getattr(self, name)
+            if value is not None and not np.all(np.isfinite(value)):
+                bad = np.flatnonzero(~np.all(np.isfinite(value.reshape(n, -1)), axis=1))
+                raise ValueError(f"{self.path}: 'samples/{name}' contains NaN or inf in samples {_ids(bad)}")
         self.has_mesh = L.MESH_VERTICES in sg
         if self.has_mesh and sg[L.MESH_VERTICES].shape[1:] != (self.finger.n_vertices, 3):
             raise ValueError(f"{self.path}: 'samples/mesh_vertices': expected shape (N, {self.finger.n_vertices}, 3), "
                              f"got {sg[L.MESH_VERTICES].shape}")
         self.split = self._load_split()
+
+    @property
+    def audio_format(self) -> AudioFormat:
+        """The recording format: ``sr``, ``n_channels`` (microphones), ``clip_s``, ``background_s``."""
+        return AudioFormat(sr=self.sr, n_channels=int(self.finger.n_mics), clip_s=self.n_clip / self.sr,
+                           background_s=self.background.shape[1] / self.sr)
 
     def _load_split(self) -> dict[str, np.ndarray]:
         f = self._file
@@ -211,7 +241,8 @@ class PoeDataset:
                       keypoint_visible=self.keypoint_visible[i], cloud=self.cloud(i), timestamp=float(self.timestamp[i]),
                       trajectory=int(self.trajectory[i]), contact=bool(self.contact[i]),
                       contact_point=self.contact_point[i], contact_depth=float(self.contact_depth[i]),
-                      mesh_vertices=self.mesh_vertices(i) if self.has_mesh else None)
+                      mesh_vertices=self.mesh_vertices(i) if self.has_mesh else None,
+                      contact_force=None if self.contact_force is None else float(self.contact_force[i]))
 
     def close(self) -> None:
         self._file.close()
@@ -224,7 +255,7 @@ class PoeDataset:
 
     def __repr__(self) -> str:
         return (f"PoeDataset({str(self.path)!r}, n={self._n}, source={self.source!r}, sr={self.sr}, "
-                f"mics={self.finger.n_mics}, mesh={self.has_mesh})")
+                f"mics={self.finger.n_mics}, mesh={self.has_mesh}, contact_force={self.has_contact_force})")
 
 
 def open_dataset(path) -> PoeDataset:

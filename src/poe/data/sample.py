@@ -23,7 +23,10 @@ def check_array(name: str, value, shape: tuple, *, dtype_kind: str = "f", allow_
     if arr.dtype.kind not in kinds:
         raise ValueError(f"{name}: expected a {'bool' if dtype_kind == 'b' else 'numeric'} array, got dtype {arr.dtype}")
     if arr.dtype.kind == "f" and not allow_nan and not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name}: contains NaN or inf")
+        bad = np.argwhere(~np.isfinite(arr))
+        where = f" at index {[tuple(int(v) for v in b) if len(b) > 1 else int(b[0]) for b in bad[:5]]}" if arr.ndim else ""
+        more = f" (and {len(bad) - 5} more)" if len(bad) > 5 else ""
+        raise ValueError(f"{name}: contains NaN or inf{where}{more}")
     return arr
 
 
@@ -55,6 +58,9 @@ class Sample:
         Probe indentation depth in mm (0 without contact).
     mesh_vertices : (n, 3) float or None
         Ground-truth deformed rest-mesh vertices (simulation only).
+    contact_force : float or None
+        Normal contact force in newtons (0 without contact); ``None`` when not measured (the
+        collector without a force sensor). Given for every sample of a file or for none.
     """
 
     audio: np.ndarray
@@ -68,6 +74,7 @@ class Sample:
     contact_point: np.ndarray | None = None
     contact_depth: float = 0.0
     mesh_vertices: np.ndarray | None = None
+    contact_force: float | None = None
 
     def validated(self, *, n_mics: int, n_keypoints: int, n_vertices: int | None = None,
                   n_clip: int | None = None) -> "Sample":
@@ -98,10 +105,20 @@ class Sample:
         if mesh is not None:
             mesh = check_array("mesh_vertices", mesh, (n_vertices, 3)).astype(np.float32)
         for name in ("timestamp", "contact_depth"):
-            v = float(getattr(self, name))
-            if not np.isfinite(v):
-                raise ValueError(f"{name}: expected a finite float, got {v}")
+            _check_finite_scalar(name, getattr(self, name))
+        force = None if self.contact_force is None else _check_finite_scalar("contact_force", self.contact_force)
         return Sample(audio=audio, servo_positions=servo, keypoints=kp, keypoint_visible=vis.astype(bool),
                       cloud=cloud, timestamp=float(self.timestamp), trajectory=int(self.trajectory),
                       contact=bool(self.contact), contact_point=cp, contact_depth=float(self.contact_depth),
-                      mesh_vertices=mesh)
+                      mesh_vertices=mesh, contact_force=force)
+
+
+def _check_finite_scalar(name: str, value) -> float:
+    """``value`` as a finite float; ``TypeError`` for a non-number, ``ValueError`` for NaN/inf."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
+        if not (isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "fiu"):
+            raise TypeError(f"{name}: expected a number, got {type(value).__name__}")
+    v = float(value)
+    if not np.isfinite(v):
+        raise ValueError(f"{name}: expected a finite float, got {v}")
+    return v

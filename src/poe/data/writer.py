@@ -70,6 +70,7 @@ class DatasetWriter:
         self.sr = int(sr)
         self._n_clip: int | None = None
         self._has_mesh: bool | None = None
+        self._has_force: bool | None = None
         if self.path.exists() and resume:
             self._file = h5py.File(self.path, "a")
             self._check_compatible(bg, source)
@@ -85,6 +86,7 @@ class DatasetWriter:
         if "audio" in self._samples:  # the per-sample datasets are created together, at the first append
             self._n_clip = int(self._samples["audio"].shape[2])
             self._has_mesh = L.MESH_VERTICES in self._samples
+            self._has_force = L.CONTACT_FORCE in self._samples
 
     # -- file structure -------------------------------------------------------------------
     def _create(self, bg, channel_map, source, attrs, split_seed):
@@ -127,7 +129,7 @@ class DatasetWriter:
     def _truncate_to(self, n: int) -> None:
         """Drop partially written rows after the last completed sample."""
         s = self._samples
-        for name in (*L.SAMPLE_FIELDS, L.MESH_VERTICES):
+        for name in (*L.SAMPLE_FIELDS, L.MESH_VERTICES, L.CONTACT_FORCE):
             if name in s and s[name].shape[0] > n:
                 s[name].resize(n, axis=0)
         off = s[L.CLOUD_OFFSETS]
@@ -149,7 +151,10 @@ class DatasetWriter:
             n = self.finger.n_vertices
             s.create_dataset(L.MESH_VERTICES, shape=(0, n, 3), maxshape=(None, n, 3), dtype=np.float32,
                              chunks=(1, n, 3), compression="gzip", compression_opts=1)
+        if sample.contact_force is not None:
+            s.create_dataset(L.CONTACT_FORCE, shape=(0,), maxshape=(None,), dtype=np.float32, chunks=(1024,))
         self._has_mesh = sample.mesh_vertices is not None
+        self._has_force = sample.contact_force is not None
         self._n_clip = sample.audio.shape[1]
 
     # -- public API ----------------------------------------------------------------------
@@ -169,6 +174,9 @@ class DatasetWriter:
             raise ValueError(f"audio: expected dtype {s['audio'].dtype} like the earlier samples, got {sample.audio.dtype}")
         if self._has_mesh != (sample.mesh_vertices is not None):
             raise ValueError("mesh_vertices: must be given for every sample or for none")
+        if self._has_force != (sample.contact_force is not None):
+            raise ValueError("contact_force: must be given for every sample or for none "
+                             f"(this file {'has' if self._has_force else 'has no'} contact_force)")
         i = self._n
         values = {
             "audio": sample.audio, "servo_positions": sample.servo_positions, "keypoints": sample.keypoints,
@@ -178,6 +186,8 @@ class DatasetWriter:
         }
         if self._has_mesh:
             values[L.MESH_VERTICES] = sample.mesh_vertices
+        if self._has_force:
+            values[L.CONTACT_FORCE] = sample.contact_force
         for name, value in values.items():
             ds = s[name]
             ds.resize(i + 1, axis=0)
