@@ -64,12 +64,12 @@ def test_batch_equals_single(recordings):
 
 
 def test_batch_chunking_gives_same_result(recordings, monkeypatch):
-    import poe.audio.spectrogram as spectrogram
+    import poe.audio.frontend as frontend
 
     background, clips = recordings
     fx = FeatureExtractor(FeatureConfig(), background)
     expected = fx.transform_batch(clips)
-    monkeypatch.setattr(spectrogram, "_MAX_FRAME_ELEMENTS", 3 * 46 * 168)  # 3 rows at a time
+    monkeypatch.setattr(frontend, "_MAX_FRAME_ELEMENTS", 3 * 46 * 168)  # 3 rows at a time
     np.testing.assert_allclose(fx.transform_batch(clips), expected, rtol=1e-12)
 
 
@@ -148,8 +148,10 @@ def test_bad_background(recordings):
         FeatureExtractor(FeatureConfig(), background, sr=44100)
     with pytest.raises(ValueError, match=r"background: expected shape \(6, samples\) with 6 channels"):
         FeatureExtractor(FeatureConfig(), background[:4])
-    with pytest.raises(ValueError, match="config: expected a FeatureConfig"):
+    with pytest.raises(TypeError, match="config: expected a FeatureConfig, got dict"):
         FeatureExtractor({"sr": 16000}, background)
+    with pytest.raises(TypeError, match="background sr: expected a sample rate in Hz"):
+        FeatureExtractor(FeatureConfig(), background, sr="16 kHz")
 
 
 def test_silent_background_is_floored(caplog):

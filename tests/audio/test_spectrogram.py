@@ -92,10 +92,14 @@ def test_leading_dimensions(noise):
 
 
 def test_bad_input():
-    with pytest.raises(ValueError, match=r"at least n_fft=168 samples"):
+    with pytest.raises(ValueError, match=r"audio: expected at least 168 samples \(shape \(\.\.\., samples\)\), got \(6, 100\)"):
         average_spectrogram(np.zeros((6, 100)), SR)
-    with pytest.raises(ValueError, match="NaN or inf"):
+    with pytest.raises(ValueError, match=r"audio: contains NaN or inf in channels \[0, 1, 2, 3, 4, 5\]"):
         average_spectrogram(np.full((6, 400), np.nan), SR)
+    with pytest.raises(ValueError, match=r"audio: float audio must lie in \[-1, 1\], got max \|x\| = 2"):
+        average_spectrogram(np.full((6, 400), 2.0), SR)
+    with pytest.raises(ValueError, match=r"audio: expected shape \(\.\.\., samples\), got \(\)"):
+        average_spectrogram(np.float64(0.5), SR)
     with pytest.raises(ValueError, match="keeps no FFT bin"):
         average_spectrogram(np.zeros((6, 400)), SR, fmin=10.0, fmax=20.0)
     with pytest.raises(ValueError, match="n_fft: expected an int >= 2"):

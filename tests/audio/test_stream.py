@@ -99,7 +99,7 @@ def test_bad_input():
         StreamingFeatureExtractor(fx, hop_seconds=0)
     with pytest.raises(ValueError, match="window_seconds: expected at least"):
         StreamingFeatureExtractor(fx, window_seconds=0.001)
-    with pytest.raises(ValueError, match="extractor: expected a FeatureExtractor"):
+    with pytest.raises(TypeError, match="extractor: expected a FeatureExtractor"):
         StreamingFeatureExtractor(FeatureConfig())
 
 

@@ -7,7 +7,8 @@ background of its microphone is subtracted, and the microphones are concatenated
 
 Defaults (see ``docs/audio.md``): 16 kHz, ``n_fft=168`` (bins 95.2 Hz apart),
 hop 84, Tukey(0.25) window, mean removed per frame, one-sided power spectral
-density, band 50 Hz to Nyquist (every bin except DC: 84 per microphone), features
+density, band 50 Hz to Nyquist (every real-FFT bin except DC: 85 - 1 = 84 per microphone; DC is
+empty after the per-frame mean removal), features
 in dB (``10 log10(P_clip) - 10 log10(P_background)``), all six microphones:
 **504 values** (the paper reports 512).
 
@@ -22,39 +23,15 @@ from typing import Literal
 
 import numpy as np
 
-from .spectrogram import (
-    WINDOWS,
-    _bin_scale,
-    band_bins,
-    fft_frequencies,
-    frame_count,
-    get_window,
-    mean_frame_power,
-    power_to_db,
-)
+from .audio_format import AudioFormat
+from .mics import MIC_NAMES, mic_index, mic_name
+from .frontend import WINDOWS, SpectralFrontEnd, band_bins, fft_frequencies
+from .spectrogram import power_to_db
 from .validation import as_float_audio, check_sample_rate
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["FeatureConfig", "FeatureExtractor", "MIC_NAMES", "mic_name", "mic_index"]
-
-#: Names of the six microphones in the paper; ``MIC_NAMES[i]`` is channel ``i``.
-MIC_NAMES = ("mic1", "mic2", "mic3", "mic4", "mic5", "mic6")
-
-
-def mic_name(index: int) -> str:
-    """Paper name of the microphone on channel ``index`` (0-based): ``0 -> "mic1"``."""
-    if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:
-        raise ValueError(f"mic index: expected an int >= 0, got {index!r}")
-    return f"mic{int(index) + 1}"
-
-
-def mic_index(name: str) -> int:
-    """0-based channel of a paper microphone name: ``"mic1" -> 0``."""
-    if not isinstance(name, str) or not name.startswith("mic") or not name[3:].isdigit() or int(name[3:]) < 1:
-        raise ValueError(f"mic name: expected 'mic1', 'mic2', ..., got {name!r}")
-    return int(name[3:]) - 1
-
 
 @dataclass
 class FeatureConfig:
@@ -167,7 +144,7 @@ class FeatureConfig:
 
     @property
     def band(self) -> slice:
-        """Slice of the real-FFT bins kept."""
+        """Slice of the real-FFT bins kept (``slice(1, 85)`` by default: DC dropped)."""
         return band_bins(self.sr, self.n_fft, self.fmin, self.fmax)
 
     @property
@@ -177,7 +154,7 @@ class FeatureConfig:
 
     @property
     def n_freqs(self) -> int:
-        """Kept bins per microphone."""
+        """Kept bins per microphone (84 by default: the 85 real-FFT bins of ``n_fft=168`` minus DC)."""
         b = self.band
         return b.stop - b.start
 
@@ -188,7 +165,56 @@ class FeatureConfig:
 
     @property
     def clip_samples(self) -> int:
+        """Samples per clip, ``round(clip_seconds * sr)`` (4000)."""
         return int(round(self.clip_seconds * self.sr))
+
+    # -- the shared recording format ---------------------------------------------------
+    @property
+    def audio_format(self) -> AudioFormat:
+        """This config's recording format: ``AudioFormat(sr, n_channels, clip_s=clip_seconds,
+        background_s=background_seconds)``."""
+        return AudioFormat(sr=int(self.sr), n_channels=int(self.n_channels),
+                           clip_s=self.clip_seconds, background_s=self.background_seconds)
+
+    @classmethod
+    def from_audio_format(cls, audio_format: AudioFormat, **kwargs) -> "FeatureConfig":
+        """A config whose ``sr``, ``n_channels``, clip and background lengths are ``audio_format``'s.
+
+        ``kwargs`` set the other fields (``FeatureConfig.from_audio_format(fmt, mics=(1, 2, 3, 4, 5))``).
+        """
+        if not isinstance(audio_format, AudioFormat):
+            raise TypeError(f"audio_format: expected an AudioFormat, got {type(audio_format).__name__}")
+        taken = sorted(set(kwargs) & {"sr", "n_channels", "clip_seconds", "background_seconds"})
+        if taken:
+            raise ValueError(f"from_audio_format: {taken} come from the AudioFormat; pass the other fields only")
+        return cls(sr=audio_format.sr, n_channels=audio_format.n_channels, clip_seconds=audio_format.clip_s,
+                   background_seconds=audio_format.background_s, **kwargs)
+
+    def check_audio_format(self, audio_format: AudioFormat, *, lengths: bool = False) -> None:
+        """Raise ``ValueError`` naming every field where ``audio_format`` differs from this config.
+
+        ``sr`` and ``n_channels`` are always compared; the clip and background lengths only with
+        ``lengths=True`` (the features work on clips of any length >= ``n_fft``).
+        """
+        if not isinstance(audio_format, AudioFormat):
+            raise TypeError(f"audio_format: expected an AudioFormat, got {type(audio_format).__name__}")
+        pairs = [("sr", self.sr, audio_format.sr), ("n_channels", self.n_channels, audio_format.n_channels)]
+        if lengths:
+            pairs += [("clip_seconds", self.clip_seconds, audio_format.clip_s),
+                      ("background_seconds", self.background_seconds, audio_format.background_s)]
+        diff = [f"{name}={mine!r} (audio format: {theirs!r})" for name, mine, theirs in pairs
+                if float(mine) != float(theirs)]
+        if diff:
+            raise ValueError(f"features: config does not match the recording's audio format: {', '.join(diff)}")
+
+    def front_end(self) -> SpectralFrontEnd:
+        """A :class:`SpectralFrontEnd` with this config's sr, frames, window, scaling and band."""
+        return SpectralFrontEnd.from_config(self)
+
+
+def _check_config(config) -> None:
+    if not isinstance(config, FeatureConfig):
+        raise TypeError(f"config: expected a FeatureConfig, got {type(config).__name__}")
 
 
 class FeatureExtractor:
@@ -201,6 +227,15 @@ class FeatureExtractor:
         The background recording (all channels; at least ``n_fft`` samples).
     sr : int, optional
         Sample rate of ``background`` in Hz; must equal ``config.sr`` if given.
+    audio_format : AudioFormat, optional
+        The recording's format; its ``sr`` and ``n_channels`` must equal the config's
+        (:meth:`FeatureConfig.check_audio_format`).
+
+    Attributes
+    ----------
+    config : FeatureConfig
+    front_end : SpectralFrontEnd
+        Window, band, scaling and frame power (shared with :class:`StreamingFeatureExtractor`).
 
     Examples
     --------
@@ -209,14 +244,15 @@ class FeatureExtractor:
     (504,)
     """
 
-    def __init__(self, config: FeatureConfig, background, sr: int | None = None) -> None:
-        if not isinstance(config, FeatureConfig):
-            raise ValueError(f"config: expected a FeatureConfig, got {type(config).__name__}")
+    def __init__(self, config: FeatureConfig, background, sr: int | None = None, *,
+                 audio_format: AudioFormat | None = None) -> None:
+        _check_config(config)
         check_sample_rate(sr, config.sr, "background sr")
-        self.config = config
-        self._setup()
-        bg = self._prepare(background, "background", ndim=2)
-        self._set_background_power(self._mean_power(bg))
+        if audio_format is not None:
+            config.check_audio_format(audio_format)
+        self._setup(config)
+        bg = self.prepare(background, "background")
+        self._set_background_power(self.front_end.mean_power(bg))
 
     @classmethod
     def from_background_power(cls, config: FeatureConfig, power) -> "FeatureExtractor":
@@ -227,11 +263,9 @@ class FeatureExtractor:
         power : (len(mics), n_freqs) float
             Time-averaged background power of the used microphones.
         """
+        _check_config(config)
         self = cls.__new__(cls)
-        if not isinstance(config, FeatureConfig):
-            raise ValueError(f"config: expected a FeatureConfig, got {type(config).__name__}")
-        self.config = config
-        self._setup()
+        self._setup(config)
         p = np.asarray(power, dtype=np.float64)
         shape = (len(config.mic_indices), config.n_freqs)
         if p.shape != shape:
@@ -242,15 +276,13 @@ class FeatureExtractor:
         return self
 
     # -- internals ---------------------------------------------------------------------
-    def _setup(self) -> None:
-        c = self.config
-        self._mics = np.asarray(c.mic_indices)
-        self._all_mics = self._mics.size == c.n_channels and np.array_equal(
-            self._mics, np.arange(c.n_channels)
+    def _setup(self, config: FeatureConfig) -> None:
+        self.config = config
+        self.front_end = config.front_end()
+        self._mic_rows = np.asarray(config.mic_indices)
+        self._all_mics = self._mic_rows.size == config.n_channels and np.array_equal(
+            self._mic_rows, np.arange(config.n_channels)
         )
-        self._band = c.band
-        self._win = get_window(c.window_spec, c.n_fft)
-        self._scale = _bin_scale(c.sr, self._win, c.scaling, c.n_fft, self._band)
 
     def _set_background_power(self, power: np.ndarray) -> None:
         power.setflags(write=False)
@@ -259,20 +291,28 @@ class FeatureExtractor:
         if np.any(power <= self.config.amin):
             logger.warning("background spectrum is at the floor amin in some bins (silent channel?)")
 
-    def _prepare(self, audio, name: str, ndim: int) -> np.ndarray:
-        """Validate, scale and select the used microphones: (..., len(mics), samples)."""
-        c = self.config
-        x = as_float_audio(audio, name, ndim=ndim, n_channels=c.n_channels, min_samples=c.n_fft)
-        return x if self._all_mics else x[..., self._mics, :]
+    # -- public API --------------------------------------------------------------------
+    def prepare(self, audio, name: str = "clip", *, batch: bool = False,
+                min_samples: int | None = None) -> np.ndarray:
+        """Validate audio (:func:`as_float_audio`), scale it and keep the used microphones.
 
-    def _mean_power(self, x: np.ndarray) -> np.ndarray:
-        """Scaled time-averaged power, (..., mics, samples) -> (..., mics, n_freqs)."""
+        Parameters
+        ----------
+        audio : (n_channels, samples) or, with ``batch=True``, (batch, n_channels, samples)
+            int16 or float in [-1, 1].
+        name : str
+            What the array is called in errors (``"clip"``, ``"clips"``, ``"block"``).
+        min_samples : int, optional
+            Fewest samples accepted (default ``n_fft``; the streaming extractor passes 0).
+
+        Returns
+        -------
+        audio : (..., len(mics), samples) float64
+        """
         c = self.config
-        lead = x.shape[:-1]
-        p = mean_frame_power(x.reshape(-1, x.shape[-1]), c.n_fft, c.hop_length, self._win,
-                             c.detrend, self._band)
-        p *= self._scale
-        return p.reshape(*lead, -1)
+        x = as_float_audio(audio, name, ndim=3 if batch else 2, n_channels=c.n_channels,
+                           min_samples=c.n_fft if min_samples is None else min_samples)
+        return x if self._all_mics else x[..., self._mic_rows, :]
 
     def features_from_power(self, power) -> np.ndarray:
         """Feature vector(s) from time-averaged clip power of the used mics.
@@ -280,6 +320,7 @@ class FeatureExtractor:
         Parameters
         ----------
         power : (..., len(mics), n_freqs) float
+            As :meth:`SpectralFrontEnd.mean_power` gives it.
 
         Returns
         -------
@@ -294,7 +335,11 @@ class FeatureExtractor:
         out = val - self._bg_ref
         return out.reshape(*p.shape[:-2], -1)
 
-    # -- public API --------------------------------------------------------------------
+    @property
+    def mics(self) -> tuple[int, ...]:
+        """0-based channels used, in output order (``config.mic_indices``)."""
+        return self.config.mic_indices
+
     @property
     def dim(self) -> int:
         """Length of one feature vector."""
@@ -303,7 +348,7 @@ class FeatureExtractor:
     @property
     def frequencies(self) -> np.ndarray:
         """Centre frequency of each bin of one microphone's block, ``(n_freqs,)`` Hz."""
-        return self.config.frequencies
+        return self.front_end.frequencies
 
     @property
     def background_power(self) -> np.ndarray:
@@ -317,7 +362,7 @@ class FeatureExtractor:
 
     def n_frames(self, n_samples: int) -> int:
         """Frames averaged for a clip of ``n_samples`` samples."""
-        return frame_count(n_samples, self.config.n_fft, self.config.hop_length)
+        return self.front_end.n_frames(n_samples)
 
     def transform(self, clip, *, sr: int | None = None) -> np.ndarray:
         """Feature vector of one clip.
@@ -334,8 +379,7 @@ class FeatureExtractor:
         features : (dim,) float64
         """
         check_sample_rate(sr, self.config.sr, "clip sr")
-        x = self._prepare(clip, "clip", ndim=2)
-        return self.features_from_power(self._mean_power(x))
+        return self.features_from_power(self.front_end.mean_power(self.prepare(clip, "clip")))
 
     def transform_batch(self, clips, *, sr: int | None = None) -> np.ndarray:
         """Feature vectors of a batch of clips of equal length.
@@ -349,8 +393,8 @@ class FeatureExtractor:
         features : (batch, dim) float64
         """
         check_sample_rate(sr, self.config.sr, "clips sr")
-        x = self._prepare(clips, "clips", ndim=3)
-        return self.features_from_power(self._mean_power(x))
+        x = self.prepare(clips, "clips", batch=True)
+        return self.features_from_power(self.front_end.mean_power(x))
 
     __call__ = transform
 

@@ -1,26 +1,27 @@
-"""Time-averaged power spectrograms (the building block of the acoustic features).
+"""Framed and time-averaged power spectrograms (functions over :class:`SpectralFrontEnd`).
 
-The conventions follow :func:`scipy.signal.spectrogram` (``mode="psd"``), with
-librosa-style argument names:
+:func:`average_spectrogram` and :func:`power_spectrogram` build a
+:class:`~poe.audio.SpectralFrontEnd` from their arguments, validate the audio with
+:func:`~poe.audio.as_float_audio` (the same rule as the features: int16, or finite float in
+[-1, 1]) and return its result; the conventions (``scipy.signal.spectrogram``, ``mode="psd"``)
+are listed in :mod:`poe.audio.frontend`.
 
-- frames of ``n_fft`` samples every ``hop_length`` samples, no padding
-  (``center=False``): ``n_frames = 1 + (samples - n_fft) // hop_length``; trailing
-  samples that do not fill a frame are ignored;
-- each frame has its mean removed (``detrend=True``, scipy's ``"constant"``), is
-  multiplied by a periodic window (default Tukey, shape parameter 0.25, as in the
-  paper and scipy's default) and transformed with a real FFT;
-- the one-sided power ``|X|^2`` is scaled by ``1 / (sr * sum(w^2))`` (``"density"``,
-  units 1/Hz for audio in full-scale units) or ``1 / sum(w)^2`` (``"spectrum"``) and
-  doubled in every bin except DC (and Nyquist for even ``n_fft``);
-- only the bins with ``fmin <= f <= fmax`` are kept.
+Bins: with the default ``fmin=0`` every real-FFT bin is kept, **DC included**, so the
+documented call ``average_spectrogram(x, 16000)`` (``n_fft=168``) returns ``n_fft // 2 + 1 = 85``
+bins per channel (0, 95.2, ..., 8000 Hz).  The feature vector (:class:`~poe.audio.FeatureConfig`,
+``fmin=50``) drops the DC bin, which is empty after the per-frame mean removal: **84** bins per
+microphone, 504 values for six microphones; ``average_spectrogram(x, 16000, fmin=50)`` gives
+those 84.
 """
 
 from __future__ import annotations
 
-import functools
+import warnings
 
 import numpy as np
-import scipy.fft
+
+from .frontend import WINDOWS, SpectralFrontEnd, band_bins, fft_frequencies, frame_count, get_window
+from .validation import as_float_audio
 
 __all__ = [
     "WINDOWS",
@@ -33,144 +34,11 @@ __all__ = [
     "frame_count",
 ]
 
-#: Window names accepted by the feature config (scipy names).
-WINDOWS = ("tukey", "hann", "hamming", "blackman", "boxcar")
 
-# Rows of audio processed at once: the framed copy (0.5 MB) stays in cache; larger chunks were slower.
-_MAX_FRAME_ELEMENTS = 1 << 16
-
-
-def _window_key(window) -> tuple:
-    if isinstance(window, str):
-        return (window,)
-    if isinstance(window, tuple) and window and isinstance(window[0], str):
-        return tuple(window)
-    raise ValueError(f"window: expected a scipy window name or (name, parameter), got {window!r}")
-
-
-@functools.lru_cache(maxsize=64)
-def _cached_window(key: tuple, n_fft: int) -> np.ndarray:
-    import scipy.signal
-
-    spec = key[0] if len(key) == 1 else key
-    try:
-        win = scipy.signal.get_window(spec, n_fft, fftbins=True)
-    except (ValueError, TypeError) as exc:
-        raise ValueError(f"window: cannot build window {spec!r}: {exc}") from exc
-    win = np.asarray(win, dtype=np.float64)
-    win.setflags(write=False)
-    return win
-
-
-def get_window(window, n_fft: int) -> np.ndarray:
-    """Periodic window of length ``n_fft`` (cached, read-only).
-
-    Parameters
-    ----------
-    window : str or tuple or (n_fft,) array
-        A scipy window name (``"hann"``), a ``(name, parameter)`` tuple
-        (``("tukey", 0.25)``) or the window values themselves.
-    n_fft : int
-
-    Returns
-    -------
-    window : (n_fft,) float64
-    """
-    if isinstance(window, np.ndarray):
-        if window.shape != (n_fft,):
-            raise ValueError(f"window: expected shape ({n_fft},), got {window.shape}")
-        return window.astype(np.float64, copy=False)
-    return _cached_window(_window_key(window), int(n_fft))
-
-
-def fft_frequencies(sr: float, n_fft: int) -> np.ndarray:
-    """Centre frequencies of the real-FFT bins, ``(n_fft // 2 + 1,) float64`` in Hz."""
-    return np.arange(n_fft // 2 + 1, dtype=np.float64) * (float(sr) / n_fft)
-
-
-def band_bins(sr: float, n_fft: int, fmin: float = 0.0, fmax: float | None = None) -> slice:
-    """Slice of the real-FFT bins with ``fmin <= f <= fmax`` (``fmax=None``: Nyquist).
-
-    Raises
-    ------
-    ValueError
-        If the band keeps no bin.
-    """
-    freqs = fft_frequencies(sr, n_fft)
-    hi = freqs[-1] if fmax is None else float(fmax)
-    tol = 1e-9 * float(sr)  # so that fmax=8000 keeps the 8000.000000000001 Hz bin
-    idx = np.flatnonzero((freqs >= float(fmin) - tol) & (freqs <= hi + tol))
-    if idx.size == 0:
-        raise ValueError(
-            f"band [{fmin}, {fmax}] Hz keeps no FFT bin (sr={sr}, n_fft={n_fft}, "
-            f"bin spacing {sr / n_fft:.4g} Hz)"
-        )
-    return slice(int(idx[0]), int(idx[-1]) + 1)
-
-
-def frame_count(n_samples: int, n_fft: int, hop_length: int) -> int:
-    """Number of whole frames, ``1 + (n_samples - n_fft) // hop_length`` (0 if too short)."""
-    if n_samples < n_fft:
-        return 0
-    return 1 + (n_samples - n_fft) // hop_length
-
-
-def _bin_scale(sr: float, win: np.ndarray, scaling: str, n_fft: int, band: slice) -> np.ndarray:
-    """Per-bin factor turning ``|rfft|^2`` into one-sided density/spectrum, (n_kept,)."""
-    if scaling == "density":
-        base = 1.0 / (float(sr) * float(np.sum(win * win)))
-    elif scaling == "spectrum":
-        base = 1.0 / float(np.sum(win)) ** 2
-    else:
-        raise ValueError(f"scaling: expected 'density' or 'spectrum', got {scaling!r}")
-    scale = np.full(n_fft // 2 + 1, 2.0 * base)
-    scale[0] = base
-    if n_fft % 2 == 0:
-        scale[-1] = base
-    return scale[band]
-
-
-def _frame_power(frames: np.ndarray, win: np.ndarray, detrend: bool, band: slice) -> np.ndarray:
-    """``|rfft(window * (frame - mean))|^2`` of ``(..., n_fft)`` frames, kept bins only."""
-    weighted = frames * win
-    if detrend:  # w * (f - mean f), computed as w * f - mean(f) * w (real arithmetic is cheap)
-        weighted -= frames.mean(axis=-1, keepdims=True) * win
-    spec = scipy.fft.rfft(weighted, axis=-1)
-    power = spec.real**2
-    power += spec.imag**2
-    return power[..., band]
-
-
-def _check_params(n_fft, hop_length) -> tuple[int, int]:
-    if isinstance(n_fft, bool) or not isinstance(n_fft, (int, np.integer)) or n_fft < 2:
-        raise ValueError(f"n_fft: expected an int >= 2, got {n_fft!r}")
-    if hop_length is None:
-        hop_length = n_fft // 2
-    if isinstance(hop_length, bool) or not isinstance(hop_length, (int, np.integer)) or hop_length < 1:
-        raise ValueError(f"hop_length: expected an int >= 1, got {hop_length!r}")
-    return int(n_fft), int(hop_length)
-
-
-def _frames_view(x: np.ndarray, n_fft: int, hop_length: int) -> np.ndarray:
-    return np.lib.stride_tricks.sliding_window_view(x, n_fft, axis=-1)[..., ::hop_length, :]
-
-
-def _as_real(audio, n_fft: int) -> np.ndarray:
-    x = np.asarray(audio)
-    if x.ndim < 1:
-        raise ValueError(f"audio: expected shape (channels, samples), got {x.shape}")
-    if x.dtype == np.int16:
-        x = x.astype(np.float64) / 32768.0
-    elif x.dtype.kind != "f":
-        raise ValueError(f"audio: expected int16 or float32/float64 audio, got dtype {x.dtype}")
-    x = x.astype(np.float64, copy=False)
-    if x.shape[-1] < n_fft:
-        raise ValueError(
-            f"audio: expected at least n_fft={n_fft} samples (shape (channels, samples)), got {x.shape}"
-        )
-    if not np.all(np.isfinite(x)):
-        raise ValueError("audio: contains NaN or inf")
-    return x
+def _front_end_and_audio(audio, sr, n_fft, hop_length, window, detrend, scaling, fmin, fmax):
+    fe = SpectralFrontEnd(sr, n_fft=n_fft, hop_length=hop_length, window=window, detrend=detrend,
+                          scaling=scaling, fmin=fmin, fmax=fmax)
+    return fe, as_float_audio(audio, "audio", ndim=None, min_samples=fe.n_fft)
 
 
 def power_spectrogram(
@@ -189,7 +57,7 @@ def power_spectrogram(
 
     Parameters
     ----------
-    audio : (..., samples) float or int16 array
+    audio : (..., samples) int16 or float array in [-1, 1]
         ``(channels, samples)`` typically; int16 is scaled by 1/32768.
     sr : float
         Sample rate in Hz.
@@ -204,42 +72,14 @@ def power_spectrogram(
     scaling : {"density", "spectrum"}
         Power spectral density (default) or power spectrum.
     fmin, fmax : float
-        Band of bins kept, inclusive (default 0 Hz to Nyquist).
+        Band of bins kept, inclusive (default 0 Hz to Nyquist: ``n_fft // 2 + 1`` bins, DC included).
 
     Returns
     -------
     power : (..., n_freqs, n_frames) float64
     """
-    n_fft, hop_length = _check_params(n_fft, hop_length)
-    x = _as_real(audio, n_fft)
-    win = get_window(window, n_fft)
-    band = band_bins(sr, n_fft, fmin, fmax)
-    frames = _frames_view(x, n_fft, hop_length)
-    power = _frame_power(frames, win, detrend, band) * _bin_scale(sr, win, scaling, n_fft, band)
-    return np.swapaxes(power, -1, -2)
-
-
-def mean_frame_power(
-    x: np.ndarray, n_fft: int, hop_length: int, win: np.ndarray, detrend: bool, band: slice
-) -> np.ndarray:
-    """Unscaled ``|rfft|^2`` averaged over frames, ``(rows, samples)`` -> ``(rows, n_kept)``.
-
-    ``x`` must be a validated float64 array with at least ``n_fft`` samples; rows are
-    processed in chunks so that the framed copy stays bounded.
-    """
-    n_frames = frame_count(x.shape[-1], n_fft, hop_length)
-    rows = x.shape[0]
-    per_row = max(1, n_frames * n_fft)
-    step = max(1, _MAX_FRAME_ELEMENTS // per_row)
-    if rows <= step:
-        return _frame_power(_frames_view(x, n_fft, hop_length), win, detrend, band).mean(axis=-2)
-    out = np.empty((rows, band.stop - band.start))
-    for start in range(0, rows, step):
-        chunk = x[start : start + step]
-        out[start : start + step] = _frame_power(
-            _frames_view(chunk, n_fft, hop_length), win, detrend, band
-        ).mean(axis=-2)
-    return out
+    fe, x = _front_end_and_audio(audio, sr, n_fft, hop_length, window, detrend, scaling, fmin, fmax)
+    return fe.spectrogram(x)
 
 
 def power_to_db(power, amin: float = 1e-20) -> np.ndarray:
@@ -270,7 +110,7 @@ def average_spectrogram(
 
     Parameters
     ----------
-    audio : (channels, samples) float or int16 array
+    audio : (channels, samples) int16 or float array in [-1, 1]
         Any leading shape works: ``(..., samples)``.
     sr : float
         Sample rate in Hz.
@@ -285,15 +125,31 @@ def average_spectrogram(
     Returns
     -------
     spectrum : (channels, n_freqs) float64
-        ``n_freqs`` is the number of bins in ``[fmin, fmax]``.
+        ``n_freqs`` is the number of bins in ``[fmin, fmax]``: 85 with the defaults at
+        ``n_fft=168`` (DC to Nyquist), 84 with ``fmin=50`` as the features use (no DC bin).
+
+    Examples
+    --------
+    >>> average_spectrogram(clip, 16000).shape            # clip (6, 4000)
+    (6, 85)
+    >>> average_spectrogram(clip, 16000, fmin=50).shape   # the feature band
+    (6, 84)
     """
-    n_fft, hop_length = _check_params(n_fft, hop_length)
-    x = _as_real(audio, n_fft)
-    win = get_window(window, n_fft)
-    band = band_bins(sr, n_fft, fmin, fmax)
-    lead = x.shape[:-1]
-    flat = x.reshape(-1, x.shape[-1])
-    power = mean_frame_power(flat, n_fft, hop_length, win, detrend, band)
-    power *= _bin_scale(sr, win, scaling, n_fft, band)
-    power = power.reshape(*lead, -1)
+    fe, x = _front_end_and_audio(audio, sr, n_fft, hop_length, window, detrend, scaling, fmin, fmax)
+    power = fe.mean_power(x)
     return power_to_db(power, amin) if db else power
+
+
+def mean_frame_power(
+    x: np.ndarray, n_fft: int, hop_length: int, win: np.ndarray, detrend: bool, band: slice
+) -> np.ndarray:
+    """Deprecated: unscaled ``|rfft|^2`` averaged over frames; use :class:`SpectralFrontEnd`.
+
+    ``(rows, samples)`` validated float64 -> ``(rows, n_kept)``.
+    """
+    warnings.warn("poe.audio.spectrogram.mean_frame_power is deprecated; use "
+                  "SpectralFrontEnd(...).frame_power(x).mean(axis=-2) or .mean_power(x)",
+                  DeprecationWarning, stacklevel=2)
+    fe = SpectralFrontEnd(1.0, n_fft=n_fft, hop_length=hop_length, window=win, detrend=detrend)
+    fe.band = band
+    return fe.frame_power(x).mean(axis=-2)

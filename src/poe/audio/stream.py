@@ -2,7 +2,9 @@
 
 :class:`StreamingFeatureExtractor` keeps the latest audio and returns, every
 ``hop_seconds``, the feature vector of the latest ``clip_seconds`` window, the
-same vector :meth:`FeatureExtractor.transform` gives for those samples.
+same vector :meth:`FeatureExtractor.transform` gives for those samples: both use the
+extractor's :class:`~poe.audio.SpectralFrontEnd` (``extractor.front_end``) and its public
+:meth:`~FeatureExtractor.prepare` / :meth:`~FeatureExtractor.features_from_power`.
 
 With ``reuse_frames=True`` (default) the output hop is rounded to a whole number of
 FFT hops (1/30 s at 16 kHz with hop 84 -> 6 * 84 = 504 samples, 31.5 ms), so every
@@ -17,8 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .features import FeatureExtractor
-from .spectrogram import _frame_power, _frames_view, frame_count
-from .validation import as_float_audio
+from .frontend import frame_count
 
 __all__ = ["StreamingFeatureExtractor"]
 
@@ -96,7 +97,7 @@ class StreamingFeatureExtractor:
         reuse_frames: bool = True,
     ) -> None:
         if not isinstance(extractor, FeatureExtractor):
-            raise ValueError(f"extractor: expected a FeatureExtractor, got {type(extractor).__name__}")
+            raise TypeError(f"extractor: expected a FeatureExtractor, got {type(extractor).__name__}")
         c = extractor.config
         if not float(hop_seconds) > 0:
             raise ValueError(f"hop_seconds: expected a positive float, got {hop_seconds!r}")
@@ -153,18 +154,17 @@ class StreamingFeatureExtractor:
         if n == 0:
             self._pending = buf.copy()  # never keep a view of the caller's block
             return np.zeros((self._n_mics, 0, c.n_freqs))
-        frames = _frames_view(buf[:, : (n - 1) * c.hop_length + c.n_fft], c.n_fft, c.hop_length)
-        power = _frame_power(frames, self.extractor._win, c.detrend, self.extractor._band)
+        power = self.extractor.front_end.frame_power(buf)  # the n whole frames of buf
         self._pending = buf[:, n * c.hop_length :].copy()
         return power
 
     def _emit(self) -> np.ndarray:
-        fx = self.extractor
-        if self.reuse_frames:
-            power = self._ring.data.mean(axis=1) * fx._scale
+        fe = self.extractor.front_end
+        if self.reuse_frames:  # the ring holds the window's unscaled frame powers (mics, frames, n_freqs)
+            power = fe.average(self._ring.data)
         else:
-            power = fx._mean_power(self._ring.ordered())
-        return fx.features_from_power(power)
+            power = fe.mean_power(self._ring.ordered())
+        return self.extractor.features_from_power(power)
 
     def push(self, block) -> list[np.ndarray]:
         """Add audio and return the feature vectors of all windows completed by it.
@@ -179,11 +179,7 @@ class StreamingFeatureExtractor:
         features : list of (dim,) float64
             Oldest first; empty until the first full window and between hops.
         """
-        fx = self.extractor
-        c = fx.config
-        x = as_float_audio(block, "block", ndim=2, n_channels=c.n_channels, min_samples=0)
-        if not fx._all_mics:
-            x = x[fx._mics]
+        x = self.extractor.prepare(block, "block", min_samples=0)
         self.samples_seen += x.shape[1]
         units = self._new_units(x)
         out = []
