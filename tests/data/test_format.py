@@ -276,3 +276,66 @@ def test_sample_nan_error_names_the_entries(finger):
     cloud[2, 1] = np.nan
     with pytest.raises(ValueError, match=r"cloud: contains NaN or inf at index \[\(2, 1\)\]"):
         _sample(finger, np.random.default_rng(0), cloud=cloud).validated(n_mics=6, n_keypoints=7)
+
+
+PACED_WRITER = textwrap.dedent("""
+    import sys
+    import numpy as np
+    from poe.data import DatasetWriter, Sample
+    from poe.finger import default_finger
+    f = default_finger()
+    w = DatasetWriter(sys.argv[1], finger=f, sr=16000, background=np.zeros((6, 1600), np.int16))
+    print("created", flush=True)
+    i = 0
+    for line in sys.stdin:  # one command per line: a number of samples to append, or "close"
+        if line.strip() == "close":
+            break
+        for _ in range(int(line)):
+            w.append(Sample(audio=np.full((6, 400), i, np.int16), servo_positions=[i, i], keypoints=f.keypoint_positions,
+                            keypoint_visible=np.ones(7, bool), cloud=np.full((10 + i, 3), float(i)), timestamp=i))
+            i += 1
+        print(len(w), flush=True)
+    w.close()
+    print("closed", flush=True)
+""")
+
+
+@pytest.mark.timeout(60)
+def test_reader_follows_a_file_being_written(tmp_path, finger):
+    path = tmp_path / "live.h5"
+    proc = subprocess.Popen([sys.executable, "-c", PACED_WRITER, str(path)], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True, bufsize=1)
+
+    def command(text):
+        proc.stdin.write(text + "\n")
+        return proc.stdout.readline().strip()
+
+    try:
+        assert proc.stdout.readline().strip() == "created"
+        # before the first sample the file is not yet followable: a clear message, not "corrupt"
+        with pytest.raises(OSError, match="another process has the file open for writing"):
+            PoeDataset(path)
+        # a second writer is refused while the first one runs
+        with pytest.raises(OSError, match="another process is writing this dataset"):
+            DatasetWriter(path, finger=finger, sr=16000, background=np.zeros((6, 1600), np.int16), resume=True)
+        assert command("2") == "2"
+        with PoeDataset(path) as ds:
+            assert ds.swmr and len(ds) == 2
+            np.testing.assert_array_equal(ds.timestamp, [0, 1])
+            assert command("3") == "5"
+            assert len(ds) == 2  # unchanged until refreshed
+            assert ds.refresh() == 5 and len(ds) == 5
+            for i in range(5):
+                assert np.all(ds.audio(i) == i) and ds.cloud(i).shape == (10 + i, 3)
+            np.testing.assert_array_equal(ds.servo_positions[:, 0], np.arange(5))
+            assert command("close") == "closed"
+        assert proc.wait(10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    with PoeDataset(path) as ds:  # closed normally: a plain read, with the stored split
+        assert not ds.swmr and len(ds) == 5
+        with h5py.File(path, "r") as f:
+            assert int(f["split"].attrs["n_samples"]) == 5
+    assert not (tmp_path / "live.h5.writer.lock").exists()

@@ -12,6 +12,7 @@ import numpy as np
 from ..audio.audio_format import AudioFormat
 from ..finger import Finger
 from . import layout as L
+from .hdf5_files import open_for_reading
 from .sample import Sample
 from .split import split_indices
 
@@ -67,10 +68,7 @@ class PoeDataset:
         self.path = Path(path)
         if not self.path.exists():
             raise FileNotFoundError(f"dataset not found: {self.path}")
-        try:
-            self._file = h5py.File(self.path, "r")
-        except OSError as exc:
-            raise OSError(f"{self.path}: not a readable HDF5 file ({exc})") from exc
+        self._file = open_for_reading(self.path)
         try:
             self._load()
         except Exception:
@@ -180,9 +178,27 @@ class PoeDataset:
         f = self._file
         if L.SPLIT_GROUP in f and int(f[L.SPLIT_GROUP].attrs.get("n_samples", -1)) == self._n:
             return {k: np.asarray(f[L.SPLIT_GROUP][k]) for k in ("train", "test")}
-        if L.SPLIT_GROUP in f:
+        if L.SPLIT_GROUP in f and int(f[L.SPLIT_GROUP].attrs.get("n_samples", -1)) >= 0:
             logger.warning("%s: stored split is stale; deriving it from the seed", self.path)
         return split_indices(self._n, 0.2, int(f.attrs.get("split_seed", 0)))
+
+    @property
+    def swmr(self) -> bool:
+        """Whether the file was opened while a writer had it open (SWMR read): :meth:`refresh` follows it."""
+        return bool(self._file.swmr_mode)
+
+    def refresh(self) -> int:
+        """Re-read the sample count and the per-sample fields; returns the number of completed samples.
+
+        For a file that a writer is still appending to (opened in SWMR mode), this picks up the
+        samples completed since the file was opened or last refreshed. A file that nobody writes
+        is unchanged.
+        """
+        # HDF5 caches group attributes (the committed count) per open file: reopen to see new ones
+        self._file.close()
+        self._file = open_for_reading(self.path)
+        self._load()
+        return self._n
 
     # -- access --------------------------------------------------------------------------
     def __len__(self) -> int:

@@ -12,6 +12,7 @@ import numpy as np
 
 from ..finger import Finger
 from . import layout as L
+from .hdf5_files import LIBVER, WriterLock, open_for_append
 from .sample import Sample, check_array
 from .split import split_indices
 
@@ -26,7 +27,9 @@ class DatasetWriter:
     Every :meth:`append` writes all fields, then bumps ``samples.attrs["n_samples"]`` and
     flushes, so a writer that is interrupted (Ctrl-C, crash) leaves a file that
     :class:`~poe.data.PoeDataset` reads with every completed sample. ``resume=True``
-    reopens such a file and continues after its last completed sample.
+    reopens such a file and continues after its last completed sample. From the first sample on
+    the file is in HDF5 SWMR mode: readers may open it while it is written and see the completed
+    samples (:meth:`PoeDataset.refresh` follows new ones).
 
     Parameters
     ----------
@@ -71,15 +74,23 @@ class DatasetWriter:
         self._n_clip: int | None = None
         self._has_mesh: bool | None = None
         self._has_force: bool | None = None
-        if self.path.exists() and resume:
-            self._file = h5py.File(self.path, "a")
-            self._check_compatible(bg, source)
-        else:
-            if self.path.exists() and not overwrite:
-                raise FileExistsError(f"{self.path} exists; pass resume=True to continue it or overwrite=True")
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = h5py.File(self.path, "w")
-            self._create(bg, channel_map, source, attrs or {}, split_seed)
+        self._file = None
+        if self.path.exists() and not resume and not overwrite:
+            raise FileExistsError(f"{self.path} exists; pass resume=True to continue it or overwrite=True")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock = WriterLock(self.path).acquire()
+        try:
+            if self.path.exists() and resume:
+                self._file = open_for_append(self.path)
+                self._check_compatible(bg, source)
+            else:
+                self._file = h5py.File(self.path, "w", libver=LIBVER)
+                self._create(bg, channel_map, source, attrs or {}, split_seed)
+        except BaseException:
+            if self._file is not None:
+                self._file.close()
+            self._lock.release()
+            raise
         self._samples = self._file[L.SAMPLES_GROUP]
         self._n = int(self._samples.attrs[L.N_SAMPLES_ATTR])
         self._truncate_to(self._n)
@@ -87,6 +98,7 @@ class DatasetWriter:
             self._n_clip = int(self._samples["audio"].shape[2])
             self._has_mesh = L.MESH_VERTICES in self._samples
             self._has_force = L.CONTACT_FORCE in self._samples
+            self._start_swmr()
 
     # -- file structure -------------------------------------------------------------------
     def _create(self, bg, channel_map, source, attrs, split_seed):
@@ -169,6 +181,7 @@ class DatasetWriter:
                                   n_vertices=self.finger.n_vertices, n_clip=self._n_clip)
         if "audio" not in self._samples:
             self._create_sample_datasets(sample)
+            self._start_swmr()
         s = self._samples
         if s["audio"].dtype != sample.audio.dtype:
             raise ValueError(f"audio: expected dtype {s['audio'].dtype} like the earlier samples, got {sample.audio.dtype}")
@@ -205,23 +218,52 @@ class DatasetWriter:
         self._n = i + 1
         return i
 
+    def _prepare_split_group(self) -> None:
+        """An empty, resizable ``split/`` (marked stale) that :meth:`close` fills in place."""
+        f = self._file
+        g = f.get(L.SPLIT_GROUP)
+        if g is not None and all(k in g and g[k].maxshape == (None,) for k in ("train", "test")):
+            g.attrs["n_samples"] = -1
+            return
+        if g is not None:  # a fixed-size split of an older file
+            del f[L.SPLIT_GROUP]
+        g = f.create_group(L.SPLIT_GROUP)
+        g.attrs["test_fraction"] = 0.2
+        g.attrs["n_samples"] = -1  # not written yet: readers derive the split from the seed
+        for name in ("train", "test"):
+            g.create_dataset(name, shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(4096,))
+
+    def _start_swmr(self) -> None:
+        """Let readers follow the file (HDF5 SWMR) once every object exists; no new objects after this."""
+        self._prepare_split_group()
+        try:
+            self._file.swmr_mode = True
+        except (RuntimeError, ValueError, OSError) as exc:  # a file created without the v1.10 format
+            logger.info("%s: readers cannot follow this file while it is written (%s)", self.path, exc)
+
+    @property
+    def swmr(self) -> bool:
+        """Whether readers can open the file while it is written (``PoeDataset`` then sees completed samples)."""
+        return self._file is not None and bool(self._file.swmr_mode)
+
     def close(self) -> None:
         """Write the train/test split and close the file (idempotent)."""
         if self._file is None:
             return
         f = self._file
-        if L.SPLIT_GROUP in f:
-            del f[L.SPLIT_GROUP]
+        if L.SPLIT_GROUP not in f:  # a file that never got its first sample (not in SWMR mode)
+            self._prepare_split_group()
         split = split_indices(self._n, 0.2, int(f.attrs["split_seed"])) if self._n else {
             "train": np.zeros(0, np.int64), "test": np.zeros(0, np.int64)}
-        g = f.create_group(L.SPLIT_GROUP)
-        g.attrs["test_fraction"] = 0.2
+        g = f[L.SPLIT_GROUP]
+        for name, idx in split.items():  # resized in place: SWMR mode allows no new objects
+            g[name].resize(len(idx), axis=0)
+            g[name][:] = idx
         g.attrs["n_samples"] = self._n
-        for name, idx in split.items():
-            g.create_dataset(name, data=idx)
         f.flush()
         f.close()
         self._file = None
+        self._lock.release()
 
     def __enter__(self) -> "DatasetWriter":
         return self
@@ -234,5 +276,6 @@ class DatasetWriter:
             if self._file is not None:
                 self._file.flush()
                 self._file.close()
+            self._lock.release()
         except Exception:
             pass
