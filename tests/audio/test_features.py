@@ -205,3 +205,30 @@ def test_mic_names():
         mic_index("mic0")
     with pytest.raises(ValueError, match="mic index: expected an int >= 0"):
         mic_name(-1)
+
+
+def test_audio_format_round_trip_and_check(recordings):
+    from poe.audio import AudioFormat
+
+    cfg = FeatureConfig(mics=(1, 2))
+    assert cfg.audio_format == AudioFormat(sr=16000, n_channels=6, clip_s=0.25, background_s=1.0)
+    fmt = AudioFormat(sr=32000, n_channels=8, clip_s=0.5, background_s=2.0)
+    back = FeatureConfig.from_audio_format(fmt, mics=(0, 7), db=False)
+    assert (back.sr, back.n_channels, back.clip_seconds, back.background_seconds) == (32000, 8, 0.5, 2.0)
+    assert back.mics == (0, 7) and not back.db and back.audio_format == fmt
+    assert back.clip_samples == fmt.clip_samples == 16000
+    with pytest.raises(ValueError, match=r"from_audio_format: \['sr'\] come from the AudioFormat"):
+        FeatureConfig.from_audio_format(fmt, sr=16000)
+    with pytest.raises(TypeError, match="audio_format: expected an AudioFormat, got dict"):
+        FeatureConfig.from_audio_format({"sr": 16000})
+    cfg.check_audio_format(AudioFormat(clip_s=0.5))  # lengths are not compared by default
+    with pytest.raises(ValueError, match=r"config does not match the recording's audio format: "
+                                         r"sr=16000 \(audio format: 48000\), n_channels=6 \(audio format: 4\)"):
+        cfg.check_audio_format(AudioFormat(sr=48000, n_channels=4))
+    with pytest.raises(ValueError, match=r"clip_seconds=0.25 \(audio format: 0.5\)"):
+        cfg.check_audio_format(AudioFormat(clip_s=0.5), lengths=True)
+    background, clips = recordings
+    fx = FeatureExtractor(FeatureConfig(), background, audio_format=AudioFormat())
+    assert fx.transform(clips[0]).shape == (504,)
+    with pytest.raises(ValueError, match=r"sr=16000 \(audio format: 44100\)"):
+        FeatureExtractor(FeatureConfig(), background, audio_format=AudioFormat(sr=44100))

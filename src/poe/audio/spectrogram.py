@@ -35,9 +35,8 @@ __all__ = [
 ]
 
 
-def _front_end_and_audio(audio, sr, n_fft, hop_length, window, detrend, scaling, fmin, fmax):
-    fe = SpectralFrontEnd(sr, n_fft=n_fft, hop_length=hop_length, window=window, detrend=detrend,
-                          scaling=scaling, fmin=fmin, fmax=fmax)
+def _front_end_and_audio(audio, sr, kwargs) -> tuple[SpectralFrontEnd, np.ndarray]:
+    fe = SpectralFrontEnd(sr, **kwargs)
     return fe, as_float_audio(audio, "audio", ndim=None, min_samples=fe.n_fft)
 
 
@@ -61,24 +60,16 @@ def power_spectrogram(
         ``(channels, samples)`` typically; int16 is scaled by 1/32768.
     sr : float
         Sample rate in Hz.
-    n_fft : int
-        Frame length in samples (default 168: bins 95.2 Hz apart at 16 kHz).
-    hop_length : int, optional
-        Frame step in samples (default ``n_fft // 2``).
-    window : str, tuple or (n_fft,) array
-        Default ``("tukey", 0.25)``.
-    detrend : bool
-        Remove each frame's mean before windowing (default True).
-    scaling : {"density", "spectrum"}
-        Power spectral density (default) or power spectrum.
-    fmin, fmax : float
-        Band of bins kept, inclusive (default 0 Hz to Nyquist: ``n_fft // 2 + 1`` bins, DC included).
+    n_fft, hop_length, window, detrend, scaling, fmin, fmax
+        As in :class:`SpectralFrontEnd` (defaults: 168 samples, ``n_fft // 2``, ``("tukey", 0.25)``,
+        True, ``"density"``, 0 Hz to Nyquist: ``n_fft // 2 + 1`` bins, DC included).
 
     Returns
     -------
     power : (..., n_freqs, n_frames) float64
     """
-    fe, x = _front_end_and_audio(audio, sr, n_fft, hop_length, window, detrend, scaling, fmin, fmax)
+    fe, x = _front_end_and_audio(audio, sr, dict(n_fft=n_fft, hop_length=hop_length, window=window, detrend=detrend,
+                                                 scaling=scaling, fmin=fmin, fmax=fmax))
     return fe.spectrogram(x)
 
 
@@ -89,20 +80,7 @@ def power_to_db(power, amin: float = 1e-20) -> np.ndarray:
     return 10.0 * np.log10(np.maximum(power, amin))
 
 
-def average_spectrogram(
-    audio,
-    sr: float,
-    *,
-    n_fft: int = 168,
-    hop_length: int | None = None,
-    window=("tukey", 0.25),
-    detrend: bool = True,
-    scaling: str = "density",
-    fmin: float = 0.0,
-    fmax: float | None = None,
-    db: bool = False,
-    amin: float = 1e-20,
-) -> np.ndarray:
+def average_spectrogram(audio, sr: float, *, db: bool = False, amin: float = 1e-20, **front_end) -> np.ndarray:
     """Power spectrogram averaged over time, per channel.
 
     The time average is taken over the (linear) power; with ``db=True`` the average
@@ -114,13 +92,14 @@ def average_spectrogram(
         Any leading shape works: ``(..., samples)``.
     sr : float
         Sample rate in Hz.
-    n_fft, hop_length, window, detrend, scaling, fmin, fmax
-        As in :func:`power_spectrogram` (defaults: 168, ``n_fft // 2``,
-        ``("tukey", 0.25)``, True, ``"density"``, 0 Hz, Nyquist).
     db : bool
         Return ``10 log10`` of the average power (default False: linear power).
     amin : float
         Floor applied before the logarithm (default 1e-20).
+    **front_end
+        Keywords of :class:`SpectralFrontEnd` and :func:`power_spectrogram`: ``n_fft`` (168),
+        ``hop_length`` (``n_fft // 2``), ``window`` (``("tukey", 0.25)``), ``detrend`` (True),
+        ``scaling`` (``"density"``), ``fmin`` (0 Hz), ``fmax`` (None: Nyquist).
 
     Returns
     -------
@@ -135,7 +114,7 @@ def average_spectrogram(
     >>> average_spectrogram(clip, 16000, fmin=50).shape   # the feature band
     (6, 84)
     """
-    fe, x = _front_end_and_audio(audio, sr, n_fft, hop_length, window, detrend, scaling, fmin, fmax)
+    fe, x = _front_end_and_audio(audio, sr, front_end)
     power = fe.mean_power(x)
     return power_to_db(power, amin) if db else power
 
