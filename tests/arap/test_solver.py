@@ -1,4 +1,4 @@
-"""Default scheme of poe.arap: closed forms, rigid motions, descent, stopping, warm start."""
+"""Default scheme of poe.arap: closed forms, rigid motions, descent, stopping, opt-in warm start."""
 
 from __future__ import annotations
 
@@ -153,10 +153,14 @@ def test_warm_start_reuses_solution(icosphere, bend):
     solver = SmoothedARAP(V, F, ids, lam=5e-4)
     first = solver.solve(targets, max_iters=3000, tol=1e-6)
     assert first.converged
+    # a later call does not warm-start unless asked to: the same answer as a fresh solver
+    fresh = SmoothedARAP(V, F, ids, lam=5e-4).solve(targets, max_iters=3000, tol=1e-6)
+    again = solver.solve(targets, max_iters=3000, tol=1e-6)
+    assert np.array_equal(again.vertices, fresh.vertices) and again.iterations == first.iterations
     moved = targets.copy()
     moved[len(ids) // 2:] += [0.01, 0.0, 0.0]
-    warm = solver.solve(moved, max_iters=3000, tol=1e-6)
-    cold = solver.solve(moved, max_iters=3000, tol=1e-6, warm_start=False)
+    warm = solver.solve(moved, max_iters=3000, tol=1e-6, warm_start=True)
+    cold = solver.solve(moved, max_iters=3000, tol=1e-6)
     assert warm.converged and cold.converged
     assert warm.iterations < cold.iterations / 2
     assert warm.energies[0] < 0.5 * cold.energies[0]
@@ -185,7 +189,7 @@ def test_streaming_warm_start_and_reset(icosphere, bend):
         t = targets.copy()
         t[tip] += [0.005 * k, 0.0, 0.0]
         frames.append(t)
-    warm = [solver.solve(t, max_iters=2000, tol=1e-8) for t in frames]
+    warm = [solver.solve(t, max_iters=2000, tol=1e-8, warm_start=True) for t in frames]
     assert all(r.converged for r in warm)
     # later frames (extrapolated start) need fewer iterations than the first one
     assert max(r.iterations for r in warm[2:]) < warm[0].iterations
@@ -195,8 +199,10 @@ def test_streaming_warm_start_and_reset(icosphere, bend):
         assert np.abs(r.vertices - cold.vertices).max() < 1e-3
         assert r.energies[-1] == pytest.approx(cold.energies[-1], rel=1e-4)
     solver.reset()
-    again = solver.solve(frames[0], max_iters=2000, tol=1e-8)
+    again = solver.solve(frames[0], max_iters=2000, tol=1e-8, warm_start=True)
     assert np.array_equal(again.vertices, warm[0].vertices)
+    # stateless default: a cold call after the stream equals the first (cold) frame
+    assert np.array_equal(solver.solve(frames[0], max_iters=2000, tol=1e-8).vertices, warm[0].vertices)
 
 
 def test_cholmod_factorization_gives_the_same_answer(capsule, bend):
@@ -264,11 +270,11 @@ def test_plain_streaming_extrapolates_from_the_last_rotations(icosphere, bend):
     solver = SmoothedARAP(V, F, ids, lam=5e-4)
     moved = targets.copy()
     moved[len(ids) // 2:] += [0.05, 0.0, 0.0]
-    solver.solve(moved, max_iters=3000, tol=1e-12, anderson=0)  # a different pose first
+    solver.solve(moved, max_iters=3000, tol=1e-12, anderson=0, warm_start=True)  # a different pose first
     for _ in range(3):
-        r = solver.solve(targets, max_iters=3000, tol=1e-12, anderson=0)
+        r = solver.solve(targets, max_iters=3000, tol=1e-12, anderson=0, warm_start=True)
     assert np.abs(r.vertices - ref.vertices).max() < 1e-5
-    last = solver.solve(targets, max_iters=1, tol=0, anderson=0)
+    last = solver.solve(targets, max_iters=1, tol=0, anderson=0, warm_start=True)
     assert np.abs(last.vertices - ref.vertices).max() < 1e-5
 
 

@@ -7,58 +7,96 @@ import scipy.sparse as sp
 import scipy.linalg as sla
 import scipy.sparse.linalg as spla
 
+from ._optional import require
+
 __all__ = ["AndersonAccelerator", "FACTORIZATIONS", "factorize"]
 
 
 class AndersonAccelerator:
-    """Type-II Anderson acceleration of a fixed-point map ``x -> g(x)`` with ``m`` past steps."""
+    """Type-II Anderson acceleration of ``B`` independent fixed-point maps ``x -> g(x)`` (one per
+    frame of a batch), each with its own history of up to ``m`` past steps.
 
-    def __init__(self, m: int):
-        self.m = m
-        self.dF = None
-        self.dG = None
-        self.reset()
+    Frame ``b`` gets exactly what a single-frame accelerator fed only frame ``b``'s iterates would
+    give: its own ring buffer, Gram matrix, regularisation and resets (``B = 1`` is the plain case).
 
-    def reset(self) -> None:
-        self.prev_f = None
-        self.prev_g = None
-        self.count = 0
-        self.head = 0
+    Parameters
+    ----------
+    m : int
+        History length (``>= 1``).
+    B : int
+        Number of frames.
+    size : int
+        Length of one frame's vector.
+    """
 
-    def step(self, x: np.ndarray, g: np.ndarray) -> np.ndarray | None:
-        """Return the accelerated iterate, or None when there is no history yet."""
+    def __init__(self, m: int, B: int, size: int):
+        self.m, self.B, self.size = int(m), int(B), int(size)
+        self.dF = np.zeros((B, m, size))
+        self.dG = np.zeros((B, m, size))
+        self.gram = np.zeros((B, m, m))
+        self.prev_f = np.zeros((B, size))
+        self.prev_g = np.zeros((B, size))
+        self.has_prev = np.zeros(B, dtype=bool)
+        self.count = np.zeros(B, dtype=np.int64)
+        self.head = np.zeros(B, dtype=np.int64)
+
+    def reset(self, frames=None) -> None:
+        """Forget the history of ``frames`` (a boolean mask or indices; all when None)."""
+        sel = slice(None) if frames is None else frames
+        self.has_prev[sel] = False
+        self.count[sel] = 0
+        self.head[sel] = 0
+
+    def keep(self, frames: np.ndarray) -> None:
+        """Keep only the frames ``frames (B,) bool`` (the others have finished)."""
+        for name in ("dF", "dG", "gram", "prev_f", "prev_g", "has_prev", "count", "head"):
+            setattr(self, name, getattr(self, name)[frames])
+        self.B = int(np.count_nonzero(frames))
+
+    def step(self, x: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Accelerated iterates ``(B, size)`` from ``x`` and ``g = g(x)`` (both ``(B, size)``), and
+        which frames have one (``(B,) bool``; false where there is no history yet or the
+        least-squares system failed; those rows of the first array are meaningless)."""
+        m, rows = self.m, np.arange(self.B)
         f = g - x
-        if self.dF is None:
-            self.dF = np.empty((self.m, f.size))
-            self.dG = np.empty((self.m, f.size))
-            self.gram = np.empty((self.m, self.m))
-        if self.prev_f is not None:
-            h = self.head
-            np.subtract(f, self.prev_f, out=self.dF[h])
-            np.subtract(g, self.prev_g, out=self.dG[h])
-            self.count = min(self.count + 1, self.m)
+        upd = np.flatnonzero(self.has_prev)
+        if upd.size:
+            h = self.head[upd]
+            self.dF[upd, h] = f[upd] - self.prev_f[upd]
+            self.dG[upd, h] = g[upd] - self.prev_g[upd]
+            self.count[upd] = np.minimum(self.count[upd] + 1, m)
             # einsum, not BLAS: multi-threaded BLAS workers that spin after a call slow the
             # single-threaded rest of the iteration on small machines
-            row = np.einsum("ij,j->i", self.dF[: self.count], self.dF[h])
-            self.gram[h, : self.count] = row
-            self.gram[: self.count, h] = row
-            self.head = (h + 1) % self.m
-        self.prev_f, self.prev_g = f, g
+            row = np.einsum("bij,bj->bi", self.dF[upd], self.dF[upd, h])
+            self.gram[upd, h, :] = row
+            self.gram[upd, :, h] = row
+            self.head[upd] = (h + 1) % m
+        self.prev_f[...] = f
+        self.prev_g[...] = g
+        self.has_prev[...] = True
         k = self.count
-        if k == 0:
-            return None
-        gram = self.gram[:k, :k]
-        rhs = np.einsum("ij,j->i", self.dF[:k], f)
-        reg = 1e-10 * max(float(np.trace(gram)) / k, np.finfo(float).tiny)
+        ok = k > 0
+        if not ok.any():
+            return g, ok
+        valid = np.arange(m)[None, :] < k[:, None]  # ring slots in use, (B, m)
+        pair = valid[:, :, None] & valid[:, None, :]
+        trace = np.einsum("bii->b", np.where(pair, self.gram, 0.0))
+        reg = 1e-10 * np.maximum(trace / np.maximum(k, 1), np.finfo(float).tiny)
+        A = np.where(pair, self.gram, 0.0)
+        A[:, np.arange(m), np.arange(m)] += np.where(valid, reg[:, None], 1.0)
+        rhs = np.where(valid, np.einsum("bij,bj->bi", self.dF, f), 0.0)
         try:
-            theta = np.linalg.solve(gram + reg * np.eye(k), rhs)
+            theta = np.linalg.solve(A, rhs[:, :, None])[:, :, 0]
         except np.linalg.LinAlgError:
             self.reset()
-            return None
-        if not np.all(np.isfinite(theta)):
-            self.reset()
-            return None
-        return g - np.einsum("i,ij->j", theta, self.dG[:k])
+            return g, np.zeros(self.B, dtype=bool)
+        finite = np.isfinite(theta).all(axis=1)
+        if not finite.all():
+            self.reset(~finite)
+            ok &= finite
+            theta[~finite] = 0.0
+        del rows
+        return g - np.einsum("bi,bij->bj", theta, self.dG), ok
 
 
 FACTORIZATIONS = ("auto", "splu", "banded", "cholmod")
@@ -95,11 +133,8 @@ def factorize(A: sp.spmatrix, kind: str = "auto"):
     if kind not in FACTORIZATIONS:
         raise ValueError(f"factorization: expected one of {FACTORIZATIONS}, got {kind!r}")
     if kind == "cholmod":
-        try:
-            from sksparse.cholmod import cholesky  # optional accelerator
-        except ImportError:
-            raise ImportError("factorization='cholmod' needs scikit-sparse (pip install scikit-sparse)") from None
-        return cholesky(sp.csc_matrix(A)), "cholmod"
+        cholmod = require("sksparse.cholmod", "scikit-sparse", "factorization='cholmod'")
+        return cholmod.cholesky(sp.csc_matrix(A)), "cholmod"
     m = A.shape[0]
     if m == 0:  # every vertex is a handle
         return (lambda b: np.empty((0,) + np.shape(b)[1:])), "none"

@@ -15,21 +15,11 @@ Neither package is imported at module import time. Open3D 0.20's Smoothed ARAP, 
 
 from __future__ import annotations
 
-import importlib
-
 import numpy as np
 
+from ._optional import require
+
 __all__ = ["open3d_deform", "libigl_arap"]
-
-
-def _require(module: str, pip_name: str, purpose: str):
-    try:
-        return importlib.import_module(module)
-    except (ImportError, OSError) as exc:
-        raise ImportError(
-            f"The optional package {module!r} is required for {purpose} but could not be imported "
-            f"({exc}). Install it with: pip install {pip_name}"
-        ) from exc
 
 
 def open3d_deform(vertices, faces, handle_ids, handle_positions, *, lam: float = 5e-4,
@@ -53,7 +43,7 @@ def open3d_deform(vertices, faces, handle_ids, handle_positions, *, lam: float =
     (n, 3) float64
         Deformed vertices.
     """
-    o3d = _require("open3d", "open3d", "the Open3D ARAP reference")
+    o3d = require("open3d", "open3d", "the Open3D ARAP reference")
     mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(np.asarray(vertices, dtype=np.float64)),
                                      o3d.utility.Vector3iVector(np.asarray(faces, dtype=np.int32)))
     energy = (o3d.geometry.DeformAsRigidAsPossibleEnergy.Smoothed if smoothed
@@ -88,7 +78,7 @@ def libigl_arap(vertices, faces, handle_ids, handle_positions, *, max_iters: int
     U : (n, 3) float64
     data : igl.ARAPData
     """
-    igl = _require("igl", "libigl", "the libigl ARAP reference")
+    igl = require("igl", "libigl", "the libigl ARAP reference")
     V = np.ascontiguousarray(vertices, dtype=np.float64)
     if data is None:
         data = igl.ARAPData()

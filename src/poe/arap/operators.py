@@ -100,18 +100,25 @@ class ARAPOperators:
 
     def compat_G(self, lamA: float, valence: np.ndarray) -> sp.csr_matrix:
         """Open3D's local-step operator ``[2 K | I_3 (x) Qc]``, ``Qc = diag(4 lam A / |N(k)|) A``
-        (``valence`` in the original order)."""
-        Qc = (sp.diags(4.0 * lamA / valence[self.perm]) @ self.adjacency).tocsr()
+        (``valence`` in the original order; a vertex on no edge gets no coupling)."""
+        val = valence[self.perm]
+        scale = np.divide(4.0 * lamA, val, out=np.zeros(self.n), where=val > 0)
+        Qc = (sp.diags(scale) @ self.adjacency).tocsr()
         return sp.hstack([2.0 * self.K, sp.block_diag([Qc, Qc, Qc])], format="csr")
 
-    def new_buffer(self) -> np.ndarray:
-        """Work array ``X (4n, 3)``: positions (new order), then the rotations (``Rmat``), zero."""
-        return np.zeros((4 * self.n, 3))
+    def new_buffer(self, B: int = 1) -> np.ndarray:
+        """Work array ``X (4n, 3B)``: positions (new order), then the rotations (``Rmat``), zero;
+        column ``3 f + a`` is coordinate ``a`` of frame ``f``."""
+        return np.zeros((4 * self.n, 3 * B))
 
     def rotations_view(self, X: np.ndarray) -> np.ndarray:
-        """``(3, 3, n)`` view ``R[a, b, l]`` of the rotation rows of the buffer ``X (4n, 3)``."""
-        return X[self.n:].reshape(3, self.n, 3).transpose(2, 0, 1)
+        """View ``R[a, b, l]`` (``(3, 3, n)``) of the rotation rows of the buffer ``X (4n, 3)``; for
+        ``B > 1`` frames, ``X (4n, 3B)``, the view ``R[a, b, f, l]`` (``(3, 3, B, n)``)."""
+        return self.local_view(X[self.n:])
 
     def local_view(self, Mo: np.ndarray) -> np.ndarray:
-        """``(3, 3, n)`` view of a ``(3n, 3)`` product laid out like ``Rmat``."""
-        return Mo.reshape(3, self.n, 3).transpose(2, 0, 1)
+        """View of a ``(3n, 3B)`` product laid out like ``Rmat``: ``(3, 3, n)`` for ``B = 1``, else
+        ``(3, 3, B, n)``."""
+        B = Mo.shape[1] // 3
+        v = Mo.reshape(3, self.n, B, 3).transpose(3, 0, 2, 1)
+        return v[:, :, 0] if B == 1 else v

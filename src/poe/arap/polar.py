@@ -149,14 +149,22 @@ class RotationFitter:
 
     def fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Rotations ``(3, 3, n)`` maximising ``trace(R.T @ M)`` for ``M (3, 3, n)`` (any strides),
-        written into ``out`` (any strides, not overlapping ``M``) when given."""
+        written into ``out`` (any strides, not overlapping ``M``) when given.
+
+        ``M`` (and ``out``) may also be ``(3, 3, B, n / B)``: the ``B`` frames of a batch, fitted
+        in one go (the result then has that shape too).
+        """
         n, tol = self.n, self.newton_tol
-        if M.shape != (3, 3, n):
+        flat = M.ndim == 3
+        if M.shape[:2] != (3, 3) or M.ndim < 3 or (M.shape[2] if flat else int(np.prod(M.shape[2:]))) != n:
             raise ValueError(f"M: expected shape (3, 3, {n}), got {M.shape}")
         m, lam = self._m, self._lam
         cof, tmp, mmt, num = self._w9
         s2, det, cof2, c1, c0, b, dp, p, t = self._w1
-        m[...] = M  # contiguous copy (M is often a strided view)
+        if flat:
+            m[...] = M  # contiguous copy (M is often a strided view)
+        else:
+            m.reshape(M.shape)[...] = M
         mf = m.reshape(9, n)
         np.einsum("an,an->n", mf, mf, out=s2)
         zero = s2 <= _TINY
@@ -227,15 +235,20 @@ class RotationFitter:
         np.einsum("ijn,jbn->ibn", mmt, m, out=num)
         inv *= lam
         cof *= inv
-        R = np.subtract(num, cof, out=out)
+        R = np.subtract(num, cof, out=out if flat else None)
         if has_bad:
             svd = bad & ~zero
-            if svd.any():
+            if svd.any():  # the normalised copy has the same polar factor
                 idx = np.flatnonzero(svd)
-                R[:, :, idx] = fit_rotations_svd(M[:, :, idx].transpose(2, 0, 1)).transpose(1, 2, 0)
+                R[:, :, idx] = fit_rotations_svd(m[:, :, idx].transpose(2, 0, 1)).transpose(1, 2, 0)
             if has_zero:
                 R[:, :, zero] = np.eye(3)[:, :, None]
-        return R
+        if flat:
+            return R
+        if out is None:
+            return R.reshape(M.shape)
+        out[...] = R.reshape(M.shape)
+        return out
 
 
 def quaternions_to_rotations(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:

@@ -6,7 +6,8 @@ vertex cell::
     E(p', R) = sum_k sum_{j in N(k)} w_kj |(p'_k - p'_j) - R_k (p_k - p_j)|^2
                + lam * A * sum_k sum_{l in N(k)} c_kl |R_k - R_l|_F^2
 
-with the clamped cotangent weights ``w`` of :mod:`poe.arap.weights`, ``A`` the rest surface area,
+with the clamped cotangent weights ``w`` of :mod:`poe.arap.weights` (raised to a small floor in the
+default scheme, see :class:`SmoothedARAP`), ``A`` the rest surface area,
 ``N(k)`` all mesh neighbours of ``k`` (every ordered pair appears, so each edge counts twice) and the
 rotation-coupling weights ``c_kl`` chosen by ``rotation_weights`` (default ``"valence"``:
 ``c_kl = (1/|N(k)| + 1/|N(l)|) / 2``, the symmetric form of Open3D's ``1/|N(k)|``).
@@ -29,29 +30,26 @@ Default scheme (a descent method: the energy never increases):
 
 ``compat="open3d"`` reproduces Open3D 0.20's ``deform_as_rigid_as_possible(energy=Smoothed,
 smoothed_alpha=lam)`` step for step (see :mod:`poe.arap.open3d_compat`).
+
+Both schemes run on batches of frames (:mod:`poe.arap.iteration`). (Over 400 lines: the one
+class, its set-up and its documented public surface belong together.)
 """
 
 from __future__ import annotations
 
 import logging
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
-from .linalg import FACTORIZATIONS, AndersonAccelerator, factorize
+from .iteration import frame_dot, solve_default, solve_open3d
+from .linalg import FACTORIZATIONS, factorize
+from .mesh import connected_parts, mesh_edges, prepare_mesh, validate_handles, validate_positions
 from .operators import ARAPOperators
-from .polar import RotationFitter, quaternions_to_rotations, rotations_to_quaternions
-from .weights import (
-    cotangent_laplacian,
-    cotangent_weights,
-    mesh_edges,
-    surface_area,
-    validate_handles,
-    validate_mesh,
-    validate_positions,
-)
+from .polar import RotationFitter, quaternions_to_rotations
+from .weights import cotangent_laplacian, cotangent_weights
 
 logger = logging.getLogger(__name__)
 
@@ -63,29 +61,34 @@ _ROTATION_WEIGHTS = ("valence", "cotangent", "uniform")
 
 @dataclass
 class ARAPResult:
-    """Result of an ARAP solve.
+    """Result of an ARAP solve (one frame, or a batch of ``B`` frames: then every field has a
+    leading frame axis).
 
     Attributes
     ----------
-    vertices : (n, 3) float64
-        Deformed positions (handles exactly at their targets).
-    rotations : (n, 3, 3) float64
+    vertices : (n, 3) float64, or (B, n, 3)
+        Deformed positions (handles exactly at their targets; :attr:`unconstrained_ids` at rest).
+    rotations : (n, 3, 3) float64, or (B, n, 3, 3)
         Rotation of each vertex cell from the last local step.
-    energies : (iterations,) float64
+    energies : (iterations,) float64, or (B, max iterations) with NaN after a frame stopped
         Full energy (ARAP plus smoothing term) after each iteration.
-    iterations : int
+    iterations : int, or (B,) int64
         Iterations run.
-    converged : bool
+    converged : bool, or (B,) bool
         Whether the relative energy decrease fell to ``tol`` or below.
+    unconstrained_ids : (u,) int64
+        Vertices of the parts of the mesh that have no handle (left at rest, see
+        :class:`SmoothedARAP`); empty when every part has one.
     extra : dict
-        Diagnostics (``"anderson_rejected"``: accelerated steps that were rejected).
+        Diagnostics (``"anderson_rejected"``: accelerated steps that were rejected, per frame).
     """
 
     vertices: np.ndarray
     rotations: np.ndarray
     energies: np.ndarray
-    iterations: int
-    converged: bool
+    iterations: int | np.ndarray
+    converged: bool | np.ndarray
+    unconstrained_ids: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
     extra: dict = field(default_factory=dict)
 
 
@@ -93,16 +96,28 @@ class SmoothedARAP:
     """Reusable smoothed-rotation ARAP solver for one mesh and one handle set.
 
     Weights, operators and the sparse factorisation are computed once here; :meth:`solve` then
-    deforms for any handle positions, warm-starting from the previous solution by default.
+    deforms for any handle positions, one frame ``(k, 3)`` or a batch ``(B, k, 3)``. Single calls
+    are stateless (the same targets give the same answer whatever was solved before) unless
+    ``warm_start=True`` is asked for; :meth:`reset` forgets the warm-start state.
+
+    Meshes: anything with triangles over the vertices is accepted, including non-manifold edges
+    (every triangle on an edge contributes to its weight), several components, boundaries,
+    vertices on no triangle and degenerate triangles (left out of the weights, one warning).
+    **Parts without a handle** (connected by edges of positive weight) are left at their rest
+    positions, which minimise their energy, and listed in ``unconstrained_ids`` (here and on every
+    result), with one warning. In the default scheme every clamped weight is raised to
+    ``weight_floor`` times the mean positive weight, so that obtuse triangles cannot split a
+    connected piece into parts; ``compat="open3d"`` keeps Open3D's exact weights (parts split by
+    zero weights are then left at rest, where Open3D's own solve is singular).
 
     Parameters
     ----------
     vertices : (n, 3) float
         Rest positions.
     faces : (m, 3) int
-        Triangles (manifold edges, no degenerate triangles, every vertex used).
+        Triangles (indices into ``vertices``).
     handle_ids : (k,) int
-        Distinct vertex ids whose positions are prescribed (at least one per connected part).
+        Distinct vertex ids whose positions are prescribed.
     lam : float
         Smoothing weight ``lam >= 0`` (``0``: plain ARAP, spokes energy). The paper uses 5e-4.
     compat : None or "open3d"
@@ -112,49 +127,101 @@ class SmoothedARAP:
         Coupling weights ``c_kl`` of the smoothing term (default scheme only).
     factorization : {"auto", "splu", "banded", "cholmod"}
         Factorisation of the free-vertex Laplacian, computed once (see
-        :func:`poe.arap.linalg.factorize`): scipy's SuperLU (minimum-degree ordering, symmetric
-        mode, no pivoting), LAPACK's banded Cholesky on the reverse Cuthill-McKee order, CHOLMOD
-        from the optional scikit-sparse, or ``"auto"``: banded where that is cheaper (small
-        meshes), else SuperLU. The attribute ``factorization`` tells which one was used.
+        :func:`poe.arap.linalg.factorize`); the attribute ``factorization`` tells which was used.
+    weight_floor : float
+        Default scheme: cotangent weights below ``weight_floor * mean(positive weights)`` are
+        raised to it (``0``: Open3D's clamping at 0). Ignored with ``compat="open3d"``.
+
+    Attributes
+    ----------
+    rest : (n, 3) float64
+        Rest positions. ``faces`` (m, 3) int64: the faces given.
+    handle_ids : (k,) int64
+        As given (the order of the rows of ``handle_positions``).
+    unconstrained_ids : (u,) int64
+        Sorted vertices of the parts without a handle (held at rest).
+    free_ids : (n - k - u,) int64
+        The vertices the solve moves, sorted.
+    edges : (e, 2) int64, weights : (e,) float64
+        Undirected edges ``i < j`` and their weights ``w_ij`` as used (after the floor).
+    L : (n, n) csr
+        ``cotangent_laplacian(n, edges, weights)``.
+    area : float
+        Rest area of the non-degenerate triangles (``A`` of the energy).
+    valence : (n,) float64
+        Number of mesh neighbours of each vertex.
+    operators : :class:`poe.arap.operators.ARAPOperators`
+        The permuted operators: vertex order ``operators.perm`` = ``[free (bandwidth order),
+        handle_ids, unconstrained_ids]``, ``operators.nf`` free rows first; ``B``, ``K``, ``G``.
+    local_operator : (3n, 4n) csr
+        The local-step operator actually used (``operators.G``, or Open3D's in compat mode):
+        ``local_operator @ X`` gives the matrices whose polar factors are the new rotations.
+    L_fh, L_hh : csr
+        Blocks free x constrained and constrained x constrained of the permuted Laplacian.
+    factorization : str
+        Which factorisation ``solve_free`` uses.
+
+    ``solve_free(b)`` solves ``L_ff x = b`` (``b`` of shape ``(nf,)`` or ``(nf, c)``); the local
+    step is :class:`poe.arap.polar.RotationFitter` (``fit_rotations``): ``R = argmax trace(R^T M)``.
     """
 
     def __init__(self, vertices, faces, handle_ids, *, lam: float = 5e-4, compat: str | None = None,
-                 rotation_weights: str = "valence", factorization: str = "auto"):
-        if compat not in _COMPAT:
-            raise ValueError(f"compat: expected None or 'open3d', got {compat!r}")
-        if rotation_weights not in _ROTATION_WEIGHTS:
-            raise ValueError(f"rotation_weights: expected one of {_ROTATION_WEIGHTS}, got {rotation_weights!r}")
-        if factorization not in FACTORIZATIONS:
-            raise ValueError(f"factorization: expected one of {FACTORIZATIONS}, got {factorization!r}")
-        lam = float(lam)
+                 rotation_weights: str = "valence", factorization: str = "auto", weight_floor: float = 1e-4):
+        _check_options(compat, rotation_weights, factorization)
+        lam, weight_floor = float(lam), float(weight_floor)
         if not np.isfinite(lam) or lam < 0:
             raise ValueError(f"lam: expected a finite number >= 0, got {lam}")
-        V, F = validate_mesh(vertices, faces)
+        if not np.isfinite(weight_floor) or weight_floor < 0:
+            raise ValueError(f"weight_floor: expected a finite number >= 0, got {weight_floor}")
+        V, F, Fk, dak, dropped = prepare_mesh(vertices, faces)
         n = V.shape[0]
         h = validate_handles(handle_ids, n)
-        self.rest = V
-        self.faces = F
-        self.handle_ids = h
-        self.lam = lam
-        self.compat = compat
-        self.rotation_weights = rotation_weights
-        self.n = n
-        me = mesh_edges(F, n)
-        edges, w = cotangent_weights(V, F, me, min_weight=0.0)
+        if dropped.size:
+            warnings.warn(f"faces: {dropped.size} degenerate triangle(s) (zero area or a repeated vertex) "
+                          f"left out of the weights, e.g. faces {dropped[:5].tolist()}", UserWarning, stacklevel=2)
+        self.rest, self.faces, self.handle_ids = V, F, h
+        self.lam, self.compat, self.rotation_weights, self.n = lam, compat, rotation_weights, n
+        edges, w = cotangent_weights(V, Fk, mesh_edges(Fk, n), min_weight=0.0, double_areas=dak)
+        if compat is None and weight_floor > 0 and len(w):
+            pos = w > 0
+            w = np.maximum(w, weight_floor * (w[pos].mean() if pos.any() else 1.0))
         self.edges, self.weights = edges, w
-        self.area = surface_area(V, F)
+        self.area = float(0.5 * dak.sum())
         self.L = cotangent_laplacian(n, edges, w)
-        is_handle = np.zeros(n, dtype=bool)
-        is_handle[h] = True
-        self.free_ids = np.flatnonzero(~is_handle)
-        self._check_components(edges, w, is_handle)
-        valence = np.bincount(edges.ravel(), minlength=n).astype(np.float64)
-        self.valence = valence
+        self.unconstrained_ids = self._unconstrained(edges, w, h)
+        constrained = np.concatenate([h, self.unconstrained_ids])
+        is_fixed = np.zeros(n, dtype=bool)
+        is_fixed[constrained] = True
+        self.free_ids = np.flatnonzero(~is_fixed)
+        self.valence = np.bincount(edges.ravel(), minlength=n).astype(np.float64)
+        self._setup_operators(V, edges, w, constrained, factorization)
+        # previous solution: the buffer X (positions, rotations; new vertex order), quaternions (4, n)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+        self._prev_q: np.ndarray | None = None
+        logger.debug("SmoothedARAP: n=%d, handles=%d, edges=%d, lam=%g, area=%g", n, len(h), len(edges), lam, self.area)
+
+    def _unconstrained(self, edges, w, h) -> np.ndarray:
+        """Vertices of the parts (joined by positive weights) without a handle; one warning."""
+        count, labels = connected_parts(self.n, edges, w > 0)
+        if count == 1:
+            return np.empty(0, dtype=np.int64)
+        has_handle = np.zeros(count, dtype=bool)
+        has_handle[labels[h]] = True
+        ids = np.flatnonzero(~has_handle[labels])
+        if ids.size:
+            warnings.warn(
+                f"handle_ids: {int((~has_handle).sum())} part(s) of the mesh ({ids.size} vertices, e.g. "
+                f"{ids[:5].tolist()}) have no handle and stay at their rest positions; see unconstrained_ids",
+                UserWarning, stacklevel=3)
+        return ids
+
+    def _setup_operators(self, V, edges, w, constrained, factorization) -> None:
+        n, lam = self.n, self.lam
         src = np.concatenate([edges[:, 0], edges[:, 1]])
         dst = np.concatenate([edges[:, 1], edges[:, 0]])
-        if rotation_weights == "valence":
-            cw = 0.5 * (1.0 / valence[src] + 1.0 / valence[dst])
-        elif rotation_weights == "cotangent":
+        if self.rotation_weights == "valence":
+            cw = 0.5 * (1.0 / self.valence[src] + 1.0 / self.valence[dst])
+        elif self.rotation_weights == "cotangent":
             cw = np.concatenate([w, w])
         else:
             cw = np.ones(len(src))
@@ -164,66 +231,71 @@ class SmoothedARAP:
         free = self.free_ids
         L_free = self.L[free][:, free].tocsr()
         order = csgraph.reverse_cuthill_mckee(L_free, symmetric_mode=True) if len(free) else free
-        ops = ARAPOperators(V, edges, w, free[order], h, cw if lam > 0 else None, lamA)
-        self._ops = ops
+        ops = ARAPOperators(V, edges, w, free[order], constrained, cw if lam > 0 else None, lamA)
+        self._ops = self.operators = ops
         nf = ops.nf
         Lp = self.L[ops.perm][:, ops.perm].tocsr()
-        self._L_fh = Lp[:nf, nf:].tocsr()
-        self._L_hh = Lp[nf:, nf:].tocsr()
+        self.L_fh, self.L_hh = Lp[:nf, nf:].tocsr(), Lp[nf:, nf:].tocsr()
         self._factor_solve, self.factorization = factorize(Lp[:nf, :nf].tocsc(), factorization)
-        self._G = ops.compat_G(lamA, valence) if compat == "open3d" else ops.G
-        self._fitter = RotationFitter(n)  # reused work arrays
+        self.solve_free = self._factor_solve
+        self._G = self.local_operator = ops.compat_G(lamA, self.valence) if self.compat == "open3d" else ops.G
+        self._fitters: dict[int, RotationFitter] = {1: RotationFitter(n)}  # reused work arrays, per batch size
         self._rest_term = 2.0 * float(np.einsum("ij,ij->", V, self.L @ V))
         self._energy_scale = max(self._rest_term, np.finfo(float).tiny)
         self._smooth_const = 12.0 * lamA * ops.coupling_sum
-        # previous solution: the buffer X (positions, rotations; new vertex order), quaternions (4, n)
-        self._last: tuple[np.ndarray, np.ndarray] | None = None
-        self._prev_q: np.ndarray | None = None
-        logger.debug("SmoothedARAP: n=%d, handles=%d, edges=%d, lam=%g, area=%g", n, len(h), len(edges), lam, self.area)
-
-    def _check_components(self, edges, w, is_handle):
-        pos = w > 0
-        g = sp.coo_matrix((np.ones(int(pos.sum())), (edges[pos, 0], edges[pos, 1])), shape=(self.n, self.n))
-        ncomp, labels = csgraph.connected_components(g, directed=False)
-        has_handle = np.zeros(ncomp, dtype=bool)
-        has_handle[labels[is_handle]] = True
-        if not has_handle.all():
-            missing = np.flatnonzero(~has_handle)
-            example = np.flatnonzero(labels == missing[0])[:5].tolist()
-            raise ValueError(
-                f"handle_ids: {len(missing)} connected part(s) of the mesh (joined by positive cotangent "
-                f"weights) have no handle, e.g. vertices {example}; add a handle in each part"
-            )
+        rest_pinned = ops.rest[nf + len(self.handle_ids):]
+        self._pinned_rest = rest_pinned
 
     # ------------------------------------------------------------------ iteration pieces
-    def _evaluate(self, X: np.ndarray, LPh: np.ndarray, chh: float):
+    def _fitter_for(self, B: int) -> RotationFitter:
+        if B not in self._fitters:
+            if len(self._fitters) > 3:  # keep the single-frame one and a few batch sizes
+                for key in [k for k in self._fitters if k != 1][:2]:
+                    del self._fitters[key]
+            self._fitters[B] = RotationFitter(B * self.n)
+        return self._fitters[B]
+
+    def _rotations_view(self, X):
+        return self._ops.rotations_view(X)
+
+    def _flat_rotations(self, X) -> np.ndarray:
+        """Rotations of the buffer as ``(3, 3, B n)`` (a view for one frame, else a copy)."""
+        R = self._ops.rotations_view(X)
+        return R if R.ndim == 3 else R.reshape(3, 3, -1)
+
+    def _put_rotations(self, X, R) -> None:
+        Rv = self._ops.rotations_view(X)
+        Rv[...] = R if Rv.ndim == 3 else R.reshape(Rv.shape)
+
+    def _evaluate(self, X: np.ndarray, LPh: np.ndarray, chh: np.ndarray):
         """Global step for the rotations in ``X[n:]``; writes the free positions into ``X[:nf]``.
 
         Returns ``(Mo, E)``: the local-step matrices ``G @ X`` (layout of ``Rmat``) and the energy
-        ``E(P, R) = psi(R)`` (ARAP plus smoothing term).
+        ``E(P, R) = psi(R)`` (ARAP plus smoothing term) of each frame, ``(B,)``.
         """
         ops, nf, n = self._ops, self._ops.nf, self.n
-        BR = ops.B @ X[n:]  # (n, 3)
+        BR = ops.B @ X[n:]  # (n, 3B)
         Bq = BR[:nf]
         Pf = self._factor_solve(Bq - LPh)
         X[:nf] = Pf
         Mo = self._G @ X
         # <P, L P> from the solved system L_ff P_f = B_f R - L_fh P_h; sum_k <R_k, S_k^T> = 2 <P, B R>.
         # einsum, not np.vdot/np.dot: multi-threaded BLAS workers spin and slow the rest down
-        quad = float(np.einsum("ia,ia->", Pf, Bq)) + float(np.einsum("ia,ia->", Pf, LPh)) + chh
-        cross = 2.0 * float(np.einsum("ia,ia->", X[:n], BR))
+        quad = frame_dot(Pf, Bq) + frame_dot(Pf, LPh) + chh
+        cross = 2.0 * frame_dot(X[:n], BR)
         # E = 2 quad + rest - 2 <R, S^T> + (smooth_const - <R, R Q>), <R, Mo> = <R, S^T> + <R, R Q>
-        E = 2.0 * quad + self._rest_term + self._smooth_const - cross - float(np.einsum("ia,ia->", X[n:], Mo))
+        E = 2.0 * quad + (self._rest_term + self._smooth_const) - cross - frame_dot(X[n:], Mo)
         return Mo, E
 
     def _initial_rotations(self, X: np.ndarray) -> None:
         """Local step at the positions ``X[:n]`` from scratch, written into ``X[n:]`` (a plain fit,
         then one smoothing step when lam > 0)."""
         ops = self._ops
+        fitter = self._fitter_for(X.shape[1] // 3)
         Rv = ops.rotations_view(X)
-        self._fitter.fit(ops.local_view(ops.K @ X[:self.n]), out=Rv)
+        fitter.fit(ops.local_view(ops.K @ X[:self.n]), out=Rv)
         if self.lam > 0:
-            self._fitter.fit(ops.local_view(self._G @ X), out=Rv)
+            fitter.fit(ops.local_view(self._G @ X), out=Rv)
 
     def _to_original(self, X: np.ndarray) -> np.ndarray:
         return X[:self.n][self._ops.iperm]
@@ -256,196 +328,170 @@ class SmoothedARAP:
         return arap + self.lam * self.area * float(np.sum(cw * np.einsum("eab,eab->e", dr, dr)))
 
     def solve(self, handle_positions, *, max_iters: int = 50, tol: float = 1e-6, initial=None,
-              warm_start: bool = True, anderson: int = 5, callback=None) -> ARAPResult:
-        """Deform so that the handles reach ``handle_positions``.
+              warm_start: bool = False, anderson: int = 5, callback=None) -> ARAPResult:
+        """Deform so that the handles reach ``handle_positions`` (one frame or a batch).
 
         Parameters
         ----------
-        handle_positions : (k, 3) float
-            Targets, in the order of ``handle_ids``.
+        handle_positions : (k, 3) float, or (B, k, 3) for a batch of B frames
+            Targets, in the order of ``handle_ids``. A batch is solved with the one factorisation
+            (``3B`` right-hand sides per solve, the ``B n`` rotations fitted in one call) and gives
+            what ``B`` separate calls with the same arguments give (to rounding).
         max_iters : int
             Maximum number of local/global iterations (``>= 1``).
         tol : float
-            Stop when ``(E_prev - E) <= tol * E_prev``; ``0`` runs exactly ``max_iters``.
-            Ignored with ``compat="open3d"``, which always runs ``max_iters`` like Open3D.
-        initial : (n, 3) float, optional
+            Stop when ``(E_prev - E) <= tol * E_prev`` (per frame); ``0`` runs exactly
+            ``max_iters``. Ignored with ``compat="open3d"``, which always runs ``max_iters``.
+        initial : (n, 3) float (or (B, n, 3) for a batch), optional
             Start positions (default scheme only); the handles are replaced by their targets.
         warm_start : bool
-            Without ``initial``, start from the rotations of the previous solution of this solver
-            when there is one (from their linear extrapolation in time after two solutions:
-                successive frames of a stream), else from the rest pose. :meth:`reset` forgets the previous solutions.
+            Opt-in streaming (single frames only): without ``initial``, start from the rotations
+            of this solver's previous solution when there is one (from their linear extrapolation
+            in time after two warm solutions: successive frames of a stream), else from the rest
+            pose. Default False: every call starts from the rest pose (or ``initial``), so the
+            answer does not depend on earlier calls. :meth:`reset` forgets the previous solutions.
         anderson : int
             History length of the safeguarded Anderson acceleration of the default scheme
             (``0``: plain local/global iterations). An accelerated step is kept only if it lowers
             the energy, otherwise the plain (descent) step is taken, so the energy never increases.
         callback : callable, optional
-            Default scheme only: ``callback(iteration, vertices, energy)`` after every iteration
-            (``iteration`` from 1; ``vertices`` (n, 3) is the current iterate, do not modify it),
-            e.g. to record the error per iteration.
+            Default scheme, single frames only: ``callback(iteration, vertices, energy)`` after
+            every iteration (``iteration`` from 1; ``vertices`` (n, 3) is the current iterate, do
+            not modify it), e.g. to record the error per iteration.
 
         Returns
         -------
         ARAPResult
+            With a leading frame axis on every field for a batch.
         """
-        if callback is not None and not callable(callback):
-            raise ValueError(f"callback: expected a callable or None, got {type(callback).__name__}")
-        k = len(self.handle_ids)
-        targets = np.asarray(handle_positions)
-        if targets.ndim != 2 or targets.shape[1] != 3 or targets.shape[0] != k:
-            raise ValueError(f"handle_positions: expected shape ({k}, 3) (one row per handle id), got {targets.shape}")
-        targets = validate_positions("handle_positions", targets, k)
-        if isinstance(max_iters, bool) or not isinstance(max_iters, (int, np.integer)) or max_iters < 1:
-            raise ValueError(f"max_iters: expected an integer >= 1, got {max_iters!r}")
-        tol = float(tol)
-        if not np.isfinite(tol) or tol < 0:
-            raise ValueError(f"tol: expected a finite number >= 0, got {tol}")
-        if isinstance(anderson, bool) or not isinstance(anderson, (int, np.integer)) or anderson < 0:
-            raise ValueError(f"anderson: expected an integer >= 0, got {anderson!r}")
+        T, B, batched = self._targets(handle_positions)
+        max_iters, tol, anderson = _check_solve_args(max_iters, tol, anderson, callback)
+        if batched and warm_start:
+            raise ValueError("warm_start: not available for a batch (each frame starts from the rest pose or initial)")
+        if batched and callback is not None:
+            raise ValueError("callback: not available for a batch")
         ops, n = self._ops, self.n
-        LPh = self._L_fh @ targets  # (n_free, 3)
-        chh = float(np.einsum("ia,ia->", targets, self._L_hh @ targets))
-        X = ops.new_buffer()  # positions (solver's vertex order, free first) and rotations
+        LPh = self.L_fh @ T  # (n_free, 3B)
+        chh = frame_dot(T, self.L_hh @ T)
+        X = ops.new_buffer(B)  # positions (solver's vertex order, free first) and rotations
         if self.compat == "open3d":
             if initial is not None:
                 raise ValueError("initial: not supported with compat='open3d' (Open3D starts at the rest pose)")
             if callback is not None:
                 raise ValueError("callback: not supported with compat='open3d'")
-            return self._solve_open3d(X, targets, LPh, chh, int(max_iters))
-        Rv = ops.rotations_view(X)
-        q0 = None
-        have_rotations = False
+            X, energies = solve_open3d(self, X, T, LPh, chh, max_iters)
+            return self._result(X, energies, np.zeros(B, dtype=bool), None, batched)
+        q0 = self._start(X, T, initial, warm_start, batched)
+        X, energies, converged, rejected, q_final = solve_default(self, X, q0, LPh, chh, max_iters, tol,
+                                                                  anderson, callback)
+        if not batched:
+            streaming = self._last is not None and initial is None and warm_start
+            self._prev_q = self._last[1] if streaming else None
+            self._last = (X, q_final)
+        return self._result(X, energies, converged, rejected, batched)
+
+    def _targets(self, handle_positions):
+        """Targets as ``(k + u, 3B)`` buffer columns (the unconstrained vertices at rest)."""
+        k = len(self.handle_ids)
+        t = np.asarray(handle_positions)
+        batched = t.ndim == 3
+        if batched:
+            if t.shape[1:] != (k, 3) or t.shape[0] == 0:
+                raise ValueError(f"handle_positions: expected shape (B, {k}, 3) with B >= 1 (one row per "
+                                 f"handle id), got {t.shape}")
+            B = t.shape[0]
+            if np.issubdtype(t.dtype, np.number) and not np.isfinite(t).all():
+                bad = np.flatnonzero(~np.isfinite(t).all(axis=(1, 2)))
+                raise ValueError(f"handle_positions: contains NaN or inf (frames {bad[:10].tolist()})")
+            t = validate_positions("handle_positions", t.reshape(B * k, 3), B * k)
+            T = t.reshape(B, k, 3).transpose(1, 0, 2).reshape(k, 3 * B)
+        else:
+            if t.ndim != 2 or t.shape != (k, 3):
+                raise ValueError(f"handle_positions: expected shape ({k}, 3) (one row per handle id), got {t.shape}")
+            B, T = 1, validate_positions("handle_positions", t, k)
+        if len(self._pinned_rest):
+            T = np.vstack([T, np.tile(self._pinned_rest, (1, B))])
+        return T, B, batched
+
+    def _start(self, X, T, initial, warm_start, batched):
+        """Start positions and rotations in ``X``; returns their quaternions when known (warm)."""
+        ops, n = self._ops, self.n
+        B = X.shape[1] // 3
         if initial is not None:
-            X[:n] = validate_positions("initial", initial, n)[ops.perm]
+            if batched:
+                P0 = np.asarray(initial)
+                if P0.shape != (B, n, 3):
+                    raise ValueError(f"initial: expected shape ({B}, {n}, 3), got {P0.shape}")
+                P0 = validate_positions("initial", P0.reshape(B * n, 3), B * n).reshape(B, n, 3)
+                X[:n] = P0[:, ops.perm].transpose(1, 0, 2).reshape(n, 3 * B)
+            else:
+                X[:n] = validate_positions("initial", initial, n)[ops.perm]
         elif warm_start and self._last is not None:
             X[...] = self._last[0]
             q0 = self._last[1]
-            have_rotations = True
             if self._prev_q is not None:  # streaming: extrapolate the rotations linearly in time
                 q_prev = self._prev_q * np.where(np.einsum("an,an->n", self._prev_q, q0) < 0, -1.0, 1.0)
                 q_ext = 2.0 * q0 - q_prev
                 norm = np.sqrt(np.einsum("an,an->n", q_ext, q_ext))
                 if np.all(norm > 0.5):
                     q0 = q_ext / norm
-                    quaternions_to_rotations(q0, out=Rv)
+                    quaternions_to_rotations(q0, out=ops.rotations_view(X))
+            X[ops.nf:n] = T
+            return q0
         else:
-            X[:n] = ops.rest
-        X[ops.nf:n] = targets
-        if not have_rotations:
-            self._initial_rotations(X)
-        result, q_final = self._solve_default(X, q0, LPh, chh, int(max_iters), tol, int(anderson), callback)
-        streaming = self._last is not None and initial is None and warm_start
-        self._prev_q = self._last[1] if streaming else None
-        self._last = (X, q_final)
-        return result
+            X[:n] = np.tile(ops.rest, (1, B))
+        X[ops.nf:n] = T
+        self._initial_rotations(X)
+        return None
 
     def reset(self) -> None:
-        """Forget the previous solutions (the next :meth:`solve` starts from the rest pose)."""
+        """Forget the previous solutions (the next ``warm_start=True`` solve starts from the rest pose)."""
         self._last = None
         self._prev_q = None
 
-    # ------------------------------------------------------------------ schemes
-    def _solve_default(self, X, q, LPh, chh, max_iters, tol, anderson, callback=None):
-        # The iteration is a fixed-point map on the rotations: psi(R) = min_P E(P, R) (exact global
-        # step) and Phi(R) = local step at argmin_P E(P, R) from R; psi(Phi(R)) <= psi(R).
-        # Anderson acceleration works on the unit quaternions of the rotations (4 numbers each,
-        # signs aligned with the current ones); a candidate is normalised back onto SO(3).
-        # X[n:] holds the current rotations; returns the result and their quaternions.
+    def _result(self, X, energies, converged, rejected, batched) -> ARAPResult:
         ops, n = self._ops, self.n
-        Rv = ops.rotations_view(X)
-        accel = AndersonAccelerator(anderson) if anderson > 0 else None
-        if accel is not None and q is None:
-            q = rotations_to_quaternions(Rv)
-        energies: list[float] = []
-        converged = False
-        rejected = 0
-        prev = None
-        is_candidate = False
-        R_default = q_default = None
-        for it in range(max_iters):
-            Mo, E = self._evaluate(X, LPh, chh)
-            if is_candidate and not E <= prev:  # safeguard: fall back to the plain descent step
-                rejected += 1
-                accel.reset()
-                Rv[...] = R_default
-                q = q_default
-                Mo, E = self._evaluate(X, LPh, chh)
-            energies.append(E)
-            if callback is not None:
-                callback(len(energies), self._to_original(X), E)
-            if tol > 0 and prev is not None and (prev - E <= tol * abs(prev) or E <= 1e-15 * self._energy_scale):
-                converged = True
-                break
-            if it == max_iters - 1:
-                break
-            prev = E
-            is_candidate = False
-            if accel is None:  # plain local step, straight into the buffer
-                self._fitter.fit(ops.local_view(Mo), out=Rv)
-                continue
-            R_default = self._fitter.fit(ops.local_view(Mo))
-            q_default = rotations_to_quaternions(R_default)
-            q_default *= np.where(np.einsum("an,an->n", q_default, q) < 0, -1.0, 1.0)
-            cand = accel.step(q.ravel(), q_default.ravel())
-            norm = None
-            if cand is not None:
-                cand = cand.reshape(4, n)
-                norm = np.sqrt(np.einsum("an,an->n", cand, cand))
-                if not np.all(norm > 1e-8):
-                    accel.reset()
-                    cand = None
-            if cand is None:
-                Rv[...] = R_default
-                q = q_default
-                continue
-            q = cand / norm
-            quaternions_to_rotations(q, out=Rv)
-            is_candidate = True
-        if accel is None or q is None:  # plain steps do not track the quaternions
-            q = rotations_to_quaternions(Rv)
-        res = self._result(X, energies, converged)
-        res.extra["anderson_rejected"] = rejected
-        return res, q
-
-    def _solve_open3d(self, X, targets, LPh, chh, max_iters) -> ARAPResult:
-        ops, n, nf = self._ops, self.n, self._ops.nf
-        lamA = self.lam * self.area
-        rotation_norms = 6.0 * float(self.valence.sum())  # sum_k sum_{l in N(k)} (|R_k|^2 + |R_l|^2)
-        Rv = ops.rotations_view(X)
-        X[:n] = ops.rest  # Open3D starts at the rest pose, handles included
-        energies: list[float] = []
-        for it in range(max_iters):
-            # local step from the previous iterate (Jacobi); no smoothing in the first iteration
-            # (X[n:] is zero then), where the covariance is not doubled either (same polar factor)
-            self._fitter.fit(ops.local_view(self._G @ X), out=Rv)
-            # global step, handle rows replaced by identity rows
-            BR = ops.B @ X[n:]
-            Bq = BR[:nf]
-            Pf = self._factor_solve(Bq - LPh)
-            X[:nf] = Pf
-            X[nf:n] = targets
-            # Open3D's energy of (P, R): ARAP plus lam A sum_k sum_{l in N(k)} |R_k - R_l|^2
-            quad = float(np.einsum("ia,ia->", Pf, Bq)) + float(np.einsum("ia,ia->", Pf, LPh)) + chh
-            E = 2.0 * quad + self._rest_term - 4.0 * float(np.einsum("ia,ia->", X[:n], BR))
-            if self.lam > 0:
-                R9 = X[n:].reshape(3, n, 3).transpose(1, 0, 2).reshape(n, 9)  # one copy: rows per vertex
-                cross = float(np.einsum("ia,ia->", R9, ops.adjacency @ R9))
-                E += lamA * (rotation_norms - 2.0 * cross)
-            energies.append(E)
-        return self._result(X, energies, False)
-
-    def _result(self, X, energies, converged) -> ARAPResult:
-        ops, n = self._ops, self.n
-        V = X[:n][ops.iperm]
-        R = np.ascontiguousarray(ops.rotations_view(X)[:, :, ops.iperm].transpose(2, 0, 1))
-        if not (np.all(np.isfinite(V)) and np.all(np.isfinite(R))):
+        B = X.shape[1] // 3
+        V = X[:n].reshape(n, B, 3)[ops.iperm].transpose(1, 0, 2)
+        R = X[n:].reshape(3, n, B, 3)[:, ops.iperm].transpose(2, 1, 3, 0)  # (B, n, a, b)
+        if not (np.isfinite(V).all() and np.isfinite(R).all()):
             raise FloatingPointError("ARAP produced non-finite values; check the mesh and handle positions")
-        return ARAPResult(vertices=V, rotations=R, energies=np.asarray(energies, dtype=np.float64),
-                          iterations=len(energies), converged=bool(converged))
+        iterations = np.isfinite(energies).sum(axis=1)
+        extra = {} if rejected is None else {"anderson_rejected": rejected if batched else int(rejected[0])}
+        if batched:
+            return ARAPResult(vertices=np.ascontiguousarray(V), rotations=np.ascontiguousarray(R), energies=energies,
+                              iterations=iterations, converged=converged, unconstrained_ids=self.unconstrained_ids,
+                              extra=extra)
+        return ARAPResult(vertices=np.ascontiguousarray(V[0]), rotations=np.ascontiguousarray(R[0]),
+                          energies=energies[0].copy(), iterations=int(iterations[0]), converged=bool(converged[0]),
+                          unconstrained_ids=self.unconstrained_ids, extra=extra)
+
+
+def _check_options(compat, rotation_weights, factorization) -> None:
+    if compat not in _COMPAT:
+        raise ValueError(f"compat: expected None or 'open3d', got {compat!r}")
+    if rotation_weights not in _ROTATION_WEIGHTS:
+        raise ValueError(f"rotation_weights: expected one of {_ROTATION_WEIGHTS}, got {rotation_weights!r}")
+    if factorization not in FACTORIZATIONS:
+        raise ValueError(f"factorization: expected one of {FACTORIZATIONS}, got {factorization!r}")
+
+
+def _check_solve_args(max_iters, tol, anderson, callback):
+    if callback is not None and not callable(callback):
+        raise ValueError(f"callback: expected a callable or None, got {type(callback).__name__}")
+    if isinstance(max_iters, bool) or not isinstance(max_iters, (int, np.integer)) or max_iters < 1:
+        raise ValueError(f"max_iters: expected an integer >= 1, got {max_iters!r}")
+    tol = float(tol)
+    if not np.isfinite(tol) or tol < 0:
+        raise ValueError(f"tol: expected a finite number >= 0, got {tol}")
+    if isinstance(anderson, bool) or not isinstance(anderson, (int, np.integer)) or anderson < 0:
+        raise ValueError(f"anderson: expected an integer >= 0, got {anderson!r}")
+    return int(max_iters), tol, int(anderson)
 
 
 def deform(vertices, faces, handle_ids, handle_positions, *, lam: float = 5e-4, max_iters: int = 50,
            tol: float = 1e-6, compat: str | None = None, rotation_weights: str = "valence",
-           factorization: str = "auto", anderson: int = 5) -> ARAPResult:
+           factorization: str = "auto", anderson: int = 5, weight_floor: float = 1e-4) -> ARAPResult:
     """Deform a mesh as rigidly as possible with smoothed rotations (one-shot).
 
     Parameters
@@ -455,7 +501,7 @@ def deform(vertices, faces, handle_ids, handle_positions, *, lam: float = 5e-4, 
     faces : (m, 3) int
     handle_ids : (k,) int
         Distinct prescribed vertices.
-    handle_positions : (k, 3) float
+    handle_positions : (k, 3) float, or (B, k, 3) for a batch
         Their targets.
     lam : float
         Smoothing weight (0: plain ARAP).
@@ -463,13 +509,14 @@ def deform(vertices, faces, handle_ids, handle_positions, *, lam: float = 5e-4, 
         See :meth:`SmoothedARAP.solve`.
     compat : None or "open3d"
         See :class:`SmoothedARAP`.
-    rotation_weights, factorization : str
+    rotation_weights, factorization, weight_floor
         See :class:`SmoothedARAP`.
 
     Returns
     -------
     ARAPResult
+        ``unconstrained_ids`` lists the vertices of parts without a handle (left at rest).
     """
     solver = SmoothedARAP(vertices, faces, handle_ids, lam=lam, compat=compat, rotation_weights=rotation_weights,
-                          factorization=factorization)
+                          factorization=factorization, weight_floor=weight_floor)
     return solver.solve(handle_positions, max_iters=max_iters, tol=tol, anderson=anderson)

@@ -1,0 +1,193 @@
+"""The two iteration schemes of :class:`poe.arap.SmoothedARAP`, on a batch of ``B`` frames at once.
+
+A single solve is the batch ``B = 1``. Every frame has the same mesh, handles and factorisation;
+its targets differ. The work buffer is ``X (4n, 3B)``: column ``3 f + a`` holds coordinate ``a``
+of frame ``f`` (rows as in :mod:`poe.arap.operators`), so one sparse product or one solve with
+``3B`` right-hand sides serves every frame, and the local step fits the ``B n`` rotations in one
+call. Each frame keeps its own energies, Anderson history, safeguard decisions and stopping test,
+so the batch gives what ``B`` separate solves give (to rounding).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .linalg import AndersonAccelerator
+from .polar import quaternions_to_rotations, rotations_to_quaternions
+
+__all__ = ["frame_columns", "frame_dot", "solve_default", "solve_open3d"]
+
+
+def frame_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Per-frame inner products ``(B,)`` of two ``(rows, 3B)`` arrays."""
+    B = a.shape[1] // 3
+    return np.einsum("ifa,ifa->f", a.reshape(a.shape[0], B, 3), b.reshape(b.shape[0], B, 3))
+
+
+def frame_columns(frames) -> np.ndarray:
+    """The buffer columns ``(3 len(frames),)`` of the given frame indices."""
+    return (3 * np.asarray(frames, dtype=np.int64)[:, None] + np.arange(3)).ravel()
+
+
+def _per_frame(q: np.ndarray, B: int) -> np.ndarray:
+    """``(4, B n)`` quaternions as one ``(B, 4n)`` vector per frame (and back with ``_per_cell``)."""
+    return q.reshape(4, B, -1).transpose(1, 0, 2).reshape(B, -1)
+
+
+def _per_cell(v: np.ndarray, B: int) -> np.ndarray:
+    return v.reshape(B, 4, -1).transpose(1, 0, 2).reshape(4, -1)
+
+
+class _Batch:
+    """The frames still iterating: their buffer columns, targets terms and histories."""
+
+    def __init__(self, X, LPh, chh):
+        self.X, self.LPh, self.chh = X, LPh, chh
+        self.frames = np.arange(X.shape[1] // 3)
+
+    @property
+    def B(self) -> int:
+        return len(self.frames)
+
+    def keep(self, keep: np.ndarray) -> np.ndarray:
+        cols = frame_columns(np.flatnonzero(keep))
+        self.X, self.LPh, self.chh = self.X[:, cols], self.LPh[:, cols], self.chh[keep]
+        self.frames = self.frames[keep]
+        return cols
+
+
+def solve_default(s, X, q, LPh, chh, max_iters: int, tol: float, anderson: int, callback=None):
+    """Default scheme (descent, safeguarded Anderson on the rotations' quaternions) for all the
+    frames of ``X``; ``X[n:]`` holds their start rotations, ``q`` their quaternions or None.
+
+    Returns ``(X, energies (B, iterations) with NaN after a frame stopped, converged (B,),
+    rejected (B,), q)``: ``X`` with every frame's final state, ``q`` the final quaternions when
+    they are tracked (``B = 1``; else None).
+    """
+    n = s.n
+    B0 = X.shape[1] // 3
+    full = X
+    act = _Batch(X, LPh, chh)
+    accel = AndersonAccelerator(anderson, B0, 4 * n) if anderson > 0 else None
+    if accel is not None and q is None:
+        q = rotations_to_quaternions(s._flat_rotations(X))
+    history: list[tuple[np.ndarray, np.ndarray]] = []
+    converged = np.zeros(B0, dtype=bool)
+    rejected = np.zeros(B0, dtype=np.int64)
+    prev = None
+    is_cand = np.zeros(B0, dtype=bool)
+    R_default = q_default = None
+    for it in range(max_iters):
+        Mo, E = s._evaluate(act.X, act.LPh, act.chh)
+        bad = is_cand & ~(E <= prev) if prev is not None else is_cand
+        if bad.any():  # safeguard: those frames fall back to the plain descent step
+            rejected[act.frames[bad]] += 1
+            accel.reset(bad)
+            Rall = np.where(_cell_mask(bad, n), R_default, s._flat_rotations(act.X))
+            s._put_rotations(act.X, Rall)
+            q = np.where(_cell_mask(bad, n)[0], q_default, q)
+            cols = frame_columns(np.flatnonzero(bad))
+            Xb = act.X[:, cols]
+            Mob, Eb = s._evaluate(Xb, act.LPh[:, cols], act.chh[bad])
+            act.X[:, cols] = Xb
+            Mo[:, cols] = Mob
+            E[bad] = Eb
+        history.append((act.frames, E.copy()))
+        if callback is not None:
+            callback(it + 1, s._to_original(act.X), float(E[0]))
+        done = None
+        if tol > 0 and prev is not None:
+            done = (prev - E <= tol * np.abs(prev)) | (E <= 1e-15 * s._energy_scale)
+            converged[act.frames[done]] = True
+        if it == max_iters - 1:
+            break
+        if done is not None:
+            if done.any():
+                full[:, frame_columns(act.frames[done])] = act.X[:, frame_columns(np.flatnonzero(done))]
+                keep = ~done
+                if not keep.any():
+                    act.X = None
+                    break
+                cols = act.keep(keep)
+                Mo, E, is_cand = Mo[:, cols], E[keep], is_cand[keep]
+                if accel is not None:
+                    accel.keep(keep)
+                    q = _per_cell(_per_frame(q, len(keep))[keep], act.B)
+        prev = E
+        R_default, q_default, q, is_cand = _local_step(s, act, Mo, q, accel)
+    if act.X is not None:
+        full[:, frame_columns(act.frames)] = act.X
+    energies = np.full((B0, len(history)), np.nan)
+    for i, (frames, E) in enumerate(history):
+        energies[frames, i] = E
+    if B0 > 1:
+        q = None
+    elif accel is None or q is None:  # plain steps do not track the quaternions
+        q = rotations_to_quaternions(s._flat_rotations(full))
+    return full, energies, converged, rejected, q
+
+
+def _cell_mask(frames: np.ndarray, n: int) -> np.ndarray:
+    """``(1, 1, B n)`` mask of the cells of the frames where ``frames (B,) bool`` holds."""
+    return np.repeat(frames, n)[None, None, :]
+
+
+def _local_step(s, act: _Batch, Mo: np.ndarray, q, accel):
+    """Local step of every active frame, written into ``act.X``; with acceleration, the Anderson
+    candidate where there is one. Returns ``(R_default, q_default, q, is_candidate)``."""
+    ops, n, B = s._ops, s.n, act.B
+    fitter = s._fitter_for(B)
+    Rv = s._rotations_view(act.X)
+    if accel is None:  # plain local step, straight into the buffer
+        fitter.fit(ops.local_view(Mo), out=Rv)
+        return None, None, q, np.zeros(B, dtype=bool)
+    R_default = fitter.fit(ops.local_view(Mo)).reshape(3, 3, -1)
+    q_default = rotations_to_quaternions(R_default)
+    q_default *= np.where(np.einsum("an,an->n", q_default, q) < 0, -1.0, 1.0)
+    cand, ok = accel.step(_per_frame(q, B), _per_frame(q_default, B))
+    cand = _per_cell(cand, B)
+    norm = np.sqrt(np.einsum("an,an->n", cand, cand))
+    good_norm = (norm > 1e-8).reshape(B, n).all(axis=1)
+    if (ok & ~good_norm).any():
+        accel.reset(ok & ~good_norm)
+    ok &= good_norm
+    if not ok.any():
+        s._put_rotations(act.X, R_default)
+        return R_default, q_default, q_default, ok
+    mask = _cell_mask(ok, n)
+    q_new = np.where(mask[0], cand / np.where(mask[0, 0], norm, 1.0), q_default)
+    R_new = quaternions_to_rotations(q_new)
+    s._put_rotations(act.X, R_new if ok.all() else np.where(mask, R_new, R_default))
+    return R_default, q_default, q_new, ok
+
+
+def solve_open3d(s, X, T, LPh, chh, max_iters: int):
+    """Open3D 0.20's Smoothed ARAP iteration for all the frames of ``X`` (rest-pose start, Jacobi
+    rotations, exactly ``max_iters`` iterations). Returns ``(X, energies (B, max_iters))``."""
+    ops, n, nf = s._ops, s.n, s._ops.nf
+    B = X.shape[1] // 3
+    lamA = s.lam * s.area
+    rotation_norms = 6.0 * float(s.valence.sum())  # sum_k sum_{l in N(k)} (|R_k|^2 + |R_l|^2)
+    fitter = s._fitter_for(B)
+    Rv = s._rotations_view(X)
+    X[:n] = np.tile(ops.rest, (1, B))  # Open3D starts at the rest pose, handles included
+    energies = np.empty((B, max_iters))
+    for it in range(max_iters):
+        # local step from the previous iterate (Jacobi); no smoothing in the first iteration
+        # (X[n:] is zero then), where the covariance is not doubled either (same polar factor)
+        fitter.fit(ops.local_view(s._G @ X), out=Rv)
+        # global step, handle rows replaced by identity rows
+        BR = ops.B @ X[n:]
+        Bq = BR[:nf]
+        Pf = s._factor_solve(Bq - LPh)
+        X[:nf] = Pf
+        X[nf:n] = T
+        # Open3D's energy of (P, R): ARAP plus lam A sum_k sum_{l in N(k)} |R_k - R_l|^2
+        E = 2.0 * (frame_dot(Pf, Bq) + frame_dot(Pf, LPh) + chh) + s._rest_term - 4.0 * frame_dot(X[:n], BR)
+        if s.lam > 0:
+            R9 = X[n:].reshape(3, n, 3 * B).transpose(1, 0, 2).reshape(n, 9 * B)  # rows per vertex
+            AR = ops.adjacency @ R9
+            cross = np.einsum("lbfa,lbfa->f", R9.reshape(n, 3, B, 3), AR.reshape(n, 3, B, 3))
+            E = E + lamA * (rotation_norms - 2.0 * cross)
+        energies[:, it] = E
+    return X, energies
