@@ -1,0 +1,369 @@
+"""Contact estimation from the acoustic features: whether, where and how hard the finger is touched.
+
+:class:`ContactEstimator` maps POE-M's acoustic feature vector (:class:`~poe.models.inputs.AudioInput`)
+to
+
+- a contact **probability** (and a yes/no at a threshold chosen on validation data for the best F1);
+- a **location** on the rest outer surface (mm, base frame; also as height and azimuth, see
+  :mod:`poe.models.contact_surface`): a regressed point projected onto the rest surface;
+- an indentation **depth** (mm) and, when the training data has ``contact_force``, a **force** (N).
+
+Two learners (``ContactConfig.method``): ``"svm"``, the established baseline (RBF support vector
+classifier and regressors, Zöller et al., IJRR 2023; fitting needs scikit-learn), and ``"mlp"``,
+poe's multi-task MLP. Both see standardised features; regression targets are standardised on the
+training contacts and fitted on contact samples only.
+
+A saved estimator is a directory with ``config.yaml`` (the :class:`ContactConfig`), ``model.json``
+and ``checkpoint.pt`` (a flat tensor dict read with ``torch.load(weights_only=True)``) for the MLP
+or ``svm.npz`` (read with ``np.load(allow_pickle=False)``) for the SVM; no pickles.
+
+>>> est = ContactEstimator(load_config(ContactConfig, "configs/contact.yaml"), ds.finger)  # doctest: +SKIP
+>>> est.fit(ds, fit_idx, val_idx); pred = est.predict(est.features(ds, test_idx))      # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from ..audio import FeatureConfig
+from ..config import config_from_dict, config_to_dict, save_config
+from ..finger import Finger
+from .base import CHECKPOINT_FORMAT, read_checkpoint, read_model_json, write_checkpoint
+from .config import TrainConfig
+from .contact_backends import REGRESSION_OUTPUTS, MLPBackend, SVMBackend
+from .contact_surface import contact_targets, height_azimuth, rest_projector
+from .inputs import AudioInput, Standardizer, check_indices, servo_inputs
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["ContactMLPConfig", "ContactSVMConfig", "ContactConfig", "ContactPrediction", "ContactEstimator",
+           "best_f1_threshold"]
+
+KIND = "contact"
+
+
+@dataclass
+class ContactMLPConfig:
+    """poe's multi-task MLP: features -> hidden -> ``[logit, x, y, z, depth, force]``.
+
+    Attributes
+    ----------
+    hidden : tuple of int
+    dropout : float
+    regression_weight : float
+        Weight of the regression MSE (standardised units, contact samples) against the BCE.
+    """
+
+    hidden: tuple[int, ...] = (256, 256)
+    dropout: float = 0.1
+    regression_weight: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.hidden or any(isinstance(h, bool) or not isinstance(h, int) or h < 1 for h in self.hidden):
+            raise ValueError(f"mlp.hidden: expected layer widths >= 1, got {self.hidden!r}")
+        if not 0.0 <= float(self.dropout) < 1.0:
+            raise ValueError(f"mlp.dropout: expected a float in [0, 1), got {self.dropout!r}")
+        if not float(self.regression_weight) >= 0:
+            raise ValueError(f"mlp.regression_weight: expected a float >= 0, got {self.regression_weight!r}")
+
+
+@dataclass
+class ContactSVMConfig:
+    """The SVM baseline (RBF kernel on standardised features).
+
+    Attributes
+    ----------
+    C : float
+    epsilon : float
+        SVR insensitivity, in standardised target units.
+    gamma : "scale" or float
+        ``"scale"``: ``1 / (d * var(z))`` as scikit-learn.
+    """
+
+    C: float = 10.0
+    epsilon: float = 0.1
+    gamma: str | float = "scale"
+
+    def __post_init__(self) -> None:
+        if not float(self.C) > 0 or not float(self.epsilon) >= 0:
+            raise ValueError(f"svm: expected C > 0 and epsilon >= 0, got C={self.C!r}, epsilon={self.epsilon!r}")
+        if isinstance(self.gamma, str) and self.gamma != "scale" or not isinstance(self.gamma, str) and self.gamma <= 0:
+            raise ValueError(f"svm.gamma: expected 'scale' or a float > 0, got {self.gamma!r}")
+
+
+@dataclass
+class ContactConfig:
+    """One contact-estimator run (``configs/contact.yaml``).
+
+    Attributes
+    ----------
+    name : str
+        Run folder name.
+    model : "contact"
+        Marks the file as a contact-estimator config (for ``poe-train``).
+    method : {"mlp", "svm"}
+    features : FeatureConfig
+        The acoustic features (``features.mics`` drops microphones).
+    servo_inputs : bool
+        Append the two servo encoder positions to the features (an audio-plus-proprioception
+        variant; the acoustic-only estimator is the default).
+    location_target : {"auto", "material", "nearest"}
+        How ``contact_point`` becomes a rest-surface target (:func:`~poe.models.contact_surface.contact_targets`).
+    mlp : ContactMLPConfig
+    svm : ContactSVMConfig
+    train : TrainConfig
+        ``epochs``, ``batch_size``, ``lr``, ``weight_decay``, ``patience``, ``max_minutes``, ``seed``,
+        ``threads`` and ``val_fraction`` are used (the SVM only uses ``seed``).
+    """
+
+    name: str = "contact"
+    model: Literal["contact"] = "contact"
+    method: Literal["mlp", "svm"] = "mlp"
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    servo_inputs: bool = False
+    location_target: Literal["auto", "material", "nearest"] = "auto"
+    mlp: ContactMLPConfig = field(default_factory=ContactMLPConfig)
+    svm: ContactSVMConfig = field(default_factory=ContactSVMConfig)
+    train: TrainConfig = field(default_factory=lambda: TrainConfig(epochs=300, patience=30, progress=False,
+                                                                   val_chamfer=False))
+
+    def __post_init__(self) -> None:
+        if self.model != KIND:
+            raise ValueError(f"model: expected 'contact', got {self.model!r}")
+        if self.method not in ("mlp", "svm"):
+            raise ValueError(f"method: expected 'mlp' or 'svm', got {self.method!r}")
+        if self.location_target not in ("auto", "material", "nearest"):
+            raise ValueError(f"location_target: expected 'auto', 'material' or 'nearest', got {self.location_target!r}")
+        if any(c in self.name for c in "/\\") or self.name in (".", ".."):
+            raise ValueError(f"name: expected a plain folder name, got {self.name!r}")
+
+
+@dataclass
+class ContactPrediction:
+    """Contact estimates of k frames.
+
+    Attributes
+    ----------
+    probability : (k,) float64
+    contact : (k,) bool
+        ``probability >= threshold``.
+    location : (k, 3) float64
+        mm, on the rest outer surface (meaningful where there is contact).
+    height, azimuth : (k,) float64
+        mm above the base plane; degrees, ``atan2(y, x)``.
+    depth : (k,) float64
+        Indentation, mm (>= 0).
+    force : (k,) float64 or None
+        Newtons (>= 0); None when the training data had no ``contact_force``.
+    """
+
+    probability: np.ndarray
+    contact: np.ndarray
+    location: np.ndarray
+    height: np.ndarray
+    azimuth: np.ndarray
+    depth: np.ndarray
+    force: np.ndarray | None
+
+    @property
+    def has_force(self) -> bool:
+        return self.force is not None
+
+    def __len__(self) -> int:
+        return len(self.probability)
+
+
+def best_f1_threshold(probability, contact) -> float:
+    """The probability threshold with the highest F1 on (probability (n,), contact (n,) bool).
+
+    Candidates are midpoints between consecutive distinct probabilities; 0.5 without positives.
+    """
+    p = np.asarray(probability, np.float64)
+    y = np.asarray(contact, bool)
+    if p.shape != y.shape or p.ndim != 1:
+        raise ValueError(f"contact: expected shape {p.shape} like probability, got {y.shape}")
+    if not y.any():
+        return 0.5
+    u = np.unique(p)
+    cands = np.concatenate([(u[:-1] + u[1:]) / 2, [u[0] - 1e-12]]) if len(u) > 1 else u
+    pred = p[None] >= cands[:, None]
+    tp = (pred & y).sum(1)
+    f1 = 2 * tp / np.maximum(pred.sum(1) + y.sum(), 1)
+    return float(cands[int(np.argmax(f1))])
+
+
+class ContactEstimator:
+    """Contact probability, rest-surface location, depth and force from acoustic features.
+
+    Parameters
+    ----------
+    config : ContactConfig
+    finger : Finger
+    """
+
+    kind = KIND
+
+    def __init__(self, config: ContactConfig, finger: Finger):
+        if not isinstance(config, ContactConfig):
+            raise TypeError(f"config: expected a ContactConfig, got {type(config).__name__}")
+        self.config = config
+        self.finger = finger
+        self.input = AudioInput(config.features)
+        self.backend = None
+        self.x_norm: Standardizer | None = None
+        self.y_norm: Standardizer | None = None
+        self.has_force = False
+        self.threshold = 0.5
+        self.fitted = False
+
+    @property
+    def input_dim(self) -> int:
+        return self.input.dim + (2 if self.config.servo_inputs else 0)
+
+    def _make_backend(self):
+        cls = MLPBackend if self.config.method == "mlp" else SVMBackend
+        return cls(self.input_dim, self.config.mlp if self.config.method == "mlp" else self.config.svm)
+
+    # -- data ------------------------------------------------------------------------------
+    def features(self, ds, indices=None) -> np.ndarray:
+        """(k, input_dim) float32 acoustic features (then servo positions) of samples ``indices`` of ``ds``."""
+        if ds.finger.to_metadata() != self.finger.to_metadata():
+            raise ValueError(f"{getattr(ds, 'path', 'dataset')}: finger geometry differs from the estimator's")
+        idx = check_indices(ds, indices)
+        x = self.input(ds, idx)
+        return np.concatenate([x, servo_inputs(ds, idx)], axis=1) if self.config.servo_inputs else x
+
+    def _targets(self, ds, idx):
+        t = contact_targets(ds, idx, location=self.config.location_target, finger=self.finger)
+        force = t.force if self.has_force else np.zeros(len(idx))
+        y = np.concatenate([np.nan_to_num(t.location), t.depth[:, None], force[:, None]], axis=1)
+        mask = np.repeat(t.contact[:, None], len(REGRESSION_OUTPUTS), axis=1).astype(np.float32)
+        if not self.has_force:
+            mask[:, 4] = 0.0
+        return t, y, mask
+
+    # -- training --------------------------------------------------------------------------
+    def fit(self, ds, fit_indices, val_indices, *, metrics=None) -> dict:
+        """Train on samples ``fit_indices`` of ``ds``; early stopping and the threshold on ``val_indices``.
+
+        Returns a dict of summary numbers (samples, contacts, epochs, threshold, ...).
+        """
+        import torch
+
+        fit_idx, val_idx = check_indices(ds, fit_indices), check_indices(ds, val_indices)
+        self.input.fit(ds)
+        self.has_force = getattr(ds, "contact_force", None) is not None
+        t, y, mask = self._targets(ds, fit_idx)
+        tv, yv, mv = self._targets(ds, val_idx)
+        if t.contact.sum() < 2:
+            raise ValueError(f"{getattr(ds, 'path', 'dataset')}: {int(t.contact.sum())} contact samples among the "
+                             f"{len(fit_idx)} training samples; the contact estimator needs at least 2")
+        x, xv = self.features(ds, fit_idx), self.features(ds, val_idx)
+        self.x_norm = Standardizer.fit(x)
+        self.y_norm = Standardizer.fit(y, mask=mask > 0)
+        z, zv = self.x_norm.transform(x), self.x_norm.transform(xv)
+        yz = self.y_norm.transform(y.astype(np.float32)) * (mask > 0)
+        yvz = self.y_norm.transform(yv.astype(np.float32)) * (mv > 0)
+        torch.manual_seed(self.config.train.seed)  # the MLP's initial weights
+        self.backend = self._make_backend()
+        threads = torch.get_num_threads()
+        if self.config.train.threads:
+            torch.set_num_threads(self.config.train.threads)
+        try:
+            info = self.backend.fit(z, t.contact.astype(np.float32), yz, mask, zv, tv.contact.astype(np.float32),
+                                    yvz, mv, self.config.train, metrics=metrics)
+        finally:
+            torch.set_num_threads(threads)
+        self.fitted = True
+        pv = self.predict(xv).probability if len(val_idx) else np.zeros(0)
+        self.threshold = best_f1_threshold(pv, tv.contact) if len(val_idx) else 0.5
+        info.update({"method": self.config.method, "fit_samples": int(len(fit_idx)),
+                     "fit_contacts": int(t.contact.sum()), "val_samples": int(len(val_idx)),
+                     "threshold": self.threshold, "has_force": self.has_force, "location_target": t.method})
+        logger.info("contact %s: fitted on %d samples (%d contacts), threshold %.3f", self.config.method,
+                    len(fit_idx), t.contact.sum(), self.threshold)
+        return info
+
+    # -- inference -------------------------------------------------------------------------
+    def predict(self, features) -> ContactPrediction:
+        """Estimates for feature vectors ``features`` (k, input_dim) (or one (input_dim,))."""
+        if not self.fitted:
+            raise ValueError("ContactEstimator: not fitted; call fit() or load() first")
+        x = np.asarray(features, np.float32)
+        if x.ndim == 1:
+            x = x[None]
+        if x.ndim != 2 or x.shape[1] != self.input_dim:
+            raise ValueError(f"features: expected shape (k, {self.input_dim}), got {np.shape(features)}")
+        p, out = self.backend.predict(self.x_norm.transform(x))
+        y = out * self.y_norm.std + self.y_norm.mean
+        loc, _, _ = rest_projector(self.finger).project(np.nan_to_num(y[:, :3]))
+        h, az = height_azimuth(loc)
+        force = np.maximum(y[:, 4], 0.0) if self.has_force else None
+        return ContactPrediction(probability=p, contact=p >= self.threshold, location=loc, height=h, azimuth=az,
+                                 depth=np.maximum(y[:, 3], 0.0), force=force)
+
+    def predict_dataset(self, ds, indices=None) -> ContactPrediction:
+        """:meth:`predict` on the features of samples ``indices`` of ``ds``."""
+        return self.predict(self.features(ds, indices))
+
+    # -- checkpoints -----------------------------------------------------------------------
+    def save(self, directory) -> Path:
+        """Write ``config.yaml``, ``model.json`` and the weights into ``directory``."""
+        import torch
+
+        if not self.fitted:
+            raise ValueError("ContactEstimator: not fitted; nothing to save")
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        save_config(self.config, directory / "config.yaml")
+        common = {"input.mean": self.x_norm.mean, "input.std": self.x_norm.std, "target.mean": self.y_norm.mean,
+                  "target.std": self.y_norm.std, **{f"audio.{k}": v for k, v in self.input.state().items()}}
+        if self.config.method == "mlp":
+            write_checkpoint(directory, {**self.backend.state(),
+                                         **{k: torch.as_tensor(np.asarray(v)) for k, v in common.items()}})
+        else:
+            np.savez(directory / "svm.npz", **common, **self.backend.state())
+        meta = {"format": CHECKPOINT_FORMAT, "kind": KIND, "method": self.config.method,
+                "finger": self.finger.to_metadata(), "input_dim": self.input_dim, "has_force": self.has_force,
+                "threshold": self.threshold, "audio_config": config_to_dict(self.input.config)}
+        (directory / "model.json").write_text(json.dumps(meta, indent=1))
+        return directory
+
+    @classmethod
+    def load(cls, directory) -> "ContactEstimator":
+        """Rebuild a fitted estimator from a directory written by :meth:`save`."""
+        import yaml
+
+        directory = Path(directory)
+        meta = read_model_json(directory)
+        if meta["kind"] != KIND:
+            raise ValueError(f"{directory}: holds a {meta['kind']!r} model, not a contact estimator")
+        config = config_from_dict(ContactConfig, yaml.safe_load((directory / "config.yaml").read_text()) or {})
+        est = cls(config, Finger.from_metadata(meta["finger"]))
+        if config.method == "mlp":
+            sd, _ = read_checkpoint(directory)
+            arrays = {k: v.numpy() for k, v in sd.items() if not k.startswith("net.")}
+        else:
+            with np.load(directory / "svm.npz", allow_pickle=False) as f:
+                arrays = {k: f[k] for k in f.files}
+        est.input.config = config_from_dict(FeatureConfig, meta["audio_config"])
+        est.input.load_state({"background_power": arrays["audio.background_power"]})
+        if est.input_dim != meta["input_dim"]:  # noqa: SIM102
+            raise ValueError(f"{directory}: features have {est.input_dim} values, model.json says {meta['input_dim']}")
+        est.x_norm = Standardizer(arrays["input.mean"], arrays["input.std"])
+        est.y_norm = Standardizer(arrays["target.mean"], arrays["target.std"])
+        est.backend = est._make_backend()
+        est.backend.load_state(sd if config.method == "mlp" else
+                               {k: v for k, v in arrays.items() if not k.split(".")[0] in ("input", "target", "audio")})
+        est.has_force, est.threshold, est.fitted = bool(meta["has_force"]), float(meta["threshold"]), True
+        return est
+
+    def __repr__(self) -> str:
+        state = f"input_dim={self.input_dim}, threshold={self.threshold:.3f}" if self.fitted else "not fitted"
+        return f"ContactEstimator({self.config.method}, {state})"
