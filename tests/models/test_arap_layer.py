@@ -65,6 +65,28 @@ def test_forward_equals_smoothed_arap_on_mesh_with_boundary(lam, iters):
     assert np.abs(layer(torch.tensor(T)).numpy() - reference(layer, T)).max() < 1e-8
 
 
+def test_forward_from_initial_positions_equals_smoothed_arap(finger_case):
+    env, h, T = finger_case
+    layer = ARAPLayer(env.vertices, env.faces, h, lam=5e-4, iters=3)
+    start = np.stack([layer.reference.solve(t, max_iters=4, tol=0, anderson=0, warm_start=False).vertices
+                      for t in T + 0.5])
+    out = layer(torch.tensor(T), initial=torch.tensor(start)).numpy()
+    ref = np.stack([layer.reference.solve(t, max_iters=3, tol=0, anderson=0, initial=s).vertices
+                    for t, s in zip(T, start)])
+    assert np.abs(out - ref).max() < 1e-8
+    assert np.abs(out - layer(torch.tensor(T)).numpy()).max() > 1e-3  # the start matters
+    # a converged solution (positions and rotations) is a fixed point of the layer
+    conv = layer.reference.solve(T[0], max_iters=3000, tol=1e-14, warm_start=False)
+    again = layer(torch.tensor(T[:1]), initial=torch.tensor(conv.vertices),
+                  initial_rotations=torch.tensor(conv.rotations)).numpy()[0]
+    assert np.abs(again - conv.vertices).max() < 1e-5
+    # without its rotations the start is a fresh local step, which moves it
+    moved = layer(torch.tensor(T[:1]), initial=torch.tensor(conv.vertices)).numpy()[0]
+    assert np.abs(moved - conv.vertices).max() > 1e-3
+    with pytest.raises(ValueError, match=rf"initial: expected shape \(2, {layer.n}, 3\) or \({layer.n}, 3\)"):
+        layer(torch.tensor(T), initial=torch.tensor(start[:, :5]))
+
+
 def test_dense_solver_and_svd_fit_paths_agree():
     """The CUDA defaults (dense Cholesky, SVD rotation fit), run on CPU, give the same vertices."""
     layer, T = grid_case(lam=1e-3, iters=5)

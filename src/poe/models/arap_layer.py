@@ -82,36 +82,43 @@ class _SymmetricSolve(torch.autograd.Function):
         return ctx.solve(g.contiguous()), None
 
 
-def _vex(X: torch.Tensor) -> torch.Tensor:
-    """``(..., 3)``: ``(X32 - X23, X13 - X31, X21 - X12)`` (so ``<X, [w]_x> = w . vex(X)``)."""
-    return torch.stack([X[..., 2, 1] - X[..., 1, 2], X[..., 0, 2] - X[..., 2, 0], X[..., 1, 0] - X[..., 0, 1]], -1)
-
-
-def _cross_matrix(w: torch.Tensor) -> torch.Tensor:
-    """``[w]_x (..., 3, 3)`` of ``w (..., 3)``."""
-    z = torch.zeros_like(w[..., 0])
-    x, y, q = w.unbind(-1)
-    return torch.stack([torch.stack([z, -q, y], -1), torch.stack([q, z, -x], -1), torch.stack([-y, x, z], -1)], -2)
+def _soa(X: torch.Tensor) -> torch.Tensor:
+    """``(3, 3, N)`` contiguous copy of ``(..., 3, 3)`` (whole-array products of many 3x3 matrices
+    are much faster elementwise in this layout than as a batched matmul)."""
+    return X.reshape(-1, 9).t().contiguous().view(3, 3, -1)
 
 
 def _polar_backward(M: torch.Tensor, R: torch.Tensor, gR: torch.Tensor) -> torch.Tensor:
-    """Gradient w.r.t. ``M (..., 3, 3)`` of the rotation fit ``R`` given ``dL/dR``."""
-    H = R.transpose(-1, -2) @ M
-    H = 0.5 * (H + H.transpose(-1, -2))
-    tr = H.diagonal(dim1=-2, dim2=-1).sum(-1)
-    T = tr[..., None, None] * torch.eye(3, dtype=M.dtype, device=M.device) - H
-    t00, t01, t02 = T[..., 0, 0], T[..., 0, 1], T[..., 0, 2]
-    t11, t12, t22 = T[..., 1, 1], T[..., 1, 2], T[..., 2, 2]
+    """Gradient w.r.t. ``M (..., 3, 3)`` of the rotation fit ``R`` given ``dL/dR``.
+
+    ``R^T dR = [w]_x`` with ``T w = vex(R^T dM)``, ``T = tr(H) I - H``, ``H = R^T M``, so
+    ``dL/dM = R [T^{-1} vex(R^T dL/dR)]_x`` (``vex(X) = (X32 - X23, X13 - X31, X21 - X12)``;
+    ``T`` is symmetric, its inverse taken by cofactors).
+    """
+    Ms, Rs, Gs = _soa(M), _soa(R), _soa(gR)
+
+    def dot(A, i, j):  # (R^T A)[i, j] = sum_k R[k, i] A[k, j], an (N,) row
+        return Rs[0, i] * A[0, j] + Rs[1, i] * A[1, j] + Rs[2, i] * A[2, j]
+
+    h00, h11, h22 = dot(Ms, 0, 0), dot(Ms, 1, 1), dot(Ms, 2, 2)
+    tr = h00 + h11 + h22
+    t00, t11, t22 = tr - h00, tr - h11, tr - h22
+    t01 = -0.5 * (dot(Ms, 0, 1) + dot(Ms, 1, 0))
+    t02 = -0.5 * (dot(Ms, 0, 2) + dot(Ms, 2, 0))
+    t12 = -0.5 * (dot(Ms, 1, 2) + dot(Ms, 2, 1))
     a00, a11, a22 = t11 * t22 - t12 * t12, t00 * t22 - t02 * t02, t00 * t11 - t01 * t01
     a01, a02, a12 = t02 * t12 - t01 * t22, t01 * t12 - t02 * t11, t01 * t02 - t00 * t12
-    det = t00 * a00 + t01 * a01 + t02 * a02  # (a + b)(a + c)(b + c) >= 0
+    det = t00 * a00 + t01 * a01 + t02 * a02  # (a + b)(a + c)(b + c) >= 0 for signed singular values
     scale = 0.5 * tr  # a + b + c
     det = torch.maximum(det, _DET_MIN * scale ** 3 + torch.finfo(M.dtype).tiny)
-    v = _vex(R.transpose(-1, -2) @ gR)
-    v0, v1, v2 = v.unbind(-1)
-    g = torch.stack([a00 * v0 + a01 * v1 + a02 * v2, a01 * v0 + a11 * v1 + a12 * v2,
-                     a02 * v0 + a12 * v1 + a22 * v2], -1) / det[..., None]
-    return R @ _cross_matrix(g)
+    v0, v1, v2 = dot(Gs, 2, 1) - dot(Gs, 1, 2), dot(Gs, 0, 2) - dot(Gs, 2, 0), dot(Gs, 1, 0) - dot(Gs, 0, 1)
+    inv = 1.0 / det
+    g0 = (a00 * v0 + a01 * v1 + a02 * v2) * inv
+    g1 = (a01 * v0 + a11 * v1 + a12 * v2) * inv
+    g2 = (a02 * v0 + a12 * v1 + a22 * v2) * inv
+    c0, c1, c2 = Rs[:, 0], Rs[:, 1], Rs[:, 2]  # columns of R, (3, N) each
+    out = torch.stack([g2 * c1 - g1 * c2, g0 * c2 - g2 * c0, g1 * c0 - g0 * c1], 1)  # R [g]_x, (3, 3, N)
+    return out.permute(2, 0, 1).reshape(M.shape)
 
 
 def _fit_svd(M: torch.Tensor) -> torch.Tensor:
@@ -294,6 +301,8 @@ class ARAPLayer(torch.nn.Module):
                       for name, A in (("K", ops.K), ("Q", Q), ("B_f", B_f), ("L_fh", Lp[:nf, nf:]))}
         self._rest_free = torch.as_tensor(ops.rest[:nf], dtype=dtype, device=dev)
         self._iperm = torch.as_tensor(ops.iperm, device=dev)
+        self._perm_all = torch.as_tensor(ops.perm, device=dev)
+        self._perm_free = self._perm_all[:nf]
         self._solve, self.solver = self._make_solve(Lp[:nf, :nf].tocsc(), solver, dev, dtype)
         fit = rotation_fit if rotation_fit != "auto" else ("closed_form" if dev.type == "cpu" else "svd")
         self.rotation_fit = fit
@@ -358,14 +367,53 @@ class ARAPLayer(torch.nn.Module):
                              f"(frame, handle) {bad}")
         return x.to(self.dtype)
 
+    def _check_initial(self, initial, Bt: int) -> torch.Tensor:
+        n = self.n
+        if not isinstance(initial, torch.Tensor):
+            raise TypeError(f"initial: expected None or a torch.Tensor of shape ({Bt}, {n}, 3), "
+                            f"got {type(initial).__name__}")
+        x = initial.unsqueeze(0).expand(Bt, n, 3) if initial.ndim == 2 and initial.shape == (n, 3) else initial
+        if x.shape != (Bt, n, 3):
+            raise ValueError(f"initial: expected shape ({Bt}, {n}, 3) or ({n}, 3), got {tuple(initial.shape)}")
+        if not x.is_floating_point() or x.device != self.device:
+            raise TypeError(f"initial: expected a floating point tensor on {self.device}, got {x.dtype} on {x.device}")
+        if not bool(torch.isfinite(x).all()):
+            raise ValueError(f"initial: expected finite values ({Bt}, {n}, 3), got NaN or inf")
+        return x.to(self.dtype)[:, self._perm_free]
+
+    def _check_rotations(self, rotations, Bt: int) -> torch.Tensor:
+        n = self.n
+        if not isinstance(rotations, torch.Tensor):
+            raise TypeError(f"initial_rotations: expected None or a torch.Tensor of shape ({Bt}, {n}, 3, 3), "
+                            f"got {type(rotations).__name__}")
+        x = rotations.unsqueeze(0).expand(Bt, n, 3, 3) if rotations.shape == (n, 3, 3) else rotations
+        if x.shape != (Bt, n, 3, 3):
+            raise ValueError(f"initial_rotations: expected shape ({Bt}, {n}, 3, 3) or ({n}, 3, 3), "
+                             f"got {tuple(rotations.shape)}")
+        if not x.is_floating_point() or x.device != self.device or not bool(torch.isfinite(x).all()):
+            raise ValueError(f"initial_rotations: expected finite floating point values on {self.device}")
+        return x.to(self.dtype)[:, self._perm_all]
+
     # ------------------------------------------------------------------ public
-    def forward(self, handle_positions: torch.Tensor) -> torch.Tensor:
+    def forward(self, handle_positions: torch.Tensor, initial: torch.Tensor | None = None,
+                initial_rotations: torch.Tensor | None = None) -> torch.Tensor:
         """Deformed vertices.
 
         Parameters
         ----------
         handle_positions : (B, h, 3) float tensor on the layer's device
             Targets in the order of ``handle_ids``; cast to the layer's dtype (differentiably).
+        initial : (B, n, 3) or (n, 3) float tensor, optional
+            Start positions instead of the rest pose (as ``SmoothedARAP.solve(initial=...)``; the
+            handles are replaced by their targets), e.g. the detached converged numpy solution,
+            so that a few differentiable iterations start near the fixed point. Gradients flow
+            into it only if it requires them.
+        initial_rotations : (B, n, 3, 3) or (n, 3, 3) float tensor, optional
+            Cell rotations to start from (e.g. ``ARAPResult.rotations``, original vertex order):
+            the first local steps are skipped and the first iteration is a global solve with
+            them (the start of ``SmoothedARAP.solve`` warm-started from a previous solution).
+            With ``initial`` and these from a converged solve the layer returns that solution
+            (a fixed point), and its gradient is that of ``iters`` iterations from it.
 
         Returns
         -------
@@ -374,11 +422,15 @@ class ARAPLayer(torch.nn.Module):
         """
         Ph = self._check(handle_positions)
         Bt, nf, n = Ph.shape[0], self.nf, self.n
-        P = torch.cat([self._rest_free.expand(Bt, nf, 3), Ph], dim=1)
-        S = self._covariances(P)
-        R = self._fit_rotations(S)
-        if self.lam > 0:
-            R = self._fit_rotations(S + self._coupled(R))
+        start = self._rest_free.expand(Bt, nf, 3) if initial is None else self._check_initial(initial, Bt)
+        P = torch.cat([start, Ph], dim=1)
+        if initial_rotations is not None:
+            R = self._check_rotations(initial_rotations, Bt)
+        else:
+            S = self._covariances(P)
+            R = self._fit_rotations(S)
+            if self.lam > 0:
+                R = self._fit_rotations(S + self._coupled(R))
         LPh = self._mm("L_fh", Ph.transpose(0, 1).reshape(n - nf, Bt * 3))  # (nf, B * 3)
         for it in range(self.iters):
             Rmat = R.permute(3, 1, 0, 2).reshape(3 * n, Bt * 3)  # [c * n + l, (beta, a)] = R_l[a, c]
