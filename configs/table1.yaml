@@ -9,6 +9,9 @@ data:
   sim_overrides: []
 table1:
   figure_samples: 4
+  n_points: 6000                   # every method scored as 6,000 points: the rows' floors agree (docs/evaluation.md); null: native outputs
+  floors: true                     # score a perfect prediction in each row's representation
+  bootstrap_resamples: 10000       # claims: 95 % paired bootstrap intervals, seeded by `seed`
   train_overrides: []
   rows:
     - {label: Position-KNN, input: servo positions, config: configs/position_knn.yaml, paper_mean: 5.67, paper_max: 20.21}

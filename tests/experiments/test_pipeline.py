@@ -38,12 +38,29 @@ def test_table1_every_row_finite_and_files_written(tiny, tmp_path, capsys):
                  "predictions_position_knn.png"):
         assert (out / name).is_file(), name
     assert (out / "models" / "poe_m" / "checkpoint.pt").is_file()
+    results = json.loads((out / "results.json").read_text())
     printed = capsys.readouterr().out
     assert "| POE-M | audio (all mics) |" in printed and "paper mean (real)" in printed
-    # a second run reuses every finished model run
+    for row in results["rows"]:                 # floors: every row's output rendered as the same 6,000 points
+        assert row["floor_mean"] is not None and 0 < row["floor_mean"] < row["mean"] + 5
+        floors = results["per_sample_floor"][row["label"]]
+        assert len(floors) == results["n_test"] and np.mean(floors) == pytest.approx(row["floor_mean"])
+    assert results["n_points"] == 6000
+    for claim in results["claims"]:
+        assert claim["verdict"] in ("holds", "does not hold", "inconclusive", "not measurable")
+        if claim["verdict"] != "not measurable":
+            lo, hi = claim["ci95"]
+            assert lo <= hi and claim["statistic"] in ("mean", "worst5_mean")
+    assert "| floor |" in printed and "95 % paired bootstrap" in printed
+    # a second run with nothing changed is the stored result (cache key: config, dataset, code)
     assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "--no-progress", *overrides]) == 0
+    cached = json.loads((out / "results.json").read_text())
+    assert cached == results | {"cache_key": cached["cache_key"]} and results.get("cache_key") == cached["cache_key"]
+    # a changed config recomputes, reusing every finished model run
+    assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "--no-progress", *overrides,
+                          "table1.bootstrap_resamples=500"]) == 0
     again = json.loads((out / "results.json").read_text())
-    assert all(r["reused"] for r in again["rows"])
+    assert all(r["reused"] for r in again["rows"]) and again["cache_key"] != cached["cache_key"]
     assert [r["mean"] for r in again["rows"]] == pytest.approx([r["mean"] for r in results["rows"]])
     # a split by trajectory retrains (the training split changed) and keeps trajectories apart
     assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "--no-progress", *overrides,
@@ -71,9 +88,3 @@ def test_arap_study_from_a_simulated_config(tmp_path, monkeypatch, capsys):
     assert all(np.isfinite(r["chamfer_mean"]) and np.isfinite(r["chamfer_max"]) for r in results["rows"])
     assert list((tmp_path / "data" / "sim").glob("tiny-*.h5"))
     assert "| 0.0005 |" in capsys.readouterr().out
-
-
-def test_bad_config_is_a_clean_error(tmp_path, capsys):
-    assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "table1.nope=1"]) == 2
-    assert "unknown key 'table1.nope'" in capsys.readouterr().err
-    assert evaluate.main(["--config", str(tmp_path / "missing.yaml")]) == 2

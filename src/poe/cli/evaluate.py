@@ -7,6 +7,11 @@ Examples
     poe-eval --config configs/table1.yaml
     poe-eval --config configs/arap_study.yaml arap_study.n_samples=20
     poe-eval --config configs/table1.yaml data.path=my_robot.h5 name=table1-robot
+    poe-eval --config configs/table1_seeds.yaml seeds.backend=ray
+
+Bad input (a config or dataset that cannot be used: missing, empty, truncated, another format
+version) gives one line on stderr and exit status 2, before any run directory is created. A
+finished run whose config, dataset and poe source are unchanged is reused.
 """
 
 from __future__ import annotations
@@ -31,20 +36,27 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _error(exc: BaseException) -> int:
+    """Print ``exc`` as one line (``poe-eval: error: ...``) and return exit status 2."""
+    print("poe-eval: error: " + " ".join(str(exc).split()), file=sys.stderr)
+    return 2
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
     from ..config import load_config
-    from ..experiments import EvalConfig, run
+    from ..experiments import EvalConfig, InputError, run
 
     try:
         cfg = load_config(EvalConfig, args.config, args.overrides)
     except (OSError, ValueError) as exc:
-        print(f"poe-eval: {exc}", file=sys.stderr)
-        return 2
+        return _error(exc)
     t0 = time.perf_counter()
     try:
         results, out = run(cfg, progress=not args.no_progress)
+    except InputError as exc:
+        return _error(exc)
     except KeyboardInterrupt:
         print("poe-eval: interrupted; finished runs and the cached dataset are kept, rerun to resume",
               file=sys.stderr)

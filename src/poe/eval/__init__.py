@@ -5,6 +5,9 @@
   :func:`max_nearest_distance`, :func:`hausdorff`, :func:`nearest_distances`.
 - :mod:`poe.eval.summary`: :func:`evaluate_predictions` (per-sample values),
   :func:`summarize` (mean, max, median, quartiles), :func:`format_summary_table`.
+- :mod:`poe.eval.bootstrap`: :func:`paired_bootstrap`, :func:`group_bootstrap` (95 % intervals of
+  differences of per-sample statistics), :func:`verdict`, :func:`chain_verdict` (three-way verdicts).
+- :mod:`poe.eval.resample`: :func:`resample_cloud` (a cloud as exactly ``n`` points).
 - :mod:`poe.eval.figures`: :func:`plot_ucd_boxplot`, :func:`plot_clouds_side_by_side`.
 - :mod:`poe.eval.chamfer_torch`: differentiable chunked :func:`chamfer_distance` for
   training; imported (with torch) on first access only.
@@ -22,6 +25,8 @@ from .chamfer import (
     nearest_distances,
     unidirectional_chamfer,
 )
+from .bootstrap import STATISTICS, VERDICTS, chain_verdict, group_bootstrap, paired_bootstrap, verdict
+from .resample import resample_cloud
 from .summary import METRICS, evaluate_predictions, format_summary_table, summarize, summarize_methods
 
 _LAZY = {
@@ -52,5 +57,12 @@ __all__ = [
     "summarize",
     "summarize_methods",
     "format_summary_table",
+    "STATISTICS",
+    "VERDICTS",
+    "paired_bootstrap",
+    "group_bootstrap",
+    "verdict",
+    "chain_verdict",
+    "resample_cloud",
     *_LAZY,
 ]

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
-__all__ = ["DataSource", "TableRow", "Table1Config", "ARAPStudyConfig", "EvalConfig", "default_rows"]
+__all__ = ["DataSource", "TableRow", "Table1Config", "ARAPStudyConfig", "SeedsConfig", "EvalConfig", "default_rows"]
 
 
 @dataclass
@@ -64,11 +64,23 @@ class Table1Config:
         Dotted overrides applied to every row's training config (e.g. ``["train.epochs=2"]`` in CI).
     figure_samples : int
         Test samples shown in the predicted-vs-observed figure (contact cases included).
+    n_points : int or None
+        Every method's output is rendered as exactly this many points before scoring (6,000:
+        the count at which the floors of all rows agree on the twin, docs/evaluation.md); ``None``:
+        each method's native output (POE-M 8,000 surface samples, DeepSoRo its prototype's
+        1,000 points, the KNNs the stored cloud).
+    floors : bool
+        Score a perfect prediction in each row's representation (needs ground-truth meshes).
+    bootstrap_resamples : int
+        Resamples of the claims' paired bootstrap intervals (seeded by the experiment's ``seed``).
     """
 
     rows: list[TableRow] = field(default_factory=default_rows)
     train_overrides: list[str] = field(default_factory=list)
     figure_samples: int = 4
+    n_points: int | None = 6000
+    floors: bool = True
+    bootstrap_resamples: int = 10_000
 
     def __post_init__(self) -> None:
         if not self.rows:
@@ -78,6 +90,38 @@ class Table1Config:
             raise ValueError(f"table1.rows: labels must be unique, got {labels}")
         if self.figure_samples < 0:
             raise ValueError(f"table1.figure_samples must be >= 0, got {self.figure_samples}")
+        if self.n_points is not None and self.n_points < 1:
+            raise ValueError(f"table1.n_points must be >= 1 or null, got {self.n_points}")
+        if self.bootstrap_resamples < 1:
+            raise ValueError(f"table1.bootstrap_resamples must be >= 1, got {self.bootstrap_resamples}")
+
+
+@dataclass
+class SeedsConfig:
+    """Table I repeated over split seeds x training seeds on the same dataset (``task: table1_seeds``).
+
+    Attributes
+    ----------
+    split_seeds : list of int
+        Seeds of the random 80:20 split over samples (``poe.data.split_indices``).
+    train_seeds : list of int
+        ``train.seed`` of every row's model.
+    backend : {"process", "ray"}
+        How the independent runs are executed in parallel (as ``poe-simulate --backend``).
+    workers : int or None
+        Parallel runs (None: all cores, at most the number of runs).
+    """
+
+    split_seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    train_seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    backend: Literal["process", "ray"] = "process"
+    workers: int | None = None
+
+    def __post_init__(self) -> None:
+        if not self.split_seeds or not self.train_seeds:
+            raise ValueError("seeds: expected at least one split seed and one training seed")
+        if self.workers is not None and self.workers < 1:
+            raise ValueError(f"seeds.workers must be >= 1 or null, got {self.workers}")
 
 
 @dataclass
@@ -125,7 +169,7 @@ class EvalConfig:
 
     Attributes
     ----------
-    task : {"table1", "arap_study"}
+    task : {"table1", "arap_study", "table1_seeds"}
     name : str
         Output folder name under ``out_dir``.
     out_dir : str
@@ -138,9 +182,11 @@ class EvalConfig:
     data : DataSource
     table1 : Table1Config
     arap_study : ARAPStudyConfig
+    seeds : SeedsConfig
+        Used by ``task: table1_seeds`` only.
     """
 
-    task: Literal["table1", "arap_study"] = "table1"
+    task: Literal["table1", "arap_study", "table1_seeds"] = "table1"
     name: str = "table1"
     out_dir: str = "runs"
     seed: int = 0
@@ -148,6 +194,7 @@ class EvalConfig:
     data: DataSource = field(default_factory=DataSource)
     table1: Table1Config = field(default_factory=Table1Config)
     arap_study: ARAPStudyConfig = field(default_factory=ARAPStudyConfig)
+    seeds: SeedsConfig = field(default_factory=SeedsConfig)
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name:

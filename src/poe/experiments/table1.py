@@ -13,8 +13,11 @@ import numpy as np
 from ..config import config_hash, load_config
 from ..data import PoeDataset
 from ..eval import evaluate_predictions, summarize
+from ..eval.bootstrap import worst_fraction_mean
 from .claims import check_claims
 from .config import Table1Config, TableRow
+from .representation import GroundTruthRenderer, predict_points, row_floors
+from .tables import table_latex, table_markdown
 
 logger = logging.getLogger(__name__)
 
@@ -67,87 +70,87 @@ def _pick_figure_samples(contact: np.ndarray, n: int, seed: int) -> np.ndarray:
     return np.asarray(sorted(picks), dtype=int)
 
 
+def _whole_training_split(model, ds, label: str):
+    """KNN rows retrieve from the whole training split (fit and validation parts): a lookup
+    table has nothing to validate, so leaving the validation part out only loses neighbours."""
+    from ..models.knn import NearestNeighborModel
+
+    train = np.asarray(ds.split["train"], np.int64)
+    if isinstance(model, NearestNeighborModel) and not np.array_equal(np.sort(model.train_indices), train):
+        logger.info("%s: lookup table = the whole training split (%d samples, the run stored %d)", label,
+                    len(train), len(model.train_indices))
+        model.fit(ds, train)
+    return model
+
+
+def _row_result(row: TableRow, run_dir: Path, summary: dict, reused: bool, values, floors, contact, predict_s,
+                n_test: int) -> dict:
+    stats = summarize(values)
+    return {"label": row.label, "input": row.input, "config": row.config, "run_dir": str(run_dir),
+            "reused": reused, "train_seconds": summary.get("train_seconds"),
+            "predict_ms_per_sample": 1000 * predict_s / n_test,
+            "paper_mean": row.paper_mean, "paper_max": row.paper_max,
+            "worst5_mean": float(worst_fraction_mean(values)),
+            "floor_mean": None if floors is None else float(np.mean(floors)),
+            "contact_mean": float(values[contact].mean()) if contact.any() else None,
+            "no_contact_mean": float(values[~contact].mean()) if (~contact).any() else None,
+            **stats}
+
+
 def run_table1(ds: PoeDataset, cfg: Table1Config, out_dir: Path, *, seed: int = 0,
-               split_name: str = "stored") -> dict:
+               split_name: str = "stored", figures: bool = True) -> dict:
     """Evaluate every row on ``ds.split["test"]``; write results, tables and figures into ``out_dir``.
 
-    ``split_name`` only labels the tables (``"stored"``: the dataset's random 80:20 split).
+    Every row's output is rendered as ``cfg.n_points`` points (:mod:`.representation`) and its
+    floor (a perfect prediction in that representation) is scored alongside. ``split_name`` only
+    labels the tables (``"stored"``: the dataset's random 80:20 split).
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     test = ds.split["test"]
     observed = ds.clouds(test)
     contact = ds.contact[test]
+    renderer = GroundTruthRenderer(ds, seed=seed) if cfg.floors and ds.has_mesh else None
     per_sample: dict[str, np.ndarray] = {}
+    per_floor: dict[str, list | None] = {}
+    floor_cache: dict = {}
     rows_out = []
     predictions = {}
     fig_pos = _pick_figure_samples(contact, cfg.figure_samples, seed)
     for row in cfg.rows:
         run_dir = out_dir / "models" / _slug(row.label)
         model, summary, reused = train_or_reuse(row, cfg.train_overrides, ds, run_dir)
+        model = _whole_training_split(model, ds, row.label)
         t0 = time.perf_counter()
-        predicted = model.predict_clouds(ds, test)
+        predicted = predict_points(model, ds, test, cfg.n_points)
         predict_s = time.perf_counter() - t0
         values = evaluate_predictions(observed, predicted)
         if not np.all(np.isfinite(values)):
             raise ValueError(f"{row.label}: non-finite Chamfer distances")
+        floors = row_floors(renderer, model, test, observed, cfg.n_points, floor_cache)
         per_sample[row.label] = values
+        per_floor[row.label] = None if floors is None else floors.tolist()
         predictions[row.label] = [predicted[k] for k in fig_pos]
-        stats = summarize(values)
-        rows_out.append({"label": row.label, "input": row.input, "config": row.config, "run_dir": str(run_dir),
-                         "reused": reused, "train_seconds": summary.get("train_seconds"),
-                         "predict_ms_per_sample": 1000 * predict_s / len(test),
-                         "paper_mean": row.paper_mean, "paper_max": row.paper_max,
-                         "contact_mean": float(values[contact].mean()) if contact.any() else None,
-                         "no_contact_mean": float(values[~contact].mean()) if (~contact).any() else None,
-                         **stats})
-        logger.info("%s: mean %.2f mm, max %.2f mm over %d test samples", row.label, stats["mean"], stats["max"],
-                    stats["n"])
-    claims = check_claims(per_sample, contact)
+        rows_out.append(_row_result(row, run_dir, summary, reused, values, floors, contact, predict_s, len(test)))
+        logger.info("%s: mean %.2f mm, max %.2f mm, floor %s over %d test samples", row.label, values.mean(),
+                    values.max(), "n/a" if floors is None else f"{floors.mean():.2f} mm", len(test))
+    floor_means = [r["floor_mean"] for r in rows_out if r["floor_mean"] is not None]
+    spread = float(max(floor_means) - min(floor_means)) if floor_means else None
+    if spread is not None and spread > 0.1:
+        logger.warning("the rows' floors differ by %.2f mm (> 0.1 mm): the rows are not on equal footing; "
+                       "see docs/evaluation.md (table1.n_points)", spread)
+    claims = check_claims(per_sample, contact, n_resamples=cfg.bootstrap_resamples, seed=seed)
     results = {"dataset": str(ds.path), "source": ds.source, "split": split_name, "n_test": int(len(test)),
-               "n_train": int(len(ds.split["train"])), "n_test_contact": int(contact.sum()), "rows": rows_out,
-               "claims": claims, "per_sample": {k: v.tolist() for k, v in per_sample.items()},
+               "n_train": int(len(ds.split["train"])), "n_test_contact": int(contact.sum()),
+               "n_points": cfg.n_points, "floor_spread": spread, "bootstrap_resamples": cfg.bootstrap_resamples,
+               "bootstrap_seed": seed, "rows": rows_out, "claims": claims,
+               "per_sample": {k: v.tolist() for k, v in per_sample.items()}, "per_sample_floor": per_floor,
                "test_indices": test.tolist()}
     (out_dir / "results.json").write_text(json.dumps(results, indent=1))
     (out_dir / "table.md").write_text(table_markdown(results))
     (out_dir / "table.tex").write_text(table_latex(results))
-    _figures(test, observed, per_sample, predictions, fig_pos, contact, out_dir)
+    if figures:
+        _figures(test, observed, per_sample, predictions, fig_pos, contact, out_dir)
     return results
-
-
-def table_markdown(results: dict) -> str:
-    """Table I as Markdown: ours (twin or collected data) next to the paper's real-robot numbers."""
-    where = "digital twin" if results["source"] == "sim" else results["source"]
-    split = ("split by trajectory" if results.get("split") == "trajectory"
-             else "random 80:20 split over samples, as in the paper")
-    lines = [
-        f"Unidirectional Chamfer distance on the test split ({results['n_test']} samples, "
-        f"{results['n_test_contact']} with contact; {where}; {split}), mm. "
-        "Paper columns: the real robot (Yoo et al., ICRA 2024, Table I), not comparable sample for sample.",
-        "",
-        "| method | input | mean | max | median | Q1 | Q3 | paper mean (real) | paper max (real) |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
-    ]
-    fmt = lambda v: "" if v is None else f"{v:.2f}"  # noqa: E731
-    for r in results["rows"]:
-        lines.append(f"| {r['label']} | {r['input']} | {r['mean']:.2f} | {r['max']:.2f} | {r['median']:.2f} | "
-                     f"{r['q1']:.2f} | {r['q3']:.2f} | {fmt(r['paper_mean'])} | {fmt(r['paper_max'])} |")
-    lines += ["", "Claims of the paper, checked on this data:", ""]
-    for c in results["claims"]:
-        verdict = {True: "holds", False: "does not hold", None: "not measurable"}[c["holds"]]
-        lines.append(f"- {c['claim']}: **{verdict}** ({c['evidence']})")
-    return "\n".join(lines) + "\n"
-
-
-def table_latex(results: dict) -> str:
-    """Table I as a LaTeX tabular."""
-    fmt = lambda v: "--" if v is None else f"{v:.2f}"  # noqa: E731
-    lines = [r"\begin{tabular}{llrrrr}", r"\toprule",
-             r"Method & Input & Avg. (ours) & Max (ours) & Avg. (paper) & Max (paper) \\", r"\midrule"]
-    for r in results["rows"]:
-        lines.append(f"{r['label']} & {r['input']} & {r['mean']:.2f} & {r['max']:.2f} & "
-                     f"{fmt(r['paper_mean'])} & {fmt(r['paper_max'])} \\\\")
-    lines += [r"\bottomrule", r"\end{tabular}"]
-    return "\n".join(lines) + "\n"
 
 
 def _figures(test, observed, per_sample, predictions, fig_pos, contact, out_dir: Path) -> None:

@@ -1,0 +1,412 @@
+"""The contact table (issue 17): detection, localisation, depth and force from the six microphones.
+
+Every estimator row (``configs/contact.yaml`` with overrides; by default the SVM baseline and poe's
+multi-task MLP) is trained on the training split (early stopping and the detection threshold on
+a validation part of it) and scored on the test split:
+
+- detection: AUROC of the contact probability, and F1 at the validation threshold (best F1);
+- localisation: Euclidean distance (mm, straight line, not geodesic) between the predicted and
+  the true contact location on the rest outer surface, over the *true* contacts of the test split
+  (whether detected or not): median and 90th percentile;
+- depth (mm) and force (N, only when the file has ``contact_force``): mean absolute error on true
+  contacts;
+- each with a seeded percentile-bootstrap interval (resampling test trajectories, or samples);
+- a microphone ablation: each microphone's features removed (``features.mics`` without it) and
+  the estimator retrained;
+- ``localisation_error.png``: the error of every true test contact at its place on the unrolled
+  finger surface (azimuth, height), per estimator.
+
+Outputs under ``<out_dir>/<name>/``: ``results.json``, ``table.md``, ``localisation_error.png``,
+and ``models/<row>/`` (each a saved :class:`~poe.models.contact.ContactEstimator`).
+
+Run it with ``python -m poe.experiments.contact_table --config configs/contact_table.yaml``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from .config import DataSource
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["ContactRow", "ContactTableSection", "ContactTableConfig", "auroc", "contact_metrics",
+           "bootstrap_metrics", "run_contact_table", "main"]
+
+METRICS = ("auroc", "f1", "loc_median_mm", "loc_p90_mm", "depth_mae_mm", "force_mae_n")
+
+
+@dataclass
+class ContactRow:
+    """One estimator of the table: a :class:`~poe.models.contact.ContactConfig` file plus overrides."""
+
+    label: str
+    config: str = "configs/contact.yaml"
+    overrides: list[str] = field(default_factory=list)
+
+
+def default_contact_rows() -> list[ContactRow]:
+    return [ContactRow("SVM (baseline)", "configs/contact.yaml", ["method=svm"]),
+            ContactRow("MLP (poe)", "configs/contact.yaml", ["method=mlp"])]
+
+
+@dataclass
+class ContactTableSection:
+    """What the contact table computes.
+
+    Attributes
+    ----------
+    rows : list of ContactRow
+    train_overrides : list of str
+        Applied to every row's config (e.g. ``["train.epochs=2"]`` in tests).
+    ablation : list of str
+        Labels of the rows retrained once per dropped microphone (empty: no ablation).
+    n_bootstrap : int
+        Bootstrap resamples (0: no intervals).
+    bootstrap_unit : {"trajectory", "sample"}
+        Resample whole test trajectories (samples of one contact episode are not independent) or
+        single samples.
+    confidence : float
+    figure : bool
+    """
+
+    rows: list[ContactRow] = field(default_factory=default_contact_rows)
+    train_overrides: list[str] = field(default_factory=list)
+    ablation: list[str] = field(default_factory=lambda: ["SVM (baseline)", "MLP (poe)"])
+    n_bootstrap: int = 10000
+    bootstrap_unit: Literal["trajectory", "sample"] = "trajectory"
+    confidence: float = 0.95
+    figure: bool = True
+
+    def __post_init__(self) -> None:
+        labels = [r.label for r in self.rows]
+        if not labels or len(set(labels)) != len(labels):
+            raise ValueError(f"contact_table.rows: expected at least one row with unique labels, got {labels}")
+        unknown = [a for a in self.ablation if a not in labels]
+        if unknown:
+            raise ValueError(f"contact_table.ablation: {unknown} are not row labels ({labels})")
+        if self.n_bootstrap < 0 or not 0 < self.confidence < 1:
+            raise ValueError(f"contact_table: expected n_bootstrap >= 0 and confidence in (0, 1), got "
+                             f"{self.n_bootstrap}, {self.confidence}")
+
+
+@dataclass
+class ContactTableConfig:
+    """``configs/contact_table.yaml``: the top level as :class:`~poe.experiments.config.EvalConfig`."""
+
+    task: Literal["contact_table"] = "contact_table"
+    name: str = "contact_table"
+    out_dir: str = "runs"
+    seed: int = 0
+    split: Literal["stored", "trajectory"] = "stored"
+    data: DataSource = field(default_factory=DataSource)
+    contact_table: ContactTableSection = field(default_factory=ContactTableSection)
+
+    def __post_init__(self) -> None:
+        if not self.name or "/" in self.name:
+            raise ValueError(f"name: expected a folder name without '/', got {self.name!r}")
+
+
+# -- metrics ----------------------------------------------------------------------------
+def auroc(score, label) -> float:
+    """Area under the ROC curve (Mann-Whitney, ties counted half); NaN without both classes."""
+    from scipy.stats import rankdata
+
+    s, y = np.asarray(score, np.float64), np.asarray(label, bool)
+    n_pos, n_neg = int(y.sum()), int((~y).sum())
+    if not n_pos or not n_neg:
+        return float("nan")
+    r = rankdata(s)
+    return float((r[y].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def _f1(pred, label) -> float:
+    tp = int((pred & label).sum())
+    denom = int(pred.sum() + label.sum())
+    return 2 * tp / denom if denom else float("nan")
+
+
+def contact_metrics(probability, predicted, label, loc_error, depth_error, force_error=None) -> dict:
+    """The table's numbers for one set of samples.
+
+    Parameters
+    ----------
+    probability : (n,) float
+    predicted : (n,) bool
+        Contact decisions at the validation threshold.
+    label : (n,) bool
+        True contact.
+    loc_error, depth_error : (n,) float
+        Absolute errors (mm); only entries with ``label`` count.
+    force_error : (n,) float or None
+    """
+    y = np.asarray(label, bool)
+    out = {"auroc": auroc(probability, y), "f1": _f1(np.asarray(predicted, bool), y)}
+    hit = np.asarray(loc_error)[y]
+    out["loc_median_mm"] = float(np.median(hit)) if len(hit) else float("nan")
+    out["loc_p90_mm"] = float(np.percentile(hit, 90)) if len(hit) else float("nan")
+    out["depth_mae_mm"] = float(np.mean(np.asarray(depth_error)[y])) if y.any() else float("nan")
+    out["force_mae_n"] = (float(np.mean(np.asarray(force_error)[y])) if force_error is not None and y.any()
+                          else None)
+    return out
+
+
+def bootstrap_metrics(arrays: dict, groups, n: int, confidence: float, seed: int) -> dict:
+    """Percentile-bootstrap intervals ``{metric: [lo, hi]}`` of :func:`contact_metrics`.
+
+    ``arrays``: the keyword arguments of :func:`contact_metrics` ((n_samples,) each); ``groups``
+    (n_samples,) int: the resampled units (trajectory ids, or ``arange`` for samples).
+    """
+    if n <= 0:
+        return {}
+    groups = np.asarray(groups)
+    units, inverse = np.unique(groups, return_inverse=True)
+    members = [np.flatnonzero(inverse == u) for u in range(len(units))]
+    rng = np.random.default_rng(seed)
+    draws = {k: [] for k in METRICS}
+    for _ in range(n):
+        pick = np.concatenate([members[u] for u in rng.integers(0, len(units), len(units))])
+        m = contact_metrics(**{k: (None if v is None else np.asarray(v)[pick]) for k, v in arrays.items()})
+        for k in METRICS:
+            draws[k].append(np.nan if m[k] is None else m[k])
+    a = (1 - confidence) / 2
+    out = {}
+    for k, v in draws.items():
+        v = np.asarray(v, np.float64)
+        out[k] = None if np.all(np.isnan(v)) else [float(np.nanpercentile(v, 100 * a)),
+                                                    float(np.nanpercentile(v, 100 * (1 - a)))]
+    return out
+
+
+# -- one estimator ----------------------------------------------------------------------
+def _slug(label: str) -> str:
+    return re.sub(r"[^a-z0-9]+", "_", label.lower()).strip("_")
+
+
+def _row_config(row: ContactRow, section: ContactTableSection, extra=()):
+    from ..config import load_config
+    from ..models.contact import ContactConfig
+
+    return load_config(ContactConfig, row.config, [*section.train_overrides, *row.overrides, *extra])
+
+
+def _score(est, ds, test, truth, section, seed) -> tuple[dict, np.ndarray]:
+    """Metrics and intervals of a fitted estimator on the test samples; also the location errors."""
+    pred = est.predict_dataset(ds, test)
+    loc_err = np.where(truth.contact, np.linalg.norm(pred.location - np.nan_to_num(truth.location), axis=1), np.nan)
+    arrays = {"probability": pred.probability, "predicted": pred.contact, "label": truth.contact,
+              "loc_error": loc_err, "depth_error": np.abs(pred.depth - truth.depth),
+              "force_error": (None if pred.force is None or truth.force is None
+                              else np.abs(pred.force - truth.force))}
+    groups = ds.trajectory[test] if section.bootstrap_unit == "trajectory" else np.arange(len(test))
+    metrics = contact_metrics(**arrays)
+    metrics["ci"] = bootstrap_metrics(arrays, groups, section.n_bootstrap, section.confidence, seed)
+    metrics["threshold"] = float(est.threshold)
+    return metrics, loc_err
+
+
+def _fit_row(cfg, ds, train, out_dir: Path | None):
+    """Fit one ContactConfig on ``train`` (fit/validation split inside it); returns (estimator, info)."""
+    from ..data import validation_split
+    from ..models.contact import ContactEstimator
+
+    fit, val = validation_split(train, cfg.train.val_fraction, cfg.train.seed)
+    est = ContactEstimator(cfg, ds.finger)
+    t0 = time.perf_counter()
+    info = est.fit(ds, fit, val)
+    info["fit_seconds"] = time.perf_counter() - t0
+    if out_dir is not None:
+        est.save(out_dir)
+    return est, info
+
+
+def _skip_reason(cfg) -> str | None:
+    from ..models.contact_backends import sklearn_available
+
+    if cfg.method == "svm" and not sklearn_available():
+        return "scikit-learn is not installed (pip install scikit-learn)"
+    return None
+
+
+def _reference(ds, train, test, truth, location: str) -> dict:
+    """Chance levels: the mean training contact location (on the surface) and mean depth for every contact."""
+    from ..models.contact_surface import contact_targets, rest_projector
+
+    t = contact_targets(ds, train, location=location)
+    mean_loc, _, _ = rest_projector(ds.finger).project(np.nanmean(t.location[t.contact], axis=0)[None])
+    err = np.linalg.norm(truth.location[truth.contact] - mean_loc, axis=1)
+    depth = np.abs(truth.depth[truth.contact] - t.depth[t.contact].mean())
+    return {"loc_median_mm": float(np.median(err)), "loc_p90_mm": float(np.percentile(err, 90)),
+            "depth_mae_mm": float(depth.mean()), "auroc": 0.5}
+
+
+# -- figure and table -------------------------------------------------------------------
+def _figure(path: Path, panels: list[tuple[str, np.ndarray, np.ndarray]], finger) -> Path:
+    """Localisation error (colour) of the true test contacts at (azimuth, height), one panel per row."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..models.contact_surface import height_azimuth
+
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 4.6), squeeze=False, sharey=True)
+    vmax = max(float(np.nanpercentile(e, 95)) for _, _, e in panels if np.isfinite(e).any())
+    h_mic, az_mic = height_azimuth(finger.mic_positions)
+    for ax, (label, loc, err) in zip(axes[0], panels):
+        h, az = height_azimuth(loc)
+        sc = ax.scatter(az, h, c=err, cmap="viridis", vmin=0, vmax=vmax, s=22, edgecolors="k", linewidths=0.3)
+        ax.scatter(az_mic, h_mic, marker="^", c="red", s=50, label="microphones")
+        for i, (a, z) in enumerate(zip(az_mic, h_mic)):
+            ax.annotate(f"mic{i + 1}", (a, z), textcoords="offset points", xytext=(4, 4), fontsize=7, color="red")
+        ax.set_title(f"{label}: median {np.nanmedian(err):.1f} mm")
+        ax.set_xlabel("azimuth (deg)")
+        ax.set_xlim(-180, 180)
+        ax.set_xticks([-180, -90, 0, 90, 180])
+    axes[0][0].set_ylabel("height above the base (mm)")
+    axes[0][0].legend(loc="lower left", fontsize=7)
+    fig.colorbar(sc, ax=axes[0].tolist(), label="localisation error (mm, Euclidean, rest surface)")
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def _cell(m: dict, key: str, fmt: str) -> str:
+    v = m.get(key)
+    if v is None or (isinstance(v, float) and np.isnan(v)):
+        return "—"
+    ci = (m.get("ci") or {}).get(key)
+    return f"{v:{fmt}}" + (f" [{ci[0]:{fmt}}, {ci[1]:{fmt}}]" if ci else "")
+
+
+def render_table(results: dict) -> str:
+    """Markdown of the main table, the reference line and the microphone ablation."""
+    lines = [f"Test split: {results['n_test']} samples, {results['n_test_contacts']} with contact; "
+             f"{int(100 * results['confidence'])} % bootstrap intervals over test {results['bootstrap_unit']}s "
+             f"({results['n_bootstrap']} resamples). Localisation: Euclidean distance on the rest surface (mm), "
+             f"true contacts; location target: {results['location_target']}.", "",
+             "| estimator | AUROC | F1 | loc. median (mm) | loc. p90 (mm) | depth MAE (mm) | force MAE (N) |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
+    for label, m in results["rows"].items():
+        if "skipped" in m:
+            lines.append(f"| {label} | skipped: {m['skipped']} | | | | | |")
+            continue
+        lines.append(f"| {label} | {_cell(m, 'auroc', '.3f')} | {_cell(m, 'f1', '.3f')} | "
+                     f"{_cell(m, 'loc_median_mm', '.1f')} | {_cell(m, 'loc_p90_mm', '.1f')} | "
+                     f"{_cell(m, 'depth_mae_mm', '.2f')} | {_cell(m, 'force_mae_n', '.2f')} |")
+    ref = results["reference"]
+    lines.append(f"| chance (mean training location and depth) | 0.5 | | {ref['loc_median_mm']:.1f} | "
+                 f"{ref['loc_p90_mm']:.1f} | {ref['depth_mae_mm']:.2f} | |")
+    if results["ablation"]:
+        lines += ["", "Microphone ablation (the microphone's features removed, estimator retrained):", "",
+                  "| estimator | without | AUROC | loc. median (mm) | depth MAE (mm) |", "|---|---|---:|---:|---:|"]
+        for label, per_mic in results["ablation"].items():
+            for mic, m in per_mic.items():
+                lines.append(f"| {label} | {mic} | {_cell(m, 'auroc', '.3f')} | {_cell(m, 'loc_median_mm', '.1f')} | "
+                             f"{_cell(m, 'depth_mae_mm', '.2f')} |")
+    return "\n".join(lines) + "\n"
+
+
+# -- the experiment ---------------------------------------------------------------------
+def _splits(cfg: ContactTableConfig, ds) -> tuple[np.ndarray, np.ndarray]:
+    from ..data import trajectory_split
+
+    s = ds.split if cfg.split == "stored" else trajectory_split(ds.trajectory, 0.2, cfg.seed)
+    return np.asarray(s["train"], np.int64), np.asarray(s["test"], np.int64)
+
+
+def run_contact_table(config: ContactTableConfig, *, progress: bool = True) -> tuple[dict, Path]:
+    """Train and score every row (and the ablation); write the outputs. Returns (results, out folder)."""
+    from ..data import open_dataset
+    from ..models.contact_surface import contact_targets
+    from .data_source import resolve_dataset
+
+    if not isinstance(config, ContactTableConfig):
+        raise TypeError(f"config: expected a ContactTableConfig, got {type(config).__name__}")
+    sec = config.contact_table
+    out = Path(config.out_dir) / config.name
+    out.mkdir(parents=True, exist_ok=True)
+    t_start = time.perf_counter()
+    with open_dataset(resolve_dataset(config.data, progress=progress)) as ds:
+        train, test = _splits(config, ds)
+        first = _row_config(sec.rows[0], sec)
+        truth = contact_targets(ds, test, location=first.location_target)
+        results = {"dataset": str(ds.path), "n_test": int(len(test)), "n_test_contacts": int(truth.contact.sum()),
+                   "location_target": truth.method, "has_force": truth.force is not None,
+                   "n_bootstrap": sec.n_bootstrap, "bootstrap_unit": sec.bootstrap_unit,
+                   "confidence": sec.confidence, "split": config.split, "rows": {}, "ablation": {},
+                   "reference": _reference(ds, train, test, truth, first.location_target)}
+        panels = []
+        for k, row in enumerate(sec.rows):
+            cfg = _row_config(row, sec)
+            reason = _skip_reason(cfg)
+            if reason:
+                logger.warning("%s: skipped: %s", row.label, reason)
+                results["rows"][row.label] = {"skipped": reason}
+                continue
+            est, info = _fit_row(cfg, ds, train, out / "models" / _slug(row.label))
+            metrics, loc_err = _score(est, ds, test, truth, sec, config.seed + k)
+            metrics["fit"] = info
+            results["rows"][row.label] = metrics
+            logger.info("%s: AUROC %.3f, localisation median %.1f mm", row.label, metrics["auroc"],
+                        metrics["loc_median_mm"])
+            panels.append((row.label, truth.location[truth.contact], loc_err[truth.contact]))
+            if row.label in sec.ablation:
+                results["ablation"][row.label] = _ablation(row, sec, ds, train, test, truth, config.seed + k)
+        if sec.figure and panels and truth.contact.any():
+            _figure(out / "localisation_error.png", panels, ds.finger)
+    results["seconds"] = time.perf_counter() - t_start
+    (out / "results.json").write_text(json.dumps(results, indent=1, default=float))
+    (out / "table.md").write_text(render_table(results))
+    return results, out
+
+
+def _ablation(row, sec, ds, train, test, truth, seed) -> dict:
+    """Each microphone's features removed and the row retrained (no checkpoint written)."""
+    n_mics = ds.finger.n_mics
+    per_mic = {}
+    for m in range(n_mics):
+        keep = [i for i in range(n_mics) if i != m]
+        cfg = _row_config(row, sec, [f"features.mics={keep}"])
+        est, _ = _fit_row(cfg, ds, train, None)
+        metrics, _ = _score(est, ds, test, truth, sec, seed)
+        per_mic[f"mic{m + 1}"] = metrics
+        logger.info("%s without mic%d: AUROC %.3f, localisation median %.1f mm", row.label, m + 1,
+                    metrics["auroc"], metrics["loc_median_mm"])
+    return per_mic
+
+
+def main(argv=None) -> int:
+    """``python -m poe.experiments.contact_table --config configs/contact_table.yaml [key=value ...]``."""
+    import argparse
+    import sys
+
+    from ..config import load_config
+
+    p = argparse.ArgumentParser(prog="python -m poe.experiments.contact_table", description=__doc__.split("\n\n")[0])
+    p.add_argument("--config", required=True)
+    p.add_argument("overrides", nargs="*")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    try:
+        cfg = load_config(ContactTableConfig, args.config, args.overrides)
+    except (OSError, ValueError) as exc:
+        print(f"contact_table: {exc}", file=sys.stderr)
+        return 2
+    results, out = run_contact_table(cfg, progress=not args.no_progress)
+    print((out / "table.md").read_text())
+    print(f"results in {out}/ ({results['seconds']:.0f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
