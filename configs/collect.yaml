@@ -2,6 +2,7 @@
 #   poe-collect --config configs/collect.yaml [key.sub=value ...] [--dry-run]
 output: data/hardware.h5
 resume: true          # rerun the same command to continue after an interruption
+force_resume: false   # true (or --force): resume even if the file was recorded with other settings
 progress: true
 
 servo:                # two XC330-M288-T, Protocol 2.0
@@ -23,11 +24,11 @@ servo:                # two XC330-M288-T, Protocol 2.0
 
 audio:                # ReSpeaker 6-mic array (8 input channels) + base speaker
   device: null        # PortAudio index or name substring, e.g. "seeed-8mic"
-  samplerate: 16000
+  sr: 16000                         # sample rate, Hz
   input_channels: 8
   channel_map: [0, 1, 2, 3, 4, 5]   # device channel of mic1..mic6
   output_channels: 1
-  excitation: white_noise           # white_noise | chirp | none
+  excitation: white                 # white | chirp | none
   amplitude: 0.3
   chirp_f0: 20.0
   chirp_f1: 8000.0

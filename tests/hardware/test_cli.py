@@ -103,3 +103,68 @@ def test_collect_train_live_chain_with_a_real_poem_run(tmp_path):
     frame = np.load(files[0])
     assert frame["vertices"].shape == finger.envelope.vertices.shape  # POE-M's mesh is the outer envelope
     np.testing.assert_array_equal(frame["faces"], finger.envelope.faces)
+
+
+def test_collect_resume_with_another_trajectory_is_refused_unless_forced(tmp_path, capsys):
+    from poe.data import open_dataset
+
+    out = tmp_path / "dry.h5"
+    args = ["--config", COLLECT_YAML, "--dry-run", "--no-progress", f"output={out}", "trajectory.dwell_s=0",
+            "servo.profile_velocity=0", "audio.background_s=0.3"]
+    assert collect_cli.main([*args, "trajectory.samples=2"]) == 0
+    capsys.readouterr()
+    # another seed is another trajectory: refused before anything is appended, naming the field
+    assert collect_cli.main([*args, "trajectory.samples=3", "trajectory.seed=1"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot resume: recorded with other settings (trajectory.seed: file 0, config 1)" in err
+    assert "--force" in err
+    with open_dataset(out) as ds:
+        assert len(ds) == 2
+    # more samples of the same trajectory is a plain resume; forcing appends the other trajectory
+    assert collect_cli.main([*args, "trajectory.samples=3", "trajectory.seed=1", "--force"]) == 0
+    with open_dataset(out) as ds:
+        assert len(ds) == 3
+
+
+def test_ctrl_c_reaches_only_the_collector_and_torque_off_is_verified(tmp_path):
+    """A real SIGINT to the dry-run collector's process group (what a terminal's Ctrl-C sends)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from poe.data import open_dataset
+
+    pytest.importorskip("dynamixel_sdk")
+    out = tmp_path / "dry.h5"
+    cmd = [sys.executable, "-m", "poe.cli.collect", "--config", COLLECT_YAML, "--dry-run", "--no-progress",
+           f"output={out}", "trajectory.samples=500", "trajectory.dwell_s=0.02", "audio.background_s=0.3"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)  # its own process group, like a job in a terminal
+    try:
+        deadline = time.monotonic() + 60
+        while True:  # wait until it is collecting (the file follows the writer: SWMR)
+            assert proc.poll() is None, proc.stdout.read()
+            try:
+                with open_dataset(out) as ds:
+                    if len(ds) >= 2:
+                        break
+            except (OSError, ValueError):
+                pass
+            assert time.monotonic() < deadline, "the dry run wrote no samples within 60 s"
+            time.sleep(0.1)
+        os.killpg(proc.pid, signal.SIGINT)  # collector and every child still in its group
+        log, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, log
+    # the final message reports what happened per servo, read back over the bus ...
+    assert "servo 1: torque off (read back 0); servo 2: torque off (read back 0)" in log, log
+    assert "NOT confirmed" not in log and "I/O error" not in log
+    # ... and the emulator's own registers, read through its control pipe, agree
+    assert "dry run: emulator registers after the run: servo 1 torque_enable=0, servo 2 torque_enable=0" in log, log
+    with open_dataset(out) as ds:
+        assert len(ds) >= 2

@@ -10,10 +10,10 @@ from poe.hardware.camera import DirectoryCamera
 from poe.hardware.collect import collect, plan_trajectory
 from poe.hardware.config import (
     AudioConfig,
-    CameraConfig,
+    RGBDCameraConfig,
     CollectConfig,
-    ServoConfig,
-    TrajectoryConfig,
+    ServoBusConfig,
+    CollectTrajectoryConfig,
 )
 from poe.hardware.servos import ServoCommunicationError
 from poe.hardware.synthetic import bend, pose_from_servos, render_cloud, toward_markers, write_ply
@@ -23,8 +23,8 @@ pytestmark = pytest.mark.timeout(120)
 
 
 def test_trajectory_is_deterministic_and_inside_limits():
-    servo = ServoConfig(min_positions=(1600, 1700), max_positions=(2400, 2300))
-    traj = TrajectoryConfig(samples=50, steps_per_waypoint=4, seed=3)
+    servo = ServoBusConfig(min_positions=(1600, 1700), max_positions=(2400, 2300))
+    traj = CollectTrajectoryConfig(samples=50, steps_per_waypoint=4, seed=3)
     a, ids = plan_trajectory(servo, traj)
     b, _ = plan_trajectory(servo, traj)
     np.testing.assert_array_equal(a, b)
@@ -57,13 +57,13 @@ class RenderingTrigger:
 def make_config(emulator, virtual_array, tmp_path, samples=6) -> CollectConfig:
     return CollectConfig(
         output=tmp_path / "robot.h5",
-        servo=ServoConfig(port=emulator.port, profile_velocity=0, min_positions=(1748, 1748),
+        servo=ServoBusConfig(port=emulator.port, profile_velocity=0, min_positions=(1748, 1748),
                           max_positions=(2348, 2348), position_tolerance=3,
                           latency_timer_ms=50.0),
-        audio=AudioConfig(device=virtual_array.name, samplerate=virtual_array.samplerate, channel_map=(2, 3, 4, 5, 6, 7),
+        audio=AudioConfig(device=virtual_array.name, sr=virtual_array.samplerate, channel_map=(2, 3, 4, 5, 6, 7),
                           settle_s=0.05, latency="low"),
-        camera=CameraConfig(directory=tmp_path / "captures", timeout_s=5.0, settle_s=0.01),
-        trajectory=TrajectoryConfig(samples=samples, steps_per_waypoint=2, dwell_s=0.0, seed=1),
+        camera=RGBDCameraConfig(directory=tmp_path / "captures", timeout_s=5.0, settle_s=0.01),
+        trajectory=CollectTrajectoryConfig(samples=samples, steps_per_waypoint=2, dwell_s=0.0, seed=1),
     )
 
 

@@ -23,7 +23,7 @@ def signal(start, n, channels=8):
 
 
 def audio_config(array, **kw) -> AudioConfig:
-    base = dict(device=array.name, samplerate=array.samplerate, input_channels=8, output_channels=1,
+    base = dict(device=array.name, sr=array.samplerate, input_channels=8, output_channels=1,
                 channel_map=(7, 0, 3, 2, 5, 4), settle_s=0.1, latency="low")
     base.update(kw)
     return AudioConfig(**base)
@@ -54,7 +54,7 @@ def test_channel_map_background_and_clips(virtual_array):
 def test_speaker_plays_the_excitation(virtual_array):
     if virtual_array.fake:
         pytest.skip("needs the real PortAudio/ALSA test device")
-    cfg = audio_config(virtual_array, excitation="white_noise", amplitude=0.5, seed=3)
+    cfg = audio_config(virtual_array, excitation="white", amplitude=0.5, seed=3)
     with DuplexAudio(cfg) as audio:
         audio.record(8000)
     played = np.fromfile(virtual_array.speaker_file, dtype=np.int16)
@@ -99,7 +99,7 @@ class Flags:
 
 
 def test_overflow_inside_a_clip_is_reported_not_hidden():
-    cfg = AudioConfig(samplerate=16000, settle_s=0.0)
+    cfg = AudioConfig(sr=16000, settle_s=0.0)
     audio = DuplexAudio(cfg, stream_factory=lambda **kw: _NullStream())
     audio.start()
     out = np.zeros((160, 1), np.int16)
@@ -136,7 +136,7 @@ class _NullStream:
 
 def test_replay_stream_is_a_fake_device_for_recorded_audio():
     rec = signal(0, 16000)
-    cfg = AudioConfig(samplerate=16000, settle_s=0.0, channel_map=(5, 4, 3, 2, 1, 0))
+    cfg = AudioConfig(sr=16000, settle_s=0.0, channel_map=(5, 4, 3, 2, 1, 0))
     factory = lambda **kw: ReplayStream(rec, kw["samplerate"], 400, kw["callback"], realtime=False)
     with DuplexAudio(cfg, stream_factory=factory) as audio:
         clip = audio.record(4000)

@@ -64,3 +64,31 @@ def test_status_packet_is_parsed_by_sdk_rx():
     out = ph.removeStuffing(packet)
     length = out[5] | out[6] << 8
     assert out[4] == 3 and out[7] == Instruction.STATUS and bytes(out[9 : 9 + length - 4]) == data
+
+
+def test_protocol_constants_are_enums_with_names():
+    from enum import IntEnum
+
+    from poe.hardware.control_table import OperatingMode
+    from poe.hardware.protocol import ErrorNumber, HardwareErrorBit
+
+    for enum in (Instruction, ErrorNumber, OperatingMode):
+        assert issubclass(enum, IntEnum)
+    assert Instruction(0x83) is Instruction.SYNC_WRITE and OperatingMode(3) is OperatingMode.POSITION
+    # the names the e-manual gives the error numbers
+    assert [ErrorNumber.describe(n) for n in range(1, 8)] == [
+        "result fail", "instruction error", "CRC error", "data range error", "data length error",
+        "data limit error", "access error"]
+    assert ErrorNumber.describe(0x80 | 6) == "data limit error"  # the alert bit is not part of the number
+    assert ErrorNumber.describe(9) == "error 9"
+    assert HardwareErrorBit.describe(0x24) == ["overheating", "overload"]
+
+
+def test_register_lookup_errors():
+    from poe.hardware.control_table import register
+
+    assert register("goal_position").address == 116
+    with pytest.raises(ValueError, match="unknown register 'goal_postion'; known: model_number"):
+        register("goal_postion")
+    with pytest.raises(TypeError, match="register name: expected a str, got int"):
+        register(116)

@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from poe.hardware.config import ServoConfig
+from poe.hardware.config import ServoBusConfig
 from poe.hardware.protocol import HardwareErrorBit, Instruction
 from poe.hardware.servos import (
     ServoBus,
@@ -22,10 +22,10 @@ from poe.hardware.servos import (
 pytestmark = pytest.mark.timeout(120)
 
 
-def config(emu, **kw) -> ServoConfig:
+def config(emu, **kw) -> ServoBusConfig:
     # a generous status timeout: the emulator is another process on a possibly busy machine
     kw.setdefault("latency_timer_ms", 50.0)
-    return ServoConfig(port=emu.port, **kw)
+    return ServoBusConfig(port=emu.port, **kw)
 
 
 def test_connect_configures_limits_and_torque_only_while_in_use(emulator):
@@ -65,13 +65,15 @@ def test_goal_outside_limits_is_rejected_before_sending(emulator):
             bus.set_goal_positions([2048, 2048, 2048])
         with pytest.raises(ServoLimitError, match="expected integer pulses"):
             bus.set_goal_positions([2048.5, 2048])
+        with pytest.raises(TypeError, match="positions: expected integer pulses, got dtype <U4"):
+            bus.set_goal_positions(["2048", "2048"])
         assert len(emulator.received()) == before
         assert emulator.register(2, "goal_position") == 2048
 
 
 def test_missing_port_is_a_clear_error(tmp_path):
     with pytest.raises(ServoPortError, match="does not exist"):
-        ServoBus(ServoConfig(port=str(tmp_path / "ttyUSB9"))).connect()
+        ServoBus(ServoBusConfig(port=str(tmp_path / "ttyUSB9"))).connect()
 
 
 def test_missing_id_names_the_servo(emulator):
@@ -115,6 +117,8 @@ def test_exception_and_ctrl_c_leave_torque_off(emulator):
                 assert emulator.register(1, "torque_enable") == 1
                 raise exc
         assert [emulator.register(i, "torque_enable") for i in (1, 2)] == [0, 0]
+        assert [str(r) for r in bus.torque_report] == ["servo 1: torque off (read back 0)",
+                                                      "servo 2: torque off (read back 0)"]
 
 
 def test_corrupted_packet_is_retried(emulator):
@@ -136,6 +140,9 @@ def test_communication_failure_mid_run_still_switches_torque_off(emulator):
             bus.read_positions()
     emulator.set_mute(False)
     assert [emulator.register(i, "torque_enable") for i in (1, 2)] == [0, 0]
+    # the writes arrived, but no servo could confirm them: the report says so instead of claiming torque-off
+    assert [(r.servo_id, r.verified) for r in bus.torque_report] == [(1, False), (2, False)]
+    assert all("NOT confirmed" in str(r) for r in bus.torque_report)
 
 
 def test_adapter_vanishing_is_a_communication_error(emulator):
@@ -146,3 +153,10 @@ def test_adapter_vanishing_is_a_communication_error(emulator):
         bus.read_positions()
     bus.close()  # must not hang or raise
     assert not bus.is_connected
+
+
+def test_servo_errors_share_one_base_class():
+    from poe.hardware.servos import ServoError
+
+    err = ServoLimitError("goal 1 for servo 2 outside its safe range", 2)
+    assert isinstance(err, ServoError) and isinstance(err, ValueError) and err.servo_id == 2

@@ -9,7 +9,10 @@ Examples
     poe-collect --config configs/collect.yaml --dry-run output=data/dry.h5
 
 Ctrl-C (or a crash, or an unplugged servo) keeps every completed sample and switches the
-servos' torque off; rerunning the same command resumes after the last completed sample.
+servos' torque off (the final message says, servo by servo, whether that was confirmed by reading
+it back); rerunning the same command resumes after the last completed sample.  A resume with
+settings that change the data (trajectory, servo, audio, camera, point cloud) is refused, naming
+the differing fields; ``--force`` continues anyway.
 ``--dry-run`` replaces the hardware by the servo emulator on a pseudo-terminal, a synthetic
 camera and a replayed noise recording (a FAKE audio stream), to check the whole chain.
 """
@@ -33,6 +36,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. servo.port=/dev/ttyUSB1")
     p.add_argument("--dry-run", action="store_true",
                    help="emulated servos, synthetic camera and fake audio instead of the hardware")
+    p.add_argument("--force", action="store_true",
+                   help="resume even if the file was recorded with other settings (same as force_resume=true)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
@@ -53,8 +58,10 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"poe-collect: {exc}", file=sys.stderr)
         return 2
+    if args.force:
+        cfg.force_resume = True
     signal.signal(signal.SIGTERM, _sigterm_to_interrupt)
-    from ..hardware.collect import collect
+    from ..hardware.collect import ResumeMismatchError, collect
 
     emulator = None
     kwargs = {}
@@ -83,19 +90,45 @@ def main(argv: list[str] | None = None) -> int:
                     "%d clouds re-captured", result.path, result.n_total, result.n_written, result.rate_hz,
                     result.audio_retries, result.cloud_retries)
         return 0
-    except KeyboardInterrupt:
-        logger.warning("interrupted: completed samples are kept in %s, servos are torque-off; "
-                       "rerun the same command to resume", cfg.output)
+    except ResumeMismatchError as exc:
+        print(f"poe-collect: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:
+        logger.warning("interrupted: completed samples are kept in %s; %s; rerun the same command to resume",
+                       cfg.output, _torque_summary(exc))
         return 130
     except Exception as exc:
         logger.error("poe-collect failed: %s", exc)
-        logger.error("completed samples are kept in %s; fix the cause and rerun to resume", cfg.output)
+        logger.error("completed samples are kept in %s; %s; fix the cause and rerun to resume", cfg.output,
+                     _torque_summary(exc))
         if args.verbose:
             raise
         return 1
     finally:
         if emulator is not None:
+            _report_emulator(emulator, cfg.servo.ids)
             emulator.stop()
+
+
+def _torque_summary(exc: BaseException) -> str:
+    """What switching torque off really did, servo by servo (read back from the servos)."""
+    report = getattr(exc, "torque_report", None)
+    if report is None:
+        return "the servos were not connected"
+    if not report:
+        return "torque off was not attempted (the servo bus was not connected)"
+    return "; ".join(str(r) for r in report)
+
+
+def _report_emulator(emulator, ids) -> None:
+    """Dry run: the emulated servos' own Torque Enable registers, read through the emulator's control pipe."""
+    try:
+        values = {i: emulator.register(i, "torque_enable") for i in ids}
+    except RuntimeError as exc:
+        logger.warning("dry run: could not read the emulator's registers: %s", exc)
+        return
+    logger.info("dry run: emulator registers after the run: %s",
+                ", ".join(f"servo {i} torque_enable={v}" for i, v in values.items()))
 
 
 def _dry_run(cfg):
@@ -112,7 +145,7 @@ def _dry_run(cfg):
     cfg.pointcloud.calibration = None
     logger.warning("DRY RUN: emulated servos on %s, synthetic camera, FAKE audio (replayed noise)", cfg.servo.port)
     rng = np.random.default_rng(0)
-    noise = rng.normal(0, 1500, (cfg.audio.samplerate * 2, cfg.audio.input_channels)).astype(np.int16)
+    noise = rng.normal(0, 1500, (cfg.audio.sr * 2, cfg.audio.input_channels)).astype(np.int16)
 
     def stream(**kw):
         return ReplayStream(noise, kw["samplerate"], 256, kw["callback"], output_channels=kw["channels"][1],

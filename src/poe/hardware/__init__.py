@@ -12,6 +12,11 @@
   :mod:`~poe.hardware.live`: :func:`run_live` (``poe-live``).
 
 Nothing optional (dynamixel-sdk, sounddevice, open3d) is imported before it is used.
+
+Configs: :class:`ServoBusConfig`, :class:`AudioConfig`, :class:`RGBDCameraConfig`,
+:class:`PointCloudConfig`, :class:`CollectTrajectoryConfig`, :class:`CollectConfig`,
+:class:`LiveConfig`.  ``ServoConfig``, ``TrajectoryConfig`` and ``CameraConfig`` are the deprecated
+names of the first ones (they clashed with ``poe.sim``'s classes of the same names).
 """
 
 from __future__ import annotations
@@ -36,13 +41,12 @@ _EXPORTS = {
     "collect": "collect",
     "plan_trajectory": "collect",
     "run_live": "live",
-    "ModelPredictor": "live",
-    "KeypointARAPPredictor": "live",
-    "ServoConfig": "config",
+    "TorqueOff": "servos",
+    "ServoBusConfig": "config",
     "AudioConfig": "config",
     "PointCloudConfig": "config",
-    "CameraConfig": "config",
-    "TrajectoryConfig": "config",
+    "RGBDCameraConfig": "config",
+    "CollectTrajectoryConfig": "config",
     "CollectConfig": "config",
     "LiveConfig": "config",
 }
@@ -50,7 +54,19 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
+#: renamed (poe.sim has classes of the same names with other fields): old name -> new name
+_DEPRECATED = {"ServoConfig": "ServoBusConfig", "TrajectoryConfig": "CollectTrajectoryConfig",
+               "CameraConfig": "RGBDCameraConfig"}
+
+
 def __getattr__(name):
+    if name in _DEPRECATED:
+        import warnings
+
+        new = _DEPRECATED[name]
+        warnings.warn(f"poe.hardware.{name} is deprecated (poe.sim has its own {name}); use poe.hardware.{new}",
+                      DeprecationWarning, stacklevel=2)
+        return getattr(importlib.import_module(".config", __name__), new)
     if name in _EXPORTS:
         return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -21,7 +21,7 @@ import time
 from pathlib import Path
 from typing import Callable, Protocol
 
-from .config import CameraConfig
+from .config import RGBDCameraConfig
 
 __all__ = ["Camera", "CameraError", "DirectoryCamera", "CallableCamera", "SyntheticCamera"]
 
@@ -45,12 +45,12 @@ class DirectoryCamera:
 
     Parameters
     ----------
-    config : CameraConfig
+    config : RGBDCameraConfig
     trigger : callable, optional
         Called (no arguments) to request a capture; overrides ``config.trigger_command``.
     """
 
-    def __init__(self, config: CameraConfig, trigger: Callable[[], None] | None = None) -> None:
+    def __init__(self, config: RGBDCameraConfig, trigger: Callable[[], None] | None = None) -> None:
         self.config = config
         self.directory = Path(config.directory)
         self.directory.mkdir(parents=True, exist_ok=True)

@@ -6,7 +6,10 @@ the excitation, the encoders are read and the camera's cloud is segmented into
 the finger cloud and its seven key points.  Each sample is appended (and
 flushed) on its own, so Ctrl-C, a crash or an unplugged servo loses no
 completed sample and leaves the servos torque-off; running the same command
-again resumes after the last completed sample, on the same trajectory.
+again resumes after the last completed sample, on the same trajectory; a resume
+with settings that change the data (trajectory, servo, audio, camera, point-cloud
+settings or the channel map) is refused, naming the differing fields, unless forced
+(``force_resume`` / ``poe-collect --force``).
 """
 
 from __future__ import annotations
@@ -15,25 +18,40 @@ import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, TypeVar
 
 import numpy as np
 
 from .camera import DirectoryCamera
-from .config import CollectConfig, ServoConfig, TrajectoryConfig
+from .config import CollectConfig, CollectTrajectoryConfig, ServoBusConfig
 from .microphones import AudioOverflowError, DuplexAudio
 from .pointclouds import CloudProcessor
 from .servos import ServoBus
 
-__all__ = ["plan_trajectory", "CollectResult", "collect"]
+__all__ = ["plan_trajectory", "CollectResult", "ResumeMismatchError", "collect", "resume_differences"]
 
 logger = logging.getLogger(__name__)
 
 #: retries of a clip with an input overflow, or of a cloud without enough finger points
 MAX_RETRIES = 3
 
+#: settings that do not change the recorded data: they may differ between a run and its resume
+RESUME_IGNORED = frozenset({
+    "output", "resume", "force_resume", "progress", "trajectory.samples",
+    "servo.port", "servo.retries", "servo.latency_timer_ms", "servo.move_timeout_s", "servo.reboot_on_error",
+    "servo.write_limits_to_eeprom",
+    "audio.device", "audio.latency", "audio.blocksize", "audio.max_overflows", "audio.samplerate",
+    "camera.directory", "camera.timeout_s", "camera.poll_s",
+})
 
-def plan_trajectory(servo: ServoConfig, trajectory: TrajectoryConfig) -> tuple[np.ndarray, np.ndarray]:
+T = TypeVar("T")
+
+
+class ResumeMismatchError(ValueError):
+    """The output file was recorded with settings that change the data (raised before anything moves)."""
+
+
+def plan_trajectory(servo: ServoBusConfig, trajectory: CollectTrajectoryConfig) -> tuple[np.ndarray, np.ndarray]:
     """The deterministic list of servo targets of a collection.
 
     From the home pose, uniform random waypoints inside the servo limits, each
@@ -92,27 +110,152 @@ class CollectResult:
         return self.n_written / self.duration_s if self.duration_s > 0 else 0.0
 
 
-def _resume_state(path: Path, channel_map) -> float:
+def _flatten(tree, prefix: str = "") -> dict:
+    if not isinstance(tree, dict):
+        return {prefix: tree}
+    out = {}
+    for key, value in tree.items():
+        out.update(_flatten(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+def _normalise(values: dict) -> dict:
+    """Old spellings of a stored config as today's (``audio.samplerate`` -> ``audio.sr``, ``white_noise``)."""
+    values = dict(values)
+    sr = values.pop("audio.samplerate", None)
+    if sr is not None:
+        values["audio.sr"] = sr
+    if values.get("audio.excitation") == "white_noise":
+        values["audio.excitation"] = "white"
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
+
+
+def resume_differences(stored: dict, config: CollectConfig) -> list[str]:
+    """Settings that change the data and differ between a file's stored collect config and ``config``.
+
+    Parameters
+    ----------
+    stored : dict
+        The ``collect_config`` the file was recorded with (``user_attrs`` of the file).
+    config : CollectConfig
+
+    Returns
+    -------
+    list of str
+        ``"trajectory.seed: file 0, config 1"``, ... (sorted; empty when the resume is safe).
+        Settings in :data:`RESUME_IGNORED` and settings only one side knows are not compared.
+    """
+    old = _normalise(_flatten(stored))
+    new = _normalise(_flatten(_config_dict(config)))
+    return [f"{key}: file {old[key]!r}, config {new[key]!r}" for key in sorted(old.keys() & new.keys())
+            if key not in RESUME_IGNORED and old[key] != new[key]]
+
+
+def _resume_state(path: Path, config: CollectConfig) -> float:
     """Timestamp of the last completed sample of an existing file (0 without one).
 
-    Raises ValueError if the file was recorded with another channel map.
+    Raises ValueError if the file was recorded with another channel map, or (unless
+    ``config.force_resume``) with other settings that change the data.
     """
-    import h5py
+    from ..data import PoeDataset
 
     try:
-        f = h5py.File(path, "r")
-    except OSError:
+        ds = PoeDataset(path)
+    except (OSError, ValueError):  # no completed sample yet (or not a dataset): the writer decides
         return 0.0
-    with f:
-        stored = f["audio"].attrs.get("channel_map") if "audio" in f else None
-        if stored is not None and list(map(int, stored)) != list(channel_map):
-            raise ValueError(f"{path}: cannot resume: recorded with audio.channel_map {list(map(int, stored))}, "
-                             f"the config has {list(channel_map)}")
+    with ds:
+        channel_map = list(config.audio.channel_map)
+        if list(map(int, ds.channel_map)) != channel_map:
+            raise ResumeMismatchError(f"{path}: cannot resume: recorded with audio.channel_map {list(map(int, ds.channel_map))}, "
+                             f"the config has {channel_map}")
+        differences = resume_differences(ds.attrs.get("collect_config", {}), config)
+        if differences and not config.force_resume:
+            raise ResumeMismatchError(f"{path}: cannot resume: recorded with other settings ({'; '.join(differences)}); "
+                             "use the file's settings, another output, or force it (force_resume: true, "
+                             "poe-collect --force)")
+        if differences:
+            logger.warning("%s: resuming although these settings differ (forced): %s", path, "; ".join(differences))
+        return float(ds.timestamp[-1]) if len(ds) else 0.0
+
+
+def _with_retries(what: str, func: Callable[[], T], retry_on: type[BaseException], count: Callable[[], None]) -> T:
+    """``func()``, retried up to :data:`MAX_RETRIES` times on ``retry_on`` (``count()`` per retry)."""
+    for attempt in range(MAX_RETRIES + 1):
         try:
-            n = int(f["samples"].attrs["n_samples"])
-            return float(f["samples"]["timestamp"][n - 1]) if n else 0.0
-        except (KeyError, IndexError):
-            return 0.0
+            return func()
+        except retry_on as exc:
+            if attempt == MAX_RETRIES:
+                raise
+            count()
+            logger.warning("%s: %s; trying again (%d/%d)", what, exc, attempt + 1, MAX_RETRIES)
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _check_setup(cfg: CollectConfig, finger) -> Path:
+    if cfg.audio.n_mics != finger.n_mics:
+        raise ValueError(f"audio.channel_map: expected {finger.n_mics} channels (one per microphone), "
+                         f"got {cfg.audio.n_mics}")
+    if len(cfg.servo.ids) != 2:
+        raise ValueError(f"servo.ids: expected 2 servos (one per bending plane), got {len(cfg.servo.ids)}")
+    path = Path(cfg.output)
+    if path.exists() and not cfg.resume:
+        raise FileExistsError(f"{path} exists; set resume: true to continue it or choose another output")
+    return path
+
+
+class _Session:
+    """One collection run on connected hardware: records and appends samples ``start..end``."""
+
+    def __init__(self, cfg: CollectConfig, audio, bus, camera, processor, writer, result: CollectResult,
+                 prompt: Callable[[str], str], progress, t_offset: float) -> None:
+        self.cfg, self.audio, self.bus, self.camera, self.processor = cfg, audio, bus, camera, processor
+        self.writer, self.result, self.prompt, self.progress = writer, result, prompt, progress
+        self.t_offset, self.t_start = t_offset, time.monotonic()
+        self.reference = None
+        self.contact = False
+
+    def _count_audio(self) -> None:
+        self.result.audio_retries += 1
+
+    def _count_cloud(self) -> None:
+        self.result.cloud_retries += 1
+
+    def record_sample(self, i: int, target, trajectory_id: int):
+        """Move to ``target``, record the clip, read the encoders, capture and segment the cloud."""
+        from ..data import Sample
+
+        every = self.cfg.trajectory.pause_every
+        if every and i % every == 0 and i > 0:
+            answer = self.prompt(f"sample {i}: position the arm, then press Enter ('c' + Enter if it touches the finger): ")
+            self.contact = answer.strip().lower().startswith("c")
+        self.bus.move_to(target)
+        time.sleep(self.cfg.trajectory.dwell_s)
+        clip = _with_retries(f"sample {i}", self.audio.record, AudioOverflowError, self._count_audio)
+        positions = self.bus.read_positions()
+        self.bus.check_hardware_errors()
+        observation = _with_retries(f"sample {i}", lambda: self.processor.process(self.camera.capture(), reference=self.reference),
+                                    ValueError, self._count_cloud)
+        if observation.keypoint_visible.any():
+            self.reference = np.where(observation.keypoint_visible[:, None], observation.keypoints,
+                                      np.nan if self.reference is None else self.reference)
+        sample = Sample(audio=clip, servo_positions=positions, keypoints=observation.keypoints,
+                        keypoint_visible=observation.keypoint_visible, cloud=observation.cloud,
+                        timestamp=self.t_offset + time.monotonic() - self.t_start, trajectory=trajectory_id,
+                        contact=self.contact)
+        return sample, observation
+
+    def run(self, targets: np.ndarray, waypoint: np.ndarray) -> None:
+        for i in range(len(self.writer), len(targets)):
+            sample, observation = self.record_sample(i, targets[i], int(waypoint[i]))
+            self.writer.append(sample)
+            self.result.n_written += 1
+            self.result.duration_s = time.monotonic() - self.t_start
+            if self.progress is not None:
+                self.progress(len(self.writer), len(targets), {
+                    "visible": int(observation.keypoint_visible.sum()),
+                    "points": len(observation.cloud),
+                    "overflows": self.audio.input_overflows,
+                })
 
 
 def collect(config: CollectConfig, *, finger=None, camera=None, audio_stream_factory=None,
@@ -139,89 +282,52 @@ def collect(config: CollectConfig, *, finger=None, camera=None, audio_stream_fac
     Returns
     -------
     CollectResult
+
+    Raises
+    ------
+    ResumeMismatchError
+        Before anything moves, for a resume with other settings (see :func:`resume_differences`).
+    BaseException
+        Whatever stopped the run (``KeyboardInterrupt``, a :class:`~poe.hardware.servos.ServoError`,
+        ...), with attribute ``torque_report``: one :class:`~poe.hardware.servos.TorqueOff` per
+        servo, what switching torque off did (read back from the servos).
     """
-    from ..data import DatasetWriter, Sample
+    from ..data import DatasetWriter
     from ..finger import default_finger
 
     finger = default_finger() if finger is None else finger
     cfg = config
-    if cfg.audio.n_mics != finger.n_mics:
-        raise ValueError(f"audio.channel_map: expected {finger.n_mics} channels (one per microphone), "
-                         f"got {cfg.audio.n_mics}")
-    if len(cfg.servo.ids) != 2:
-        raise ValueError(f"servo.ids: expected 2 servos (one per bending plane), got {len(cfg.servo.ids)}")
+    path = _check_setup(cfg, finger)
     targets, waypoint = plan_trajectory(cfg.servo, cfg.trajectory)
-    path = Path(cfg.output)
-    if path.exists() and not cfg.resume:
-        raise FileExistsError(f"{path} exists; set resume: true to continue it or choose another output")
     processor = CloudProcessor(cfg.pointcloud, finger.keypoint_positions)
-    t_offset = _resume_state(path, cfg.audio.channel_map) if path.exists() else 0.0
-    prompt = input if prompt is None else prompt
-    t_start = time.monotonic()
+    t_offset = _resume_state(path, cfg) if path.exists() else 0.0
     result = CollectResult(path, 0, 0, 0.0)
-
+    t_start = time.monotonic()
     audio = DuplexAudio(cfg.audio, stream_factory=audio_stream_factory)
     bus = ServoBus(cfg.servo)
-    with audio, bus:
-        home = bus.move_to(cfg.servo.home_positions)
-        background = audio.background()
-        logger.info("background recorded at home pose %s", home.tolist())
-        cam = camera(bus) if callable(camera) and not hasattr(camera, "capture") else camera
-        cam = DirectoryCamera(cfg.camera) if cam is None else cam
-        with DatasetWriter(path, finger=finger, sr=cfg.audio.samplerate, background=background,
-                           channel_map=list(cfg.audio.channel_map), source="hardware",
-                           attrs={"collect_config": _config_dict(cfg)}, resume=cfg.resume) as writer:
-            n_before = result.n_before = len(writer)
-            if n_before:
-                logger.info("resuming %s after %d completed samples", path, n_before)
-            if n_before >= len(targets):
-                logger.info("%s already holds %d samples; nothing to do", path, n_before)
-            reference = None
-            contact = False
-            for i in range(n_before, len(targets)):
-                every = cfg.trajectory.pause_every
-                if every and i % every == 0 and i > 0:
-                    answer = prompt(f"sample {i}: position the arm, then press Enter ('c' + Enter if it touches the finger): ")
-                    contact = answer.strip().lower().startswith("c")
-                bus.move_to(targets[i])
-                time.sleep(cfg.trajectory.dwell_s)
-                clip = None
-                for attempt in range(MAX_RETRIES + 1):
-                    try:
-                        clip = audio.record()
-                        break
-                    except AudioOverflowError as exc:
-                        if attempt == MAX_RETRIES:
-                            raise
-                        result.audio_retries += 1
-                        logger.warning("sample %d: %s; recording the clip again", i, exc)
-                positions = bus.read_positions()
-                bus.check_hardware_errors()
-                for attempt in range(MAX_RETRIES + 1):
-                    try:
-                        observation = processor.process(cam.capture(), reference=reference)
-                        break
-                    except ValueError as exc:
-                        if attempt == MAX_RETRIES:
-                            raise
-                        result.cloud_retries += 1
-                        logger.warning("sample %d: %s; capturing again", i, exc)
-                if observation.keypoint_visible.any():
-                    reference = np.where(observation.keypoint_visible[:, None], observation.keypoints,
-                                         np.nan if reference is None else reference)
-                writer.append(Sample(
-                    audio=clip, servo_positions=positions, keypoints=observation.keypoints,
-                    keypoint_visible=observation.keypoint_visible, cloud=observation.cloud,
-                    timestamp=t_offset + time.monotonic() - t_start, trajectory=int(waypoint[i]), contact=contact,
-                ))
-                result.n_written += 1
-                result.duration_s = time.monotonic() - t_start
-                if progress is not None:
-                    progress(len(writer), len(targets), {
-                        "visible": int(observation.keypoint_visible.sum()),
-                        "points": len(observation.cloud),
-                        "overflows": audio.input_overflows,
-                    })
+    try:
+        with audio, bus:
+            home = bus.move_to(cfg.servo.home_positions)
+            background = audio.background()
+            logger.info("background recorded at home pose %s", home.tolist())
+            cam = camera(bus) if callable(camera) and not hasattr(camera, "capture") else camera
+            cam = DirectoryCamera(cfg.camera) if cam is None else cam
+            with DatasetWriter(path, finger=finger, sr=cfg.audio.sr, background=background,
+                               channel_map=list(cfg.audio.channel_map), source="hardware",
+                               attrs={"collect_config": _config_dict(cfg)}, resume=cfg.resume) as writer:
+                result.n_before = len(writer)
+                if result.n_before:
+                    logger.info("resuming %s after %d completed samples", path, result.n_before)
+                if result.n_before >= len(targets):
+                    logger.info("%s already holds %d samples; nothing to do", path, result.n_before)
+                _Session(cfg, audio, bus, cam, processor, writer, result, input if prompt is None else prompt,
+                         progress, t_offset).run(targets, waypoint)
+    except BaseException as exc:
+        try:
+            exc.torque_report = list(bus.torque_report)
+        except AttributeError:  # pragma: no cover - an exception type without attributes
+            pass
+        raise
     result.duration_s = time.monotonic() - t_start
     logger.info("collection: %d samples written (%d in file), %.2f samples/s", result.n_written, result.n_total,
                 result.rate_hz)

@@ -1,36 +1,61 @@
 """Typed configs of the hardware parts and of ``poe-collect`` / ``poe-live``.
 
-Every field has an explicit default; values are checked in ``__post_init__``
-with ``ValueError``.  Load them from YAML with :func:`poe.config.load_config`.
+Every field has an explicit default; values are checked in ``__post_init__`` through
+:mod:`poe.validation` (``TypeError`` for a wrong type, ``ValueError`` for a wrong value).  Load them
+from YAML with :func:`poe.config.load_config`.
+
+The names say that these describe the robot, not the twin (``poe.sim`` has its own
+``ServoConfig``, ``TrajectoryConfig`` and ``CameraConfig`` with other fields): the servo bus is
+:class:`ServoBusConfig`, the collection's trajectory :class:`CollectTrajectoryConfig`, the camera
+:class:`RGBDCameraConfig`.  The old names still import, with a ``DeprecationWarning``.  Old YAML
+spellings still load, with a ``DeprecationWarning``: ``audio.samplerate`` (now ``audio.sr``) and
+``audio.excitation: white_noise`` (now ``white``).
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal, Optional, Union
 
+from ..audio.audio_format import AudioFormat
+from ..validation import check_choice, check_float, check_int
+
 __all__ = [
-    "ServoConfig",
+    "ServoBusConfig",
     "AudioConfig",
     "HSVRange",
     "PointCloudConfig",
-    "CameraConfig",
-    "TrajectoryConfig",
+    "RGBDCameraConfig",
+    "CollectTrajectoryConfig",
     "CollectConfig",
     "LiveConfig",
 ]
 
+#: deprecated name -> current name (``from poe.hardware.config import ServoConfig`` still works)
+DEPRECATED_NAMES = {"ServoConfig": "ServoBusConfig", "TrajectoryConfig": "CollectTrajectoryConfig",
+                    "CameraConfig": "RGBDCameraConfig"}
+
 _BAUDRATES = (9600, 57600, 115200, 1000000, 2000000, 3000000, 4000000)
 
 
-def _check_len(name: str, values, n: int) -> None:
+def _check_ints(name: str, values, n: int, *, minimum: int | None = None, maximum: int | None = None) -> None:
+    """``values``: ``n`` ints (one per servo id) in ``[minimum, maximum]``."""
+    if not isinstance(values, (tuple, list)):
+        raise TypeError(f"{name}: expected a list of ints, got {type(values).__name__} {values!r}")
     if len(values) != n:
         raise ValueError(f"{name}: expected {n} values (one per servo id), got {len(values)}")
+    for k, value in enumerate(values):
+        check_int(f"{name}[{k}]", value, minimum=minimum, maximum=maximum)
+
+
+def _deprecated(old: str, new: str) -> None:
+    warnings.warn(f"{old} is deprecated; use {new}", DeprecationWarning, stacklevel=4)
 
 
 @dataclass
-class ServoConfig:
+class ServoBusConfig:
     """Two XC330-M288-T servos on a Protocol 2.0 bus.
 
     Positions are encoder pulses (4096 per revolution, 2048 = centre).  No goal
@@ -57,24 +82,28 @@ class ServoConfig:
     reboot_on_error: bool = False
 
     def __post_init__(self) -> None:
-        if self.baudrate not in _BAUDRATES:
-            raise ValueError(f"servo.baudrate: expected one of {list(_BAUDRATES)}, got {self.baudrate}")
-        if not self.ids or len(set(self.ids)) != len(self.ids) or any(not 0 <= i <= 252 for i in self.ids):
+        check_choice("servo.baudrate", self.baudrate, _BAUDRATES)
+        if not isinstance(self.ids, (tuple, list)) or not self.ids:
+            raise TypeError(f"servo.ids: expected a non-empty list of ints, got {self.ids!r}")
+        _check_ints("servo.ids", self.ids, len(self.ids), minimum=0, maximum=252)
+        if len(set(self.ids)) != len(self.ids):
             raise ValueError(f"servo.ids: expected distinct ids in 0..252, got {list(self.ids)}")
+        if self.model_number is not None:
+            check_int("servo.model_number", self.model_number, minimum=0)
         n = len(self.ids)
         for name in ("min_positions", "max_positions", "home_positions"):
-            _check_len(f"servo.{name}", getattr(self, name), n)
+            _check_ints(f"servo.{name}", getattr(self, name), n, minimum=0, maximum=4095)
         for i, lo, hi, home in zip(self.ids, self.min_positions, self.max_positions, self.home_positions):
-            if not 0 <= lo < hi <= 4095:
+            if not lo < hi:
                 raise ValueError(f"servo {i}: expected 0 <= min_position < max_position <= 4095, got {lo}, {hi}")
             if not lo <= home <= hi:
                 raise ValueError(f"servo {i}: home position {home} outside [{lo}, {hi}]")
-        if not 0 <= self.profile_velocity <= 32767 or not 0 <= self.profile_acceleration <= 32767:
-            raise ValueError("servo.profile_velocity/profile_acceleration: expected 0..32767")
-        if self.latency_timer_ms <= 0:
-            raise ValueError(f"servo.latency_timer_ms: expected > 0, got {self.latency_timer_ms}")
-        if self.position_tolerance < 0 or self.move_timeout_s <= 0 or self.retries < 0:
-            raise ValueError("servo: position_tolerance, retries must be >= 0 and move_timeout_s > 0")
+        for name in ("profile_velocity", "profile_acceleration"):
+            check_int(f"servo.{name}", getattr(self, name), minimum=0, maximum=32767)
+        check_int("servo.position_tolerance", self.position_tolerance, minimum=0)
+        check_int("servo.retries", self.retries, minimum=0)
+        check_float("servo.move_timeout_s", self.move_timeout_s)
+        check_float("servo.latency_timer_ms", self.latency_timer_ms)
 
 
 @dataclass
@@ -84,15 +113,20 @@ class AudioConfig:
     ``channel_map[k]`` is the input channel (0-based, of ``input_channels``)
     that holds microphone ``k``; the ReSpeaker 6-mic array exposes 8 channels.
     ``device`` is a PortAudio device index or a substring of its name (None:
-    the default device).
+    the default device).  ``sr`` is the sample rate in Hz; the recording format
+    (sr, microphones, clip and background lengths) is :attr:`audio_format`.
+
+    ``samplerate`` is the deprecated spelling of ``sr``: accepted (with a
+    ``DeprecationWarning``) so that old YAML files load, and always ``None``
+    afterwards; read ``sr``.
     """
 
     device: Union[int, str, None] = None
-    samplerate: int = 16000
+    sr: int = 16000
     input_channels: int = 8
     channel_map: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
     output_channels: int = 1
-    excitation: Literal["white_noise", "chirp", "none"] = "white_noise"
+    excitation: Literal["white", "chirp", "none", "white_noise"] = "white"
     amplitude: float = 0.3
     chirp_f0: float = 20.0
     chirp_f1: float = 8000.0
@@ -105,38 +139,57 @@ class AudioConfig:
     latency: Union[float, str] = "high"
     dtype: Literal["int16", "float32"] = "int16"
     max_overflows: int = 0
+    samplerate: Optional[int] = field(default=None, repr=False, compare=False)  # deprecated: sr
 
     def __post_init__(self) -> None:
-        if self.samplerate <= 0:
-            raise ValueError(f"audio.samplerate: expected > 0, got {self.samplerate}")
-        if self.input_channels < 1 or self.output_channels < 1:
-            raise ValueError("audio.input_channels/output_channels: expected >= 1")
-        if not self.channel_map or any(not 0 <= c < self.input_channels for c in self.channel_map):
+        if self.samplerate is not None:
+            _deprecated("audio.samplerate", "audio.sr")
+            self.sr, self.samplerate = self.samplerate, None
+        if self.excitation == "white_noise":
+            _deprecated("audio.excitation 'white_noise'", "'white'")
+            self.excitation = "white"
+        check_choice("audio.excitation", self.excitation, ("white", "chirp", "none"))
+        check_int("audio.sr", self.sr)
+        check_int("audio.input_channels", self.input_channels)
+        check_int("audio.output_channels", self.output_channels)
+        if not isinstance(self.channel_map, (tuple, list)):
+            raise TypeError(f"audio.channel_map: expected a list of ints, got {self.channel_map!r}")
+        if not self.channel_map or any(isinstance(c, bool) or not isinstance(c, int) or not 0 <= c < self.input_channels
+                                       for c in self.channel_map):
             raise ValueError(
                 f"audio.channel_map: expected channels in 0..{self.input_channels - 1}, got {list(self.channel_map)}"
             )
         if len(set(self.channel_map)) != len(self.channel_map):
             raise ValueError(f"audio.channel_map: channels must be distinct, got {list(self.channel_map)}")
-        if not 0.0 <= self.amplitude <= 1.0:
-            raise ValueError(f"audio.amplitude: expected 0..1, got {self.amplitude}")
-        if not 0 < self.chirp_f0 < self.chirp_f1 <= self.samplerate / 2:
-            raise ValueError(f"audio.chirp_f0/chirp_f1: expected 0 < f0 < f1 <= samplerate/2, got {self.chirp_f0}, {self.chirp_f1}")
-        if self.clip_s <= 0 or self.background_s <= 0 or self.settle_s < 0 or self.chirp_period_s <= 0:
-            raise ValueError("audio: clip_s, background_s, chirp_period_s must be > 0 and settle_s >= 0")
-        if self.max_overflows < 0:
-            raise ValueError("audio.max_overflows: expected >= 0")
+        check_float("audio.amplitude", self.amplitude, strict=False, maximum=1.0)
+        if not 0 < self.chirp_f0 < self.chirp_f1 <= self.sr / 2:
+            raise ValueError(f"audio.chirp_f0/chirp_f1: expected 0 < f0 < f1 <= sr/2, got {self.chirp_f0}, {self.chirp_f1}")
+        for name in ("clip_s", "background_s", "chirp_period_s"):
+            check_float(f"audio.{name}", getattr(self, name))
+        check_float("audio.settle_s", self.settle_s, strict=False)
+        check_int("audio.blocksize", self.blocksize, minimum=0)
+        check_int("audio.max_overflows", self.max_overflows, minimum=0)
+        check_int("audio.seed", self.seed, minimum=None)
 
     @property
     def n_mics(self) -> int:
         return len(self.channel_map)
 
     @property
+    def audio_format(self) -> AudioFormat:
+        """The recording format: ``sr``, ``n_channels`` (= microphones), ``clip_s``, ``background_s``."""
+        return AudioFormat(sr=self.sr, n_channels=self.n_mics, clip_s=float(self.clip_s),
+                           background_s=float(self.background_s))
+
+    @property
     def clip_samples(self) -> int:
-        return int(round(self.clip_s * self.samplerate))
+        """Samples per clip (``audio_format.clip_samples``)."""
+        return self.audio_format.clip_samples
 
     @property
     def background_samples(self) -> int:
-        return int(round(self.background_s * self.samplerate))
+        """Samples of the background recording (``audio_format.background_samples``)."""
+        return self.audio_format.background_samples
 
 
 @dataclass
@@ -200,20 +253,20 @@ class PointCloudConfig:
     min_finger_points: int = 200
 
     def __post_init__(self) -> None:
-        if self.scale_to_mm <= 0:
-            raise ValueError(f"pointcloud.scale_to_mm: expected > 0, got {self.scale_to_mm}")
+        check_float("pointcloud.scale_to_mm", self.scale_to_mm)
         if any(lo >= hi for lo, hi in zip(self.crop_min, self.crop_max)):
             raise ValueError(f"pointcloud.crop_min/crop_max: expected min < max, got {self.crop_min}, {self.crop_max}")
-        if self.voxel_size < 0 or self.marker_cluster_eps <= 0 or self.marker_min_points < 1:
-            raise ValueError("pointcloud: voxel_size >= 0, marker_cluster_eps > 0, marker_min_points >= 1 expected")
-        if self.marker_radius <= 0 or not 0 <= self.marker_min_extent <= 1:
-            raise ValueError("pointcloud: marker_radius > 0 and 0 <= marker_min_extent <= 1 expected")
-        if self.marker_max_distance <= 0 or self.min_finger_points < 1:
-            raise ValueError("pointcloud: marker_max_distance > 0 and min_finger_points >= 1 expected")
+        check_float("pointcloud.voxel_size", self.voxel_size, strict=False)
+        for name in ("marker_cluster_eps", "marker_radius", "marker_max_distance"):
+            check_float(f"pointcloud.{name}", getattr(self, name))
+        check_float("pointcloud.marker_min_extent", self.marker_min_extent, strict=False, maximum=1.0)
+        check_int("pointcloud.marker_min_points", self.marker_min_points)
+        check_int("pointcloud.min_finger_points", self.min_finger_points)
+        check_choice("pointcloud.marker_center", self.marker_center, ("centroid", "enclosing"))
 
 
 @dataclass
-class CameraConfig:
+class RGBDCameraConfig:
     """A camera that exports clouds (PLY/PCD) into a directory.
 
     With ``trigger_command`` set, it is run (shell) to request each capture; the
@@ -228,14 +281,15 @@ class CameraConfig:
     settle_s: float = 0.05
 
     def __post_init__(self) -> None:
-        if self.timeout_s <= 0 or self.poll_s <= 0 or self.settle_s < 0:
-            raise ValueError("camera: timeout_s and poll_s must be > 0, settle_s >= 0")
+        check_float("camera.timeout_s", self.timeout_s)
+        check_float("camera.poll_s", self.poll_s)
+        check_float("camera.settle_s", self.settle_s, strict=False)
         if not self.patterns:
             raise ValueError("camera.patterns: expected at least one glob pattern")
 
 
 @dataclass
-class TrajectoryConfig:
+class CollectTrajectoryConfig:
     """Random waypoints over the servo workspace, with dwell and optional pauses.
 
     ``waypoints`` trajectories are drawn; each goes from the current pose to a
@@ -251,23 +305,31 @@ class TrajectoryConfig:
     pause_every: int = 0
 
     def __post_init__(self) -> None:
-        if self.samples < 1 or self.steps_per_waypoint < 1:
-            raise ValueError("trajectory: samples and steps_per_waypoint must be >= 1")
-        if self.dwell_s < 0 or self.pause_every < 0:
-            raise ValueError("trajectory: dwell_s and pause_every must be >= 0")
+        check_int("trajectory.samples", self.samples)
+        check_int("trajectory.steps_per_waypoint", self.steps_per_waypoint)
+        check_float("trajectory.dwell_s", self.dwell_s, strict=False)
+        check_int("trajectory.seed", self.seed, minimum=0)
+        check_int("trajectory.pause_every", self.pause_every, minimum=0)
 
 
 @dataclass
 class CollectConfig:
-    """``poe-collect``: servos + audio + camera -> one format-v1 file."""
+    """``poe-collect``: servos + audio + camera -> one format-v1 file.
+
+    ``resume`` continues an existing ``output`` only if it was recorded with the same settings
+    (everything that changes the data: see :func:`poe.hardware.collect.resume_differences`);
+    ``force_resume`` (``poe-collect --force``) continues it anyway, with a warning naming the
+    differing fields.
+    """
 
     output: Path = Path("data/hardware.h5")
-    servo: ServoConfig = field(default_factory=ServoConfig)
+    servo: ServoBusConfig = field(default_factory=ServoBusConfig)
     audio: AudioConfig = field(default_factory=AudioConfig)
-    camera: CameraConfig = field(default_factory=CameraConfig)
+    camera: RGBDCameraConfig = field(default_factory=RGBDCameraConfig)
     pointcloud: PointCloudConfig = field(default_factory=PointCloudConfig)
-    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    trajectory: CollectTrajectoryConfig = field(default_factory=CollectTrajectoryConfig)
     resume: bool = True
+    force_resume: bool = False
     progress: bool = True
 
 
@@ -292,7 +354,17 @@ class LiveConfig:
     report_every_s: float = 2.0
 
     def __post_init__(self) -> None:
-        if self.hop_s <= 0 or self.duration_s < 0 or self.save_every < 1 or self.report_every_s <= 0:
-            raise ValueError("live: hop_s > 0, duration_s >= 0, save_every >= 1, report_every_s > 0 expected")
-        if self.max_backlog < 1:
-            raise ValueError(f"live.max_backlog: expected >= 1, got {self.max_backlog}")
+        check_float("live.hop_s", self.hop_s)
+        check_float("live.duration_s", self.duration_s, strict=False)
+        check_float("live.report_every_s", self.report_every_s)
+        check_int("live.save_every", self.save_every)
+        check_int("live.max_backlog", self.max_backlog)
+
+
+def __getattr__(name):
+    if name in DEPRECATED_NAMES:
+        new = DEPRECATED_NAMES[name]
+        warnings.warn(f"poe.hardware.config.{name} is deprecated (poe.sim has its own {name}); use {new}",
+                      DeprecationWarning, stacklevel=2)
+        return globals()[new]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -8,6 +8,7 @@ only be written while Torque Enable is 0.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import IntEnum
 
 __all__ = [
     "Register",
@@ -30,7 +31,7 @@ TABLE_SIZE = 228
 POSITION_RESOLUTION = 4096
 
 
-class OperatingMode:
+class OperatingMode(IntEnum):
     """Values of Operating Mode (address 11)."""
 
     CURRENT = 0
@@ -148,7 +149,9 @@ XC330_M288_T: dict[str, Register] = {
 
 
 def register(name: str) -> Register:
-    """The XC330-M288-T register called ``name`` (ValueError naming the known ones)."""
+    """The XC330-M288-T register called ``name`` (ValueError naming the known ones, TypeError for a non-str)."""
+    if not isinstance(name, str):
+        raise TypeError(f"register name: expected a str, got {type(name).__name__} {name!r}")
     try:
         return XC330_M288_T[name]
     except KeyError:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 
-from .control_table import POSITION_RESOLUTION, TABLE_SIZE, XC330_M288_T, OperatingMode
+from .control_table import POSITION_RESOLUTION, TABLE_SIZE, XC330_M288_T, OperatingMode, register
 from .protocol import (
     BROADCAST_ID,
     ERRBIT_ALERT,
@@ -22,7 +22,7 @@ from .protocol import (
 
 __all__ = ["EmulatedServo", "BusState", "RPM_PER_UNIT"]
 
-R = XC330_M288_T
+_OPERATING_MODES = frozenset(int(m) for m in OperatingMode)
 #: rev/min per unit of Profile Velocity
 RPM_PER_UNIT = 0.229
 
@@ -41,7 +41,7 @@ class EmulatedServo:
 
     def __init__(self, servo_id: int, position: int = 2048, max_speed: float = 5500.0) -> None:
         self.table = bytearray(TABLE_SIZE)
-        for reg in R.values():
+        for reg in XC330_M288_T.values():
             self.table[reg.address : reg.address + reg.size] = reg.encode(reg.initial)
         self.set("id", servo_id)
         self.set("present_position", position)
@@ -56,11 +56,11 @@ class EmulatedServo:
         return self.get("id")
 
     def get(self, name: str) -> int:
-        reg = R[name]
+        reg = register(name)
         return reg.decode(self.table[reg.address : reg.address + reg.size])
 
     def set(self, name: str, value: int) -> None:
-        reg = R[name]
+        reg = register(name)
         self.table[reg.address : reg.address + reg.size] = reg.encode(value)
 
     @property
@@ -100,7 +100,7 @@ class EmulatedServo:
         new = bytearray(self.table)
         new[address : address + len(data)] = data
         end = address + len(data)
-        for reg in R.values():
+        for reg in XC330_M288_T.values():
             if reg.address >= end or reg.address + reg.size <= address:
                 continue
             if not reg.writable:
@@ -116,7 +116,7 @@ class EmulatedServo:
 
     def _check(self, name: str, value: int, new: bytearray) -> int:
         def new_value(n: str) -> int:
-            reg = R[n]
+            reg = register(n)
             return reg.decode(new[reg.address : reg.address + reg.size])
 
         if name == "torque_enable":
@@ -132,7 +132,7 @@ class EmulatedServo:
                 if not new_value("min_position_limit") <= value <= new_value("max_position_limit"):
                     return ErrorNumber.DATA_LIMIT
         elif name == "operating_mode":
-            if value not in (0, 1, 3, 4, 5, 16):
+            if value not in _OPERATING_MODES:
                 return ErrorNumber.DATA_RANGE
         elif name == "id":
             if not 0 <= value <= 252:
@@ -202,7 +202,7 @@ class BusState:
         if inst == Instruction.PING:
             out = b""
             for servo in targets:
-                info = R["model_number"].encode(servo.get("model_number")) + bytes([servo.get("firmware_version")])
+                info = register("model_number").encode(servo.get("model_number")) + bytes([servo.get("firmware_version")])
                 out += self._status(servo, 0, info)
             return out
         if inst in (Instruction.SYNC_READ, Instruction.SYNC_WRITE, Instruction.BULK_READ, Instruction.BULK_WRITE):

@@ -17,7 +17,7 @@ The bus runs in its own process (so that the client's busy-waiting cannot
 delay answers past the SDK's timeout); :class:`ServoEmulator` controls it::
 
     with ServoEmulator(ids=(1, 2)) as emu:
-        port = emu.port                     # give this to ServoConfig.port
+        port = emu.port                     # give this to ServoBusConfig.port
         emu.inject_hardware_error(2)        # overload on servo 2
         emu.register(1, "torque_enable")    # -> 0
 
@@ -121,7 +121,10 @@ class ServoEmulator:
         cmd += ["--max-speed", str(self.max_speed)]
         if self.positions is not None:
             cmd += ["--positions", *map(str, self.positions)]
-        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1)
+        # its own session: a Ctrl-C in the terminal (SIGINT to the foreground process group) reaches only the
+        # controlling process, which then still needs the bus to switch the torque off
+        self._proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1,
+                                      start_new_session=True)
         ready, _, _ = select.select([self._proc.stdout], [], [], 30)
         line = self._proc.stdout.readline() if ready else ""
         if not line:

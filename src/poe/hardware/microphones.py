@@ -59,7 +59,7 @@ def make_excitation(config: AudioConfig, n_samples: int | None = None) -> np.nda
     -------
     (n, output_channels) float32 in [-1, 1]
     """
-    sr = config.samplerate
+    sr = config.sr
     if config.excitation == "chirp":
         from scipy.signal import chirp
 
@@ -68,7 +68,7 @@ def make_excitation(config: AudioConfig, n_samples: int | None = None) -> np.nda
         mono = chirp(t, config.chirp_f0, config.chirp_period_s, config.chirp_f1, method="logarithmic")
     else:
         n = sr if n_samples is None else int(n_samples)
-        if config.excitation == "white_noise":
+        if config.excitation == "white":
             mono = np.clip(np.random.default_rng(config.seed).standard_normal(n) / 3.0, -1, 1)
         else:
             mono = np.zeros(n)
@@ -201,7 +201,7 @@ class DuplexAudio:
 
     def __init__(self, config: AudioConfig, buffer_s: float = 4.0, stream_factory=None) -> None:
         self.config = config
-        self.capacity = int(max(buffer_s, 2 * config.background_s + 1) * config.samplerate)
+        self.capacity = int(max(buffer_s, 2 * config.background_s + 1) * config.sr)
         self._map = np.asarray(config.channel_map)
         self._buf = np.zeros((self.capacity, config.n_mics), dtype=config.dtype)
         self._total = 0  # frames received since start
@@ -253,7 +253,7 @@ class DuplexAudio:
         if self._stream is not None:
             return self
         cfg = self.config
-        kwargs = dict(callback=self._callback, samplerate=cfg.samplerate, blocksize=cfg.blocksize,
+        kwargs = dict(callback=self._callback, samplerate=cfg.sr, blocksize=cfg.blocksize,
                       dtype=cfg.dtype, channels=(cfg.input_channels, cfg.output_channels))
         if self._factory is None:
             sd = require_package("sounddevice", extra="hardware", purpose="recording the microphones")
@@ -269,7 +269,7 @@ class DuplexAudio:
         self._overflow_frames.clear()
         stream.start()
         logger.info("audio duplex stream started: %d Hz, %d in (mics %s), %d out, excitation %s",
-                    cfg.samplerate, cfg.input_channels, list(cfg.channel_map), cfg.output_channels, cfg.excitation)
+                    cfg.sr, cfg.input_channels, list(cfg.channel_map), cfg.output_channels, cfg.excitation)
         return self
 
     def stop(self) -> None:
@@ -336,8 +336,8 @@ class DuplexAudio:
             raise ValueError(f"n_samples: expected 1..{self.capacity}, got {n}")
         settle = cfg.settle_s if settle_s is None else settle_s
         with self._cond:
-            start = self._total + int(round(settle * cfg.samplerate))
-        self._wait_for(start + n, timeout_s=2.0 + 2.0 * (n / cfg.samplerate + settle))
+            start = self._total + int(round(settle * cfg.sr))
+        self._wait_for(start + n, timeout_s=2.0 + 2.0 * (n / cfg.sr + settle))
         with self._cond:
             lost = [f for f in self._overflow_frames if start <= f <= start + n]
             clip = self._copy(start, n)
@@ -359,7 +359,7 @@ class DuplexAudio:
         n = int(n_samples)
         if n < 1 or n > self.capacity:
             raise ValueError(f"n_samples: expected 1..{self.capacity}, got {n}")
-        self._wait_for(n, timeout_s=2.0 + 2.0 * n / self.config.samplerate)
+        self._wait_for(n, timeout_s=2.0 + 2.0 * n / self.config.sr)
         with self._cond:
             end = self._total
             return self._copy(end - n, n), end

@@ -17,6 +17,7 @@ every ``FF FF FD`` is sent as ``FF FF FD FD`` (byte stuffing).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import IntEnum, IntFlag
 
 __all__ = [
     "HEADER",
@@ -40,7 +41,7 @@ BROADCAST_ID = 0xFE
 MAX_ID = 0xFC
 
 
-class Instruction:
+class Instruction(IntEnum):
     """Instruction codes of Protocol 2.0."""
 
     PING = 0x01
@@ -59,7 +60,7 @@ class Instruction:
     BULK_WRITE = 0x93
 
 
-class ErrorNumber:
+class ErrorNumber(IntEnum):
     """Values of the low 7 bits of the status packet's ERR byte."""
 
     NONE = 0
@@ -71,12 +72,28 @@ class ErrorNumber:
     DATA_LIMIT = 6
     ACCESS = 7
 
+    @property
+    def description(self) -> str:
+        """``"data limit error"``, ``"result fail"``, ... (for messages)."""
+        if self is ErrorNumber.RESULT_FAIL:
+            return "result fail"
+        return "CRC error" if self is ErrorNumber.CRC else f"{self.name.lower().replace('_', ' ')} error"
+
+    @classmethod
+    def describe(cls, error: int) -> str:
+        """The name of the error number in the low 7 bits of ``error`` (``"error 9"`` if unknown)."""
+        number = int(error) & 0x7F
+        try:
+            return cls(number).description
+        except ValueError:
+            return f"error {number}"
+
 
 #: set in ERR of every status packet while the servo has a hardware error
 ERRBIT_ALERT = 0x80
 
 
-class HardwareErrorBit:
+class HardwareErrorBit(IntFlag):
     """Bits of the Hardware Error Status register (address 70)."""
 
     INPUT_VOLTAGE = 0x01
@@ -85,18 +102,10 @@ class HardwareErrorBit:
     ELECTRICAL_SHOCK = 0x10
     OVERLOAD = 0x20
 
-    NAMES = {
-        0x01: "input voltage",
-        0x04: "overheating",
-        0x08: "motor encoder",
-        0x10: "electrical shock",
-        0x20: "overload",
-    }
-
     @classmethod
     def describe(cls, status: int) -> list[str]:
-        """Names of the bits set in a Hardware Error Status value."""
-        return [name for bit, name in cls.NAMES.items() if status & bit]
+        """Names of the bits set in a Hardware Error Status value (``["overload"]``)."""
+        return [bit.name.lower().replace("_", " ") for bit in cls if int(status) & bit]
 
 
 def crc16(data: bytes | bytearray) -> int:

@@ -4,7 +4,7 @@
 mode, the safe tendon range written to the servo's own position limits) and
 enables torque only while it is used as a context manager::
 
-    with ServoBus(ServoConfig(port="/dev/ttyUSB0")) as bus:
+    with ServoBus(ServoBusConfig(port="/dev/ttyUSB0")) as bus:
         bus.move_to([2100, 1900])
         bus.read_positions()          # -> array([2100, 1900])
 
@@ -20,13 +20,14 @@ from __future__ import annotations
 import logging
 import os
 import time
+from dataclasses import dataclass
 
 import numpy as np
 
 from .._optional import require_package
-from .config import ServoConfig
-from .control_table import XC330_M288_T, OperatingMode
-from .protocol import ERRBIT_ALERT, HardwareErrorBit
+from .config import ServoBusConfig
+from .control_table import OperatingMode, register
+from .protocol import ERRBIT_ALERT, ErrorNumber, HardwareErrorBit
 
 __all__ = [
     "ServoError",
@@ -38,12 +39,10 @@ __all__ = [
     "ServoTimeoutError",
     "ServoLimitError",
     "ServoBus",
+    "TorqueOff",
 ]
 
 logger = logging.getLogger(__name__)
-R = XC330_M288_T
-_ERROR_NAMES = {1: "result fail", 2: "instruction error", 3: "CRC error", 4: "data range error",
-                5: "data length error", 6: "data limit error", 7: "access error"}
 
 
 class ServoError(RuntimeError):
@@ -90,8 +89,30 @@ class ServoTimeoutError(ServoError):
     """The servos did not reach their goal within ``move_timeout_s``."""
 
 
-class ServoLimitError(ValueError):
-    """A goal position outside the configured safe range (nothing was sent)."""
+class ServoLimitError(ServoError, ValueError):
+    """A goal position outside the configured safe range (nothing was sent); also a ``ValueError``."""
+
+
+@dataclass(frozen=True)
+class TorqueOff:
+    """What switching torque off did on one servo.
+
+    Attributes
+    ----------
+    servo_id : int
+    verified : bool
+        Torque Enable was read back as 0 after the write.
+    detail : str
+        ``"read back 0"`` or the failure (for the user's final message).
+    """
+
+    servo_id: int
+    verified: bool
+    detail: str
+
+    def __str__(self) -> str:
+        state = "torque off" if self.verified else "torque NOT confirmed off"
+        return f"servo {self.servo_id}: {state} ({self.detail})"
 
 
 def _port_handler(sdk, port_name: str, latency_timer_ms: float):
@@ -110,10 +131,10 @@ class ServoBus:
 
     Parameters
     ----------
-    config : ServoConfig
+    config : ServoBusConfig
     """
 
-    def __init__(self, config: ServoConfig) -> None:
+    def __init__(self, config: ServoBusConfig) -> None:
         self.config = config
         self.ids = tuple(config.ids)
         self._lo = np.asarray(config.min_positions, dtype=np.int64)
@@ -122,6 +143,8 @@ class ServoBus:
         self._port = None
         self._ph = None
         self._torque = False
+        #: per servo, what the last :meth:`disable_torque` did (read back), e.g. after leaving the ``with`` block
+        self.torque_report: list[TorqueOff] = []
 
     # -- connection -------------------------------------------------------------------------
     @property
@@ -266,7 +289,7 @@ class ServoBus:
         if error & ERRBIT_ALERT:
             self._raise_hardware(servo_id)
         if error & 0x7F:
-            name = _ERROR_NAMES.get(error & 0x7F, f"error {error & 0x7F}")
+            name = ErrorNumber.describe(error)
             raise ServoCommandError(f"servo {servo_id}: {what} refused: {name}", servo_id)
         return out[0] if len(out) == 3 else None
 
@@ -283,7 +306,7 @@ class ServoBus:
     def read(self, servo_id: int, name: str, *, check_alert: bool = True) -> int:
         """Read register ``name`` (see :mod:`poe.hardware.control_table`) of one servo."""
         self._require_connected()
-        reg = R[name]
+        reg = register(name)
         readers = {1: self._ph.read1ByteTxRx, 2: self._ph.read2ByteTxRx, 4: self._ph.read4ByteTxRx}
 
         def once():
@@ -298,7 +321,7 @@ class ServoBus:
         return self._retrying(f"reading {name} of servo {servo_id}", once)
 
     def _write(self, servo_id: int, name: str, value: int, *, only_if_different: bool = False) -> None:
-        reg = R[name]
+        reg = register(name)
         if only_if_different and self.read(servo_id, name) == value:
             return
         writers = {1: self._ph.write1ByteTxRx, 2: self._ph.write2ByteTxRx, 4: self._ph.write4ByteTxRx}
@@ -309,7 +332,7 @@ class ServoBus:
         )
 
     def _sync_read(self, name: str) -> np.ndarray:
-        reg = R[name]
+        reg = register(name)
 
         def once():
             group = self._sdk.GroupSyncRead(self._port, self._ph, reg.address, reg.size)
@@ -342,30 +365,39 @@ class ServoBus:
             self._write(servo_id, "torque_enable", 1)
         self._torque = True
 
-    def disable_torque(self, *, strict: bool = False) -> bool:
-        """Switch torque off on every servo.
+    def disable_torque(self, *, strict: bool = False, verify: bool = True) -> bool:
+        """Switch torque off on every servo and (``verify``) read Torque Enable back.
 
         Parameters
         ----------
         strict : bool
             Raise the first failure (after trying every servo) instead of logging it.
+        verify : bool
+            Read Torque Enable back after the write; only a 0 read back counts as confirmed.
 
         Returns
         -------
         bool
-            True if every servo confirmed.
+            True if every servo confirmed. :attr:`torque_report` holds one :class:`TorqueOff` per servo.
         """
         self._require_connected()
-        failures = []
+        failures, report = [], []
         for servo_id in self.ids:
             try:
-                self._write(servo_id, "torque_enable", 0)
-            except ServoHardwareError:
-                pass  # a shut-down servo has torque off already and still accepts the write
+                try:
+                    self._write(servo_id, "torque_enable", 0)
+                except ServoHardwareError:
+                    pass  # a shut-down servo has torque off already and still accepts the write
+                value = self.read(servo_id, "torque_enable", check_alert=False) if verify else 0
+                if value != 0:
+                    raise ServoCommandError(f"servo {servo_id}: Torque Enable reads {value} after writing 0", servo_id)
+                report.append(TorqueOff(servo_id, True, "read back 0" if verify else "written, not read back"))
             except ServoError as exc:
                 failures.append(exc)
+                report.append(TorqueOff(servo_id, False, str(exc)))
                 logger.error("could not switch torque off on servo %d: %s", servo_id, exc)
         self._torque = False
+        self.torque_report = report
         if failures and strict:
             raise failures[0]
         return not failures
@@ -373,6 +405,8 @@ class ServoBus:
     def check_limits(self, positions) -> np.ndarray:
         """Validate goal ``positions`` (n_servos,) int against the safe range; returns them as int64."""
         goal = np.asarray(positions)
+        if goal.dtype.kind not in "iuf":
+            raise TypeError(f"positions: expected integer pulses, got dtype {goal.dtype} ({goal.tolist()!r})")
         if goal.shape != (len(self.ids),):
             raise ServoLimitError(f"positions: expected shape ({len(self.ids)},), got {goal.shape}")
         if not np.all(np.isfinite(goal)) or np.any(goal != np.round(goal)):
@@ -387,7 +421,7 @@ class ServoBus:
         return goal
 
     def _send_goal(self, goal: np.ndarray) -> None:
-        reg = R["goal_position"]
+        reg = register("goal_position")
 
         def once():
             group = self._sdk.GroupSyncWrite(self._port, self._ph, reg.address, reg.size)
