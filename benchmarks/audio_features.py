@@ -7,9 +7,15 @@ Measures, at 16 kHz with the default FeatureConfig (504 values):
   ``scipy.signal.spectrogram`` (the reference) in the same run;
 - a batch: ``transform_batch`` on many clips, per clip;
 - streaming: ``StreamingFeatureExtractor.push`` with 1/30 s blocks, per output vector,
-  with and without reuse of the per-frame FFTs.
+  with and without reuse of the per-frame FFTs;
+- microphone health: ``MicHealthMonitor.check`` of one clip.
 
-Run: ``python benchmarks/audio_features.py [--repeat 2000] [--batch 1024]``
+With ``--dataset PATH`` (a format-v1 dataset, e.g. the twin's ``data/sim/default-*.h5``) it also
+prints the health levels of every clip relative to the dataset's background (the margins behind
+``MicHealthConfig``'s defaults) and how often each microphone, zeroed or scaled by 0.01, is
+reported ``dead``.
+
+Run: ``python benchmarks/audio_features.py [--repeat 2000] [--batch 1024] [--dataset PATH]``
 Target (issue 4): well under 1 ms per frame.
 """
 
@@ -21,7 +27,7 @@ import time
 import numpy as np
 import scipy.signal
 
-from poe.audio import FeatureConfig, FeatureExtractor, StreamingFeatureExtractor
+from poe.audio import FeatureConfig, FeatureExtractor, MicHealthMonitor, StreamingFeatureExtractor
 
 
 def _best_per_call(fn, repeat: int, rounds: int = 5) -> float:
@@ -41,6 +47,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1000, help="calls per timing round")
     ap.add_argument("--batch", type=int, default=1024, help="clips for transform_batch")
     ap.add_argument("--stream-seconds", type=float, default=10.0)
+    ap.add_argument("--dataset", default=None, help="format-v1 dataset for the health-level statistics")
     args = ap.parse_args()
 
     cfg = FeatureConfig()
@@ -64,6 +71,9 @@ def main() -> None:
     t_construct = _best_per_call(lambda: FeatureExtractor(cfg, background), max(1, args.repeat // 10))
     clips = (0.1 * rng.standard_normal((args.batch, 6, cfg.clip_samples))).clip(-1, 1)
     t_batch = _best_per_call(lambda: fx.transform_batch(clips), 1, rounds=3) / args.batch
+
+    monitor = MicHealthMonitor(background, cfg.sr, front_end=fx.front_end)
+    t_health = _best_per_call(lambda: monitor.check(clip), args.repeat)
 
     n_stream = int(args.stream_seconds * cfg.sr)
     stream = (0.1 * rng.standard_normal((6, n_stream))).clip(-1, 1)
@@ -92,6 +102,37 @@ def main() -> None:
     for reuse, hop, n_out, per_out, per_push in stream_rows:
         name = f"stream, reuse_frames={reuse}, hop {hop} samples"
         print(f"{name:44s} {per_out * 1e3:9.3f} ms per vector ({n_out} vectors, {per_push * 1e3:.3f} ms per 1/30 s push)")
+    print(f"{'MicHealthMonitor.check, one (6, 4000) clip':44s} {t_health * 1e3:9.3f} ms")
+    print(f"{'  ratio health / transform':44s} {t_health / t_ours:9.2f} x")
+    if args.dataset:
+        health_levels(args.dataset)
+
+
+def health_levels(path: str) -> None:
+    """Health levels of every clip of a dataset re its background; dead-mic detection when zeroed."""
+    from poe.data import PoeDataset
+
+    ds = PoeDataset(path)
+    monitor = MicHealthMonitor(ds.background, ds.sr)
+    bh = monitor.background_health
+    print(f"\n{path}: {len(ds)} clips, background {bh.summary()}; background levels re median of mics (dB): "
+          + " ".join(f"{v:+.1f}" for v in bh.level_db))
+    levels, statuses, detected = [], [], np.zeros((2, ds.finger.n_mics), int)
+    for start in range(0, len(ds), 256):
+        for clip in ds.audio_batch(np.arange(start, min(start + 256, len(ds)))):
+            h = monitor.check(clip)
+            levels.append(h.level_db)
+            statuses += h.status
+            for m in range(clip.shape[0]):
+                for row, factor in enumerate((0, 0.01)):
+                    broken = clip.copy()
+                    broken[m] = (broken[m] * factor).astype(clip.dtype)
+                    detected[row, m] += monitor.check(broken).status[m] == "dead"
+    levels = np.array(levels)
+    print(f"clip level re background (dB), per mic: min {np.round(levels.min(0), 1)}, max {np.round(levels.max(0), 1)}")
+    print(f"statuses of the clips as recorded: " + ", ".join(f"{s} {statuses.count(s)}" for s in sorted(set(statuses))))
+    print(f"mic zeroed -> 'dead' in {detected[0].tolist()} of {len(ds)} clips per mic; "
+          f"scaled by 0.01 -> 'dead' in {detected[1].tolist()}")
 
 
 if __name__ == "__main__":

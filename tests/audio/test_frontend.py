@@ -146,3 +146,16 @@ def test_deprecated_mean_frame_power(audio):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         fe.mean_power(audio)  # the new path warns about nothing
+
+
+def test_every_old_public_name_still_imports():
+    import poe.audio
+    import poe.audio.features
+    import poe.audio.spectrogram
+
+    old = ["AudioFormat", "MIC_NAMES", "FeatureConfig", "FeatureExtractor", "StreamingFeatureExtractor",
+           "average_spectrogram", "power_spectrogram", "power_to_db", "fft_frequencies", "band_bins",
+           "frame_count", "get_window", "mic_name", "mic_index", "as_float_audio", "INT16_FULL_SCALE"]
+    assert all(hasattr(poe.audio, n) and n in poe.audio.__all__ for n in old)
+    assert all(hasattr(poe.audio.spectrogram, n) for n in poe.audio.spectrogram.__all__ + ["WINDOWS", "mean_frame_power"])
+    assert all(hasattr(poe.audio.features, n) for n in poe.audio.features.__all__)

@@ -132,6 +132,11 @@ def test_background_checked_against_the_other_mics(caplog):
     assert mon.background_health.status == ("ok", "dead", "ok", "ok", "clipped", "ok")
     assert mon.background_health.reference == "median of microphones"
     assert "background: mic2 dead" in caplog.text and "mic5 clipped" in caplog.text
+    # dead from the start: clip and background equally flat (0 dB apart), flatness still says dead
+    later = _int16(_recording(rng, 4000))
+    later[1] = rng.integers(-1, 2, 4000)
+    h = mon.check(later)
+    assert h.status[1] == "dead" and h.peak_to_peak[1] * 32768 == 2
     quiet = _int16(_recording(rng, SR))
     quiet[3] //= 100  # 40 dB below the others in the background: dead
     assert MicHealthMonitor(quiet, SR).background_health.status[3] == "dead"

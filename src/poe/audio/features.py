@@ -8,7 +8,7 @@ background of its microphone is subtracted, and the microphones are concatenated
 Defaults (see ``docs/audio.md``): 16 kHz, ``n_fft=168`` (bins 95.2 Hz apart),
 hop 84, Tukey(0.25) window, mean removed per frame, one-sided power spectral
 density, band 50 Hz to Nyquist (every real-FFT bin except DC: 85 - 1 = 84 per microphone; DC is
-empty after the per-frame mean removal), features
+only window leakage after the per-frame mean removal), features
 in dB (``10 log10(P_clip) - 10 log10(P_background)``), all six microphones:
 **504 values** (the paper reports 512).
 

@@ -152,7 +152,7 @@ class MicHealth:
         return [i for i, s in enumerate(self.status) if s == status]
 
     def summary(self) -> str:
-        """One line: ``"all 6 microphones ok"`` or ``"mic3 dead (-87.1 dB re background), ..."``."""
+        """One line: ``"all 6 microphones ok"`` or ``"mic3 dead (-40.2 dB re background), ..."``."""
         if self.ok:
             return f"all {len(self.status)} microphones ok"
         parts = []

@@ -9,7 +9,7 @@ are listed in :mod:`poe.audio.frontend`.
 Bins: with the default ``fmin=0`` every real-FFT bin is kept, **DC included**, so the
 documented call ``average_spectrogram(x, 16000)`` (``n_fft=168``) returns ``n_fft // 2 + 1 = 85``
 bins per channel (0, 95.2, ..., 8000 Hz).  The feature vector (:class:`~poe.audio.FeatureConfig`,
-``fmin=50``) drops the DC bin, which is empty after the per-frame mean removal: **84** bins per
+``fmin=50``) drops the DC bin, which after the per-frame mean removal holds only window leakage: **84** bins per
 microphone, 504 values for six microphones; ``average_spectrogram(x, 16000, fmin=50)`` gives
 those 84.
 """
