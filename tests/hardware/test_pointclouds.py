@@ -168,3 +168,18 @@ def test_empty_or_wrong_cloud_is_a_clear_error(finger, tmp_path):
         proc.process((grey[0], grey[1][:10]))
     with pytest.raises(OSError, match="point cloud file not found"):
         proc.process(tmp_path / "none.ply")
+
+
+def test_voxel_downsample_averages_each_occupied_voxel():
+    pytest.importorskip("open3d")
+    from poe.hardware.pointclouds import _voxel_downsample
+
+    rng = np.random.default_rng(0)
+    centres = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 5.0, 2.0], [4.0, 4.0, 4.0]])
+    # tight clusters at whole-voxel offsets from the cloud's minimum: each lies inside one voxel
+    clusters = [c + rng.uniform(0, 0.02, (20, 3)) for c in centres]
+    clusters[0][0] = 0.0
+    got = _voxel_downsample(np.concatenate(clusters), 1.0)
+    expected = np.array([c.mean(axis=0) for c in clusters])
+    order = lambda a: a[np.lexsort(a.T[::-1])]
+    np.testing.assert_allclose(order(got), order(expected), atol=1e-12)

@@ -112,6 +112,12 @@ class PoeDataset:
         self.background = np.asarray(self._require(f"{L.AUDIO_GROUP}/background"))
         if self.background.ndim != 2 or self.background.shape[0] != n_mics:
             raise ValueError(f"{self.path}: 'audio/background': expected shape ({n_mics}, n), got {self.background.shape}")
+        self._load_samples()
+        self.split = self._load_split()
+
+    def _load_samples(self) -> None:
+        """Check the ``samples/`` group and load its small per-sample fields."""
+        n_mics = self.finger.n_mics
         sg = self._require(L.SAMPLES_GROUP)
         if L.N_SAMPLES_ATTR not in sg.attrs:
             raise ValueError(f"{self.path}: missing attribute 'samples/n_samples'")
@@ -149,6 +155,10 @@ class PoeDataset:
         self.contact_depth = np.asarray(sg["contact_depth"][:n])
         self.timestamp = np.asarray(sg["timestamp"][:n])
         self.trajectory = np.asarray(sg["trajectory"][:n])
+        self._load_optional(sg, n)
+
+    def _load_optional(self, sg, n: int) -> None:
+        """The optional per-sample fields (contact force, meshes) and the finiteness checks."""
         self.has_contact_force = L.CONTACT_FORCE in sg
         self.contact_force = None
         if self.has_contact_force:
@@ -166,7 +176,6 @@ class PoeDataset:
         if self.has_mesh and sg[L.MESH_VERTICES].shape[1:] != (self.finger.n_vertices, 3):
             raise ValueError(f"{self.path}: 'samples/mesh_vertices': expected shape (N, {self.finger.n_vertices}, 3), "
                              f"got {sg[L.MESH_VERTICES].shape}")
-        self.split = self._load_split()
 
     @property
     def audio_format(self) -> AudioFormat:
@@ -225,10 +234,6 @@ class PoeDataset:
         out = np.empty((len(idx), *data.shape[1:]), data.dtype)
         out[order] = data[inv]
         return out
-
-    def all_audio(self) -> np.ndarray:
-        """(N, n_mics, n_clip) all clips (loaded at once)."""
-        return np.asarray(self._samples["audio"][: self._n])
 
     def cloud(self, i: int) -> np.ndarray:
         """(p_i, 3) float32 observed point cloud of sample ``i`` (mm)."""

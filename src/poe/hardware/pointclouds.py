@@ -55,15 +55,12 @@ def rgb_to_hsv(rgb) -> np.ndarray:
     c = np.asarray(rgb)
     if c.ndim != 2 or c.shape[1] != 3:
         raise ValueError(f"colors: expected shape (n, 3), got {c.shape}")
+    from matplotlib.colors import rgb_to_hsv as _mpl_rgb_to_hsv
+
     c = c.astype(np.float64) / 255.0 if c.dtype == np.uint8 else c.astype(np.float64)
-    r, g, b = c[:, 0], c[:, 1], c[:, 2]
-    v = c.max(axis=1)
-    delta = v - c.min(axis=1)
-    s = np.divide(delta, v, out=np.zeros_like(v), where=v > 0)
-    safe = np.where(delta > 0, delta, 1.0)
-    h = np.where(v == r, (g - b) / safe, np.where(v == g, 2.0 + (b - r) / safe, 4.0 + (r - g) / safe))
-    h = np.where(delta > 0, (h * 60.0) % 360.0, 0.0)
-    return np.stack([h, s, v], axis=1)
+    hsv = _mpl_rgb_to_hsv(c)
+    hsv[:, 0] = (hsv[:, 0] * 360.0) % 360.0
+    return hsv
 
 
 def hsv_mask(hsv: np.ndarray, box: HSVRange) -> np.ndarray:
@@ -351,9 +348,7 @@ class CloudProcessor:
 
 
 def _voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
-    """Mean of the points in each occupied voxel (like open3d's voxel_down_sample)."""
-    keys = np.floor(points / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
-    sums = np.zeros((len(counts), 3))
-    np.add.at(sums, inverse.ravel(), points)
-    return sums / counts[:, None]
+    """(m, 3) mean of the points in each occupied voxel of edge ``voxel`` mm (open3d's voxel_down_sample)."""
+    o3d = require_package("open3d", extra="hardware", purpose="voxel downsampling of camera clouds")
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+    return np.asarray(cloud.voxel_down_sample(float(voxel)).points)

@@ -12,7 +12,10 @@ Leaving the block, by return, exception or Ctrl-C, switches torque off on
 every servo that still answers.  Every failure is a :class:`ServoError`
 subclass that names the port, the servo and what happened; a goal outside the
 configured limits is a :class:`ServoLimitError` (a ``ValueError``) raised
-before anything is sent.
+before anything is sent.  The exceptions live in :mod:`poe.hardware.servo_errors`.
+
+(Over 400 lines for a reason: it is one class, the bus, whose register access, retries, torque
+handling and motion share the SDK handles and the port; splitting it would spread that state.)
 """
 
 from __future__ import annotations
@@ -20,7 +23,6 @@ from __future__ import annotations
 import logging
 import os
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,6 +30,17 @@ from .._optional import require_package
 from .config import ServoBusConfig
 from .control_table import OperatingMode, register
 from .protocol import ERRBIT_ALERT, ErrorNumber, HardwareErrorBit
+from .servo_errors import (
+    ServoCommandError,
+    ServoCommunicationError,
+    ServoError,
+    ServoHardwareError,
+    ServoLimitError,
+    ServoNotFoundError,
+    ServoPortError,
+    ServoTimeoutError,
+    TorqueOff,
+)
 
 __all__ = [
     "ServoError",
@@ -43,76 +56,6 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
-
-
-class ServoError(RuntimeError):
-    """Base class of servo failures; ``servo_id`` is None for bus-wide ones."""
-
-    def __init__(self, message: str, servo_id: int | None = None) -> None:
-        super().__init__(message)
-        self.servo_id = servo_id
-
-
-class ServoPortError(ServoError):
-    """The serial port does not exist or cannot be opened / set to the baud rate."""
-
-
-class ServoNotFoundError(ServoError):
-    """A configured servo does not answer a ping (or has another model number)."""
-
-
-class ServoCommunicationError(ServoError):
-    """A packet was lost, timed out or corrupted (after the configured retries)."""
-
-
-class ServoCommandError(ServoError):
-    """The servo answered with an error number (e.g. data limit or access error)."""
-
-
-class ServoHardwareError(ServoError):
-    """The servo reports a hardware error (overload, overheating, ...); it has shut down.
-
-    Attributes
-    ----------
-    status : int
-        Hardware Error Status register value.
-    names : list of str
-    """
-
-    def __init__(self, message: str, servo_id: int | None, status: int) -> None:
-        super().__init__(message, servo_id)
-        self.status = status
-        self.names = HardwareErrorBit.describe(status)
-
-
-class ServoTimeoutError(ServoError):
-    """The servos did not reach their goal within ``move_timeout_s``."""
-
-
-class ServoLimitError(ServoError, ValueError):
-    """A goal position outside the configured safe range (nothing was sent); also a ``ValueError``."""
-
-
-@dataclass(frozen=True)
-class TorqueOff:
-    """What switching torque off did on one servo.
-
-    Attributes
-    ----------
-    servo_id : int
-    verified : bool
-        Torque Enable was read back as 0 after the write.
-    detail : str
-        ``"read back 0"`` or the failure (for the user's final message).
-    """
-
-    servo_id: int
-    verified: bool
-    detail: str
-
-    def __str__(self) -> str:
-        state = "torque off" if self.verified else "torque NOT confirmed off"
-        return f"servo {self.servo_id}: {state} ({self.detail})"
 
 
 def _port_handler(sdk, port_name: str, latency_timer_ms: float):
