@@ -21,6 +21,8 @@ __all__ = ["frame_columns", "frame_dot", "solve_default", "solve_open3d"]
 def frame_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Per-frame inner products ``(B,)`` of two ``(rows, 3B)`` arrays."""
     B = a.shape[1] // 3
+    if B == 1:
+        return np.einsum("ia,ia->", a, b).reshape(1)
     return np.einsum("ifa,ifa->f", a.reshape(a.shape[0], B, 3), b.reshape(b.shape[0], B, 3))
 
 
@@ -154,10 +156,13 @@ def _local_step(s, act: _Batch, Mo: np.ndarray, q, accel):
     if not ok.any():
         s._put_rotations(act.X, R_default)
         return R_default, q_default, q_default, ok
+    if ok.all():
+        q_new = cand / norm
+        s._put_rotations(act.X, quaternions_to_rotations(q_new))
+        return R_default, q_default, q_new, ok
     mask = _cell_mask(ok, n)
     q_new = np.where(mask[0], cand / np.where(mask[0, 0], norm, 1.0), q_default)
-    R_new = quaternions_to_rotations(q_new)
-    s._put_rotations(act.X, R_new if ok.all() else np.where(mask, R_new, R_default))
+    s._put_rotations(act.X, np.where(mask, quaternions_to_rotations(q_new), R_default))
     return R_default, q_default, q_new, ok
 
 

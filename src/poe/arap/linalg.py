@@ -39,13 +39,20 @@ class AndersonAccelerator:
         self.has_prev = np.zeros(B, dtype=bool)
         self.count = np.zeros(B, dtype=np.int64)
         self.head = np.zeros(B, dtype=np.int64)
+        self.uniform = True
 
     def reset(self, frames=None) -> None:
         """Forget the history of ``frames`` (a boolean mask or indices; all when None)."""
-        sel = slice(None) if frames is None else frames
-        self.has_prev[sel] = False
-        self.count[sel] = 0
-        self.head[sel] = 0
+        if frames is None or np.size(frames) == self.B and np.asarray(frames).dtype == bool and np.all(frames):
+            self.has_prev[:] = False
+            self.count[:] = 0
+            self.head[:] = 0
+            self.uniform = True  # every frame at the same point of its history
+            return
+        self.has_prev[frames] = False
+        self.count[frames] = 0
+        self.head[frames] = 0
+        self.uniform = False
 
     def keep(self, frames: np.ndarray) -> None:
         """Keep only the frames ``frames (B,) bool`` (the others have finished)."""
@@ -57,22 +64,21 @@ class AndersonAccelerator:
         """Accelerated iterates ``(B, size)`` from ``x`` and ``g = g(x)`` (both ``(B, size)``), and
         which frames have one (``(B,) bool``; false where there is no history yet or the
         least-squares system failed; those rows of the first array are meaningless)."""
-        m, rows = self.m, np.arange(self.B)
         f = g - x
+        if self.uniform:  # the same ring slots in use for every frame (always so for B = 1)
+            return self._step_uniform(f, g)
+        m = self.m
         upd = np.flatnonzero(self.has_prev)
         if upd.size:
             h = self.head[upd]
             self.dF[upd, h] = f[upd] - self.prev_f[upd]
             self.dG[upd, h] = g[upd] - self.prev_g[upd]
             self.count[upd] = np.minimum(self.count[upd] + 1, m)
-            # einsum, not BLAS: multi-threaded BLAS workers that spin after a call slow the
-            # single-threaded rest of the iteration on small machines
             row = np.einsum("bij,bj->bi", self.dF[upd], self.dF[upd, h])
             self.gram[upd, h, :] = row
             self.gram[upd, :, h] = row
             self.head[upd] = (h + 1) % m
-        self.prev_f[...] = f
-        self.prev_g[...] = g
+        self.prev_f, self.prev_g = f, g.copy()  # f is a fresh array; g may be the caller's
         self.has_prev[...] = True
         k = self.count
         ok = k > 0
@@ -80,11 +86,36 @@ class AndersonAccelerator:
             return g, ok
         valid = np.arange(m)[None, :] < k[:, None]  # ring slots in use, (B, m)
         pair = valid[:, :, None] & valid[:, None, :]
-        trace = np.einsum("bii->b", np.where(pair, self.gram, 0.0))
-        reg = 1e-10 * np.maximum(trace / np.maximum(k, 1), np.finfo(float).tiny)
         A = np.where(pair, self.gram, 0.0)
-        A[:, np.arange(m), np.arange(m)] += np.where(valid, reg[:, None], 1.0)
+        reg = 1e-10 * np.maximum(np.einsum("bii->b", A) / np.maximum(k, 1), np.finfo(float).tiny)
+        A[:, np.arange(m), np.arange(m)] += np.where(valid, reg[:, None], 1.0)  # unused slots: theta 0
         rhs = np.where(valid, np.einsum("bij,bj->bi", self.dF, f), 0.0)
+        return self._combine(A, rhs, self.dG, g, ok)
+
+    def _step_uniform(self, f, g):
+        m, h, k = self.m, int(self.head[0]), int(self.count[0])
+        if self.has_prev[0]:
+            np.subtract(f, self.prev_f, out=self.dF[:, h])
+            np.subtract(g, self.prev_g, out=self.dG[:, h])
+            k = min(k + 1, m)
+            # einsum, not BLAS: multi-threaded BLAS workers that spin after a call slow the
+            # single-threaded rest of the iteration on small machines
+            row = np.einsum("bij,bj->bi", self.dF[:, :k], self.dF[:, h])
+            self.gram[:, h, :k] = row
+            self.gram[:, :k, h] = row
+            self.count[:], self.head[:] = k, (h + 1) % m
+        self.prev_f, self.prev_g = f, g.copy()  # f is a fresh array; g may be the caller's
+        self.has_prev[:] = True
+        if k == 0:
+            return g, np.zeros(self.B, dtype=bool)
+        A = self.gram[:, :k, :k].copy()
+        reg = 1e-10 * np.maximum(np.einsum("bii->b", A) / k, np.finfo(float).tiny)
+        A[:, np.arange(k), np.arange(k)] += reg[:, None]
+        rhs = np.einsum("bij,bj->bi", self.dF[:, :k], f)
+        return self._combine(A, rhs, self.dG[:, :k], g, np.ones(self.B, dtype=bool))
+
+    def _combine(self, A, rhs, dG, g, ok):
+        """Solve the frames' least-squares systems; ``g - theta dG`` where they succeed."""
         try:
             theta = np.linalg.solve(A, rhs[:, :, None])[:, :, 0]
         except np.linalg.LinAlgError:
@@ -93,22 +124,20 @@ class AndersonAccelerator:
         finite = np.isfinite(theta).all(axis=1)
         if not finite.all():
             self.reset(~finite)
-            ok &= finite
+            ok = ok & finite
             theta[~finite] = 0.0
-        del rows
-        return g - np.einsum("bi,bij->bj", theta, self.dG), ok
+        return g - np.einsum("bi,bij->bj", theta, dG), ok
 
 
 FACTORIZATIONS = ("auto", "splu", "banded", "cholmod")
 
-# "auto" picks the banded Cholesky when its solve touches fewer than this many band entries per
-# nonzero of the sparse LU factors (measured here: LAPACK's banded solve costs about 3-4 ns per
-# band entry and column, SuperLU's about 7 ns per factor nonzero), and its factorisation
-# (about n * bandwidth^2 flops) stays small.
-_BANDED_PER_LU_NNZ = 1.5
-_BANDED_MAX_FLOPS = 3e7
-
-
+# "auto" picks the banded Cholesky when its factorisation (about m * bandwidth^2 flops) is below
+# this. Measured here on icospheres, capsules and finger envelopes (0.6k-10k vertices, bandwidth
+# after reverse Cuthill-McKee): up to about 1e7 the banded solve cost at most 1.4x SuperLU's factor
+# nonzeros (LAPACK's banded solve costs about 3-4 ns per band entry and column, SuperLU's about
+# 7 ns per factor nonzero, so banded is faster there); above 2e7 the band holds 1.7x or more.
+# Deciding from the band alone saves computing both factorisations in every set-up.
+_BANDED_MAX_FLOPS = 1e7
 def factorize(A: sp.spmatrix, kind: str = "auto"):
     """Factorise the SPD matrix ``A`` once; return ``(solve, name)``.
 
@@ -121,7 +150,8 @@ def factorize(A: sp.spmatrix, kind: str = "auto"):
         ``"splu"``: scipy's SuperLU (minimum-degree ordering on ``A + A^T``, symmetric mode, no
         pivoting); ``"banded"``: LAPACK's banded Cholesky (``scipy.linalg.cholesky_banded``) in the
         given order; ``"cholmod"``: CHOLMOD from the optional scikit-sparse; ``"auto"``: banded
-        where its solve is cheaper than SuperLU's (small meshes), else SuperLU.
+        where the band is small (``m * bandwidth^2 <= 1e7``: small meshes, where its solve is the
+        cheaper one), else SuperLU.
 
     Returns
     -------
@@ -141,17 +171,12 @@ def factorize(A: sp.spmatrix, kind: str = "auto"):
     coo = sp.coo_matrix(A)
     bandwidth = int(np.max(np.abs(coo.row - coo.col))) if coo.nnz else 0
     if kind == "banded" or (kind == "auto" and m * bandwidth ** 2 <= _BANDED_MAX_FLOPS):
-        banded = _banded_cholesky(coo, m, bandwidth)
-        if kind == "banded":
-            return banded, "banded"
+        return _banded_cholesky(coo, m, bandwidth), "banded"
     try:
         lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                        options={"SymmetricMode": True})
     except RuntimeError as exc:  # exactly singular
         raise ValueError(f"the free-vertex Laplacian is singular ({exc}); every part of the mesh needs a handle") from exc
-    if kind == "auto" and m * bandwidth ** 2 <= _BANDED_MAX_FLOPS and \
-            m * (bandwidth + 1) <= _BANDED_PER_LU_NNZ * (lu.L.nnz + lu.U.nnz):
-        return banded, "banded"
     return lu.solve, "splu"
 
 

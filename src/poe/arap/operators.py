@@ -79,24 +79,28 @@ class ARAPOperators:
         e = self.rest[src] - self.rest[dst]  # rest edge of cell src towards dst
         self.adjacency = sp.csr_matrix((np.ones(len(src)), (src, dst)), shape=(n, n))
         # K: (K @ P)[b * n + k, a] = sum_j w_kj (p_k - p_j)[a] e_kj[b]
-        rows = np.concatenate([b * n + np.concatenate([src, src]) for b in range(3)])
-        cols = np.tile(np.concatenate([src, dst]), 3)
-        vals = np.concatenate([np.concatenate([wd * e[:, b], -wd * e[:, b]]) for b in range(3)])
-        self.K = sp.csr_matrix((vals, (rows, cols)), shape=(3 * n, n))
-        # B: (B @ Rmat)[k, a] = sum_c sum_j (w_kj / 2)(R_k + R_j)[a, c] e_kj[c]
-        rows = np.tile(np.concatenate([src, src]), 3)
-        cols = np.concatenate([c * n + np.concatenate([src, dst]) for c in range(3)])
-        vals = np.concatenate([np.concatenate([0.5 * wd * e[:, c], 0.5 * wd * e[:, c]]) for c in range(3)])
-        self.B = sp.csr_matrix((vals, (rows, cols)), shape=(n, 3 * n))
+        k_rows = np.concatenate([b * n + np.concatenate([src, src]) for b in range(3)])
+        k_cols = np.tile(np.concatenate([src, dst]), 3)
+        we = wd[:, None] * e
+        k_vals = np.concatenate([np.concatenate([we[:, b], -we[:, b]]) for b in range(3)])
+        self.K = sp.csr_matrix((k_vals, (k_rows, k_cols)), shape=(3 * n, n))
+        # B: (B @ Rmat)[k, a] = sum_c sum_j (w_kj / 2)(R_k + R_j)[a, c] e_kj[c], which is K^T / 2
+        self.B = (0.5 * self.K.T).tocsr()
         self.coupling_sum = 0.0
+        # G = [K | I_3 (x) Q], assembled in one go
         if coupling is None or lamA == 0:
-            self.G = sp.hstack([self.K, sp.csr_matrix((3 * n, 3 * n))], format="csr")
+            self.G = sp.csr_matrix((k_vals, (k_rows, k_cols)), shape=(3 * n, 4 * n))
         else:
-            C = sp.csr_matrix((coupling, (src, dst)), shape=(n, n))
-            d = np.asarray(C.sum(axis=1)).ravel()
+            d = np.bincount(src, weights=coupling, minlength=n)
             self.coupling_sum = float(d.sum())
-            Q = (2.0 * lamA * (C + sp.diags(d))).tocsr()
-            self.G = sp.hstack([self.K, sp.block_diag([Q, Q, Q])], format="csr")
+            # Q = 2 lam A (C + diag(C 1)), C_kl = c_kl, repeated on the three diagonal blocks
+            q_rows = np.concatenate([src, np.arange(n)])
+            q_cols = np.concatenate([dst, np.arange(n)])
+            q_vals = 2.0 * lamA * np.concatenate([coupling, d])
+            rows = np.concatenate([k_rows] + [b * n + q_rows for b in range(3)])
+            cols = np.concatenate([k_cols] + [(b + 1) * n + q_cols for b in range(3)])
+            vals = np.concatenate([k_vals, q_vals, q_vals, q_vals])
+            self.G = sp.csr_matrix((vals, (rows, cols)), shape=(3 * n, 4 * n))
 
     def compat_G(self, lamA: float, valence: np.ndarray) -> sp.csr_matrix:
         """Open3D's local-step operator ``[2 K | I_3 (x) Qc]``, ``Qc = diag(4 lam A / |N(k)|) A``

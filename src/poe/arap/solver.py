@@ -42,6 +42,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
 from .iteration import frame_dot, solve_default, solve_open3d
@@ -187,7 +188,7 @@ class SmoothedARAP:
             w = np.maximum(w, weight_floor * (w[pos].mean() if pos.any() else 1.0))
         self.edges, self.weights = edges, w
         self.area = float(0.5 * dak.sum())
-        self.L = cotangent_laplacian(n, edges, w)
+        self._L = None
         self.unconstrained_ids = self._unconstrained(edges, w, h)
         constrained = np.concatenate([h, self.unconstrained_ids])
         is_fixed = np.zeros(n, dtype=bool)
@@ -229,22 +230,34 @@ class SmoothedARAP:
         # free vertices in reverse Cuthill-McKee order: a small band for the factorisation and
         # neighbours close in memory for the sparse products
         free = self.free_ids
-        L_free = self.L[free][:, free].tocsr()
-        order = csgraph.reverse_cuthill_mckee(L_free, symmetric_mode=True) if len(free) else free
+        local = np.full(n, -1)
+        local[free] = np.arange(len(free))
+        le = local[edges]
+        le = le[(le >= 0).all(axis=1)]
+        graph = sp.csr_matrix((np.ones(len(le)), (le[:, 0], le[:, 1])), shape=(len(free), len(free)))
+        order = csgraph.reverse_cuthill_mckee(graph, symmetric_mode=True) if len(free) else free
         ops = ARAPOperators(V, edges, w, free[order], constrained, cw if lam > 0 else None, lamA)
         self._ops = self.operators = ops
         nf = ops.nf
-        Lp = self.L[ops.perm][:, ops.perm].tocsr()
+        Lp = cotangent_laplacian(n, ops.iperm[edges], w)  # in the solver's vertex order
         self.L_fh, self.L_hh = Lp[:nf, nf:].tocsr(), Lp[nf:, nf:].tocsr()
         self._factor_solve, self.factorization = factorize(Lp[:nf, :nf].tocsc(), factorization)
         self.solve_free = self._factor_solve
         self._G = self.local_operator = ops.compat_G(lamA, self.valence) if self.compat == "open3d" else ops.G
         self._fitters: dict[int, RotationFitter] = {1: RotationFitter(n)}  # reused work arrays, per batch size
-        self._rest_term = 2.0 * float(np.einsum("ij,ij->", V, self.L @ V))
+        d = V[edges[:, 0]] - V[edges[:, 1]]
+        self._rest_term = 2.0 * float(np.einsum("e,ei,ei->", w, d, d))  # 2 <V, L V>
         self._energy_scale = max(self._rest_term, np.finfo(float).tiny)
         self._smooth_const = 12.0 * lamA * ops.coupling_sum
         rest_pinned = ops.rest[nf + len(self.handle_ids):]
         self._pinned_rest = rest_pinned
+
+    @property
+    def L(self):
+        """``(n, n)`` csr cotangent Laplacian of ``edges`` and ``weights`` (original vertex order)."""
+        if self._L is None:
+            self._L = cotangent_laplacian(self.n, self.edges, self.weights)
+        return self._L
 
     # ------------------------------------------------------------------ iteration pieces
     def _fitter_for(self, B: int) -> RotationFitter:
