@@ -81,6 +81,46 @@ def accuracy(env, handles, targets, lam, iters_list):
     return rows
 
 
+def gradient_fidelity(env, handles, targets, lam, iters_list, frames=4, eps=1e-3, seed=2):
+    """Relative error of the layer's directional derivative (central differences of its forward,
+    which equal its gradient to 1e-5, see the tests) against that of the converged solve, for a
+    start at the rest pose and at the converged solution (positions and rotations, held fixed)."""
+    solver = SmoothedARAP(env.vertices, env.faces, handles, lam=lam)
+    rng = np.random.default_rng(seed)
+    k = len(env.keypoint_ids)
+
+    def conv(t):
+        return solver.solve(t, max_iters=5000, tol=1e-13, warm_start=False)
+
+    cases = []
+    for t in targets[np.linspace(0, len(targets) - 1, frames).astype(int)]:
+        u = np.zeros_like(t)
+        u[:k] = rng.normal(size=(k, 3))  # key points only (the base stays clamped)
+        c = conv(t)
+        d_conv = (conv(t + eps * u).vertices - conv(t - eps * u).vertices) / (2 * eps)
+        cases.append((t, u, c, d_conv))
+    rows = []
+    for iters in iters_list:
+        layer = ARAPLayer(env.vertices, env.faces, handles, lam=lam, iters=iters)
+        err_rest, err_fixed, cos_rest, cos_fixed = [], [], [], []
+        for t, u, c, d_conv in cases:
+            V0, R0 = torch.tensor(c.vertices)[None], torch.tensor(c.rotations)[None]
+            with torch.no_grad():
+                def f(x, start):
+                    x = torch.tensor(x)[None]
+                    return (layer(x) if start is None else layer(x, initial=start[0], initial_rotations=start[1]))[0].numpy()
+                d_rest = (f(t + eps * u, None) - f(t - eps * u, None)) / (2 * eps)
+                d_fix = (f(t + eps * u, (V0, R0)) - f(t - eps * u, (V0, R0))) / (2 * eps)
+            scale = np.linalg.norm(d_conv)
+            err_rest.append(np.linalg.norm(d_rest - d_conv) / scale)
+            err_fixed.append(np.linalg.norm(d_fix - d_conv) / scale)
+            cos_rest.append(np.sum(d_rest * d_conv) / (np.linalg.norm(d_rest) * scale))
+            cos_fixed.append(np.sum(d_fix * d_conv) / (np.linalg.norm(d_fix) * scale))
+        rows.append((iters, float(np.mean(err_rest)), float(np.mean(cos_rest)), float(np.mean(err_fixed)),
+                     float(np.mean(cos_fixed))))
+    return rows
+
+
 def timings(env, handles, targets, lam, iters, repeats, solver_kind):
     solver = SmoothedARAP(env.vertices, env.faces, handles, lam=lam)
     layer = ARAPLayer(env.vertices, env.faces, handles, lam=lam, iters=iters, solver=solver_kind)
@@ -121,6 +161,9 @@ def main(argv=None):
     env = default_finger().envelope
     handles = np.concatenate([env.keypoint_ids, env.base_ids])
     targets = bent_targets(env, handles, args.frames)
+    import os
+
+    print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"finger envelope: {len(env.vertices)} vertices, {len(handles)} handles, lam {args.lam:g}, "
           f"B = {args.frames}, torch {torch.__version__}, {args.threads} thread(s)")
     print("\naccuracy (mm; vertex distance to the converged mesh, mean / max over the frames)")
@@ -128,6 +171,12 @@ def main(argv=None):
     print("|---:|---:|---:|---:|")
     for iters, mean, mx, dev in accuracy(env, handles, targets, args.lam, args.accuracy_iters):
         print(f"| {iters} | {mean:.3f} | {mx:.3f} | {dev:.1e} |")
+    print("\ngradient fidelity: relative error |J_layer u - J_conv u| / |J_conv u| and cosine of J_layer u with "
+          "J_conv u (mean over 4 frames, random key-point direction u; J_conv: the converged solve)")
+    print("| iterations | rest start: error | rest start: cosine | converged start: error | converged start: cosine |")
+    print("|---:|---:|---:|---:|---:|")
+    for iters, e_r, c_r, e_f, c_f in gradient_fidelity(env, handles, targets, args.lam, args.accuracy_iters):
+        print(f"| {iters} | {e_r:.3f} | {c_r:.3f} | {e_f:.3f} | {c_f:.3f} |")
     print(f"\ntime for B = {args.frames} frames (ms, best of {args.repeats}; ratio to the numpy forward)")
     print("| iterations | solver | numpy forward | layer no-grad | layer forward | layer fwd+bwd |")
     print("|---:|---|---:|---:|---:|---:|")
