@@ -204,6 +204,8 @@ class HSVRange:
     v_max: float = 1.0
 
     def __post_init__(self) -> None:
+        for name in ("h_min", "h_max", "s_min", "s_max", "v_min", "v_max"):
+            check_float(f"hsv.{name}", getattr(self, name), strict=False)
         if not (0 <= self.h_min <= 360 and 0 <= self.h_max <= 360):
             raise ValueError(f"hsv: expected hue bounds in 0..360, got {self.h_min}, {self.h_max}")
         for lo, hi, name in ((self.s_min, self.s_max, "s"), (self.v_min, self.v_max, "v")):

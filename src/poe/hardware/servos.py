@@ -30,6 +30,7 @@ from .._optional import require_package
 from .config import ServoBusConfig
 from .control_table import OperatingMode, register
 from .protocol import ERRBIT_ALERT, ErrorNumber, HardwareErrorBit
+from . import servo_errors
 from .servo_errors import (
     ServoCommandError,
     ServoCommunicationError,
@@ -42,18 +43,7 @@ from .servo_errors import (
     TorqueOff,
 )
 
-__all__ = [
-    "ServoError",
-    "ServoPortError",
-    "ServoNotFoundError",
-    "ServoCommunicationError",
-    "ServoCommandError",
-    "ServoHardwareError",
-    "ServoTimeoutError",
-    "ServoLimitError",
-    "ServoBus",
-    "TorqueOff",
-]
+__all__ = [*servo_errors.__all__, "ServoBus"]
 
 logger = logging.getLogger(__name__)
 
