@@ -1,7 +1,7 @@
 # poe-live: poe-live --run runs/<poem-run> --config configs/live.yaml [key=value ...]
 audio:
   device: null
-  samplerate: 16000       # replaced by the model's feature sample rate
+  sr: 16000               # replaced by the model's feature sample rate
   input_channels: 8
   channel_map: [0, 1, 2, 3, 4, 5]
   excitation: white_noise

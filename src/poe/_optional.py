@@ -18,7 +18,7 @@ KNOWN_PACKAGES: dict[str, tuple[str, str, str | None]] = {
     "gmsh": ("gmsh", "sim", "libglu1-mesa libxcursor1 libxinerama1 libxft2"),
     "ray": ("ray", "ray", None),
     "igl": ("libigl", "bench", None),
-    "felupe": ("felupe", "sim", None),
+    "felupe": ("felupe", "fem-check", None),
 }
 
 

@@ -79,6 +79,23 @@ def no_keypoints(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope="session")
+def fitted_poem(learnable):
+    """(dataset, POE-M, fit info): POE-M trained once per session on the learnable dataset."""
+    from poe.data import PoeDataset, validation_split
+    from poe.models import POEM
+
+    path, _ = learnable
+    ds = PoeDataset(path)
+    cfg = fast_config("poem", epochs=120, patience=120, batch_size=16)
+    cfg.poem.eval_anchors = 6
+    model = POEM(cfg, ds.finger)
+    fit, val = validation_split(ds.split["train"], 0.2)
+    info = model.fit(ds, fit, val)
+    yield ds, model, info
+    ds.close()
+
+
 def fast_config(model: str, **train):
     """A RunConfig for tests: few epochs, no progress bar, CPU."""
     from poe.models import RunConfig, TrainConfig

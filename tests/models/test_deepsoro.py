@@ -59,15 +59,15 @@ def test_fit_predict_save_load(learnable, tmp_path):
         info = model.fit(ds, fit, val)
         assert info["epochs"] == 4 and np.isfinite(info["best_val_loss"])
         test = ds.split["test"][:4]
-        preds = model.predict_clouds(ds, test)
+        preds = model.predict_dataset(ds, test)
         assert all(p.shape == (200, 3) for p in preds)
         # predictions near the finger (not a collapsed or exploded cloud)
         assert all(unidirectional_chamfer(ds.cloud(i), p) < 10 for i, p in zip(test, preds))
         model.save(tmp_path / "ds")
         back = load(tmp_path / "ds")
-        for a, b in zip(preds, back.predict_clouds(ds, test)):
+        for a, b in zip(preds, back.predict_dataset(ds, test)):
             np.testing.assert_array_equal(a, b)
         with pytest.raises(ValueError, match=r"inputs: expected shape \(k, 504\), got \(2, 7\)"):
-            model.predict_inputs(np.zeros((2, 7)))
+            model.predict(np.zeros((2, 7)))
     sd = torch.load(tmp_path / "ds" / "checkpoint.pt", weights_only=True)
     assert all(isinstance(v, torch.Tensor) for v in sd.values())

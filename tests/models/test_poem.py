@@ -9,16 +9,8 @@ from .conftest import HIDDEN_MARKER, fast_config
 
 
 @pytest.fixture(scope="module")
-def fitted(learnable):
-    path, u = learnable
-    ds = PoeDataset(path)
-    cfg = fast_config("poem", epochs=120, patience=120, batch_size=16)
-    cfg.poem.eval_anchors = 6
-    model = POEM(cfg, ds.finger)
-    fit, val = validation_split(ds.split["train"], 0.2)
-    info = model.fit(ds, fit, val)
-    yield ds, model, info
-    ds.close()
+def fitted(fitted_poem):
+    return fitted_poem
 
 
 def test_learns_keypoints_and_mesh_beats_rest_shape(fitted):
@@ -33,7 +25,7 @@ def test_learns_keypoints_and_mesh_beats_rest_shape(fitted):
     err = np.linalg.norm(kp - ds.keypoints[test], axis=2)[vis]
     moved = np.linalg.norm(ds.finger.keypoint_positions - ds.keypoints[test], axis=2)[vis]
     assert err.mean() < 0.35 * moved.mean(), (err.mean(), moved.mean())
-    clouds = model.predict_clouds(ds, test)
+    clouds = model.predict_dataset(ds, test)
     assert all(c.shape == (8000, 3) for c in clouds)
     rest = model.surface_samples.points(model.rest_vertices)
     ucd = np.mean([unidirectional_chamfer(ds.cloud(i), c) for i, c in zip(test, clouds)])
@@ -51,22 +43,22 @@ def test_mesh_hits_the_handles_and_keeps_the_base(fitted):
     assert mesh.shape == env.vertices.shape and np.array_equal(model.faces, env.faces)
     np.testing.assert_allclose(mesh[env.keypoint_ids[used]], kp[used], atol=1e-9)
     np.testing.assert_allclose(mesh[env.base_ids], env.vertices[env.base_ids], atol=1e-9)
-    np.testing.assert_allclose(model.surface_samples.points(model.predict_dataset_meshes(ds, [3])[0]),
-                               model.predict_clouds(ds, [3])[0], atol=1e-9)
+    np.testing.assert_allclose(model.surface_samples.points(model.predict_dataset(ds, [3], output="mesh")[0]),
+                               model.predict_dataset(ds, [3])[0], atol=1e-9)
 
 
 def test_predictions_do_not_depend_on_the_request_order(fitted):
     ds, model, _ = fitted
     idx = ds.split["test"][:6]
-    a = model.predict_clouds(ds, idx)
-    b = model.predict_clouds(ds, idx[::-1])[::-1]
+    a = model.predict_dataset(ds, idx)
+    b = model.predict_dataset(ds, idx[::-1])[::-1]
     for p, q in zip(a, b):
         np.testing.assert_array_equal(p, q)
     # the start of the solver changes the result only by its convergence error (<< 1 mm)
     for start in ("rest", "previous"):
         model.config.poem.eval_start = start
         try:
-            c = model.predict_clouds(ds, idx)
+            c = model.predict_dataset(ds, idx)
         finally:
             model.config.poem.eval_start = "anchor"
         for p, q in zip(a, c):
@@ -77,7 +69,7 @@ def test_anchor_start_is_close_to_the_converged_mesh(fitted):
     ds, model, _ = fitted
     assert model.anchor_keypoints.shape == (model.config.poem.eval_anchors, 3 * int(model.keypoints_used.sum()))
     idx = ds.split["test"][:5]
-    meshes = model.predict_dataset_meshes(ds, idx)
+    meshes = model.predict_dataset(ds, idx, output="mesh")
     for kp, mesh in zip(model.predict_keypoints(model.inputs(ds, idx)), meshes):
         used = model.keypoints_used
         base = model.rest_vertices[model.handle_ids[used.sum():]]
@@ -94,7 +86,7 @@ def test_save_load_identical(fitted, tmp_path):
     x = model.inputs(ds, ds.split["test"])
     np.testing.assert_array_equal(back.keypoints_used, model.keypoints_used)
     np.testing.assert_array_equal(back.predict_keypoints(x), model.predict_keypoints(x))
-    np.testing.assert_array_equal(back.predict_clouds(ds, [1])[0], model.predict_clouds(ds, [1])[0])
+    np.testing.assert_array_equal(back.predict_dataset(ds, [1])[0], model.predict_dataset(ds, [1])[0])
     np.testing.assert_array_equal(back.inputs(ds, [0, 5]), model.inputs(ds, [0, 5]))
 
 

@@ -71,7 +71,7 @@ def test_poe_train_end_to_end(twin, tmp_path, caplog):
     assert isinstance(model, POEM)
     with PoeDataset(twin) as ds:
         test = ds.split["test"][:3]
-        clouds = model.predict_clouds(ds, test)
+        clouds = model.predict_dataset(ds, test)
         assert all(np.isfinite(unidirectional_chamfer(ds.cloud(i), c)) for i, c in zip(test, clouds))
         # one call from raw audio + background gives the same cloud as the dataset path
         prop = Proprioceptor(model, ds.background, sr=ds.sr)

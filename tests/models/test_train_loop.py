@@ -58,7 +58,7 @@ def test_budget_and_device_errors():
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="'cuda' requested"):
             resolve_device("cuda")
-    with pytest.raises(ValueError, match=r"train.lr: expected a float > 0"):
+    with pytest.raises(ValueError, match=r"train.lr: expected a number > 0, got 0"):
         TrainConfig(lr=0)
 
 

@@ -67,20 +67,24 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"poe-live: {exc}", file=sys.stderr)
         return 2
-    from ..hardware.live import ModelPredictor, run_live
+    from ..hardware.live import run_live
     from ..hardware.microphones import DuplexAudio
+    from ..models import load
 
     try:
-        predictor = ModelPredictor.from_run(cfg.run)
-        sr = predictor.feature_config.sr
-        if sr != cfg.audio.samplerate:
-            logger.info("using the model's sample rate %d Hz (audio.samplerate was %d)", sr, cfg.audio.samplerate)
-            cfg.audio.samplerate = sr
+        model = load(cfg.run)
+        if getattr(model.input, "kind", "") != "audio":
+            raise ValueError(f"{cfg.run}: {type(model).__name__} does not take audio input; poe-live needs an "
+                             "acoustic model (POE-KNN, POE-DeepSoRo or POE-M)")
+        sr = model.input.config.sr
+        if sr != cfg.audio.sr:
+            logger.info("using the model's sample rate %d Hz (audio.sr was %d)", sr, cfg.audio.sr)
+            cfg.audio.sr = sr
         factory = None
         if args.replay:
             logger.warning("REPLAY: audio comes from %s (a FAKE stream), not from the microphones", args.replay)
             factory = replay_factory(args.replay, cfg.audio.input_channels, cfg.audio.channel_map)
-        stats = run_live(cfg, predictor, audio=DuplexAudio(cfg.audio, stream_factory=factory))
+        stats = run_live(cfg, model, audio=DuplexAudio(cfg.audio, stream_factory=factory))
     except KeyboardInterrupt:
         return 130
     except Exception as exc:

@@ -1,22 +1,12 @@
 """``poe-live``: background, then audio -> features -> model -> mesh, continuously.
 
-The loop reads the newest microphone samples from a :class:`DuplexAudio`,
-pushes them into a :class:`poe.audio.StreamingFeatureExtractor` (overlapping
-0.25 s windows every ``hop_s``), runs the predictor on the windows that are
-ready (at most ``max_backlog`` of them, newest last; older ones are counted as
-dropped, never queued up), and hands
-the shape to a sink: an open3d window, a folder of frames, or nothing.
-Latency per stage is measured and reported.
-
-Any object with this interface is a predictor (:class:`LivePredictor`)::
-
-    extractor(background, sr) -> poe.audio.FeatureExtractor
-    predict(features (dim,)) -> (n, 3) float vertices or points, mm
-    faces -> (m, 3) int or None
-
-:class:`ModelPredictor` adapts a fitted ``poe.models`` acoustic model
-(:func:`poe.models.load`); :class:`KeypointARAPPredictor` builds one from any
-features -> key points function and :mod:`poe.arap`.
+The loop reads the newest microphone samples from a :class:`DuplexAudio`, records the start-up
+background, builds a :class:`poe.models.Proprioceptor` of the fitted acoustic model with it, and
+runs one :class:`poe.models.ShapeStream` (POE-M: each frame warm-started from the previous mesh):
+samples go into a :class:`poe.audio.StreamingFeatureExtractor` (overlapping 0.25 s windows every
+``hop_s``), the windows that are ready (at most ``max_backlog`` of them, newest last; older ones are
+counted as dropped, never queued up) become shapes, and each shape goes to a sink: an open3d
+window, a folder of frames, or nothing. Latency per stage is measured and reported.
 """
 
 from __future__ import annotations
@@ -27,7 +17,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Protocol
+from typing import Callable
 
 import numpy as np
 
@@ -35,95 +25,15 @@ from .config import LiveConfig
 from .microphones import DuplexAudio
 
 __all__ = [
-    "LivePredictor",
-    "ModelPredictor",
-    "KeypointARAPPredictor",
     "FrameWriter",
     "Open3DViewer",
     "LiveStats",
+    "make_sink",
     "run_live",
 ]
 
 logger = logging.getLogger(__name__)
 STAGES = ("audio", "features", "model", "output", "total")
-
-
-class LivePredictor(Protocol):
-    faces: np.ndarray | None
-
-    def extractor(self, background, sr: int):
-        """A poe.audio.FeatureExtractor holding this session's background."""
-
-    def predict(self, features: np.ndarray) -> np.ndarray:
-        """(n, 3) float vertices (or points) in mm for one feature vector."""
-
-
-class ModelPredictor:
-    """A fitted acoustic ``poe.models`` model (POE-M: meshes; others: point clouds)."""
-
-    def __init__(self, model) -> None:
-        if getattr(getattr(model, "input", None), "kind", "") != "audio":
-            raise ValueError(f"model: {type(model).__name__} does not take audio input; poe-live needs an acoustic model")
-        self.model = model
-        self.faces = np.asarray(model.faces) if hasattr(model, "predict_meshes") else None
-
-    @classmethod
-    def from_run(cls, run_dir) -> "ModelPredictor":
-        from ..models import load
-
-        return cls(load(run_dir))
-
-    @property
-    def feature_config(self):
-        return self.model.input.config
-
-    def extractor(self, background, sr: int):
-        return self.model.input.extractor(background, sr)
-
-    def predict(self, features: np.ndarray) -> np.ndarray:
-        x = np.asarray(features)[None]
-        if self.faces is not None:
-            return self.model.predict_meshes(x, max_iters=self.model.config.poem.stream_max_iters)[0]
-        return self.model.predict_inputs(x)[0]
-
-
-class KeypointARAPPredictor:
-    """Features -> key points (any callable) -> smoothed-ARAP mesh of the finger.
-
-    Parameters
-    ----------
-    finger : poe.finger.Finger
-    keypoints : callable
-        ``keypoints(features (dim,)) -> (7, 3)`` positions in mm.
-    feature_config : poe.audio.FeatureConfig
-    max_iters : int
-        ARAP iterations per frame (warm-started from the previous frame).
-    """
-
-    def __init__(self, finger, keypoints: Callable[[np.ndarray], np.ndarray], feature_config, *,
-                 lam: float = 5e-4, max_iters: int = 3) -> None:
-        from ..arap import SmoothedARAP
-
-        self.finger = finger
-        self.keypoints = keypoints
-        self.feature_config = feature_config
-        self.max_iters = max_iters
-        env = finger.envelope  # the outer envelope, as POE-M deforms it
-        self.faces = np.asarray(env.faces)
-        handles = np.concatenate([env.keypoint_ids, env.base_ids])
-        self._base = np.asarray(env.vertices)[env.base_ids]
-        self._solver = SmoothedARAP(env.vertices, env.faces, handles, lam=lam)
-
-    def extractor(self, background, sr: int):
-        from ..audio import FeatureExtractor
-
-        return FeatureExtractor(self.feature_config, background, sr=sr)
-
-    def predict(self, features: np.ndarray) -> np.ndarray:
-        kp = np.asarray(self.keypoints(features), dtype=np.float64)
-        if kp.shape != (self.finger.n_keypoints, 3):
-            raise ValueError(f"keypoints: expected shape ({self.finger.n_keypoints}, 3), got {kp.shape}")
-        return self._solver.solve(np.concatenate([kp, self._base]), max_iters=self.max_iters, warm_start=True).vertices
 
 
 class FrameWriter:
@@ -240,10 +150,17 @@ def _latency(samples: dict[str, list[float]]) -> dict:
 
 
 def make_sink(config: LiveConfig, faces):
-    """The sink ``config.display`` asks for: an open3d window, a FrameWriter, or None."""
+    """The sink ``config.display`` asks for: an open3d window, a FrameWriter, or None.
+
+    ``display="auto"`` without a display and without ``output`` shows and saves nothing: that is
+    allowed (the log still reports rates and latencies) but warned about.
+    """
     want = config.display
     if want == "auto":
         want = "window" if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") else "headless"
+        if want == "headless" and config.output is None:
+            logger.warning("poe-live: no display (DISPLAY/WAYLAND_DISPLAY unset) and no output folder: shapes are "
+                           "neither shown nor saved; set output=<folder> to save frames")
     if want == "window":
         try:
             return Open3DViewer(faces)
@@ -256,14 +173,15 @@ def make_sink(config: LiveConfig, faces):
     return None
 
 
-def run_live(config: LiveConfig, predictor, *, audio: DuplexAudio | None = None, sink=None,
+def run_live(config: LiveConfig, model, *, audio: DuplexAudio | None = None, sink=None,
              stop: threading.Event | None = None, on_report: Callable[[LiveStats], None] | None = None) -> LiveStats:
     """Run the live loop until ``config.duration_s`` (0: forever), ``stop`` is set, or Ctrl-C.
 
     Parameters
     ----------
     config : LiveConfig
-    predictor : LivePredictor
+    model : poe.models.ShapeModel
+        A fitted acoustic model (:func:`poe.models.load`); POE-M gives meshes, the others clouds.
     audio : DuplexAudio, optional
         Default: a duplex stream on ``config.audio``. Started here if not running.
     sink : callable, optional
@@ -276,9 +194,11 @@ def run_live(config: LiveConfig, predictor, *, audio: DuplexAudio | None = None,
     LiveStats
     """
     from ..audio import StreamingFeatureExtractor
+    from ..models import MeshModel, Proprioceptor
 
     audio = DuplexAudio(config.audio) if audio is None else audio
-    sink = make_sink(config, getattr(predictor, "faces", None)) if sink is None else sink
+    faces = np.asarray(model.faces) if isinstance(model, MeshModel) else None
+    sink = make_sink(config, faces) if sink is None else sink
     stats = LiveStats()
     timings: dict[str, list[float]] = {s: [] for s in STAGES}
     own_stream = audio._stream is None
@@ -287,9 +207,9 @@ def run_live(config: LiveConfig, predictor, *, audio: DuplexAudio | None = None,
         audio.start()
     try:
         background = audio.background()
-        extractor = predictor.extractor(background, config.audio.samplerate)
+        shapes = Proprioceptor(model, background, config.audio.sr).stream()
         hop_s = config.hop_s
-        stream = StreamingFeatureExtractor(extractor, hop_s)
+        stream = StreamingFeatureExtractor(shapes.proprioceptor.extractor, hop_s)
         logger.info("live: background recorded; windows of %d samples every %d samples (%.1f ms)",
                     stream.window_samples, stream.hop_samples, 1000 * stream.hop_seconds)
         frame = audio.frames_received
@@ -310,7 +230,7 @@ def run_live(config: LiveConfig, predictor, *, audio: DuplexAudio | None = None,
             keep_going = True
             for k, feature in enumerate(keep):
                 t2 = time.monotonic() if k else t2
-                shape = predictor.predict(feature)
+                shape = shapes.shape(feature)
                 t3 = time.monotonic()
                 keep_going = True if sink is None else sink(shape, t3)
                 t4 = time.monotonic()

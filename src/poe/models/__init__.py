@@ -1,12 +1,16 @@
 """Shape models of the POE finger: Position-KNN, POE-KNN, POE-DeepSoRo and POE-M.
 
-Every model predicts, for a dataset sample, a point cloud (P, 3) in mm in the finger base
-frame (:meth:`ShapeModel.predict_clouds`), compared with the observed cloud by
-``poe.eval.unidirectional_chamfer(observed, predicted)``.
+Every model predicts point clouds (P, 3) in mm in the finger base frame, for model inputs
+(:meth:`ShapeModel.predict`) or dataset samples (:meth:`ShapeModel.predict_dataset`), compared with
+the observed cloud by ``poe.eval.unidirectional_chamfer(observed, predicted)``. Models that
+predict meshes (POE-M) satisfy the :class:`MeshModel` protocol (``isinstance(model, MeshModel)``);
+their key points become meshes through a :class:`KeypointMesher`. :class:`Proprioceptor` turns raw
+clips into shapes (stateless calls; :meth:`Proprioceptor.stream` for warm-started live frames).
 
 >>> from poe.models import load
 >>> model = load("runs/poem")                       # any run or model directory
->>> clouds = model.predict_clouds(ds, ds.split["test"])
+>>> clouds = model.predict_dataset(ds, ds.split["test"])
+>>> meshes = model.predict_dataset(ds, ds.split["test"], output="mesh")    # POE-M
 
 Training: :func:`poe.models.train.train_run` (and the ``poe-train`` command).
 """
@@ -15,7 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .base import ShapeModel, read_model_json
+from .base import MeshModel, ShapeModel, read_model_json
 from .config import (
     MODEL_KINDS,
     DeepSoRoConfig,
@@ -26,15 +30,18 @@ from .config import (
     TrainConfig,
 )
 from .deepsoro import POEDeepSoRo
+from .keypoint_mesher import KeypointMesher
 from .knn import POEKNN, NearestNeighborModel, PositionKNN
 from .poem import POEM
-from .proprioceptor import Proprioceptor
+from .proprioceptor import Proprioceptor, ShapeStream
 
 __all__ = [
     "MODEL_KINDS",
     "DeepSoRoConfig",
     "KNNConfig",
     "KeypointMLPConfig",
+    "KeypointMesher",
+    "MeshModel",
     "NearestNeighborModel",
     "POEDeepSoRo",
     "POEKNN",
@@ -42,6 +49,7 @@ __all__ = [
     "POEMConfig",
     "PositionKNN",
     "Proprioceptor",
+    "ShapeStream",
     "RunConfig",
     "ShapeModel",
     "TrainConfig",

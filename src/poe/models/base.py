@@ -13,10 +13,13 @@ No pickled Python objects are written.
 
 from __future__ import annotations
 
+import copy
 import json
 import logging
+import warnings
 from abc import ABC, abstractmethod
 from pathlib import Path
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -26,7 +29,56 @@ from .config import RunConfig
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["ShapeModel", "read_model_json", "read_checkpoint", "write_checkpoint", "CHECKPOINT_FORMAT"]
+__all__ = ["ShapeModel", "MeshModel", "read_model_json", "read_checkpoint", "write_checkpoint", "CHECKPOINT_FORMAT",
+           "OUTPUTS", "resample_cloud"]
+
+#: What :meth:`ShapeModel.predict_dataset` can return: point clouds (every model) or meshes (:class:`MeshModel`).
+OUTPUTS = ("cloud", "mesh")
+
+
+def _check_n_points(n_points) -> int | None:
+    if n_points is None:
+        return None
+    if isinstance(n_points, bool) or not isinstance(n_points, (int, np.integer)):
+        raise TypeError(f"n_points: expected an int or None, got {type(n_points).__name__}")
+    if n_points < 1:
+        raise ValueError(f"n_points: expected an int >= 1, got {n_points}")
+    return int(n_points)
+
+
+def resample_cloud(points, n_points: int, seed) -> np.ndarray:
+    """Exactly ``n_points`` rows of ``points`` (p, 3): a seeded subset without replacement when
+    ``p >= n_points``, else every point once plus a seeded draw of the rest (with replacement)."""
+    pts = np.asarray(points)
+    rng = np.random.default_rng(seed)
+    if len(pts) == 0:
+        raise ValueError("points: cannot resample an empty cloud")
+    if len(pts) >= n_points:
+        return pts[np.sort(rng.choice(len(pts), n_points, replace=False))]
+    extra = rng.choice(len(pts), n_points - len(pts), replace=True)
+    return np.concatenate([pts, pts[extra]])
+
+
+def _deprecated(old: str, new: str) -> None:
+    warnings.warn(f"{old} is deprecated; use {new}", DeprecationWarning, stacklevel=3)
+
+
+@runtime_checkable
+class MeshModel(Protocol):
+    """A shape model whose predictions are triangle meshes (POE-M), checked with ``isinstance``.
+
+    ``faces`` (m, 3) int64 are the triangles of every predicted mesh; ``predict_meshes(x)`` gives
+    the vertices (n, 3) float64 mm for each row of features ``x`` (k, input_dim); ``mesher`` is the
+    :class:`~poe.models.keypoint_mesher.KeypointMesher` that turns key points into those meshes.
+    """
+
+    @property
+    def faces(self) -> np.ndarray: ...
+
+    @property
+    def mesher(self): ...
+
+    def predict_meshes(self, x) -> list: ...
 
 #: Version of the model-directory layout.
 CHECKPOINT_FORMAT = 1
@@ -71,13 +123,25 @@ def read_checkpoint(directory) -> tuple[dict, Path]:
 class ShapeModel(ABC):
     """A model that predicts the finger's point cloud (mm, base frame) for dataset samples.
 
+    Two calls predict, both pure functions of their arguments (the same input gives the same
+    answer whatever was predicted before):
+
+    - :meth:`predict` ``(x (k, input_dim)) -> k clouds`` for arrays of model inputs;
+    - :meth:`predict_dataset` ``(ds, indices) -> k clouds`` (or meshes, ``output="mesh"``, for a
+      :class:`MeshModel`) for dataset samples.
+
+    ``n_points=N`` renders every method's output as exactly N points (see :meth:`render_points`),
+    so that methods can be scored on equal footing.
+
     Subclasses set ``self.input`` (an input builder such as :class:`~poe.models.inputs.AudioInput`)
-    and implement :meth:`fit`, :meth:`predict_inputs`, and the checkpoint hooks
-    :meth:`_save_weights` / :meth:`_load_weights`.
+    and implement :meth:`fit`, :meth:`_predict`, and the checkpoint hooks
+    :meth:`_save_weights` / :meth:`_load_weights`. ``fit`` works on the model's own copy of the
+    config: the caller's ``RunConfig`` is never modified.
 
     Parameters
     ----------
     config : RunConfig
+        Copied (deeply) into ``self.config``.
     finger : Finger
         The finger the model predicts (rest mesh, markers, base).
     """
@@ -87,10 +151,10 @@ class ShapeModel(ABC):
 
     def __init__(self, config: RunConfig, finger: Finger):
         if not isinstance(config, RunConfig):
-            raise ValueError(f"config: expected a RunConfig, got {type(config).__name__}")
+            raise TypeError(f"config: expected a RunConfig, got {type(config).__name__}")
         if config.model != self.kind:
             raise ValueError(f"config.model: expected {self.kind!r} for {type(self).__name__}, got {config.model!r}")
-        self.config = config
+        self.config = copy.deepcopy(config)
         self.finger = finger
         self.fitted = False
 
@@ -109,24 +173,86 @@ class ShapeModel(ABC):
         return self.input(ds, indices)
 
     @abstractmethod
-    def predict_inputs(self, x) -> list[np.ndarray]:
-        """Predicted clouds for inputs ``x`` (k, input_dim): list of k (p_i, 3) float arrays (mm)."""
+    def _predict(self, x: np.ndarray, n_points: int | None) -> list[np.ndarray]:
+        """Clouds for checked inputs ``x`` (k, input_dim) float32 (see :meth:`predict`)."""
 
     @property
     def input_dim(self) -> int:
         """Length of one input vector (``self.input.dim``)."""
         return self.input.dim
 
-    def predict_clouds(self, ds, indices) -> list[np.ndarray]:
-        """Predicted point clouds of samples ``indices`` of ``ds``.
+    def predict(self, x, *, n_points: int | None = None) -> list[np.ndarray]:
+        """Predicted point clouds for model inputs.
+
+        Parameters
+        ----------
+        x : (k, input_dim) or (input_dim,) float
+            Model inputs (:meth:`inputs` of dataset samples, or features of live clips).
+        n_points : int, optional
+            Render each cloud as exactly this many points (:meth:`render_points`); default: the
+            method's native output.
 
         Returns
         -------
-        list of k (p_i, 3) float arrays, mm in the finger base frame, to be compared with
-        ``ds.cloud(i)`` by ``poe.eval.unidirectional_chamfer(observed, predicted)``.
+        list of k (p_i, 3) float arrays, mm in the finger base frame.
         """
         self._check_fitted()
-        return self.predict_inputs(self.inputs(ds, indices))
+        return self._predict(self.check_inputs(x), _check_n_points(n_points))
+
+    def predict_dataset(self, ds, indices, *, output: str = "cloud", n_points: int | None = None) -> list[np.ndarray]:
+        """Predictions for samples ``indices`` of ``ds``, in the order of ``indices``.
+
+        Parameters
+        ----------
+        ds : PoeDataset
+        indices : (k,) int
+        output : {"cloud", "mesh"}
+            ``"cloud"``: point clouds, compared with ``ds.cloud(i)`` by
+            ``poe.eval.unidirectional_chamfer(observed, predicted)``; ``"mesh"``: mesh vertices
+            (n, 3), triangles ``model.faces`` (:class:`MeshModel` only).
+        n_points : int, optional
+            Clouds only: exactly this many points per cloud (see :meth:`render_points`).
+
+        Returns
+        -------
+        list of k (p_i, 3) float arrays, mm in the finger base frame.
+        """
+        from .inputs import check_indices
+
+        if output not in OUTPUTS:
+            raise ValueError(f"output: expected one of {OUTPUTS}, got {output!r}")
+        if output == "mesh" and not isinstance(self, MeshModel):
+            raise ValueError(f"{type(self).__name__} predicts point clouds only; output='mesh' needs a MeshModel (POE-M)")
+        if output == "mesh" and n_points is not None:
+            raise ValueError("n_points: only for output='cloud'")
+        self._check_fitted()
+        idx = check_indices(ds, indices)
+        return self._predict_dataset(ds, idx, output, _check_n_points(n_points))
+
+    def _predict_dataset(self, ds, idx: np.ndarray, output: str, n_points: int | None) -> list[np.ndarray]:
+        """Dataset predictions (``idx`` checked); the default predicts from :meth:`inputs`."""
+        x = self.inputs(ds, idx)
+        return self.predict_meshes(x) if output == "mesh" else self._predict(self.check_inputs(x), n_points)
+
+    def render_points(self, ds, indices, n_points: int) -> list[np.ndarray]:
+        """The ground truth of samples ``indices`` rendered as this method renders its output.
+
+        The score of these clouds against the observed ones is the method's *floor*: what a
+        perfect prediction would score in this method's output representation. Implemented by
+        models whose representation can be rendered from a dataset's ground truth.
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not define how to render the ground truth")
+
+    # -- deprecated names (poe <= 0.1) -------------------------------------------------------
+    def predict_inputs(self, x) -> list[np.ndarray]:
+        """Deprecated: :meth:`predict`."""
+        _deprecated(f"{type(self).__name__}.predict_inputs(x)", "predict(x)")
+        return self.predict(x)
+
+    def predict_clouds(self, ds, indices) -> list[np.ndarray]:
+        """Deprecated: :meth:`predict_dataset`."""
+        _deprecated(f"{type(self).__name__}.predict_clouds(ds, indices)", "predict_dataset(ds, indices)")
+        return self.predict_dataset(ds, indices)
 
     def check_inputs(self, x) -> np.ndarray:
         """``x`` as (k, input_dim) float32, or a ValueError quoting the expected shape."""

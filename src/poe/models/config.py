@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from ..audio import FeatureConfig
+from ..validation import check_float, check_int, check_widths
 
 __all__ = ["KNNConfig", "DeepSoRoConfig", "KeypointMLPConfig", "POEMConfig", "TrainConfig", "RunConfig",
            "MODEL_KINDS"]
@@ -19,19 +20,15 @@ MODEL_KINDS = ("position_knn", "poe_knn", "deepsoro", "poem")
 
 
 def _positive_int(name: str, value) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"{name}: expected an int >= 1, got {value!r}")
+    check_int(name, value, minimum=1)
 
 
 def _positive_float(name: str, value, *, allow_zero: bool = False) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        raise ValueError(f"{name}: expected a float {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+    check_float(name, value, minimum=0.0, strict=not allow_zero)
 
 
 def _widths(name: str, value) -> None:
-    if any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in value):
-        raise ValueError(f"{name}: expected layer widths >= 1, got {value!r}")
+    check_widths(name, value)
 
 
 @dataclass
@@ -247,8 +244,7 @@ class TrainConfig:
             raise ValueError(f"train.val_fraction: expected a float in (0, 1), got {self.val_fraction!r}")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"train.device: expected 'auto', 'cpu' or 'cuda', got {self.device!r}")
-        if isinstance(self.threads, bool) or not isinstance(self.threads, int) or self.threads < 0:
-            raise ValueError(f"train.threads: expected an int >= 0, got {self.threads!r}")
+        check_int("train.threads", self.threads, minimum=0)
 
 
 @dataclass

@@ -25,7 +25,7 @@ import numpy as np
 from .base import ShapeModel, read_checkpoint, write_checkpoint
 from .inputs import AudioInput, Standardizer, check_indices
 from .keypoint_mlp import build_mlp
-from .surface_samples import SurfaceSamples
+from .surface_samples import SurfaceSamples, truth_surface_points
 
 logger = logging.getLogger(__name__)
 
@@ -67,19 +67,24 @@ class DeepSoRoNet(_torch_module()):
         self.point_dim = config.point_hidden[-1]
         self.fold = build_mlp([self.point_dim + config.codeword, *config.fold_hidden, 3])
 
-    def decode(self, code):
-        """Codewords (B, c) -> clouds (B, P, 3) in network units."""
+    def decode(self, code, prototype=None):
+        """Codewords (B, c) -> clouds (B, P, 3) in network units.
+
+        ``prototype`` (P', 3), network units, folds another prototype (any number of points)
+        instead of the training one; the decoder is per point, so it decodes any P'.
+        """
+        proto = self.prototype if prototype is None else prototype
         first = self.fold[0]
         w_point, w_code = first.weight[:, : self.point_dim], first.weight[:, self.point_dim:]
-        pf = self.point_mlp(self.prototype) @ w_point.T  # (P, h)
+        pf = self.point_mlp(proto) @ w_point.T  # (P, h)
         cf = code @ w_code.T + first.bias  # (B, h)
         h = pf.unsqueeze(0) + cf.unsqueeze(1)
         out = self.fold[1:](h) if len(self.fold) > 1 else h
-        return out + self.prototype if self.residual else out
+        return out + proto if self.residual else out
 
-    def forward(self, z):
+    def forward(self, z, prototype=None):
         """Standardised features (B, input_dim) -> clouds (B, P, 3) in network units."""
-        return self.decode(self.encoder(z))
+        return self.decode(self.encoder(z), prototype)
 
 
 class POEDeepSoRo(ShapeModel):
@@ -100,6 +105,7 @@ class POEDeepSoRo(ShapeModel):
         self.scale = float(c.scale_mm)
         self.net = DeepSoRoNet(self.input.dim, (proto - self.center) / self.scale, c)
         self.net.eval()
+        self._prototypes = {}
 
     def _padded_clouds(self, ds, idx, device):
         import torch
@@ -123,7 +129,7 @@ class POEDeepSoRo(ShapeModel):
             raise ValueError("fit_indices: expected at least one training sample, got 0")
         self.finger = ds.finger
         self.input.fit(ds)
-        self.config.features = self.input.config
+        self.config.features = self.input.config  # the model's own copy of the config
         self._build()
         x, xv = self.input(ds, fit_idx), self.input(ds, val_idx)
         self.x_norm = Standardizer.fit(x)
@@ -161,17 +167,34 @@ class POEDeepSoRo(ShapeModel):
         self.fitted = True
         return info
 
-    def predict_inputs(self, x, batch_size: int = 64) -> list[np.ndarray]:
+    def prototype_of(self, n_points: int | None):
+        """The prototype (P, 3) in network units: the training one, or ``n_points`` seeded samples of
+        the rest outer surface drawn the same way (seed 0)."""
         import torch
 
-        self._check_fitted()
-        z = self.x_norm.transform(self.check_inputs(x))
+        if n_points is None or n_points == self.config.deepsoro.prototype_points:
+            return self.net.prototype
+        if n_points not in self._prototypes:
+            proto = (prototype_cloud(self.finger, n_points) - self.center) / self.scale
+            self._prototypes[n_points] = torch.as_tensor(proto, dtype=torch.float32)
+        return self._prototypes[n_points]
+
+    def _predict(self, x, n_points, batch_size: int = 64):
+        import torch
+
+        z = self.x_norm.transform(x)
+        proto = self.prototype_of(n_points)
         out = []
         with torch.no_grad():
             for s in range(0, len(z), batch_size):
-                pred = self.net(torch.as_tensor(z[s: s + batch_size])).numpy().astype(np.float64)
+                pred = self.net(torch.as_tensor(z[s: s + batch_size]), proto).numpy().astype(np.float64)
                 out.extend(p * self.scale + self.center for p in pred)
         return out
+
+    def render_points(self, ds, indices, n_points: int) -> list[np.ndarray]:
+        """The true outer surface of samples ``indices`` as ``n_points`` seeded area samples (its
+        prototype's sampling); needs ``ds.mesh_vertices`` (the twin)."""
+        return truth_surface_points(ds, indices, n_points)
 
     # -- checkpoint --------------------------------------------------------------------------
     def _save_weights(self, directory: Path) -> None:
@@ -186,7 +209,7 @@ class POEDeepSoRo(ShapeModel):
     def _load_weights(self, directory: Path) -> None:
         sd, path = read_checkpoint(directory)
         self.input = AudioInput(self.config.features)
-        self.input.load_state({"background_power": sd["background_power"].numpy()})
+        self.input.load_state(sd)
         self._build()
         try:
             self.net.load_state_dict({k[4:]: v for k, v in sd.items() if k.startswith("net.")})

@@ -95,6 +95,12 @@ def keypoint_targets(ds, indices) -> tuple[np.ndarray, np.ndarray]:
     return disp.astype(np.float32), vis
 
 
+def _require_keys(state, keys, what: str) -> None:
+    missing = [k for k in keys if k not in state]
+    if missing:
+        raise ValueError(f"{what}: checkpoint state lacks {missing} (has {sorted(state)})")
+
+
 class Standardizer:
     """Per-dimension standardisation ``(x - mean) / std`` fitted on training inputs.
 
@@ -162,6 +168,8 @@ class AudioInput:
     """
 
     kind = "audio"
+    #: Arrays of :meth:`state` (what a checkpoint stores for this input).
+    state_keys = ("background_power",)
 
     def __init__(self, config: FeatureConfig):
         self.config = config
@@ -200,6 +208,8 @@ class AudioInput:
         return {"background_power": np.array(self.background_power, np.float64)}
 
     def load_state(self, state) -> None:
+        """Restore :meth:`state` from a mapping holding at least :attr:`state_keys` (numpy or torch arrays)."""
+        _require_keys(state, self.state_keys, "AudioInput")
         self.background_power = np.asarray(state["background_power"], np.float64)
 
 
@@ -208,6 +218,7 @@ class ServoInput:
 
     kind = "servo"
     dim = 2
+    state_keys: tuple[str, ...] = ()
 
     def fit(self, ds) -> "ServoInput":
         return self

@@ -1,6 +1,8 @@
 """Nearest-neighbour retrieval: Position-KNN (servo encoders) and POE-KNN (acoustic features).
 
-Both predict the *observed* point cloud of the retrieved training sample.
+Both predict the *observed* point cloud of the retrieved training sample (with ``n_points``, that
+cloud resampled to exactly ``n_points`` points, seeded by the training position). The lookup table
+is the whole training split (no sample is held out for validation).
 """
 
 from __future__ import annotations
@@ -10,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import ShapeModel
+from .base import ShapeModel, _deprecated, resample_cloud
 from .inputs import AudioInput, ServoInput, Standardizer, check_indices
 
 logger = logging.getLogger(__name__)
@@ -54,13 +56,17 @@ class NearestNeighborModel(ShapeModel):
 
     # -- fitting -------------------------------------------------------------------------
     def fit(self, ds, fit_indices, val_indices=None, *, metrics=None) -> dict:
-        """Store the inputs and observed clouds of ``fit_indices`` (``val_indices`` is unused)."""
+        """Store the inputs and observed clouds of the whole training split: ``fit_indices`` and
+        ``val_indices`` (a lookup table has nothing to validate, so no sample is held back)."""
         idx = check_indices(ds, fit_indices)
+        if val_indices is not None:
+            idx = np.concatenate([idx, check_indices(ds, val_indices)])
         if len(idx) == 0:
             raise ValueError("fit_indices: expected at least one training sample, got 0")
         self.finger = ds.finger
         self.input.fit(ds)
-        self.config.features = getattr(self.input, "config", self.config.features)
+        if hasattr(self.input, "config"):
+            self.config.features = self.input.config  # the model's own copy of the config
         x = self.input(ds, idx)
         clouds = ds.clouds(idx)
         self._set(x, idx, clouds)
@@ -99,8 +105,9 @@ class NearestNeighborModel(ShapeModel):
             out[s: s + len(d)] = np.take_along_axis(part, order, 1)
         return out
 
-    def predict_index(self, x) -> np.ndarray:
-        """(q,) int64 position in the training set of the sample whose cloud is predicted."""
+    def retrieve(self, x) -> np.ndarray:
+        """(q,) int64 position in the stored training set of the sample whose cloud is predicted
+        for inputs ``x`` (q, input_dim)."""
         nb = self.neighbors(x)
         if nb.shape[1] == 1:
             return nb[:, 0]
@@ -114,8 +121,16 @@ class NearestNeighborModel(ShapeModel):
         """(p, 3) float32 stored observed cloud of training-set position ``position``."""
         return self._points[self._offsets[position]: self._offsets[position + 1]]
 
-    def predict_inputs(self, x) -> list[np.ndarray]:
-        return [self.training_cloud(int(p)) for p in self.predict_index(x)]
+    def predict_index(self, x) -> np.ndarray:
+        """Deprecated: :meth:`retrieve`."""
+        _deprecated(f"{type(self).__name__}.predict_index(x)", "retrieve(x)")
+        return self.retrieve(x)
+
+    def _predict(self, x, n_points):
+        pos = self.retrieve(x)
+        if n_points is None:
+            return [self.training_cloud(int(p)) for p in pos]
+        return [resample_cloud(self.training_cloud(int(p)), n_points, (0, int(p))) for p in pos]
 
     # -- checkpoint ----------------------------------------------------------------------
     def _save_weights(self, directory: Path) -> None:

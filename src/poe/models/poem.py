@@ -1,14 +1,17 @@
 """POE-M: acoustic features -> key points (MLP) -> full watertight mesh (smoothed ARAP).
 
 At inference the seven predicted key points and the fixed base vertices are the handles of
-:class:`poe.arap.SmoothedARAP` on the finger's rest *envelope* (:attr:`poe.finger.Finger.envelope`:
+:class:`poe.arap.SmoothedARAP` (through :class:`~poe.models.keypoint_mesher.KeypointMesher`, the one
+key-points-to-mesh component, :attr:`POEM.mesher`) on the finger's rest *envelope* (:attr:`poe.finger.Finger.envelope`:
 the outer wall and tip closed by the base disk, a watertight mesh; the cavity wall of the full
 mesh is left out because surface ARAP driven by outside key points could not move it). lam is
 5e-4. The prediction compared with an observed cloud is the deformed mesh *surface*:
 ``poem.surface_points`` (8,000) points drawn once, deterministically (seed 0), area-weighted on
 the outer wall and tip faces of the rest envelope, mapped through the deformed vertices with
 fixed barycentric coordinates (:class:`~poe.models.surface_samples.SurfaceSamples`). The mesh
-vertices themselves are available from :meth:`POEM.predict_meshes` (faces: :attr:`POEM.faces`).
+vertices themselves are available from :meth:`POEM.predict_meshes` and
+``predict_dataset(ds, indices, output="mesh")`` (faces: :attr:`POEM.faces`). Every call is a pure
+function of its inputs; streaming with warm starts is :meth:`poe.models.Proprioceptor.stream`.
 """
 
 from __future__ import annotations
@@ -18,10 +21,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import ShapeModel, read_checkpoint, write_checkpoint
+from .base import ShapeModel, _deprecated, read_checkpoint, write_checkpoint
 from .inputs import AudioInput, check_indices, keypoint_targets
+from .keypoint_mesher import KeypointMesher
 from .keypoint_mlp import KeypointRegressor
-from .surface_samples import SurfaceSamples, envelope_outer_face_mask
+from .surface_samples import SurfaceSamples, envelope_outer_face_mask, truth_surface_points
 
 logger = logging.getLogger(__name__)
 
@@ -51,11 +55,19 @@ class POEM(ShapeModel):
         self.regressor = KeypointRegressor(self.input.dim, finger.n_keypoints, config.poem.mlp)
         self.keypoints_used = np.ones(finger.n_keypoints, bool)
         self.anchor_keypoints = None  # (a, 3 * used) anchor poses for eval_start="anchor"
-        self._anchor_meshes = None
-        self._solver = None
-        self._samples = None
+        self._mesher = None
+        self._samples: dict[int, SurfaceSamples] = {}
 
     # -- geometry helpers --------------------------------------------------------------------
+    @property
+    def mesher(self) -> KeypointMesher:
+        """The :class:`KeypointMesher` (key points -> envelope mesh) of this model, built on first use."""
+        if self._mesher is None:
+            p = self.config.poem
+            self._mesher = KeypointMesher(self.finger, self.keypoints_used, lam=p.lam, max_iters=p.max_iters,
+                                          tol=p.tol, anchors=self.anchor_keypoints, anchor_iters=p.anchor_iters)
+        return self._mesher
+
     @property
     def rest_vertices(self) -> np.ndarray:
         """(ne, 3) rest vertices of the deformed mesh (the finger's envelope)."""
@@ -68,29 +80,27 @@ class POEM(ShapeModel):
 
     @property
     def handle_ids(self) -> np.ndarray:
-        env = self.finger.envelope
-        kp = np.asarray(env.keypoint_ids, np.int64)[self.keypoints_used]
-        base = np.setdiff1d(np.asarray(env.base_ids, np.int64), kp)
-        return np.concatenate([kp, base])
+        """(h,) int64 ARAP handles (envelope vertex ids): the used key points, then the base."""
+        return self.mesher.handle_ids
 
     @property
     def solver(self):
-        """The factorised :class:`poe.arap.SmoothedARAP` of the rest envelope (built on first use)."""
-        if self._solver is None:
-            from ..arap import SmoothedARAP
+        """The factorised :class:`poe.arap.SmoothedARAP` of the rest envelope (``mesher.solver``)."""
+        return self.mesher.solver
 
-            self._solver = SmoothedARAP(self.rest_vertices, self.faces, self.handle_ids, lam=self.config.poem.lam)
-        return self._solver
+    def surface_samples_of(self, n_points: int | None = None) -> SurfaceSamples:
+        """Fixed seeded surface samples (``n_points``, default ``poem.surface_points``) of the envelope."""
+        n = self.config.poem.surface_points if n_points is None else int(n_points)
+        if n not in self._samples:
+            env = self.finger.envelope
+            mask = envelope_outer_face_mask(env) if self.config.poem.surface == "outer" else None
+            self._samples[n] = SurfaceSamples(env.vertices, env.faces, n, seed=0, face_mask=mask)
+        return self._samples[n]
 
     @property
     def surface_samples(self) -> SurfaceSamples:
-        """The fixed surface samples used as POE-M's predicted cloud."""
-        if self._samples is None:
-            env = self.finger.envelope
-            mask = envelope_outer_face_mask(env) if self.config.poem.surface == "outer" else None
-            self._samples = SurfaceSamples(env.vertices, env.faces, self.config.poem.surface_points,
-                                           seed=0, face_mask=mask)
-        return self._samples
+        """The fixed surface samples used as POE-M's predicted cloud (``poem.surface_points``)."""
+        return self.surface_samples_of(None)
 
     # -- training ----------------------------------------------------------------------------
     def fit(self, ds, fit_indices, val_indices, *, metrics=None) -> dict:
@@ -105,11 +115,11 @@ class POEM(ShapeModel):
             dv = np.zeros((len(val_idx), self.finger.n_keypoints, 3), np.float32)
             vv = np.zeros((len(val_idx), self.finger.n_keypoints), bool)
         self.input.fit(ds)
-        self.config.features = self.input.config
+        self.config.features = self.input.config  # the model's own copy of the config
         self.regressor = KeypointRegressor(self.input.dim, self.finger.n_keypoints, self.config.poem.mlp)
         share = vis.mean(axis=0)
         self.keypoints_used = share >= max(self.config.poem.min_visible_fraction, 1e-12)
-        self._solver = None
+        self._mesher = None
         if not self.keypoints_used.all():
             logger.warning("POE-M: key point(s) %s visible in fewer than %.1f%% of the training samples; they are "
                            "not ARAP handles", np.flatnonzero(~self.keypoints_used).tolist(),
@@ -133,52 +143,71 @@ class POEM(ShapeModel):
         kp[:, ~self.keypoints_used] = np.nan
         return kp
 
-    def mesh_from_keypoints(self, keypoints, *, warm_start: bool | None = None,
-                            max_iters: int | None = None) -> np.ndarray:
-        """Smoothed-ARAP envelope mesh (ne, 3) float64 with the key points (7, 3) and the rest base as handles.
+    def mesh_from_keypoints(self, keypoints, *, start: str | None = None, initial=None,
+                            max_iters: int | None = None, warm_start: bool | None = None) -> np.ndarray:
+        """Envelope mesh (ne, 3) float64 for key points (7, 3): :meth:`KeypointMesher.mesh` of :attr:`mesher`.
 
-        Rows of unused key points (``~keypoints_used``) are ignored. ``warm_start`` defaults to
-        ``poem.warm_start``, ``max_iters`` to ``poem.max_iters``.
+        ``start`` defaults to ``poem.eval_start`` (``"previous"`` means "rest" for a single call);
+        ``initial`` (ne, 3) starts from given vertices. ``warm_start`` is deprecated (a single call
+        never depends on earlier calls; stream with :meth:`Proprioceptor.stream`).
         """
-        kp = np.asarray(keypoints, np.float64)
-        if kp.shape != (self.finger.n_keypoints, 3):
-            raise ValueError(f"keypoints: expected shape ({self.finger.n_keypoints}, 3), got {kp.shape}")
-        kp = kp[self.keypoints_used]
-        if not np.all(np.isfinite(kp)):
-            raise ValueError("keypoints: the used key points must be finite")
-        base = self.rest_vertices[self.handle_ids[len(kp):]]
-        warm = self.config.poem.warm_start if warm_start is None else warm_start
-        iters = self.config.poem.max_iters if max_iters is None else int(max_iters)
-        res = self.solver.solve(np.concatenate([kp, base]), max_iters=iters,
-                                tol=self.config.poem.tol, warm_start=warm)
-        return res.vertices
+        if warm_start is not None:
+            _deprecated("POEM.mesh_from_keypoints(warm_start=...)", "initial=previous_mesh or Proprioceptor.stream()")
+        return self.mesher.mesh(keypoints, start=self._start(start), initial=initial, max_iters=max_iters)
+
+    def _start(self, start: str | None) -> str:
+        start = self.config.poem.eval_start if start is None else start
+        return "rest" if start == "previous" else start
 
     def predict_meshes(self, x, *, max_iters: int | None = None) -> list[np.ndarray]:
-        """Deformed envelope vertices (ne, 3) for each row of ``x``, solved in the given order
-        (each warm-started from the previous one when ``poem.warm_start``)."""
-        return [self.mesh_from_keypoints(kp, max_iters=max_iters) for kp in self.predict_keypoints(x)]
+        """Deformed envelope vertices (ne, 3) float64 for each row of features ``x`` (k, input_dim).
 
-    def predict_inputs(self, x) -> list[np.ndarray]:
-        samples = self.surface_samples
+        Each row starts from ``poem.eval_start`` ("anchor": the nearest anchor's mesh; "rest"), so a
+        row's mesh does not depend on the other rows; with ``"previous"`` each row starts from the
+        previous row's mesh (the rows are taken as consecutive frames).
+        """
+        meshes, prev = [], None
+        chain = self.config.poem.eval_start == "previous"
+        for kp in self.predict_keypoints(x):
+            prev = self.mesher.mesh(kp, start=self._start(None), initial=prev if chain else None, max_iters=max_iters)
+            meshes.append(prev)
+        return meshes
+
+    def _predict(self, x, n_points):
+        samples = self.surface_samples_of(n_points)
         return [samples.points(v) for v in self.predict_meshes(x)]
 
-    def predict_dataset_meshes(self, ds, indices) -> list[np.ndarray]:
-        """Envelope mesh vertices (ne, 3) for samples ``indices`` of ``ds``, in the order of ``indices``.
+    def _predict_dataset(self, ds, idx, output, n_points):
+        if self.config.poem.eval_start != "previous":
+            return super()._predict_dataset(ds, idx, output, n_points)
+        meshes = self._trajectory_meshes(ds, idx)
+        if output == "mesh":
+            return meshes
+        samples = self.surface_samples_of(n_points)
+        return [samples.points(v) for v in meshes]
 
-        The start of each solve follows ``poem.eval_start`` (nearest anchor pose by default).
-        """
-        self._check_fitted()
-        idx = check_indices(ds, indices)
-        start = self.config.poem.eval_start
-        if start != "previous":
-            return [self._solve_from_start(kp, start) for kp in self.predict_keypoints(self.inputs(ds, idx))]
+    def _trajectory_meshes(self, ds, idx) -> list[np.ndarray]:
+        """``eval_start="previous"``: in (trajectory, timestamp) order, each sample from the previous one."""
         traj = np.asarray(ds.trajectory)[idx]
         order = np.lexsort((np.asarray(ds.timestamp)[idx], traj))
         keypoints = self.predict_keypoints(self.inputs(ds, idx[order]))
         out: list = [None] * len(idx)
+        prev = None
         for n, (k, kp) in enumerate(zip(order, keypoints)):
-            out[k] = self.mesh_from_keypoints(kp, warm_start=n > 0 and traj[order[n - 1]] == traj[k])
+            same = n > 0 and traj[order[n - 1]] == traj[k]
+            prev = self.mesher.mesh(kp, start="rest", initial=prev if same else None)
+            out[k] = prev
         return out
+
+    def predict_dataset_meshes(self, ds, indices) -> list[np.ndarray]:
+        """Deprecated: ``predict_dataset(ds, indices, output="mesh")``."""
+        _deprecated("POEM.predict_dataset_meshes(ds, indices)", 'predict_dataset(ds, indices, output="mesh")')
+        return self.predict_dataset(ds, indices, output="mesh")
+
+    def render_points(self, ds, indices, n_points: int) -> list[np.ndarray]:
+        """The true outer surface of samples ``indices`` as ``n_points`` seeded area samples (what
+        :meth:`predict_dataset` renders with ``n_points``); needs ``ds.mesh_vertices`` (the twin)."""
+        return truth_surface_points(ds, indices, n_points)
 
     # -- anchors -----------------------------------------------------------------------------
     def _select_anchors(self, x) -> None:
@@ -192,31 +221,7 @@ class POEM(ShapeModel):
             chosen.append(kp[j])
             d = np.minimum(d, np.linalg.norm(kp - kp[j], axis=1))
         self.anchor_keypoints = np.asarray(chosen)
-        self._anchor_meshes = None
-
-    def _anchor_mesh_list(self) -> np.ndarray:
-        if self._anchor_meshes is None:
-            base = self.rest_vertices[self.handle_ids[int(self.keypoints_used.sum()):]]
-            meshes = []
-            for a in self.anchor_keypoints:
-                h = np.concatenate([a.reshape(-1, 3), base])
-                meshes.append(self.solver.solve(h, max_iters=self.config.poem.anchor_iters, tol=1e-9,
-                                                warm_start=False).vertices)
-            self._anchor_meshes = np.asarray(meshes)
-        return self._anchor_meshes
-
-    def _solve_from_start(self, keypoints, start: str) -> np.ndarray:
-        if start == "rest" or self.anchor_keypoints is None:
-            return self.mesh_from_keypoints(keypoints, warm_start=False)
-        kp = np.asarray(keypoints, np.float64)[self.keypoints_used]
-        a = int(np.argmin(np.linalg.norm(self.anchor_keypoints - kp.reshape(-1), axis=1)))
-        base = self.rest_vertices[self.handle_ids[len(kp):]]
-        return self.solver.solve(np.concatenate([kp, base]), max_iters=self.config.poem.max_iters,
-                                 tol=self.config.poem.tol, initial=self._anchor_mesh_list()[a]).vertices
-
-    def predict_clouds(self, ds, indices) -> list[np.ndarray]:
-        samples = self.surface_samples
-        return [samples.points(v) for v in self.predict_dataset_meshes(ds, indices)]
+        self._mesher = None
 
     # -- checkpoint --------------------------------------------------------------------------
     def _save_weights(self, directory: Path) -> None:
@@ -231,7 +236,7 @@ class POEM(ShapeModel):
     def _load_weights(self, directory: Path) -> None:
         sd, path = read_checkpoint(directory)
         self.input = AudioInput(self.config.features)
-        self.input.load_state({"background_power": sd["background_power"].numpy()})
+        self.input.load_state(sd)
         self.regressor = KeypointRegressor(self.input.dim, self.finger.n_keypoints, self.config.poem.mlp)
         self.regressor.load_state_dict(sd, "keypoints.")
         used = sd["keypoints_used"].numpy().astype(bool)
@@ -242,5 +247,4 @@ class POEM(ShapeModel):
         if self.anchor_keypoints.ndim != 2 or self.anchor_keypoints.shape[1] != 3 * int(used.sum()):
             raise ValueError(f"{path}: anchor_keypoints: expected shape (a, {3 * int(used.sum())}), "
                              f"got {tuple(self.anchor_keypoints.shape)}")
-        self._anchor_meshes = None
-        self._solver = None
+        self._mesher = None

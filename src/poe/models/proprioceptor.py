@@ -1,4 +1,17 @@
-"""Raw audio (plus the start-up background) -> the finger's shape, in one call."""
+"""Raw audio (plus the start-up background) -> the finger's shape: the live predictor of poe.
+
+::
+
+    clip (6, 4000) --FeatureExtractor--> features (d,) --model--> cloud (P, 3)
+      background --^                                   `--POE-M: key points (7, 3) --KeypointMesher--> mesh (n, 3)
+
+:class:`Proprioceptor` owns the feature extractor (this session's background) and a fitted acoustic
+model. Its calls are pure functions of the clip: the same clip gives the same answer whatever was
+asked before, with the settings evaluation uses (``poem.eval_start``, ``poem.max_iters``).
+Streaming is opt-in: :meth:`Proprioceptor.stream` returns a :class:`ShapeStream`, the one object
+that holds state (the previous frame's mesh, to warm-start the next with ``poem.stream_max_iters``
+iterations), with :meth:`ShapeStream.reset`. ``poe-live`` runs a :class:`ShapeStream`.
+"""
 
 from __future__ import annotations
 
@@ -6,11 +19,11 @@ import logging
 
 import numpy as np
 
-from .base import ShapeModel
+from .base import MeshModel, ShapeModel
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Proprioceptor"]
+__all__ = ["Proprioceptor", "ShapeStream"]
 
 
 class Proprioceptor:
@@ -24,21 +37,30 @@ class Proprioceptor:
         The background recording of this session (1.0 s at start-up); ``None`` uses the
         background spectrum of the training dataset stored in the checkpoint.
     sr : int, optional
-        Sample rate of ``background`` and the clips (must match the model's features).
+        Sample rate in Hz of ``background`` and the clips (must match the model's features);
+        required with ``background``.
 
     Examples
     --------
-    >>> p = Proprioceptor.from_run("runs/poem", background=bg, sr=16000)
-    >>> cloud = p(clip)            # (P, 3) mm, clip (6, 4000)
+    >>> from poe.data import PoeDataset
+    >>> ds = PoeDataset("data/sim/default-<hash>.h5")
+    >>> p = Proprioceptor.from_run("runs/table1/models/poe_m", background=ds.background, sr=ds.sr)
+    >>> clip = ds.audio(0)         # (6, 4000) int16, one 0.25 s clip
+    >>> cloud = p(clip)            # (P, 3) mm
     >>> mesh = p.mesh(clip)        # (n, 3) mm, POE-M only; faces: p.faces
+    >>> stream = p.stream()        # warm-started frames for live use; stream.reset() forgets them
     """
 
     def __init__(self, model: ShapeModel, background=None, sr: int | None = None):
-        if not isinstance(model, ShapeModel) or not model.fitted:
-            raise ValueError("model: expected a fitted poe ShapeModel")
+        if not isinstance(model, ShapeModel):
+            raise TypeError(f"model: expected a fitted poe ShapeModel, got {type(model).__name__}")
+        if not model.fitted:
+            raise ValueError(f"model: {type(model).__name__} is not fitted")
         if getattr(model.input, "kind", "") != "audio":
             raise ValueError(f"model: {type(model).__name__} does not take audio input (it uses "
                              f"{getattr(model.input, 'kind', '?')}); use an acoustic model")
+        if background is not None and sr is None:
+            raise ValueError("sr: the sample rate of the background and clips is required with background")
         self.model = model
         self.extractor = model.input.extractor(background, sr)
 
@@ -50,23 +72,32 @@ class Proprioceptor:
         return cls(load(run_dir), background, sr)
 
     @property
-    def faces(self) -> np.ndarray:
-        """(m, 3) int64 triangles of :meth:`mesh` (POE-M's envelope mesh)."""
-        self._require_mesh()
-        return np.asarray(self.model.faces)
+    def predicts_meshes(self) -> bool:
+        """True for a :class:`MeshModel` (POE-M): :meth:`mesh` and :attr:`faces` are available."""
+        return isinstance(self.model, MeshModel)
+
+    @property
+    def faces(self) -> np.ndarray | None:
+        """(m, 3) int64 triangles of :meth:`mesh` (POE-M), None for point-cloud models."""
+        return np.asarray(self.model.faces) if self.predicts_meshes else None
 
     def features(self, clip) -> np.ndarray:
         """(dim,) float64 feature vector of a raw clip (n_mics, samples)."""
         return self.extractor.transform(clip)
+
+    def shape(self, features) -> np.ndarray:
+        """The shape for one feature vector (dim,): mesh vertices (n, 3) for POE-M, else a cloud (P, 3)."""
+        x = np.asarray(features)[None]
+        if self.predicts_meshes:
+            return self.model.predict_meshes(x)[0]
+        return self.model.predict(x)[0]
 
     def __call__(self, clip) -> np.ndarray:
         """Predicted point cloud (P, 3) float mm of one raw clip (n_mics, samples).
 
         POE-M: the fixed surface samples of :meth:`mesh`.
         """
-        if hasattr(self.model, "predict_meshes"):
-            return self.model.surface_samples.points(self.mesh(clip))
-        return self.model.predict_inputs(self.features(clip)[None])[0]
+        return self.model.predict(self.features(clip)[None])[0]
 
     def keypoints(self, clip) -> np.ndarray:
         """Predicted key points (7, 3) mm (POE-M only)."""
@@ -74,15 +105,77 @@ class Proprioceptor:
         return self.model.predict_keypoints(self.features(clip)[None])[0]
 
     def mesh(self, clip) -> np.ndarray:
-        """Deformed mesh vertices (n, 3) float64 mm (POE-M only).
-
-        Warm-started from the previous call with ``poem.stream_max_iters`` iterations, so
-        consecutive frames of a stream refine the solution as the finger moves.
-        """
+        """Deformed mesh vertices (n, 3) float64 mm of one raw clip (POE-M only); stateless."""
         self._require_mesh()
-        poem = self.model.config.poem
-        return self.model.predict_meshes(self.features(clip)[None], max_iters=poem.stream_max_iters)[0]
+        return self.model.predict_meshes(self.features(clip)[None])[0]
+
+    def stream(self) -> "ShapeStream":
+        """A new :class:`ShapeStream` (warm-started frames) on this predictor."""
+        return ShapeStream(self)
 
     def _require_mesh(self) -> None:
-        if not hasattr(self.model, "predict_meshes"):
+        if not self.predicts_meshes:
             raise ValueError(f"{type(self.model).__name__} predicts point clouds only; meshes need POE-M")
+
+    def __repr__(self) -> str:
+        return f"Proprioceptor({type(self.model).__name__}, {self.extractor.dim} features)"
+
+
+class ShapeStream:
+    """Consecutive frames of one stream: each POE-M frame starts from the previous frame's mesh.
+
+    Frames of point-cloud models are independent (nothing is kept). For POE-M the first frame (and
+    the first after :meth:`reset`) is solved like a single :meth:`Proprioceptor.mesh` call; later
+    frames start from the previous mesh and run ``poem.stream_max_iters`` iterations
+    (``poem.warm_start=False``: every frame like the first). On a still finger the frames converge
+    to the stateless answer.
+
+    Attributes
+    ----------
+    previous : (n, 3) float64 or None
+        The last mesh (the state; None after :meth:`reset`).
+    frames : int
+        Frames since the start or the last :meth:`reset`.
+    """
+
+    def __init__(self, proprioceptor: Proprioceptor):
+        self.proprioceptor = proprioceptor
+        self.previous: np.ndarray | None = None
+        self.frames = 0
+
+    @property
+    def faces(self) -> np.ndarray | None:
+        return self.proprioceptor.faces
+
+    def reset(self) -> None:
+        """Forget the previous frame: the next frame is solved cold, as a single call would be."""
+        self.previous = None
+        self.frames = 0
+
+    def shape(self, features) -> np.ndarray:
+        """The shape of the next frame from its feature vector (dim,): mesh (POE-M) or cloud."""
+        p = self.proprioceptor
+        self.frames += 1
+        if not p.predicts_meshes:
+            return p.shape(features)
+        model = p.model
+        poem = model.config.poem
+        kp = model.predict_keypoints(np.asarray(features)[None])[0]
+        if self.previous is None or not poem.warm_start:
+            mesh = model.mesher.mesh(kp, start=model._start(None))
+        else:
+            mesh = model.mesher.mesh(kp, initial=self.previous, max_iters=poem.stream_max_iters)
+        self.previous = mesh
+        return mesh
+
+    def mesh(self, clip) -> np.ndarray:
+        """Mesh (n, 3) of the next frame from a raw clip (POE-M only)."""
+        self.proprioceptor._require_mesh()
+        return self.shape(self.proprioceptor.features(clip))
+
+    def __call__(self, clip) -> np.ndarray:
+        """Point cloud of the next frame from a raw clip (POE-M: the surface samples of its mesh)."""
+        shape = self.shape(self.proprioceptor.features(clip))
+        if self.proprioceptor.predicts_meshes:
+            return self.proprioceptor.model.surface_samples.points(shape)
+        return shape

@@ -151,7 +151,7 @@ def validation_chamfer(model, ds, indices) -> dict:
     """Unidirectional Chamfer distance (observed -> predicted, mm) over samples ``indices``."""
     from ..eval import summarize, unidirectional_chamfer
 
-    preds = model.predict_clouds(ds, indices)
+    preds = model.predict_dataset(ds, indices)
     values = [unidirectional_chamfer(ds.cloud(int(i)), p) for i, p in zip(indices, preds)]
     return summarize(values)
 

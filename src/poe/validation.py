@@ -1,0 +1,84 @@
+"""The checks every config dataclass of poe uses in its ``__post_init__`` (one place for all of them).
+
+Wrong types raise ``TypeError``, wrong values ``ValueError``; every message starts with the dotted
+name of the field (``train.epochs: expected an int >= 1, got 0``), so a user can find the key in
+the YAML file. ``bool`` is never accepted where a number is expected.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Iterable
+
+__all__ = ["check_int", "check_float", "check_choice", "check_range", "check_widths"]
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def check_int(name: str, value, *, minimum: int | None = 1, maximum: int | None = None) -> int:
+    """``value`` as an int in ``[minimum, maximum]`` (either bound may be None).
+
+    Raises TypeError if ``value`` is not an int (bool is not one), ValueError if out of range.
+    """
+    if not _is_int(value):
+        raise TypeError(f"{name}: expected an int, got {type(value).__name__} {value!r}")
+    if minimum is not None and value < minimum:
+        bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+        raise ValueError(f"{name}: expected an int {bound}, got {value!r}")
+    if maximum is not None and value > maximum:
+        bound = f"<= {maximum}" if minimum is None else f"in [{minimum}, {maximum}]"
+        raise ValueError(f"{name}: expected an int {bound}, got {value!r}")
+    return int(value)
+
+
+def check_float(name: str, value, *, minimum: float | None = 0.0, strict: bool = True,
+                maximum: float | None = None, maximum_strict: bool = False) -> float:
+    """``value`` as a finite float above ``minimum`` (``> minimum`` if ``strict`` else ``>=``).
+
+    ``maximum`` bounds it from above (``< maximum`` if ``maximum_strict`` else ``<=``).
+    Raises TypeError for a non-number (bool included), ValueError for NaN, inf or out of range.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name}: expected a finite number, got {value!r}")
+    low_ok = minimum is None or (v > minimum if strict else v >= minimum)
+    high_ok = maximum is None or (v < maximum if maximum_strict else v <= maximum)
+    if not (low_ok and high_ok):
+        parts = []
+        if minimum is not None:
+            parts.append(f"{'>' if strict else '>='} {minimum:g}")
+        if maximum is not None:
+            parts.append(f"{'<' if maximum_strict else '<='} {maximum:g}")
+        raise ValueError(f"{name}: expected a number {' and '.join(parts)}, got {value!r}")
+    return v
+
+
+def check_choice(name: str, value, choices: Iterable) -> None:
+    """Raise ValueError unless ``value`` is one of ``choices`` (quoted in the message)."""
+    choices = tuple(choices)
+    if value not in choices:
+        raise ValueError(f"{name}: expected one of {', '.join(repr(c) for c in choices)}, got {value!r}")
+
+
+def check_range(name: str, value) -> tuple[float, float]:
+    """A ``(low, high)`` pair of numbers with ``low <= high``."""
+    if not isinstance(value, (tuple, list)) or len(value) != 2:
+        raise TypeError(f"{name}: expected a (low, high) pair, got {value!r}")
+    low = check_float(f"{name}[0]", value[0], minimum=None)
+    high = check_float(f"{name}[1]", value[1], minimum=None)
+    if low > high:
+        raise ValueError(f"{name}: expected low <= high, got {tuple(value)!r}")
+    return low, high
+
+
+def check_widths(name: str, value) -> tuple[int, ...]:
+    """Layer widths: a tuple of ints >= 1."""
+    if not isinstance(value, (tuple, list)):
+        raise TypeError(f"{name}: expected a tuple of layer widths, got {value!r}")
+    if any(not _is_int(v) or v < 1 for v in value):
+        raise ValueError(f"{name}: expected layer widths >= 1, got {value!r}")
+    return tuple(int(v) for v in value)

@@ -1,0 +1,166 @@
+"""The inference pipeline: stateless single calls, opt-in streams with reset, one key-point mesher."""
+
+import copy
+import warnings
+
+import numpy as np
+import pytest
+
+from poe.arap import SmoothedARAP
+from poe.config import config_to_dict
+from poe.models import POEKNN, POEM, KeypointMesher, MeshModel, Proprioceptor, RunConfig
+
+from .conftest import fast_config
+
+
+@pytest.fixture(scope="module")
+def prop(fitted_poem):
+    ds, model, _ = fitted_poem
+    return ds, model, Proprioceptor(model, ds.background, sr=ds.sr)
+
+
+def test_same_clip_same_mesh_whatever_came_before(prop):
+    ds, model, p = prop
+    clip = ds.audio(int(ds.split["test"][0]))
+    first = p.mesh(clip)
+    for other in ds.split["test"][1:4]:  # other clips in between must not change the answer
+        p.mesh(ds.audio(int(other)))
+        p(ds.audio(int(other)))
+    np.testing.assert_array_equal(p.mesh(clip), first)
+    # and it is the dataset-level prediction of that sample (same start, same iterations)
+    np.testing.assert_array_equal(first, model.predict_dataset(ds, ds.split["test"][:1], output="mesh")[0])
+    np.testing.assert_array_equal(p(clip), model.predict_dataset(ds, ds.split["test"][:1])[0])
+
+
+def test_stream_reset_restores_the_cold_result(prop):
+    ds, model, p = prop
+    clips = [ds.audio(int(i)) for i in ds.split["test"][:3]]
+    stream = p.stream()
+    cold = stream.mesh(clips[0])
+    np.testing.assert_array_equal(cold, p.mesh(clips[0]))  # the first frame is a single call
+    warm = [stream.mesh(c) for c in clips[1:]]
+    assert stream.frames == 3 and stream.previous is warm[-1]
+    # a warm-started frame is a different solve (fewer iterations, another start)
+    assert np.abs(stream.mesh(clips[0]) - cold).max() > 0
+    stream.reset()
+    assert stream.previous is None and stream.frames == 0
+    np.testing.assert_array_equal(stream.mesh(clips[0]), cold)
+
+
+def test_stream_on_a_still_finger_converges_to_the_stateless_result(prop):
+    ds, model, p = prop
+    clip = ds.audio(int(ds.split["test"][2]))
+    stateless = p.mesh(clip)
+    stream = p.stream()
+    stream.mesh(ds.audio(int(ds.split["test"][5])))  # start from another shape
+    for _ in range(60):
+        mesh = stream.mesh(clip)
+    # both are minimisers of the same ARAP energy, converged to the solver's tolerance
+    assert np.abs(mesh - stateless).max() < 0.05, np.abs(mesh - stateless).max()
+
+
+def test_mesher_is_the_arap_solve_with_keypoints_and_base_as_handles(fitted_poem):
+    ds, model, _ = fitted_poem
+    env = ds.finger.envelope
+    used = model.keypoints_used
+    kp = model.predict_keypoints(model.inputs(ds, [4]))[0]
+    mesher = KeypointMesher(ds.finger, used, lam=5e-4, max_iters=40, tol=0.0)
+    got = mesher.mesh(kp, start="rest")
+    handles = np.concatenate([env.keypoint_ids[used], env.base_ids])  # no key point lies in the base
+    ref = SmoothedARAP(env.vertices, env.faces, handles, lam=5e-4).solve(
+        np.concatenate([kp[used], env.vertices[env.base_ids]]), max_iters=40, tol=0.0, warm_start=False)
+    np.testing.assert_allclose(got, ref.vertices, atol=1e-9)
+    np.testing.assert_array_equal(np.sort(mesher.handle_ids), np.sort(handles))
+    with pytest.raises(ValueError, match=r"keypoints: expected shape \(7, 3\), got \(6, 3\)"):
+        mesher.mesh(kp[:6])
+    with pytest.raises(ValueError, match=r"initial: expected shape \(\d+, 3\)"):
+        mesher.mesh(kp, initial=np.zeros((3, 3)))
+    with pytest.raises(ValueError, match="start: expected one of"):
+        mesher.mesh(kp, start="previous")
+
+
+def test_models_say_what_they_return_through_a_protocol(fitted_poem, learnable):
+    from poe.data import PoeDataset
+
+    ds, model, _ = fitted_poem
+    assert isinstance(model, MeshModel)
+    knn = POEKNN(fast_config("poe_knn"), ds.finger)
+    knn.fit(ds, ds.split["train"])
+    assert not isinstance(knn, MeshModel)
+    with pytest.raises(ValueError, match="output='mesh' needs a MeshModel"):
+        knn.predict_dataset(ds, [0], output="mesh")
+    assert Proprioceptor(knn, ds.background, sr=ds.sr).faces is None
+
+
+def test_fit_does_not_modify_the_callers_config(learnable):
+    from poe.data import PoeDataset
+
+    path, _ = learnable
+    cfg = fast_config("poem", epochs=2)
+    cfg.features.sr = 44100  # the dataset's 16 kHz wins inside the model
+    before = copy.deepcopy(config_to_dict(cfg))
+    with PoeDataset(path) as ds:
+        model = POEM(cfg, ds.finger)
+        model.fit(ds, ds.split["train"][:30], ds.split["train"][30:])
+    assert config_to_dict(cfg) == before
+    assert model.config.features.sr == 16000 and cfg.features.sr == 44100
+
+
+def test_n_points_renders_every_method_with_the_same_count(fitted_poem):
+    ds, model, _ = fitted_poem
+    idx = ds.split["test"][:2]
+    for n in (500, 1200):
+        assert all(c.shape == (n, 3) for c in model.predict_dataset(ds, idx, n_points=n))
+        assert all(c.shape == (n, 3) for c in model.render_points(ds, idx, n))
+    knn = POEKNN(fast_config("poe_knn"), ds.finger)
+    knn.fit(ds, ds.split["train"])
+    native = knn.predict_dataset(ds, idx)
+    for n in (100, 900):  # a subset of the retrieved cloud, or all of it plus repeats
+        for c, full in zip(knn.predict_dataset(ds, idx, n_points=n), native):
+            assert c.shape == (n, 3)
+            assert {tuple(r) for r in c} <= {tuple(r) for r in full}
+            if n >= len(full):
+                assert {tuple(r) for r in c} == {tuple(r) for r in full}
+    with pytest.raises(ValueError, match="n_points: expected an int >= 1, got 0"):
+        model.predict_dataset(ds, idx, n_points=0)
+    with pytest.raises(TypeError, match="n_points: expected an int or None"):
+        model.predict(model.inputs(ds, idx), n_points=2.5)
+
+
+def test_knn_lookup_table_is_the_whole_training_split(learnable):
+    from poe.data import PoeDataset, validation_split
+
+    path, _ = learnable
+    with PoeDataset(path) as ds:
+        fit, val = validation_split(ds.split["train"], 0.2)
+        knn = POEKNN(fast_config("poe_knn"), ds.finger)
+        knn.fit(ds, fit, val)
+        np.testing.assert_array_equal(np.sort(knn.train_indices), np.sort(np.concatenate([fit, val])))
+        # a validation sample retrieves its own cloud
+        for i, c in zip(val[:3], knn.predict_dataset(ds, val[:3])):
+            np.testing.assert_array_equal(c, ds.cloud(int(i)))
+
+
+def test_old_names_still_work_with_a_deprecation_warning(fitted_poem):
+    ds, model, _ = fitted_poem
+    idx = ds.split["test"][:1]
+    with pytest.warns(DeprecationWarning, match="predict_clouds"):
+        old = model.predict_clouds(ds, idx)
+    np.testing.assert_array_equal(old[0], model.predict_dataset(ds, idx)[0])
+    with pytest.warns(DeprecationWarning, match="predict_inputs"):
+        model.predict_inputs(model.inputs(ds, idx))
+    with pytest.warns(DeprecationWarning, match="predict_dataset_meshes"):
+        model.predict_dataset_meshes(ds, idx)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model.predict_dataset(ds, idx)  # the new names do not warn
+
+
+def test_proprioceptor_errors(fitted_poem):
+    ds, model, _ = fitted_poem
+    with pytest.raises(TypeError, match="model: expected a fitted poe ShapeModel, got str"):
+        Proprioceptor("runs/poem")
+    with pytest.raises(ValueError, match="is not fitted"):
+        Proprioceptor(POEM(RunConfig(model="poem"), ds.finger))
+    with pytest.raises(ValueError, match="sr: the sample rate"):
+        Proprioceptor(model, ds.background)
