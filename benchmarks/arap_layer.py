@@ -11,12 +11,15 @@ the base disk (README order), ``B`` frames whose key points are bent by angles s
 
 Printed:
 
+* gradient fidelity per iteration count: the layer's directional derivative against that of the
+  converged solve (central differences), from the rest pose and from the converged solution;
 * accuracy per iteration count: mean / max vertex distance (mm) from the start to the converged
   mesh (``SmoothedARAP.solve`` with Anderson acceleration, tol 1e-10) over the frames, and the
   layer's largest deviation from ``SmoothedARAP.solve(..., anderson=0, tol=0)`` at equal iterations;
 * time for the B frames: the numpy solver's forward (one ``solve`` per frame, anderson=0, tol=0,
   no warm start: the same iterations), the layer's forward without autograd, its forward with
-  autograd, and forward + backward (``loss = sum(V * C)`` for a fixed random ``C``); best of
+  autograd, and forward + backward (``loss = sum(V * C)`` for a fixed random ``C``), also from
+  given positions and rotations (``initial=``, ``initial_rotations=`` of a converged solve); best of
   ``--repeats``, the methods taking turns (the machine is shared: the minimum is the least
   disturbed). Ratios are against the numpy forward of the same run.
 """
@@ -24,6 +27,7 @@ Printed:
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -142,8 +146,16 @@ def timings(env, handles, targets, lam, iters, repeats, solver_kind):
         xg = x.clone().requires_grad_(True)
         (layer(xg) * C).sum().backward()
 
+    conv = [solver.solve(t, max_iters=200, tol=1e-9, warm_start=False) for t in targets]
+    V0 = torch.tensor(np.stack([c.vertices for c in conv]))
+    R0 = torch.tensor(np.stack([c.rotations for c in conv]))
+
+    def layer_fwd_bwd_start():  # from given positions and rotations (a converged solve)
+        xg = x.clone().requires_grad_(True)
+        (layer(xg, initial=V0, initial_rotations=R0) * C).sum().backward()
+
     r = interleaved({"numpy": numpy_forward, "nograd": layer_nograd, "forward": layer_forward,
-                     "fwd_bwd": layer_fwd_bwd}, repeats)
+                     "fwd_bwd": layer_fwd_bwd, "fwd_bwd_start": layer_fwd_bwd_start}, repeats)
     return r, layer
 
 
@@ -152,6 +164,7 @@ def main(argv=None):
     ap.add_argument("--frames", type=int, default=32, help="batch size B (default 32)")
     ap.add_argument("--iters", type=int, nargs="+", default=[3, 5, 10], help="iteration counts to time")
     ap.add_argument("--accuracy-iters", type=int, nargs="+", default=[1, 2, 3, 5, 10, 20, 50])
+    ap.add_argument("--timing-only", action="store_true", help="skip the accuracy and gradient tables")
     ap.add_argument("--lam", type=float, default=5e-4)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--threads", type=int, default=1, help="torch threads (POE-M trains with 1)")
@@ -161,29 +174,29 @@ def main(argv=None):
     env = default_finger().envelope
     handles = np.concatenate([env.keypoint_ids, env.base_ids])
     targets = bent_targets(env, handles, args.frames)
-    import os
-
     print(f"load average before: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     print(f"finger envelope: {len(env.vertices)} vertices, {len(handles)} handles, lam {args.lam:g}, "
           f"B = {args.frames}, torch {torch.__version__}, {args.threads} thread(s)")
-    print("\naccuracy (mm; vertex distance to the converged mesh, mean / max over the frames)")
-    print("| iterations | mean | max | layer vs SmoothedARAP(anderson=0), max |")
-    print("|---:|---:|---:|---:|")
-    for iters, mean, mx, dev in accuracy(env, handles, targets, args.lam, args.accuracy_iters):
-        print(f"| {iters} | {mean:.3f} | {mx:.3f} | {dev:.1e} |")
-    print("\ngradient fidelity: relative error |J_layer u - J_conv u| / |J_conv u| and cosine of J_layer u with "
-          "J_conv u (mean over 4 frames, random key-point direction u; J_conv: the converged solve)")
-    print("| iterations | rest start: error | rest start: cosine | converged start: error | converged start: cosine |")
-    print("|---:|---:|---:|---:|---:|")
-    for iters, e_r, c_r, e_f, c_f in gradient_fidelity(env, handles, targets, args.lam, args.accuracy_iters):
-        print(f"| {iters} | {e_r:.3f} | {c_r:.3f} | {e_f:.3f} | {c_f:.3f} |")
+    if not args.timing_only:
+        print("\naccuracy (mm; vertex distance to the converged mesh, mean / max over the frames)")
+        print("| iterations | mean | max | layer vs SmoothedARAP(anderson=0), max |")
+        print("|---:|---:|---:|---:|")
+        for iters, mean, mx, dev in accuracy(env, handles, targets, args.lam, args.accuracy_iters):
+            print(f"| {iters} | {mean:.3f} | {mx:.3f} | {dev:.1e} |")
+        print("\ngradient fidelity: relative error |J_layer u - J_conv u| / |J_conv u| and cosine of J_layer u with "
+              "J_conv u (mean over 4 frames, random key-point direction u; J_conv: the converged solve)")
+        print("| iterations | rest start: error | rest start: cosine | converged start: error | converged start: cosine |")
+        print("|---:|---:|---:|---:|---:|")
+        for iters, e_r, c_r, e_f, c_f in gradient_fidelity(env, handles, targets, args.lam, args.accuracy_iters):
+            print(f"| {iters} | {e_r:.3f} | {c_r:.3f} | {e_f:.3f} | {c_f:.3f} |")
     print(f"\ntime for B = {args.frames} frames (ms, best of {args.repeats}; ratio to the numpy forward)")
-    print("| iterations | solver | numpy forward | layer no-grad | layer forward | layer fwd+bwd |")
-    print("|---:|---|---:|---:|---:|---:|")
+    print("| iterations | solver | numpy forward | layer no-grad | layer forward | layer fwd+bwd | "
+          "fwd+bwd from a converged start |")
+    print("|---:|---|---:|---:|---:|---:|---:|")
     for iters in args.iters:
         r, layer = timings(env, handles, targets, args.lam, iters, args.repeats, args.solver)
         base = r["numpy"]
-        cells = " | ".join(f"{1e3 * r[k]:.0f} ({r[k] / base:.2f}x)" for k in ("nograd", "forward", "fwd_bwd"))
+        cells = " | ".join(f"{1e3 * r[k]:.0f} ({r[k] / base:.2f}x)" for k in ("nograd", "forward", "fwd_bwd", "fwd_bwd_start"))
         print(f"| {iters} | {layer.solver} | {1e3 * base:.0f} | {cells} |")
 
 

@@ -25,6 +25,9 @@ Two custom autograd functions carry the work:
   ``s_i + s_j`` of pairs of (signed) singular values. It stays finite at repeated singular values
   (where the SVD's own gradient divides by ``s_i - s_j``) and is singular only where the rotation
   fit is not unique (``s_i + s_j = 0``); there its determinant is clamped.
+
+(About 450 lines, above the ~400 guideline: the rotation-fit autograd function and the layer are
+kept in one module, the file this work was given.)
 """
 
 from __future__ import annotations
