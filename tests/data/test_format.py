@@ -339,3 +339,18 @@ def test_reader_follows_a_file_being_written(tmp_path, finger):
         with h5py.File(path, "r") as f:
             assert int(f["split"].attrs["n_samples"]) == 5
     assert not (tmp_path / "live.h5.writer.lock").exists()
+
+
+def test_writer_names_the_sample_with_nan_audio(tmp_path, finger):
+    rng = np.random.default_rng(0)
+    with DatasetWriter(tmp_path / "w.h5", finger=finger, sr=16000, background=np.zeros((6, 1600), np.int16)) as w:
+        for _ in range(3):
+            w.append(_sample(finger, rng, audio=np.zeros((6, 400), np.float32)))
+        audio = np.zeros((6, 400), np.float32)
+        audio[4, 17] = np.nan
+        with pytest.raises(ValueError, match=r"sample 3: audio: contains NaN or inf at index \[\(4, 17\)\]"):
+            w.append(_sample(finger, rng, audio=audio))
+        with pytest.raises(TypeError, match="append: expected a poe.data.Sample, got dict"):
+            w.append({"audio": audio})
+    with pytest.raises(TypeError, match="sr: expected an integer sample rate in Hz, got float"):
+        DatasetWriter(tmp_path / "x.h5", finger=finger, sr=16000.0, background=np.zeros((6, 16), np.int16))

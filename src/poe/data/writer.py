@@ -65,7 +65,9 @@ class DatasetWriter:
             raise ValueError(f"background: expected int16 or float32 samples, got dtype {bg.dtype}")
         if bg.dtype == np.float64:
             bg = bg.astype(np.float32)
-        if not isinstance(sr, (int, np.integer)) or sr <= 0:
+        if isinstance(sr, (bool, np.bool_)) or not isinstance(sr, (int, np.integer)):
+            raise TypeError(f"sr: expected an integer sample rate in Hz, got {type(sr).__name__} {sr!r}")
+        if sr <= 0:
             raise ValueError(f"sr: expected a positive integer sample rate in Hz, got {sr!r}")
         channel_map = np.arange(n_mics) if channel_map is None else np.asarray(channel_map)
         if channel_map.shape != (n_mics,):
@@ -177,8 +179,13 @@ class DatasetWriter:
         """Validate and append one sample; returns its index. The file is flushed afterwards."""
         if self._file is None:
             raise ValueError("append() on a closed DatasetWriter")
-        sample = sample.validated(n_mics=self.finger.n_mics, n_keypoints=self.finger.n_keypoints,
-                                  n_vertices=self.finger.n_vertices, n_clip=self._n_clip)
+        if not isinstance(sample, Sample):
+            raise TypeError(f"append: expected a poe.data.Sample, got {type(sample).__name__}")
+        try:
+            sample = sample.validated(n_mics=self.finger.n_mics, n_keypoints=self.finger.n_keypoints,
+                                      n_vertices=self.finger.n_vertices, n_clip=self._n_clip)
+        except (TypeError, ValueError) as exc:  # name the sample: "sample 12: audio: contains NaN ..."
+            raise type(exc)(f"sample {self._n}: {exc}") from exc
         if "audio" not in self._samples:
             self._create_sample_datasets(sample)
             self._start_swmr()
