@@ -87,6 +87,18 @@ def test_forward_from_initial_positions_equals_smoothed_arap(finger_case):
         layer(torch.tensor(T), initial=torch.tensor(start[:, :5]))
 
 
+def test_returned_rotations_continue_the_iteration():
+    layer3, T = grid_case(iters=3)
+    layer4, _ = grid_case(iters=4)
+    x = torch.tensor(T)
+    V, R = layer3(x, return_rotations=True)
+    assert R.shape == (2, 20, 3, 3)
+    ref = layer3.reference.solve(T[0], max_iters=3, tol=0, anderson=0, warm_start=False)
+    np.testing.assert_allclose(R[0].numpy(), ref.rotations, atol=1e-10)
+    cont = layer4(x, initial=V, initial_rotations=R)
+    assert np.abs(cont.numpy() - reference(layer3, T, iters=6)).max() < 1e-8
+
+
 def test_dense_solver_and_svd_fit_paths_agree():
     """The CUDA defaults (dense Cholesky, SVD rotation fit), run on CPU, give the same vertices."""
     layer, T = grid_case(lam=1e-3, iters=5)

@@ -399,7 +399,7 @@ class ARAPLayer(torch.nn.Module):
 
     # ------------------------------------------------------------------ public
     def forward(self, handle_positions: torch.Tensor, initial: torch.Tensor | None = None,
-                initial_rotations: torch.Tensor | None = None) -> torch.Tensor:
+                initial_rotations: torch.Tensor | None = None, return_rotations: bool = False):
         """Deformed vertices.
 
         Parameters
@@ -417,11 +417,17 @@ class ARAPLayer(torch.nn.Module):
             them (the start of ``SmoothedARAP.solve`` warm-started from a previous solution).
             With ``initial`` and these from a converged solve the layer returns that solution
             (a fixed point), and its gradient is that of ``iters`` iterations from it.
+        return_rotations : bool
+            Also return the rotations used in the last global solve (``ARAPResult.rotations``):
+            calling the layer again with them and the vertices continues the iteration, like the
+            solver's warm start (``iters = k2`` from the output of ``k1`` iterations gives the
+            output of ``k1 + k2 - 1`` iterations), e.g. a per-sample cache across epochs.
 
         Returns
         -------
         vertices : (B, n, 3) tensor of the layer's dtype, original vertex order, handles exactly
             at their targets.
+        rotations : (B, n, 3, 3) tensor, only with ``return_rotations`` (differentiable as well).
         """
         Ph = self._check(handle_positions)
         Bt, nf, n = Ph.shape[0], self.nf, self.n
@@ -442,7 +448,8 @@ class ARAPLayer(torch.nn.Module):
             if it == self.iters - 1:
                 break
             R = self._fit_rotations(self._covariances(P) + self._coupled(R))
-        return P[:, self._iperm]
+        V = P[:, self._iperm]
+        return (V, R[:, self._iperm]) if return_rotations else V
 
     def extra_repr(self) -> str:
         return (f"n={self.n}, handles={self.n_handles}, lam={self.lam:g}, iters={self.iters}, "
