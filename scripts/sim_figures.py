@@ -4,13 +4,15 @@ Usage::
 
     python scripts/sim_figures.py [--out docs/figures]
 
-Writes sim_meshes.png, sim_cloud.png, sim_spectrograms.png, sim_transfer.png, sim_hysteresis.png.
+Writes sim_meshes.png, sim_cloud.png, sim_spectrograms.png, sim_transfer.png, sim_hysteresis.png,
+sim_contact_episodes.png.
 ``--p1-p2`` instead prints the P1-vs-P2 bending table of the docs (needs felupe; P2 takes ~1 min).
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 import logging
 from pathlib import Path
 
@@ -25,7 +27,10 @@ from poe.sim.acoustics import AcousticModel  # noqa: E402
 from poe.sim.camera import VirtualCamera  # noqa: E402
 from poe.sim.config import SimConfig  # noqa: E402
 from poe.sim.servo import mm_to_ticks  # noqa: E402
-from poe.sim.twin import FingerTwin  # noqa: E402
+from poe.sim.arm import ArmRunner  # noqa: E402
+from poe.sim.contact import probe_centre  # noqa: E402
+from poe.sim.trajectories import Step, sample_episode, _episode_steps  # noqa: E402
+from poe.sim.twin import FingerTwin, Probe  # noqa: E402
 
 
 def _ticks(twin, a_mm, b_mm):
@@ -61,12 +66,21 @@ def states(twin):
     V = s.surface
     target = np.array([0.0, -12.0, 70.0])
     vertex = int(outer[np.argmin(np.linalg.norm(V[outer] - target, axis=1))])
-    pose = twin.probe_pose(vertex, 8.0)
+    point, inward = twin.probe_pose(vertex)
     for d in (3.0, 6.0, 9.0):
-        s = twin.step(_ticks(twin, 8, 0), rng, vertex, d, pose)
+        s = twin.step(_ticks(twin, 8, 0), rng, Probe.sphere(probe_centre(point, inward, 6.0, d), 6.0))
+    s.contact_point = point
     out.append(("probe 9 mm at -y", s.surface, s.probe, s.contact_point))
     twin.reset()
     return out
+
+
+def _probe(ax, probe, color="tab:blue"):
+    u, v = np.mgrid[0:2 * np.pi:16j, 0:np.pi:8j]
+    r = probe.radius
+    for c in {tuple(np.asarray(probe.a)), tuple(np.asarray(probe.b))}:
+        ax.plot_wireframe(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
+                          c[2] + r * np.cos(v), color=color, linewidth=0.5)
 
 
 def fig_meshes(twin, sts, out):
@@ -78,10 +92,7 @@ def fig_meshes(twin, sts, out):
             _surface(ax, np.asarray(twin.finger.vertices), F, "", color="0.7", alpha=0.15)
         _surface(ax, V, F, title)
         if probe is not None:
-            c, r = probe
-            u, v = np.mgrid[0:2 * np.pi:16j, 0:np.pi:8j]
-            ax.plot_wireframe(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
-                              c[2] + r * np.cos(v), color="tab:blue", linewidth=0.5)
+            _probe(ax, probe)
     fig.tight_layout()
     fig.savefig(out / "sim_meshes.png", dpi=72)
     plt.close(fig)
@@ -149,25 +160,74 @@ def fig_transfer(twin, sts, out):
     plt.close(fig)
 
 
-def fig_hysteresis(twin, out):
+def _sweep(twin, path):
     rng = np.random.default_rng(0)
     twin.reset()
-    tip = int(np.argmax(np.asarray(twin.finger.vertices)[:, 2]))
-    path = np.concatenate([np.linspace(0, 20, 11), np.linspace(20, -20, 21)[1:], np.linspace(-20, 20, 21)[1:]])
+    rest = np.asarray(twin.finger.vertices)
+    cap = rest[:, 2] > 104.0
     reading, x = [], []
     for a in path:
         s = twin.step(_ticks(twin, a, 0), rng)
         reading.append(s.servo_positions[0])
-        x.append(s.surface[tip, 0])
+        x.append(s.surface[cap, 0].mean())
     twin.reset()
-    fig, ax = plt.subplots(figsize=(4, 3))
-    ax.plot(reading, x, ".-", lw=0.8)
+    return reading, x
+
+
+def fig_hysteresis(twin, out):
+    path = np.concatenate([np.linspace(0, 22, 12), np.linspace(22, -22, 23)[1:], np.linspace(-22, 22, 23)[1:]])
+    fig, ax = plt.subplots(figsize=(4.2, 3))
+    for cfg, label in ((twin.config, f"capstan mu = {twin.config.servo.channel_friction:g} (default)"),
+                       (replace(twin.config, servo=replace(twin.config.servo, channel_friction=0.0)), "mu = 0: play only")):
+        reading, x = _sweep(FingerTwin(cfg) if cfg is not twin.config else twin, path)
+        ax.plot(reading, x, ".-", lw=0.8, ms=3, label=label)
     ax.set_xlabel("servo 1 encoder (ticks)", fontsize=8)
     ax.set_ylabel("tip x (mm)", fontsize=8)
-    ax.set_title("play in the routing: same reading, two shapes", fontsize=8)
+    ax.set_title("routing friction: same reading, two shapes", fontsize=8)
+    ax.legend(fontsize=6)
     ax.tick_params(labelsize=6)
     fig.tight_layout()
     fig.savefig(out / "sim_hysteresis.png", dpi=72)
+    plt.close(fig)
+
+
+def fig_episodes(twin, out, seeds=(3, 5, 11)):
+    """Three arm contact episodes of the default twin: pre-contact shape, deepest push, end of sweep."""
+    F = np.asarray(twin.finger.faces)
+    cfg = twin.config
+    fig = plt.figure(figsize=(10, 3.6))
+    for k, seed in enumerate(seeds):
+        rng = np.random.default_rng(seed)
+        twin.reset()
+        goal = _ticks(twin, *rng.uniform(-15, 15, 2))
+        for _ in range(2):
+            pre = twin.step(goal, rng)
+        episode = sample_episode(cfg, rng)
+        arm = ArmRunner(twin)
+        if not arm.begin(episode):
+            continue
+        shots = []
+        for step in _episode_steps(cfg, episode, goal, 0.0):
+            state, reached = arm.step(step, rng)
+            if step.phase != "retract":
+                shots.append((state, reached, step.phase))
+        deepest = max(shots, key=lambda t: t[1])
+        ax = fig.add_subplot(1, len(seeds), k + 1, projection="3d")
+        _surface(ax, pre.surface, F, "", color="0.7", alpha=0.25)
+        _surface(ax, deepest[0].surface, F, "")
+        _probe(ax, deepest[0].probe)
+        shift = np.linalg.norm(deepest[0].surface[np.asarray(twin.finger.vertices)[:, 2] > 104].mean(0)
+                               - pre.surface[np.asarray(twin.finger.vertices)[:, 2] > 104].mean(0))
+        el = np.degrees(np.arcsin(episode.direction[2]))
+        ax.set_title(f"h {episode.height:.0f} mm, elev {el:.0f} deg, {deepest[2]}\n"
+                     f"travel {deepest[1]:.1f} mm, {deepest[0].contact_force:.2f} N, tip moved {shift:.1f} mm",
+                     fontsize=7)
+        ax.set_box_aspect((1, 1, 0.9))
+        ax.view_init(elev=12, azim=-60)
+        ax.tick_params(labelsize=6)
+    twin.reset()
+    fig.tight_layout()
+    fig.savefig(out / "sim_contact_episodes.png", dpi=72)
     plt.close(fig)
 
 
@@ -247,6 +307,7 @@ def main(argv=None) -> int:
     fig_spectrograms(twin, sts, out)
     fig_transfer(twin, sts, out)
     fig_hysteresis(twin, out)
+    fig_episodes(twin, out)
     return 0
 
 

@@ -9,6 +9,8 @@ from scipy.signal import find_peaks
 from poe.finger import FingerConfig, finger_from_config
 from poe.sim.acoustics import AcousticModel
 from poe.sim.config import AcousticsConfig
+from poe.sim.contact import probe_centre
+from poe.sim.twin import Probe
 from poe.sim.duct import duct_pressures, speed_of_sound
 
 
@@ -72,6 +74,22 @@ def test_mirror_image_bends_permute_mic_spectra(mirrored_finger):
     assert np.abs(20 * np.log10(a[0] / a[1])).mean() > 0.3
 
 
+def test_mirror_image_contact_permutes_mic_spectra(mirrored_finger):
+    """A probe pressing at (x, y, z) on a bend and at (x, -y, z) on the mirrored bend: permuted mics."""
+    f = mirrored_finger
+    model = AcousticModel(f, AcousticsConfig())
+    V = np.asarray(f.vertices)
+    freqs = np.linspace(100, 7900, 800)
+    cp = np.array([0.0, float(f.outer_radius(50.0)), 50.0])
+    mirror = np.array([1.0, -1.0, 1.0])
+    a = np.abs(model.transfer(_bend(V, 60.0, 90.0), freqs, contact_point=cp, contact_depth=8.0, device=False))
+    b = np.abs(model.transfer(_bend(V, -60.0, 90.0), freqs, contact_point=cp * mirror, contact_depth=8.0,
+                              device=False))
+    np.testing.assert_allclose(b, a[[1, 0, 3, 2, 5, 4]], rtol=2e-3)
+    plain = np.abs(model.transfer(_bend(V, 60.0, 90.0), freqs, device=False))
+    assert np.abs(20 * np.log10(a / plain)).max() > 1.0        # the contact matters
+
+
 def test_bending_shifts_resonances_and_spectra():
     f = finger_from_config(FingerConfig())
     model = AcousticModel(f, AcousticsConfig())
@@ -133,11 +151,11 @@ def test_contact_at_a_mic_changes_that_mic_most(twin):
     outer = np.asarray(f.outer_ids)
     target = mic / np.linalg.norm(mic[:2]) * np.r_[f.outer_radius(mic[2]), f.outer_radius(mic[2]), 0] + [0, 0, mic[2]]
     vertex = int(outer[np.argmin(np.linalg.norm(f.vertices[outer] - target, axis=1))])
-    pose = twin.probe_pose(vertex, 5.0)
-    state = twin.step(np.array([2048, 2048]), np.random.default_rng(0), vertex, 5.0, pose)
-    assert state.result.converged
-    touched = np.abs(model.transfer(state.surface, freqs, contact_point=state.contact_point,
-                                    contact_depth=state.contact_depth, device=False))
+    point, inward = twin.probe_pose(vertex)
+    probe = Probe.sphere(probe_centre(point, inward, 6.0, 5.0), 6.0)
+    state = twin.step(np.array([2048, 2048]), np.random.default_rng(0), probe)
+    assert state.result.converged and state.contact_force > 0
+    touched = np.abs(model.transfer(state.surface, freqs, contact_point=point, contact_depth=5.0, device=False))
     twin.reset()
     change = np.abs(20 * np.log10(touched / rest)).mean(axis=1)
     far = np.linalg.norm(f.mic_positions - mic, axis=1) > 20.0

@@ -25,11 +25,11 @@ def test_tiny_dataset_fields(tiny_dataset_path, tiny_config):
     # Masks: hidden markers are NaN, visible ones are near the true marker vertex.
     assert np.all(np.isnan(ds.keypoints[~ds.keypoint_visible]))
     assert ds.has_mesh
+    errors = []
     for i in range(0, n, 7):
         mesh = ds.mesh_vertices(i)
         vis = ds.keypoint_visible[i]
-        err = np.linalg.norm(ds.keypoints[i][vis] - mesh[f.keypoint_ids][vis], axis=1)
-        assert np.all(err < 3.0)
+        errors.append(np.linalg.norm(ds.keypoints[i][vis] - mesh[f.keypoint_ids][vis], axis=1))
         cloud = ds.cloud(i)
         assert 100 <= len(cloud) <= tiny_config.camera.n_points
         # Units: mm in the base frame -- the finger is ~110 mm long and ~30 mm wide.
@@ -40,11 +40,18 @@ def test_tiny_dataset_fields(tiny_dataset_path, tiny_config):
         stretch = np.linalg.norm(mesh[edges[:, 0]] - mesh[edges[:, 1]], axis=1) / \
             np.linalg.norm(f.vertices[edges[:, 0]] - f.vertices[edges[:, 1]], axis=1)
         assert 0.4 < stretch.min() and stretch.max() < 2.0
+    # Markers near their vertex, but for the configured detection errors (offsets, swaps).
+    assert np.mean(np.concatenate(errors) < 3.0) > 0.9
     # Contact metadata.
     c = ds.contact
     assert 0.05 < c.mean() < 0.6
     assert np.all(np.isnan(ds.contact_point[~c])) and np.all(np.isfinite(ds.contact_point[c]))
-    assert np.all(ds.contact_depth[~c] == 0) and np.all(ds.contact_depth[c] > 0)
+    assert np.all(ds.contact_depth[~c] == 0) and np.all(ds.contact_depth[c] >= 0)
+    # Contact force of every sample: 0 without contact, within the arm's force limit with it.
+    assert ds.has_contact_force
+    force = ds.contact_force
+    assert np.all(force[~c] == 0) and np.all(force[c] > 0)
+    assert force.max() <= tiny_config.contact.force_limit
     # Trajectories and time.
     assert np.all(np.diff(ds.timestamp) > 0)
     assert len(np.unique(ds.trajectory)) == n // tiny_config.trajectory.samples_per_trajectory
@@ -122,7 +129,7 @@ def test_same_config_same_samples_whatever_the_workers_and_interruptions(tmp_pat
 
 
 def test_simulate_rejects_bad_arguments(tmp_path):
-    with pytest.raises(ValueError, match="expected a SimConfig"):
+    with pytest.raises(TypeError, match="expected a SimConfig"):
         simulate({"n_samples": 3}, out_path=tmp_path / "x.h5")
     with pytest.raises(ValueError, match="backend must be 'process' or 'ray'"):
         simulate(_small(), out_path=tmp_path / "x.h5", backend="dask")

@@ -15,7 +15,7 @@ Three physical ingredients, all evaluated on the deformed rest-mesh vertices:
 Each mic point is a Gaussian-weighted combination of nearby rest vertices (of the cavity and the
 outer wall), so mirror-symmetric states give exactly mirrored inputs.  Nuisances (gain and
 response scatter, self-noise, room noise, servo whine, temperature drift of c) are added in
-:meth:`AcousticModel.record`.
+:meth:`AcousticModel.record`, each scaled by ``nuisance_scale``.
 """
 
 from __future__ import annotations
@@ -107,8 +107,8 @@ class AcousticModel:
         # Device constants: per-mic gain and a smooth response ripple (log-frequency cosines).
         rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7001]))
         n_mics = finger.n_mics
-        self.gain_db = rng.normal(0.0, config.gain_scatter_db, n_mics)
-        self._ripple = rng.normal(0.0, config.response_scatter_db / np.sqrt(2), (n_mics, 3, 2))
+        self.gain_db = rng.normal(0.0, config.nuisance("gain_scatter_db"), n_mics)
+        self._ripple = rng.normal(0.0, config.nuisance("response_scatter_db") / np.sqrt(2), (n_mics, 3, 2))
         self.rest_geometry = self.geometry(V)
         self._duct_ref: float | None = None
         self._scale: float | None = None
@@ -226,18 +226,18 @@ class AcousticModel:
         if not nuisances:
             return y
         m = y.shape[0]
-        y = y + cfg.self_noise * rng.standard_normal((m, n_samples))
+        y = y + cfg.nuisance("self_noise") * rng.standard_normal((m, n_samples))
         # Room noise: one pink-ish source reaching every mic with a slightly different gain.
         w = np.fft.rfft(rng.standard_normal(n_samples))
         fr = np.fft.rfftfreq(n_samples, 1 / cfg.sr)
         pink = np.fft.irfft(w / np.sqrt(np.maximum(fr, 20.0) / 20.0), n=n_samples)
-        pink *= cfg.room_noise / max(pink.std(), 1e-12)
+        pink *= cfg.nuisance("room_noise") / max(pink.std(), 1e-12)
         y = y + pink[None, :] * (1 + 0.1 * rng.standard_normal((m, 1)))
-        if cfg.servo_noise > 0 and servo_load > 0:
+        if cfg.nuisance("servo_noise") > 0 and servo_load > 0:
             t = np.arange(n_samples) / cfg.sr
             f0 = cfg.servo_fundamental * (1 + 0.01 * rng.standard_normal())
             whine = sum(np.sin(2 * np.pi * h * f0 * t + rng.uniform(0, 2 * np.pi)) / h for h in range(1, 5))
-            y = y + cfg.servo_noise * servo_load * whine[None, :] * (1 + 0.2 * rng.standard_normal((m, 1)))
+            y = y + cfg.nuisance("servo_noise") * servo_load * whine[None, :] * (1 + 0.2 * rng.standard_normal((m, 1)))
         return y
 
     def to_dtype(self, y: np.ndarray) -> np.ndarray:

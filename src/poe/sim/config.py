@@ -1,14 +1,35 @@
-"""Typed configuration of the POE digital twin (all lengths mm, forces N, stresses MPa)."""
+"""Typed configuration of the POE digital twin (all lengths mm, forces N, stresses MPa).
+
+The classes are named ``Twin*`` where :mod:`poe.hardware` has a class for the real device with the
+same role (``TwinServoConfig`` vs ``poe.hardware.ServoConfig``); the old names ``ServoConfig``,
+``TrajectoryConfig`` and ``CameraConfig`` still import from here, with a ``DeprecationWarning``.
+Every default is argued in docs/sim.md.
+"""
 
 from __future__ import annotations
 
+import math
+import warnings
 from dataclasses import dataclass, field
 from typing import Literal
 
+from ..audio.audio_format import AudioFormat
 from ..finger import FingerConfig
 
-__all__ = ["FemConfig", "ServoConfig", "ContactConfig", "TrajectoryConfig", "AcousticsConfig",
-           "CameraConfig", "SimConfig"]
+__all__ = ["FemConfig", "TwinServoConfig", "TwinContactConfig", "TwinTrajectoryConfig", "AcousticsConfig",
+           "TwinCameraConfig", "SimConfig"]
+
+_DEPRECATED = {"ServoConfig": "TwinServoConfig", "TrajectoryConfig": "TwinTrajectoryConfig",
+               "CameraConfig": "TwinCameraConfig", "ContactConfig": "TwinContactConfig"}
+
+
+def __getattr__(name: str):
+    if name in _DEPRECATED:
+        new = _DEPRECATED[name]
+        warnings.warn(f"poe.sim.config.{name} is deprecated; use {new} (the twin's class, not the hardware's)",
+                      DeprecationWarning, stacklevel=2)
+        return globals()[new]
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _check_positive(obj, *names: str) -> None:
@@ -18,10 +39,24 @@ def _check_positive(obj, *names: str) -> None:
             raise ValueError(f"{type(obj).__name__}.{name} must be > 0, got {value}")
 
 
+def _check_nonnegative(obj, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not value >= 0:
+            raise ValueError(f"{type(obj).__name__}.{name} must be >= 0, got {value}")
+
+
 def _check_range(obj, name: str) -> None:
     lo, hi = getattr(obj, name)
     if not lo <= hi:
         raise ValueError(f"{type(obj).__name__}.{name}: expected (low, high) with low <= high, got {(lo, hi)}")
+
+
+def _check_probability(obj, *names: str) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not 0 <= value <= 1:
+            raise ValueError(f"{type(obj).__name__}.{name} must be in [0, 1], got {value}")
 
 
 @dataclass
@@ -47,46 +82,83 @@ class FemConfig:
 
 
 @dataclass
-class ServoConfig:
-    """Two XC330 servos with pulleys; routing friction as a play (backlash) operator."""
+class TwinServoConfig:
+    """Two XC330 servos with pulleys and four nylon tendons (the twin's, not ``poe.hardware.ServoConfig``).
+
+    The series stiffness of a tendon is derived, ``EA / L`` (:attr:`tendon_stiffness`).  Each tendon
+    has a length offset at the centre pose, sampled once per dataset seed from ``tendon_preload``
+    (negative: slack to take up; positive: pretension ``k * offset``).  The routing friction is a
+    play operator whose half width grows with the accumulated bend of the tendon's path
+    (capstan, :class:`poe.sim.servo.ServoModel`); ``channel_friction = 0`` leaves the constant ``play``.
+    """
 
     ticks_per_rev: int = 4096
     center_tick: int = 2048
     pulley_radius: float = 8.0         # mm
     max_angle_deg: float = 170.0       # largest servo rotation from the centre in trajectories
-    play: float = 0.8                  # mm, half width of the direction-dependent dead band
-    tendon_stiffness: float = 40.0     # N/mm, series stretch of the nylon tendon and routing
+    play: float = 0.8                  # mm, half width of the dead band at zero bend (bushings, pulley)
+    tendon_diameter: float = 0.5       # mm, nylon monofilament
+    tendon_modulus: float = 3000.0     # MPa, nylon 6/6 monofilament (2-4 GPa)
+    tendon_length: float = 150.0       # mm, free length from the pulley to the tip anchor
+    tendon_preload: tuple[float, float] = (-1.0, 0.25)  # mm, per-tendon length offset at the centre pose
+    channel_friction: float = 0.3      # capstan coefficient mu of nylon in the silicone channel
     servo_compliance: float = 1.5      # encoder ticks lost per N of tendon tension (P-controller droop)
     encoder_noise: float = 1.0         # ticks (std)
 
     def __post_init__(self) -> None:
-        _check_positive(self, "ticks_per_rev", "pulley_radius", "max_angle_deg", "tendon_stiffness")
-        for name in ("play", "servo_compliance", "encoder_noise"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"ServoConfig.{name} must be >= 0, got {getattr(self, name)}")
+        _check_positive(self, "ticks_per_rev", "pulley_radius", "max_angle_deg", "tendon_diameter",
+                        "tendon_modulus", "tendon_length")
+        _check_nonnegative(self, "play", "channel_friction", "servo_compliance", "encoder_noise")
+        _check_range(self, "tendon_preload")
+
+    @property
+    def tendon_stiffness(self) -> float:
+        """Series stiffness ``E * pi d^2 / 4 / L`` of one tendon (N/mm)."""
+        return self.tendon_modulus * math.pi * self.tendon_diameter**2 / 4.0 / self.tendon_length
 
 
 @dataclass
-class ContactConfig:
-    """A rigid spherical probe (robot arm) pushing the finger in contact episodes."""
+class TwinContactConfig:
+    """The robot arm's rigid end-effector pushing the finger in contact episodes.
 
-    episode_probability: float = 0.45  # chance that a hold between waypoints becomes a contact episode
-    radius: float = 6.0                # mm
-    depth: tuple[float, float] = (2.0, 9.0)      # indentation range past first touch (mm)
-    height: tuple[float, float] = (25.0, 105.0)  # contact heights on the rest finger (mm)
-    steps: int = 3                     # samples per contact episode (the probe pushes in)
+    An episode: approach along a sampled direction (azimuth uniform, elevation in ``elevation_deg``)
+    aimed at the finger's centre line at a sampled rest height; first touch; push ``travel`` mm
+    further (times ``travel_scale``) in ``steps`` samples; with ``sweep_probability`` sweep sideways
+    by ``sweep`` mm in ``sweep_steps`` samples; ``retract_steps`` samples backing out.  The arm's
+    compliant controller stops advancing at ``force_limit``.  Contact is frictionless (docs/sim.md).
+    """
+
+    episode_probability: float = 0.3   # chance that a hold between waypoints becomes a contact episode
+    shape: Literal["sphere", "capsule"] = "sphere"
+    radius: float = 6.0                # mm, end-effector tip radius
+    capsule_length: float = 30.0       # mm, axis length of a capsule end-effector (shape = capsule)
+    height: tuple[float, float] = (25.0, 105.0)      # aim heights on the rest finger (mm)
+    elevation_deg: tuple[float, float] = (-45.0, 45.0)  # approach elevation above the horizontal
+    travel: tuple[float, float] = (3.0, 25.0)        # push past first touch (mm)
+    travel_scale: float = 1.0          # multiplies ``travel`` (and ``sweep``): one knob for a sensitivity grid
+    force_limit: float = 3.0           # N, the arm's compliant controller stops here
+    steps: int = 3                     # push samples per episode
+    sweep_probability: float = 0.5
+    sweep: tuple[float, float] = (5.0, 15.0)         # sideways sweep in contact (mm)
+    sweep_steps: int = 2
+    retract_steps: int = 1             # samples while backing out (at half the reached travel)
     stiffness: float = 5.0             # penalty stiffness per surface vertex, N/mm
+    max_substep: float = 3.0           # mm of probe motion per quasi-static solve (half the radius)
 
     def __post_init__(self) -> None:
-        if not 0 <= self.episode_probability <= 1:
-            raise ValueError(f"ContactConfig.episode_probability must be in [0, 1], got {self.episode_probability}")
-        _check_positive(self, "radius", "steps", "stiffness")
-        _check_range(self, "depth")
-        _check_range(self, "height")
+        _check_probability(self, "episode_probability", "sweep_probability")
+        _check_positive(self, "radius", "capsule_length", "steps", "stiffness", "force_limit", "max_substep")
+        _check_nonnegative(self, "travel_scale", "sweep_steps", "retract_steps")
+        for name in ("height", "elevation_deg", "travel", "sweep"):
+            _check_range(self, name)
+        if not (-90 <= self.elevation_deg[0] and self.elevation_deg[1] <= 90):
+            raise ValueError(f"TwinContactConfig.elevation_deg must lie in [-90, 90], got {self.elevation_deg}")
+        if self.travel[0] < 0 or self.sweep[0] < 0:
+            raise ValueError(f"TwinContactConfig.travel and .sweep must be >= 0, got {self.travel}, {self.sweep}")
 
 
 @dataclass
-class TrajectoryConfig:
+class TwinTrajectoryConfig:
     """Servo waypoints over the workspace, sampled as a real collection would."""
 
     samples_per_trajectory: int = 25
@@ -98,16 +170,26 @@ class TrajectoryConfig:
         _check_positive(self, "samples_per_trajectory", "dt")
         _check_range(self, "steps_per_move")
         if self.steps_per_move[0] < 1:
-            raise ValueError(f"TrajectoryConfig.steps_per_move must be >= 1, got {self.steps_per_move}")
+            raise ValueError(f"TwinTrajectoryConfig.steps_per_move must be >= 1, got {self.steps_per_move}")
+
+
+_NUISANCES = ("gain_scatter_db", "response_scatter_db", "self_noise", "room_noise", "servo_noise",
+              "temperature_drift")
 
 
 @dataclass
 class AcousticsConfig:
-    """Speaker -> cavity duct / wall / structure path -> six microphones, plus nuisances."""
+    """Speaker -> cavity duct / wall / structure path -> six microphones, plus nuisances.
+
+    ``sr``, ``clip_s`` and ``background_s`` are the fields of :class:`poe.audio.AudioFormat`
+    (:meth:`audio_format`); the old YAML keys ``clip_seconds`` / ``background_seconds`` still load,
+    with a ``DeprecationWarning``.  ``nuisance_scale`` multiplies every acoustic nuisance
+    (:data:`_NUISANCES`, read them through :meth:`nuisance`).
+    """
 
     sr: int = 16000
-    clip_seconds: float = 0.25
-    background_seconds: float = 1.0
+    clip_s: float = 0.25
+    background_s: float = 1.0
     excitation: Literal["white", "chirp"] = "white"
     chirp_band: tuple[float, float] = (100.0, 7900.0)
     temperature: float = 22.0          # deg C at the start
@@ -126,32 +208,52 @@ class AcousticsConfig:
     room_noise: float = 0.003          # room background (pink-ish, std relative to full scale)
     servo_noise: float = 0.002         # servo whine harmonics amplitude per N of tension
     servo_fundamental: float = 930.0   # Hz
+    nuisance_scale: float = 1.0        # multiplies all six nuisances above (0 = clean)
     level: float = 0.05                # speaker level (full scale = 1.0 after the transfer)
     dtype: Literal["int16", "float32"] = "int16"
+    clip_seconds: float | None = None        # deprecated spelling of clip_s
+    background_seconds: float | None = None  # deprecated spelling of background_s
 
     def __post_init__(self) -> None:
-        _check_positive(self, "sr", "clip_seconds", "background_seconds", "structure_speed", "level")
+        for old, new in (("clip_seconds", "clip_s"), ("background_seconds", "background_s")):
+            value = getattr(self, old)
+            if value is not None:
+                warnings.warn(f"AcousticsConfig.{old} is deprecated; use {new}", DeprecationWarning, stacklevel=3)
+                setattr(self, new, float(value))
+                setattr(self, old, None)
+        _check_positive(self, "sr", "clip_s", "background_s", "structure_speed", "level")
         if self.sr < 16000:
             raise ValueError(f"AcousticsConfig.sr must be >= 16000 Hz, got {self.sr}")
         _check_range(self, "chirp_band")
-        for name in ("duct_loss", "wall_loss", "structure_level", "structure_loss", "contact_damping",
-                     "gain_scatter_db", "response_scatter_db", "self_noise", "room_noise", "servo_noise",
-                     "temperature_drift"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"AcousticsConfig.{name} must be >= 0, got {getattr(self, name)}")
+        _check_nonnegative(self, "duct_loss", "wall_loss", "structure_level", "structure_loss", "contact_damping",
+                           "nuisance_scale", *_NUISANCES)
+
+    def nuisance(self, name: str) -> float:
+        """The effective value of nuisance ``name``: its field times :attr:`nuisance_scale`."""
+        if name not in _NUISANCES:
+            raise ValueError(f"unknown acoustic nuisance {name!r}; expected one of {', '.join(_NUISANCES)}")
+        return getattr(self, name) * self.nuisance_scale
+
+    def audio_format(self, n_channels: int = 6) -> AudioFormat:
+        """The recording format of the twin's audio (``n_channels`` = the finger's microphones)."""
+        return AudioFormat(sr=self.sr, n_channels=int(n_channels), clip_s=self.clip_s, background_s=self.background_s)
 
     @property
     def n_clip(self) -> int:
-        return int(round(self.sr * self.clip_seconds))
+        return int(round(self.sr * self.clip_s))
 
     @property
     def n_background(self) -> int:
-        return int(round(self.sr * self.background_seconds))
+        return int(round(self.sr * self.background_s))
 
 
 @dataclass
-class CameraConfig:
-    """A fixed virtual structured-light camera (pinhole, ray cast) and the red-marker segmentation."""
+class TwinCameraConfig:
+    """The twin's structured-light camera (pinhole, ray cast) and HSV segmentation with its errors.
+
+    ``nuisances = False`` switches off the segmentation and marker-detection errors below (the
+    depth noise, grazing dropout and edge jitter stay: they are the clean camera).
+    """
 
     position: tuple[float, float, float] = (-230.0, -330.0, 90.0)  # mm, base frame
     target: tuple[float, float, float] = (0.0, 0.0, 55.0)
@@ -165,12 +267,17 @@ class CameraConfig:
     n_points: int = 2000               # downsampled cloud size (fewer if fewer are seen)
     marker_noise: float = 0.3          # mm std of key-point positions
     marker_min_cos: float = 0.15       # markers seen at a steeper angle are hidden
+    nuisances: bool = True             # segmentation / marker-detection errors below on or off
+    missegmented_share: float = 0.01   # share of cloud points from the base, the arm or silhouette shadows
+    marker_miss: float = 0.02          # probability that a visible marker is not detected
+    marker_offset: float = 0.03        # probability that a detected marker's centroid is off
+    marker_offset_mm: float = 2.0      # size of that offset (mm, random direction)
+    marker_swap: float = 0.01          # probability per sample that two neighbouring markers swap labels
 
     def __post_init__(self) -> None:
         _check_positive(self, "fov_deg", "width", "height", "n_points")
-        for name in ("depth_noise", "grazing_dropout", "edge_noise", "marker_noise"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"CameraConfig.{name} must be >= 0, got {getattr(self, name)}")
+        _check_nonnegative(self, "depth_noise", "grazing_dropout", "edge_noise", "marker_noise", "marker_offset_mm")
+        _check_probability(self, "missegmented_share", "marker_miss", "marker_offset", "marker_swap")
 
 
 @dataclass
@@ -183,11 +290,11 @@ class SimConfig:
     trajectories_per_shard: int = 1
     finger: FingerConfig = field(default_factory=FingerConfig)
     fem: FemConfig = field(default_factory=FemConfig)
-    servo: ServoConfig = field(default_factory=ServoConfig)
-    contact: ContactConfig = field(default_factory=ContactConfig)
-    trajectory: TrajectoryConfig = field(default_factory=TrajectoryConfig)
+    servo: TwinServoConfig = field(default_factory=TwinServoConfig)
+    contact: TwinContactConfig = field(default_factory=TwinContactConfig)
+    trajectory: TwinTrajectoryConfig = field(default_factory=TwinTrajectoryConfig)
     acoustics: AcousticsConfig = field(default_factory=AcousticsConfig)
-    camera: CameraConfig = field(default_factory=CameraConfig)
+    camera: TwinCameraConfig = field(default_factory=TwinCameraConfig)
     store_mesh: bool = True            # write the ground-truth deformed surface per sample
 
     def __post_init__(self) -> None:

@@ -27,6 +27,7 @@ from ..config import config_hash, config_to_dict
 from ..data import DatasetWriter, PoeDataset, Sample
 from ..finger import finger_from_config
 from .config import SimConfig
+from .twin import tendon_preload
 from .shard import background_recording, shard_layout, simulate_shard, trajectory_lengths
 
 logger = logging.getLogger(__name__)
@@ -99,6 +100,7 @@ def _samples(arrays: dict, store_mesh: bool):
                      trajectory=int(arrays["trajectory"][i]), contact=bool(arrays["contact"][i]),
                      contact_point=None if not np.all(np.isfinite(cp)) else cp,
                      contact_depth=float(arrays["contact_depth"][i]),
+                     contact_force=float(arrays["contact_force"][i]),
                      mesh_vertices=arrays["mesh_vertices"][i] if store_mesh else None)
 
 
@@ -159,7 +161,7 @@ def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int
     Path of the finished file; the same config and seed give the same samples.
     """
     if not isinstance(config, SimConfig):
-        raise ValueError(f"config: expected a SimConfig, got {type(config).__name__}")
+        raise TypeError(f"config: expected a SimConfig, got {type(config).__name__}")
     if backend not in ("process", "ray"):
         raise ValueError(f"backend must be 'process' or 'ray', got {backend!r}")
     cfg = config
@@ -183,11 +185,13 @@ def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int
         partial.unlink()
     shard_dir.mkdir(parents=True, exist_ok=True)
     attrs = {"config": config_to_dict(cfg), "config_hash": h, "generator": "poe.sim",
+             "tendon_preload_mm": [float(v) for v in tendon_preload(cfg)],
+             "tendon_stiffness_n_per_mm": float(cfg.servo.tendon_stiffness),
              "audio_scale": 1.0 / 32768 if cfg.acoustics.dtype == "int16" else 1.0,
              "units": {"length": "mm", "time": "s", "servo_positions": "XC330 ticks (4096/rev)"}}
     tic = time.perf_counter()
     background = background_recording(cfg_json)
-    writer = DatasetWriter(partial, finger=finger, sr=cfg.acoustics.sr, background=background, source="sim",
+    writer = DatasetWriter(partial, finger=finger, sr=cfg.acoustics.audio_format(finger.n_mics).sr, background=background, source="sim",
                            attrs=attrs, resume=partial.exists(), overwrite=not partial.exists(),
                            split_seed=cfg.seed)
     bar = None
@@ -222,7 +226,7 @@ def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int
                 next_shard += 1
 
         flush()
-        stats = {"iterations": [], "converged": [], "seconds": []}
+        stats = {"iterations": [], "converged": [], "seconds": [], "contact_force": []}
         for s, arrays in _run_shards(cfg_json, todo, workers, backend):
             _save_shard(shard_dir / f"shard_{s:05d}.npz", arrays)
             for key in stats:
@@ -230,6 +234,10 @@ def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int
             ready[s] = arrays
             flush()
         if stats["iterations"]:
+            force = np.concatenate(stats["contact_force"])
+            logger.info("contact: %.1f%% of the simulated samples, force median %.2f N, max %.2f N "
+                        "(limit %.2f N)", 100 * np.mean(force > 0), np.median(force[force > 0]) if np.any(force > 0)
+                        else 0.0, force.max(), cfg.contact.force_limit)
             it = np.concatenate(stats["iterations"])
             logger.info("FEM: %.1f Newton iterations per sample on average (max %d), %.1f%% converged; "
                         "%.3f s compute per sample", it.mean(), it.max(),

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..config import config_from_dict
 from .acoustics import AcousticModel
+from .arm import ArmRunner
 from .camera import VirtualCamera
 from .config import SimConfig
 from .trajectories import plan_trajectory
@@ -52,12 +53,35 @@ def _models(cfg_json: str):
 
 
 def background_recording(cfg_json: str) -> np.ndarray:
-    """The 1.0 s start-up recording at rest (n_mics, n_bg) in the configured raw dtype."""
+    """The start-up recording (n_mics, n_bg) at the centre pose, in the configured raw dtype.
+
+    The finger is at its centre-pose equilibrium (the tendons' pretension, if any, acting).
+    """
     cfg, twin, acoustic, _ = _models(cfg_json)
     rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 2]))
-    y = acoustic.record(np.asarray(twin.finger.vertices), cfg.acoustics.n_background, rng,
-                        temperature=cfg.acoustics.temperature)
+    twin.reset()
+    state = twin.step(np.full(2, float(cfg.servo.center_tick)), np.random.default_rng(0))
+    twin.reset()
+    y = acoustic.record(state.surface, cfg.acoustics.n_background, rng, temperature=cfg.acoustics.temperature)
     return acoustic.to_dtype(y)
+
+
+_KEYS = ("audio", "servo_positions", "keypoints", "keypoint_visible", "cloud", "timestamp", "trajectory", "contact",
+         "contact_point", "contact_depth", "contact_force", "penetration", "mesh_vertices", "iterations",
+         "converged", "seconds")
+
+
+def _solve_step(twin: FingerTwin, arm: ArmRunner, step, rng):
+    """State, first-touch point (or None) and travel past it of one planned sample."""
+    if step.episode is None:
+        arm.reset()
+        return twin.step(step.goal_ticks, rng), None, 0.0
+    if step.new_contact and not arm.begin(step.episode):
+        arm.reset()
+    if arm.episode is None:  # the arm missed the finger: a plain hold
+        return twin.step(step.goal_ticks, rng), None, 0.0
+    state, reached = arm.step(step, rng)
+    return state, arm.contact_point, reached
 
 
 def simulate_shard(cfg_json: str, shard_index: int) -> dict[str, np.ndarray]:
@@ -68,37 +92,33 @@ def simulate_shard(cfg_json: str, shard_index: int) -> dict[str, np.ndarray]:
     dict with ``audio`` (k, m, n_clip), ``servo_positions`` (k, 2), ``keypoints`` (k, 7, 3),
     ``keypoint_visible`` (k, 7), ``cloud_points`` (sum p, 3), ``cloud_offsets`` (k + 1,),
     ``timestamp``, ``trajectory``, ``contact``, ``contact_point`` (k, 3), ``contact_depth``,
-    ``mesh_vertices`` (k, n, 3) float32, ``iterations``, ``converged``, ``seconds``.
+    ``contact_force`` (k,) N, ``penetration`` (k,) mm, ``mesh_vertices`` (k, n, 3) float32,
+    ``iterations``, ``converged``, ``seconds``.
     """
     cfg, twin, acoustic, camera = _models(cfg_json)
+    arm = ArmRunner(twin)
     lengths = trajectory_lengths(cfg)
     traj_ids = shard_layout(cfg)[shard_index]
     finger = twin.finger
-    outer = np.asarray(finger.outer_ids)
-    out: dict[str, list] = {k: [] for k in ("audio", "servo_positions", "keypoints", "keypoint_visible", "cloud",
-                                            "timestamp", "trajectory", "contact", "contact_point",
-                                            "contact_depth", "mesh_vertices", "iterations", "converged",
-                                            "seconds")}
+    kp_ids = np.asarray(finger.keypoint_ids)
+    out: dict[str, list] = {k: [] for k in _KEYS}
     spt = cfg.trajectory.samples_per_trajectory
     for tid in traj_ids:
         rng = np.random.default_rng(np.random.SeedSequence([cfg.seed, 1, tid]))
         twin.reset()
-        steps = plan_trajectory(cfg, lengths[tid], rng, outer, np.asarray(finger.vertices))
-        temperature = cfg.acoustics.temperature + rng.normal(0.0, 0.5)
+        arm.reset()
+        steps = plan_trajectory(cfg, lengths[tid], rng)
+        temperature = cfg.acoustics.temperature + cfg.acoustics.nuisance_scale * rng.normal(0.0, 0.5)
         t0 = tid * (spt * cfg.trajectory.dt + _TRAJECTORY_GAP)
-        pose = None
         for step in steps:
             tic = time.perf_counter()
-            if step.probe_vertex is None:
-                pose = None
-            elif step.new_contact or pose is None:
-                pose = twin.probe_pose(step.probe_vertex, step.probe_depth)
-            state = twin.step(step.goal_ticks, rng, step.probe_vertex, step.probe_depth, pose)
-            temperature += cfg.acoustics.temperature_drift * rng.standard_normal()
+            state, cp, reached = _solve_step(twin, arm, step, rng)
+            touching = state.contact_force > 0
+            temperature += cfg.acoustics.nuisance("temperature_drift") * rng.standard_normal()
             y = acoustic.record(state.surface, cfg.acoustics.n_clip, rng, temperature=temperature,
-                                contact_point=state.contact_point, contact_depth=state.contact_depth,
+                                contact_point=cp if touching else None, contact_depth=reached if touching else 0.0,
                                 servo_load=float(state.tensions.sum()))
-            cloud, kp, vis = camera.observe(state.surface, np.asarray(finger.keypoint_ids), rng, probe=state.probe)
+            cloud, kp, vis = camera.observe(state.surface, kp_ids, rng, probe=state.probe)
             out["audio"].append(acoustic.to_dtype(y))
             out["servo_positions"].append(state.servo_positions)
             out["keypoints"].append(kp)
@@ -106,9 +126,11 @@ def simulate_shard(cfg_json: str, shard_index: int) -> dict[str, np.ndarray]:
             out["cloud"].append(cloud)
             out["timestamp"].append(t0 + step.time)
             out["trajectory"].append(tid)
-            out["contact"].append(state.probe is not None)
-            out["contact_point"].append(np.full(3, np.nan) if state.contact_point is None else state.contact_point)
-            out["contact_depth"].append(state.contact_depth)
+            out["contact"].append(touching)
+            out["contact_point"].append(cp if touching else np.full(3, np.nan))
+            out["contact_depth"].append(reached if touching else 0.0)
+            out["contact_force"].append(state.contact_force)
+            out["penetration"].append(state.penetration)
             out["mesh_vertices"].append(state.surface.astype(np.float32))
             out["iterations"].append(state.result.iterations)
             out["converged"].append(state.result.converged)

@@ -52,6 +52,7 @@ class Cable:
         self._DkT = self._Dk.T.tocsr()
         self.n_nodes = len(nodes)
         self.rest_length = self.length(np.asarray(nodes, dtype=np.float64))
+        self.rest_bend = self.bend(np.asarray(nodes, dtype=np.float64))
 
     def points(self, x: np.ndarray) -> np.ndarray:
         """Deformed channel points (k, 3) for node positions ``x`` (p, 3)."""
@@ -61,6 +62,13 @@ class Cable:
         """Deformed cable length l(x) in mm."""
         d = (self._Dk @ x.ravel()).reshape(-1, 3)
         return float(np.linalg.norm(d, axis=1).sum())
+
+    def bend(self, x: np.ndarray) -> float:
+        """Accumulated turning angle (rad) of the deformed channel polyline: the tendon's wrap."""
+        d = (self._Dk @ x.ravel()).reshape(-1, 3)
+        e = d / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
+        cos = np.clip(np.einsum("ij,ij->i", e[:-1], e[1:]), -1.0, 1.0)
+        return float(np.arccos(cos).sum())
 
     def displacement(self, x: np.ndarray) -> float:
         """Pulled-in length ``l0 - l(x)`` (mm); positive when the channel shortened."""

@@ -1,4 +1,4 @@
-"""The finger twin: FEM body, tendons, servo play and probe, stepped along a trajectory."""
+"""The finger twin: FEM body, nylon tendons, servo play with capstan friction and the arm's probe."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..finger import Finger, finger_from_config
-from .config import SimConfig
-from .contact import SphereContact, probe_centre
 from .camera import vertex_normals
+from .config import SimConfig
+from .contact import ProbeContact
 from .embedding import embed_points
 from .equilibrium import EquilibriumResult, solve_equilibrium
 from .fem import ElasticBody
@@ -19,7 +19,44 @@ from .tendons import Cable
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["FingerTwin", "TwinState"]
+__all__ = ["FingerTwin", "TwinState", "Probe", "tendon_preload"]
+
+
+def tendon_preload(config: SimConfig) -> np.ndarray:
+    """Each tendon's length offset (t,) mm at the centre pose, drawn from the dataset seed.
+
+    Negative: slack that the pulley must take up before the tendon carries load; positive: a
+    pretension of ``tendon_stiffness * offset`` N at the centre pose.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([int(config.seed), 7003]))
+    return rng.uniform(*config.servo.tendon_preload, config.finger.tendon_count)
+
+
+@dataclass
+class Probe:
+    """The arm's rigid end-effector: all points within ``radius`` of the segment ``a``-``b`` (mm).
+
+    ``a == b`` is a sphere of centre ``a``.
+    """
+
+    a: np.ndarray
+    b: np.ndarray
+    radius: float
+
+    @classmethod
+    def sphere(cls, centre: np.ndarray, radius: float) -> "Probe":
+        c = np.asarray(centre, dtype=float)
+        return cls(c.copy(), c.copy(), float(radius))
+
+    @property
+    def centre(self) -> np.ndarray:
+        """Midpoint (3,) of the axis."""
+        return 0.5 * (np.asarray(self.a) + np.asarray(self.b))
+
+    def moved(self, offset: np.ndarray) -> "Probe":
+        """The same probe translated by ``offset`` (3,) mm."""
+        o = np.asarray(offset, dtype=float)
+        return Probe(np.asarray(self.a) + o, np.asarray(self.b) + o, self.radius)
 
 
 @dataclass
@@ -34,25 +71,32 @@ class TwinState:
         Tendon tensions (N).
     servo_positions : (2,) int64
         Encoder readings (ticks).
-    probe : (centre (3,), radius) or None
-    contact_point : (3,) float or None
-        First-touch point of the probe (mm).
-    contact_depth : float
-        Probe travel past the first touch (mm).
+    probe : Probe or None
+        The end-effector where it ended (after any force-limited back-off).
+    contact_force : float
+        Magnitude of the probe's force on the finger (N; 0 without contact).
+    penetration : float
+        Deepest surface point inside the probe (mm).
+    backoff : float
+        How far the compliant arm stopped short of the commanded probe position (mm).
     result : EquilibriumResult
     """
 
     surface: np.ndarray
     tensions: np.ndarray
     servo_positions: np.ndarray
-    probe: tuple | None
-    contact_point: np.ndarray | None
-    contact_depth: float
+    probe: Probe | None
+    contact_force: float
+    penetration: float
+    backoff: float
     result: EquilibriumResult
 
 
 class FingerTwin:
     """Mechanics of the POE finger on a coarse tet mesh with the rest surface embedded.
+
+    The tendons' length offsets at the centre pose (:attr:`preload`, mm, (t,)) are drawn once from
+    ``config.servo.tendon_preload`` with the dataset seed.
 
     Parameters
     ----------
@@ -72,10 +116,11 @@ class FingerTwin:
         self.W_surface = embed_points(nodes, tets, np.asarray(self.finger.vertices))
         self.W_outer = self.W_surface[np.asarray(self.finger.outer_ids)]
         self.servo = ServoModel(config.servo, self.finger.servo_tendons, len(self.cables))
+        self.preload = tendon_preload(config)
         self.reset()
 
     def reset(self) -> None:
-        """Rest shape, slack tendons, play relaxed."""
+        """Rest shape, tendons at their centre-pose offsets, play relaxed."""
         self.x = self.nodes.copy()
         self.tensions = np.zeros(len(self.cables))
         self.servo.reset()
@@ -84,47 +129,92 @@ class FingerTwin:
         """Deformed rest-mesh vertices (n, 3) for node positions ``x`` (default: current)."""
         return self.W_surface @ (self.x if x is None else x)
 
-    def probe_pose(self, vertex: int, depth: float, surface: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """First-touch point (3,) and inward direction (3,) at rest-mesh ``vertex`` of the current shape."""
+    def bends(self, x: np.ndarray | None = None) -> np.ndarray:
+        """Bend (t,) rad of each tendon channel beyond its rest bend."""
+        x = self.x if x is None else x
+        return np.array([c.bend(x) - c.rest_bend for c in self.cables])
+
+    def probe_pose(self, vertex: int, surface: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Point (3,) and inward normal (3,) at rest-mesh ``vertex`` of the current (or given) shape."""
         V = self.surface() if surface is None else surface
         n = vertex_normals(V, np.asarray(self.finger.faces))[vertex]
         return V[vertex].copy(), -n
 
-    def solve(self, tendon_targets: np.ndarray, probe: tuple[np.ndarray, float] | None = None) -> EquilibriumResult:
-        """Equilibrium for tendon pull-ins ``tendon_targets`` (t,) mm and an optional probe sphere."""
+    def contact(self, probe: Probe) -> ProbeContact:
+        """The penalty contact term of ``probe`` on the outer surface."""
+        return ProbeContact(self.W_outer, np.asarray(probe.a, float), np.asarray(probe.b, float), float(probe.radius),
+                            self.config.contact.stiffness)
+
+    def solve(self, tendon_targets: np.ndarray, probe: Probe | None = None) -> EquilibriumResult:
+        """Equilibrium for tendon pull-ins ``tendon_targets`` (t,) mm and an optional probe."""
         fe = self.config.fem
-        contacts = []
-        if probe is not None:
-            contacts.append(SphereContact(self.W_outer, np.asarray(probe[0], float), float(probe[1]),
-                                          self.config.contact.stiffness))
-        res = solve_equilibrium(self.body, self.x, self.free, self.cables, targets=tendon_targets,
-                                tensions0=self.tensions, cable_stiffness=self.config.servo.tendon_stiffness,
-                                contacts=contacts, tol_force=fe.tol_force, tol_length=fe.tol_length,
-                                max_iter=fe.max_iter)
+        contacts = [] if probe is None else [self.contact(probe)]
+        res = solve_equilibrium(self.body, self.x, self.free, self.cables, targets=tendon_targets + self.preload,
+                                cable_stiffness=self.config.servo.tendon_stiffness, contacts=contacts,
+                                tol_force=fe.tol_force, tol_length=fe.tol_length, max_iter=fe.max_iter)
         if not res.converged:
             logger.debug("equilibrium not converged after %d iterations (residual %.3g N)",
                          res.iterations, res.residual)
         self.x, self.tensions = res.x, res.tensions
         return res
 
-    def step(self, goal_ticks: np.ndarray, rng: np.random.Generator, probe_vertex: int | None = None,
-             probe_depth: float = 0.0, contact_pose: tuple | None = None) -> TwinState:
-        """Command the servos (and probe) and return the new quasi-static state.
+    def _limited(self, targets, probe: Probe, limit: float, retreat: np.ndarray, max_back: float):
+        """Solve with ``probe`` backed off along ``retreat`` until its force is at most ``limit``.
 
-        ``contact_pose`` = (first-touch point, inward direction) fixes the probe path of an episode.
+        The arm's compliant controller: regula falsi on the back-off in [0, max_back] aiming at
+        0.95 * limit, accepting a force in [0.85, 1] * limit; returns (result, probe, back-off).
+        """
+        x0 = self.x.copy()
+        res = self.solve(targets, probe)
+        f_hi = self.contact(probe).force(self.x)
+        if f_hi <= limit:
+            return res, probe, 0.0
+        lo, hi = max_back, 0.0        # back-offs: lo is feasible (low force), hi is not
+        self.x = x0.copy()
+        p_lo = probe.moved(retreat * lo)
+        res_lo = self.solve(targets, p_lo)
+        f_lo, x_lo = self.contact(p_lo).force(self.x), self.x.copy()
+        for _ in range(4):
+            if f_lo >= 0.85 * limit:
+                break
+            t = (f_hi - 0.95 * limit) / max(f_hi - f_lo, 1e-9)
+            b = hi + (lo - hi) * float(np.clip(t, 0.05, 0.95))
+            p_b = probe.moved(retreat * b)
+            res_b = self.solve(targets, p_b)
+            f_b = self.contact(p_b).force(self.x)
+            if f_b <= limit:
+                lo, f_lo, res_lo, p_lo, x_lo = b, f_b, res_b, p_b, self.x.copy()
+            else:
+                hi, f_hi = b, f_b
+        self.x, self.tensions = x_lo, res_lo.tensions
+        return res_lo, p_lo, lo
+
+    def step(self, goal_ticks: np.ndarray, rng: np.random.Generator, probe: Probe | None = None,
+             force_limit: float | None = None, retreat: np.ndarray | None = None, max_back: float = 0.0) -> TwinState:
+        """Command the servos (and the arm's probe) and return the new quasi-static state.
+
+        Parameters
+        ----------
+        goal_ticks : (2,) float
+        rng : numpy Generator
+            Encoder noise.
+        probe : Probe, optional
+            Where the arm commands the end-effector.
+        force_limit : float, optional
+            The arm stops short along ``retreat`` (unit (3,), the approach reversed) by up to
+            ``max_back`` mm so that the probe force stays at or below this (N).
         """
         goal = np.round(np.asarray(goal_ticks, dtype=float))
-        targets = self.servo.tendon_targets(goal)
-        probe = None
-        cp = None
-        if probe_vertex is not None and probe_depth > 0:
-            if contact_pose is None:
-                contact_pose = self.probe_pose(probe_vertex, probe_depth)
-            cp, inward = contact_pose
-            radius = self.config.contact.radius
-            probe = (probe_centre(cp, inward, radius, probe_depth), radius)
-        res = self.solve(targets, probe)
+        targets = self.servo.tendon_targets(goal, self.tensions, self.bends())
+        backoff = 0.0
+        if probe is not None and force_limit is not None and retreat is not None:
+            res, probe, backoff = self._limited(targets, probe, force_limit, np.asarray(retreat, float), max_back)
+        else:
+            res = self.solve(targets, probe)
+        force, pen = 0.0, 0.0
+        if probe is not None:
+            c = self.contact(probe)
+            force, pen = c.force(self.x), c.penetration(self.x)
         readings = self.servo.encoder_readings(goal, self.tensions, rng)
         return TwinState(surface=self.surface(), tensions=self.tensions.copy(), servo_positions=readings,
-                         probe=probe, contact_point=cp, contact_depth=float(probe_depth if probe else 0.0),
-                         result=res)
+                         probe=probe, contact_force=force, penetration=pen, backoff=backoff, result=res)
