@@ -234,7 +234,8 @@ class SmoothedARAP:
         local[free] = np.arange(len(free))
         le = local[edges]
         le = le[(le >= 0).all(axis=1)]
-        graph = sp.csr_matrix((np.ones(len(le)), (le[:, 0], le[:, 1])), shape=(len(free), len(free)))
+        graph = sp.csr_matrix((np.ones(2 * len(le)), (le.T.ravel(), le[:, ::-1].T.ravel())),
+                              shape=(len(free), len(free)))  # symmetric structure
         order = csgraph.reverse_cuthill_mckee(graph, symmetric_mode=True) if len(free) else free
         ops = ARAPOperators(V, edges, w, free[order], constrained, cw if lam > 0 else None, lamA)
         self._ops = self.operators = ops
