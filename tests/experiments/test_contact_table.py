@@ -81,6 +81,22 @@ def test_bootstrap_intervals_are_seeded_and_bracket_the_estimate():
     assert wide["auroc"][0] <= a["auroc"][0] and wide["auroc"][1] >= a["auroc"][1]
 
 
+def test_mic_columns_equal_features_computed_without_the_mic(tmp_path):
+    from poe.data import open_dataset
+    from poe.experiments.contact_table import mic_columns
+    from poe.models.contact import ContactConfig, ContactEstimator
+
+    path = tmp_path / "c.h5"
+    make_contact_dataset(path, n=6)
+    with open_dataset(path) as ds:
+        full = ContactEstimator(ContactConfig(), ds.finger).features(ds)
+        keep = [0, 2, 3, 4, 5]
+        cfg = ContactConfig(features=ContactConfig().features.__class__(mics=tuple(keep)))
+        direct = ContactEstimator(cfg, ds.finger).features(ds)
+    np.testing.assert_allclose(mic_columns(full, list(range(6)), keep), direct, rtol=1e-6, atol=1e-6)
+    assert direct.shape[1] == 5 * full.shape[1] // 6
+
+
 def test_config_loads_and_validates():
     from poe.config import load_config
 
@@ -91,6 +107,7 @@ def test_config_loads_and_validates():
         ContactTableSection(ablation=["KNN"])
 
 
+@pytest.mark.slow  # about 30 s on the shared 2-core machine (seven small trainings)
 def test_small_table_end_to_end(tmp_path):
     from poe.config import load_config
     from poe.models.contact_backends import sklearn_available

@@ -98,6 +98,17 @@ def test_projector_matches_trimesh_closest_point(finger):
     np.testing.assert_allclose(np.linalg.norm(got - pts, axis=1), dist, atol=1e-9)
 
 
+def test_closest_points_on_triangles_match_trimesh_in_every_region():
+    trimesh = pytest.importorskip("trimesh")
+    from poe.models.contact_surface import closest_points_on_triangles
+
+    rng = np.random.default_rng(5)
+    tri = rng.normal(size=(4000, 3, 3))
+    pts = rng.normal(scale=2.0, size=(4000, 3))  # far and near: all seven Voronoi regions occur
+    np.testing.assert_allclose(closest_points_on_triangles(tri, pts), trimesh.triangles.closest_point(tri, pts),
+                               atol=1e-9)
+
+
 def test_projector_of_a_single_triangle_by_hand():
     proj = SurfaceProjector(np.array([[0.0, 0, 0], [10, 0, 0], [0, 10, 0]]), np.array([[0, 1, 2]]))
     got, face, dist = proj.project(np.array([[2.0, 3.0, 4.0], [20.0, -5.0, 0.0]]))

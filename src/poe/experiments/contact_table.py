@@ -39,7 +39,7 @@ from .config import DataSource
 logger = logging.getLogger(__name__)
 
 __all__ = ["ContactRow", "ContactTableSection", "ContactTableConfig", "auroc", "contact_metrics",
-           "bootstrap_metrics", "run_contact_table", "main"]
+           "bootstrap_metrics", "mic_columns", "run_contact_table", "main"]
 
 METRICS = ("auroc", "f1", "loc_median_mm", "loc_p90_mm", "depth_mae_mm", "force_mae_n")
 
@@ -198,9 +198,9 @@ def _row_config(row: ContactRow, section: ContactTableSection, extra=()):
     return load_config(ContactConfig, row.config, [*section.train_overrides, *row.overrides, *extra])
 
 
-def _score(est, ds, test, truth, section, seed) -> tuple[dict, np.ndarray]:
+def _score(est, ds, test, truth, section, seed, features=None) -> tuple[dict, np.ndarray]:
     """Metrics and intervals of a fitted estimator on the test samples; also the location errors."""
-    pred = est.predict_dataset(ds, test)
+    pred = est.predict_dataset(ds, test) if features is None else est.predict(features[test])
     loc_err = np.where(truth.contact, np.linalg.norm(pred.location - np.nan_to_num(truth.location), axis=1), np.nan)
     arrays = {"probability": pred.probability, "predicted": pred.contact, "label": truth.contact,
               "loc_error": loc_err, "depth_error": np.abs(pred.depth - truth.depth),
@@ -210,10 +210,34 @@ def _score(est, ds, test, truth, section, seed) -> tuple[dict, np.ndarray]:
     metrics = contact_metrics(**arrays)
     metrics["ci"] = bootstrap_metrics(arrays, groups, section.n_bootstrap, section.confidence, seed)
     metrics["threshold"] = float(est.threshold)
+    finger = getattr(ds, "finger", None)
+    if finger is not None:
+        metrics["by_mic_distance"] = _by_mic_distance(arrays, truth, finger)
     return metrics, loc_err
 
 
-def _fit_row(cfg, ds, train, out_dir: Path | None):
+#: Bands (mm) of the distance from a true contact to the nearest microphone, for the breakdown.
+MIC_BANDS = ((0.0, 12.0), (12.0, 24.0), (24.0, np.inf))
+
+
+def _by_mic_distance(arrays, truth, finger) -> dict:
+    """AUROC (the band's contacts against every contact-free sample) and localisation median per band
+    of the contact's distance to the nearest microphone (the twin's probe damps mics within ~12 mm)."""
+    y = truth.contact
+    dist = np.full(len(y), np.nan)
+    if y.any():
+        dist[y] = np.linalg.norm(truth.location[y][:, None] - np.asarray(finger.mic_positions)[None], axis=2).min(1)
+    out = {}
+    for lo, hi in MIC_BANDS:
+        band = y & (dist >= lo) & (dist < hi)
+        keep = band | ~y
+        name = f"{lo:g}-{hi:g} mm" if np.isfinite(hi) else f">= {lo:g} mm"
+        out[name] = {"n": int(band.sum()), "auroc": auroc(arrays["probability"][keep], band[keep]),
+                     "loc_median_mm": float(np.median(arrays["loc_error"][band])) if band.any() else None}
+    return out
+
+
+def _fit_row(cfg, ds, train, out_dir: Path | None, features=None):
     """Fit one ContactConfig on ``train`` (fit/validation split inside it); returns (estimator, info)."""
     from ..data import validation_split
     from ..models.contact import ContactEstimator
@@ -221,7 +245,7 @@ def _fit_row(cfg, ds, train, out_dir: Path | None):
     fit, val = validation_split(train, cfg.train.val_fraction, cfg.train.seed)
     est = ContactEstimator(cfg, ds.finger)
     t0 = time.perf_counter()
-    info = est.fit(ds, fit, val)
+    info = est.fit(ds, fit, val, features=features)
     info["fit_seconds"] = time.perf_counter() - t0
     if out_dir is not None:
         est.save(out_dir)
@@ -290,7 +314,8 @@ def _cell(m: dict, key: str, fmt: str) -> str:
 def render_table(results: dict) -> str:
     """Markdown of the main table, the reference line and the microphone ablation."""
     lines = [f"Test split: {results['n_test']} samples, {results['n_test_contacts']} with contact; "
-             f"{int(100 * results['confidence'])} % bootstrap intervals over test {results['bootstrap_unit']}s "
+             f"{int(100 * results['confidence'])} % bootstrap intervals, resampling test "
+             f"{'trajectories' if results['bootstrap_unit'] == 'trajectory' else 'samples'} "
              f"({results['n_bootstrap']} resamples). Localisation: Euclidean distance on the rest surface (mm), "
              f"true contacts; location target: {results['location_target']}.", "",
              "| estimator | AUROC | F1 | loc. median (mm) | loc. p90 (mm) | depth MAE (mm) | force MAE (N) |",
@@ -305,6 +330,17 @@ def render_table(results: dict) -> str:
     ref = results["reference"]
     lines.append(f"| chance (mean training location and depth) | 0.5 | | {ref['loc_median_mm']:.1f} | "
                  f"{ref['loc_p90_mm']:.1f} | {ref['depth_mae_mm']:.2f} | |")
+    bands = [(label, m["by_mic_distance"]) for label, m in results["rows"].items() if "by_mic_distance" in m]
+    if bands:
+        names = list(bands[0][1])
+        lines += ["", "By the true contact's distance to the nearest microphone (AUROC: these contacts against "
+                  "every contact-free test sample):", "",
+                  "| estimator | " + " | ".join(f"{n}: n, AUROC, loc. median" for n in names) + " |",
+                  "|---|" + "---:|" * len(names)]
+        for label, b in bands:
+            cells = [f"{b[n]['n']}, {b[n]['auroc']:.3f}, " + (f"{b[n]['loc_median_mm']:.1f}" if b[n]['n'] else "—")
+                     if b[n]["n"] else "0" for n in names]
+            lines.append(f"| {label} | " + " | ".join(cells) + " |")
     if results["ablation"]:
         lines += ["", "Microphone ablation (the microphone's features removed, estimator retrained):", "",
                   "| estimator | without | AUROC | loc. median (mm) | depth MAE (mm) |", "|---|---|---:|---:|---:|"]
@@ -326,6 +362,7 @@ def _splits(cfg: ContactTableConfig, ds) -> tuple[np.ndarray, np.ndarray]:
 def run_contact_table(config: ContactTableConfig, *, progress: bool = True) -> tuple[dict, Path]:
     """Train and score every row (and the ablation); write the outputs. Returns (results, out folder)."""
     from ..data import open_dataset
+    from ..models.contact import ContactEstimator
     from ..models.contact_surface import contact_targets
     from .data_source import resolve_dataset
 
@@ -344,7 +381,7 @@ def run_contact_table(config: ContactTableConfig, *, progress: bool = True) -> t
                    "n_bootstrap": sec.n_bootstrap, "bootstrap_unit": sec.bootstrap_unit,
                    "confidence": sec.confidence, "split": config.split, "rows": {}, "ablation": {},
                    "reference": _reference(ds, train, test, truth, first.location_target)}
-        panels = []
+        panels, cache = [], {}
         for k, row in enumerate(sec.rows):
             cfg = _row_config(row, sec)
             reason = _skip_reason(cfg)
@@ -352,15 +389,21 @@ def run_contact_table(config: ContactTableConfig, *, progress: bool = True) -> t
                 logger.warning("%s: skipped: %s", row.label, reason)
                 results["rows"][row.label] = {"skipped": reason}
                 continue
-            est, info = _fit_row(cfg, ds, train, out / "models" / _slug(row.label))
-            metrics, loc_err = _score(est, ds, test, truth, sec, config.seed + k)
+            key = (cfg.servo_inputs, repr(cfg.features))
+            if key not in cache:  # features of every sample, shared by the rows and the ablation
+                est = ContactEstimator(cfg, ds.finger)
+                est.input.fit(ds)
+                cache[key] = est.features(ds)
+            x_all = cache[key]
+            est, info = _fit_row(cfg, ds, train, out / "models" / _slug(row.label), x_all)
+            metrics, loc_err = _score(est, ds, test, truth, sec, config.seed + k, x_all)
             metrics["fit"] = info
             results["rows"][row.label] = metrics
             logger.info("%s: AUROC %.3f, localisation median %.1f mm", row.label, metrics["auroc"],
                         metrics["loc_median_mm"])
             panels.append((row.label, truth.location[truth.contact], loc_err[truth.contact]))
             if row.label in sec.ablation:
-                results["ablation"][row.label] = _ablation(row, sec, ds, train, test, truth, config.seed + k)
+                results["ablation"][row.label] = _ablation(row, sec, ds, train, test, truth, config.seed + k, x_all)
         if sec.figure and panels and truth.contact.any():
             _figure(out / "localisation_error.png", panels, ds.finger)
     results["seconds"] = time.perf_counter() - t_start
@@ -369,15 +412,29 @@ def run_contact_table(config: ContactTableConfig, *, progress: bool = True) -> t
     return results, out
 
 
-def _ablation(row, sec, ds, train, test, truth, seed) -> dict:
+def mic_columns(x_all, used_mics, keep, n_servo: int = 0) -> np.ndarray:
+    """Columns of features ``x_all`` (n, d) made with microphones ``used_mics`` that belong to ``keep``.
+
+    The feature vector is one block of ``n_freqs`` values per microphone, in ``used_mics`` order,
+    followed by ``n_servo`` servo values (kept).
+    """
+    n_freqs = (x_all.shape[1] - n_servo) // len(used_mics)
+    cols = [np.arange(n_freqs) + n_freqs * used_mics.index(m) for m in keep]
+    cols.append(np.arange(x_all.shape[1] - n_servo, x_all.shape[1]))
+    return x_all[:, np.concatenate(cols)]
+
+
+def _ablation(row, sec, ds, train, test, truth, seed, x_all) -> dict:
     """Each microphone's features removed and the row retrained (no checkpoint written)."""
-    n_mics = ds.finger.n_mics
+    full = _row_config(row, sec)
+    used = list(full.features.mics or range(ds.finger.n_mics))
     per_mic = {}
-    for m in range(n_mics):
-        keep = [i for i in range(n_mics) if i != m]
+    for m in used:
+        keep = [i for i in used if i != m]
         cfg = _row_config(row, sec, [f"features.mics={keep}"])
-        est, _ = _fit_row(cfg, ds, train, None)
-        metrics, _ = _score(est, ds, test, truth, sec, seed)
+        x = mic_columns(x_all, used, keep, 2 if cfg.servo_inputs else 0)
+        est, _ = _fit_row(cfg, ds, train, None, x)
+        metrics, _ = _score(est, ds, test, truth, sec, seed, x)
         per_mic[f"mic{m + 1}"] = metrics
         logger.info("%s without mic%d: AUROC %.3f, localisation median %.1f mm", row.label, m + 1,
                     metrics["auroc"], metrics["loc_median_mm"])

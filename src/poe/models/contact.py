@@ -224,7 +224,10 @@ class ContactEstimator:
 
     @property
     def input_dim(self) -> int:
-        return self.input.dim + (2 if self.config.servo_inputs else 0)
+        key = (id(self.input.config), self.config.servo_inputs)
+        if getattr(self, "_dim_key", None) != key:  # FeatureConfig.dim costs ~0.1 ms; cached per config
+            self._dim_key, self._dim = key, self.input.dim + (2 if self.config.servo_inputs else 0)
+        return self._dim
 
     def _make_backend(self):
         cls = MLPBackend if self.config.method == "mlp" else SVMBackend
@@ -249,9 +252,11 @@ class ContactEstimator:
         return t, y, mask
 
     # -- training --------------------------------------------------------------------------
-    def fit(self, ds, fit_indices, val_indices, *, metrics=None) -> dict:
+    def fit(self, ds, fit_indices, val_indices, *, features=None, metrics=None) -> dict:
         """Train on samples ``fit_indices`` of ``ds``; early stopping and the threshold on ``val_indices``.
 
+        ``features``: optional (len(ds), input_dim) features of every sample, as :meth:`features`
+        returns them, to skip computing them again (experiments that train several estimators).
         Returns a dict of summary numbers (samples, contacts, epochs, threshold, ...).
         """
         import torch
@@ -264,7 +269,13 @@ class ContactEstimator:
         if t.contact.sum() < 2:
             raise ValueError(f"{getattr(ds, 'path', 'dataset')}: {int(t.contact.sum())} contact samples among the "
                              f"{len(fit_idx)} training samples; the contact estimator needs at least 2")
-        x, xv = self.features(ds, fit_idx), self.features(ds, val_idx)
+        if features is None:
+            x, xv = self.features(ds, fit_idx), self.features(ds, val_idx)
+        else:
+            features = np.asarray(features, np.float32)
+            if features.shape != (len(ds), self.input_dim):
+                raise ValueError(f"features: expected shape ({len(ds)}, {self.input_dim}), got {features.shape}")
+            x, xv = features[fit_idx], features[val_idx]
         self.x_norm = Standardizer.fit(x)
         self.y_norm = Standardizer.fit(y, mask=mask > 0)
         z, zv = self.x_norm.transform(x), self.x_norm.transform(xv)

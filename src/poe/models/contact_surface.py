@@ -27,7 +27,36 @@ from .inputs import check_indices
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["SurfaceProjector", "rest_projector", "height_azimuth", "ContactTargets", "contact_targets"]
+__all__ = ["closest_points_on_triangles", "SurfaceProjector", "rest_projector", "height_azimuth", "ContactTargets", "contact_targets"]
+
+
+def closest_points_on_triangles(tri, points) -> np.ndarray:
+    """Closest point of each triangle ``tri`` (n, 3, 3) to ``points`` (n, 3): (n, 3) float64.
+
+    The Voronoi-region tests of Ericson, *Real-Time Collision Detection* (2005), 5.1.5, vectorised
+    (one pass instead of ``trimesh.triangles.closest_point``'s per-call overhead; checked against
+    it in the tests).
+    """
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
+    p = np.asarray(points, np.float64)
+    ab, ac, ap = b - a, c - a, p - a
+    dot = lambda u, v: np.einsum("ij,ij->i", u, v)  # noqa: E731
+    d1, d2 = dot(ab, ap), dot(ac, ap)
+    bp, cp = p - b, p - c
+    d3, d4, d5, d6 = dot(ab, bp), dot(ac, bp), dot(ab, cp), dot(ac, cp)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = 1.0 / (va + vb + vc)
+        out = a + ab * (vb * denom)[:, None] + ac * (vc * denom)[:, None]  # inside the face
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        regions = [  # later entries win: vertex regions last, as in Ericson's early returns
+            ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0), b + (c - b) * t_bc[:, None]),
+            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + ac * (d2 / (d2 - d6))[:, None]),
+            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + ab * (d1 / (d1 - d3))[:, None]),
+            ((d6 >= 0) & (d5 <= d6), c), ((d3 >= 0) & (d4 <= d3), b), ((d1 <= 0) & (d2 <= 0), a)]
+    for mask, value in regions:
+        out = np.where(mask[:, None], value, out)
+    return out
 
 
 class SurfaceProjector:
@@ -43,7 +72,7 @@ class SurfaceProjector:
         none of its vertices among them; checked against ``trimesh.proximity`` in the tests).
     """
 
-    def __init__(self, vertices, faces, k: int = 12):
+    def __init__(self, vertices, faces, k: int = 6):
         from scipy.spatial import cKDTree
 
         V = np.asarray(vertices, np.float64)
@@ -78,8 +107,6 @@ class SurfaceProjector:
             Index into ``faces``.
         distance : (q,) float64
         """
-        from trimesh.triangles import closest_point
-
         P = np.asarray(points, np.float64)
         if P.ndim != 2 or P.shape[1] != 3:
             raise ValueError(f"points: expected shape (q, 3), got {P.shape}")
@@ -94,7 +121,7 @@ class SurfaceProjector:
         cand = np.where(cand < 0, cand.max(axis=1, keepdims=True), cand)  # pad with a real candidate
         tri = self.vertices[self.faces[cand]]  # (q, c, 3, 3)
         c = cand.shape[1]
-        pts = closest_point(tri.reshape(-1, 3, 3), np.repeat(P, c, axis=0)).reshape(q, c, 3)
+        pts = closest_points_on_triangles(tri.reshape(-1, 3, 3), np.repeat(P, c, axis=0)).reshape(q, c, 3)
         d2 = ((pts - P[:, None]) ** 2).sum(-1)
         best = d2.argmin(axis=1)
         rows = np.arange(q)
@@ -176,6 +203,30 @@ def _material_locations(ds, idx: np.ndarray, finger) -> np.ndarray:
     return out
 
 
+_MATERIAL_CACHE: dict = {}
+
+
+def _cached_material(ds, finger) -> np.ndarray:
+    """(N, 3) material locations of every contact sample of ``ds`` (NaN elsewhere), cached per file."""
+    path = getattr(ds, "path", None)
+    key = None
+    if path is not None:
+        import os
+
+        st = os.stat(path)
+        key = (str(path), st.st_mtime_ns, st.st_size, len(ds), finger.to_metadata())
+        if key in _MATERIAL_CACHE:
+            return _MATERIAL_CACHE[key]
+    hit = np.flatnonzero(np.asarray(ds.contact, bool))
+    out = np.full((len(ds), 3), np.nan)
+    out[hit] = _material_locations(ds, hit, finger)
+    if key is not None:
+        if len(_MATERIAL_CACHE) >= 4:
+            _MATERIAL_CACHE.pop(next(iter(_MATERIAL_CACHE)))
+        _MATERIAL_CACHE[key] = out
+    return out
+
+
 def contact_targets(ds, indices=None, *, location: str = "auto", finger=None) -> ContactTargets:
     """Contact ground truth of samples ``indices`` of ``ds`` (see the module doc).
 
@@ -206,7 +257,7 @@ def contact_targets(ds, indices=None, *, location: str = "auto", finger=None) ->
                          f"{bad[:10].tolist()}")
     loc = np.full((len(idx), 3), np.nan)
     if len(hit):
-        loc[contact] = (_material_locations(ds, hit, finger) if method == "material"
+        loc[contact] = (_cached_material(ds, finger)[hit] if method == "material"
                         else rest_projector(finger).project(cp)[0])
     depth = np.where(contact, np.asarray(ds.contact_depth, np.float64)[idx], 0.0)
     force = getattr(ds, "contact_force", None)

@@ -1,0 +1,20 @@
+# Contact table (issue 17): detection, localisation, depth (and force) from the six microphones,
+# SVM baseline vs poe's multi-task MLP, with bootstrap intervals and a microphone ablation.
+# python -m poe.experiments.contact_table --config configs/contact_table.yaml
+task: contact_table
+name: contact_table
+out_dir: runs
+seed: 0
+split: stored                 # stored (the file's 80:20 split) | trajectory (whole trajectories held out)
+data:
+  path: null                  # an existing format-v1 file; otherwise the twin config below
+  sim_config: configs/sim/default.yaml
+contact_table:
+  rows:
+    - {label: "SVM (baseline)", config: configs/contact.yaml, overrides: [method=svm]}
+    - {label: "MLP (poe)", config: configs/contact.yaml, overrides: [method=mlp]}
+  ablation: ["SVM (baseline)", "MLP (poe)"]   # each retrained with one microphone's features removed
+  n_bootstrap: 10000
+  bootstrap_unit: trajectory  # trajectory | sample
+  confidence: 0.95
+  figure: true
