@@ -96,3 +96,10 @@ def test_hardware_config_names_differ_from_the_twin_and_old_names_warn():
 def test_wrong_types_are_type_errors_and_wrong_values_value_errors(build, exc, match):
     with pytest.raises(exc, match=match):
         build()
+
+
+def test_every_name_poe_hardware_exports_resolves():
+    import poe.hardware
+
+    missing = [name for name in poe.hardware.__all__ if not hasattr(poe.hardware, name)]
+    assert missing == []
