@@ -99,6 +99,19 @@ def test_returned_rotations_continue_the_iteration():
     assert np.abs(cont.numpy() - reference(layer3, T, iters=6)).max() < 1e-8
 
 
+def test_part_without_handle_stays_at_rest_as_in_the_solver():
+    V, F = grid_mesh()
+    V2 = np.vstack([V, V + [0.0, 0.0, 5.0]])
+    F2 = np.vstack([F, F + len(V)])
+    h = np.array([0, 3, 16, 19, 9])
+    T = V[h][None] + np.random.default_rng(0).normal(0.0, 0.4, (2, len(h), 3))
+    with pytest.warns(UserWarning, match="no handle"):
+        layer = ARAPLayer(V2, F2, h, iters=4)
+    out = layer(torch.tensor(T)).numpy()
+    assert np.abs(out - reference(layer, T)).max() < 1e-8
+    np.testing.assert_array_equal(out[:, len(V):], np.broadcast_to(V2[len(V):], (2, len(V), 3)))
+
+
 def test_dense_solver_and_svd_fit_paths_agree():
     """The CUDA defaults (dense Cholesky, SVD rotation fit), run on CPU, give the same vertices."""
     layer, T = grid_case(lam=1e-3, iters=5)

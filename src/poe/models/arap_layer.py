@@ -2,8 +2,9 @@
 
 The layer runs exactly the local/global iterations of :class:`poe.arap.SmoothedARAP` without
 Anderson acceleration (``solve(..., anderson=0, tol=0, warm_start=False)``): the same clamped
-cotangent weights, rotation-coupling weights and operators (:class:`poe.arap.operators.ARAPOperators`,
-built from the public attributes of a :class:`~poe.arap.SmoothedARAP` made at construction), the
+cotangent weights, rotation-coupling weights, operators and factorisation (the public
+``operators``, ``local_operator``, ``L_fh`` and ``solve_free`` of a :class:`~poe.arap.SmoothedARAP`
+made at construction; parts of the mesh without a handle stay at rest, as there), the
 same start (rest pose with the handles placed, a plain rotation fit, then one smoothing step when
 ``lam > 0``) and the same majorised smoothed rotation fit. Every step is a torch operation, so
 the deformed vertices are differentiable with respect to the handle positions.
@@ -12,8 +13,8 @@ Two custom autograd functions carry the work:
 
 * the global step solves ``L_ff P_f = B_f R - L_fh P_h`` with one factorisation of the
   symmetric positive definite free-vertex Laplacian made at construction; the backward pass is the
-  same solve (``L_ff`` is symmetric). ``solver="scipy"`` (the default on CPU) reuses
-  :func:`poe.arap.linalg.factorize` (banded Cholesky for the finger envelope); ``solver="dense"``
+  same solve (``L_ff`` is symmetric). ``solver="scipy"`` (the default on CPU) reuses the
+  solver's ``solve_free`` (banded Cholesky for the finger envelope); ``solver="dense"``
   (the default on CUDA) keeps a dense torch Cholesky factor on the device. On this project's CPU
   the two cost about the same for the finger envelope (1,737 free vertices, 96 right-hand sides:
   ~10 ms vs ~12-14 ms per solve), and the sparse factor scales to large meshes;
@@ -37,13 +38,10 @@ import warnings
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.csgraph as csgraph
 import torch
 from torch.autograd.function import once_differentiable
 
 from ..arap import SmoothedARAP
-from ..arap.linalg import factorize
-from ..arap.operators import ARAPOperators
 from ..arap.polar import RotationFitter
 
 logger = logging.getLogger(__name__)
@@ -212,20 +210,6 @@ def _resolve_device(device) -> torch.device:
     return dev
 
 
-def _coupling(solver: SmoothedARAP) -> np.ndarray | None:
-    """Rotation-coupling weights ``c_kl`` of the ordered edges (forward, then reversed), as in
-    :class:`poe.arap.SmoothedARAP` (None for ``lam = 0``)."""
-    if solver.lam == 0:
-        return None
-    e, val = solver.edges, solver.valence
-    src, dst = np.concatenate([e[:, 0], e[:, 1]]), np.concatenate([e[:, 1], e[:, 0]])
-    if solver.rotation_weights == "valence":
-        return 0.5 * (1.0 / val[src] + 1.0 / val[dst])
-    if solver.rotation_weights == "cotangent":
-        return np.concatenate([solver.weights, solver.weights])
-    return np.ones(len(src))
-
-
 class ARAPLayer(torch.nn.Module):
     """Smoothed-rotation ARAP as a differentiable torch layer (no learnable parameters).
 
@@ -254,7 +238,7 @@ class ARAPLayer(torch.nn.Module):
     rotation_weights : {"valence", "cotangent", "uniform"}
         As in :class:`poe.arap.SmoothedARAP`.
     solver : {"auto", "scipy", "dense"}
-        Factorisation of the free-vertex system: scipy's (:func:`poe.arap.linalg.factorize`, on the
+        Factorisation of the free-vertex system: the solver's (``SmoothedARAP.solve_free``, on the
         CPU, right-hand sides copied there and back) or a dense torch Cholesky factor on
         ``device``; ``"auto"``: scipy on CPU, dense elsewhere.
     rotation_fit : {"auto", "closed_form", "svd"}
@@ -290,23 +274,19 @@ class ARAPLayer(torch.nn.Module):
         self.n, self.n_handles, self.iters, self.lam = ref.n, len(ref.handle_ids), int(iters), ref.lam
         self.device, self.dtype = dev, dtype
         # free vertices in reverse Cuthill-McKee order (a small band), then the handles
-        free = ref.free_ids
-        L_free = ref.L[free][:, free].tocsr()
-        order = csgraph.reverse_cuthill_mckee(L_free, symmetric_mode=True) if len(free) else free
-        ops = ARAPOperators(ref.rest, ref.edges, ref.weights, free[order], ref.handle_ids, _coupling(ref),
-                            ref.lam * ref.area)
-        nf, n = ops.nf, ref.n
-        self.nf = nf
-        Lp = ref.L[ops.perm][:, ops.perm].tocsr()
-        Q = ops.G[:, n:].tocsc()[:n, :n]  # G = [K | I_3 (x) Q]
-        B_f = ops.B[:nf]
+        # the solver's own operators, vertex order [free (bandwidth order), handles, unconstrained]
+        ops, n = ref.operators, ref.n
+        nf = self.nf = ops.nf
+        Q = ref.local_operator[:, n:].tocsc()[:n, :n]  # G = [K | I_3 (x) Q]
         self._mats = {name: (_torch_csr(A, dtype, dev), _torch_csr(A.T, dtype, dev))
-                      for name, A in (("K", ops.K), ("Q", Q), ("B_f", B_f), ("L_fh", Lp[:nf, nf:]))}
+                      for name, A in (("K", ops.K), ("Q", Q), ("B_f", ops.B[:nf]), ("L_fh", ref.L_fh))}
         self._rest_free = torch.as_tensor(ops.rest[:nf], dtype=dtype, device=dev)
+        # parts without a handle stay at rest (after the handles in the fixed rows)
+        self._pinned = torch.as_tensor(ops.rest[nf + self.n_handles:], dtype=dtype, device=dev)
         self._iperm = torch.as_tensor(ops.iperm, device=dev)
         self._perm_all = torch.as_tensor(ops.perm, device=dev)
         self._perm_free = self._perm_all[:nf]
-        self._solve, self.solver = self._make_solve(Lp[:nf, :nf].tocsc(), solver, dev, dtype)
+        self._solve, self.solver = self._make_solve(ref, solver, dev, dtype)
         fit = rotation_fit if rotation_fit != "auto" else ("closed_form" if dev.type == "cpu" else "svd")
         self.rotation_fit = fit
         self._fit = _ClosedFormFit() if fit == "closed_form" else _fit_svd
@@ -314,22 +294,24 @@ class ARAPLayer(torch.nn.Module):
                      n, nf, self.n_handles, self.lam, self.iters, self.solver, fit, dev)
 
     @staticmethod
-    def _make_solve(L_ff: sp.csc_matrix, kind: str, dev, dtype):
+    def _make_solve(ref: SmoothedARAP, kind: str, dev, dtype):
         if kind == "auto":
             kind = "scipy" if dev.type == "cpu" else "dense"
-        nf = L_ff.shape[0]
+        nf = ref.operators.nf
         if kind == "dense":
             if nf == 0:
                 return (lambda b: b.new_zeros(b.shape)), "dense"
-            C = torch.linalg.cholesky(torch.as_tensor(L_ff.toarray(), dtype=torch.float64, device=dev)).to(dtype)
+            perm = ref.operators.perm[:nf]
+            L_ff = ref.L[perm][:, perm].toarray()
+            C = torch.linalg.cholesky(torch.as_tensor(L_ff, dtype=torch.float64, device=dev)).to(dtype)
             return (lambda b: torch.cholesky_solve(b, C)), "dense"
-        np_solve, name = factorize(L_ff, "auto")
+        np_solve = ref.solve_free  # the solver's factorisation of L_ff
 
         def solve(b: torch.Tensor) -> torch.Tensor:
             x = np_solve(b.detach().to("cpu", torch.float64).numpy())
-            return torch.from_numpy(np.ascontiguousarray(x)).to(b.device, b.dtype)
+            return torch.from_numpy(np.ascontiguousarray(x).reshape(b.shape)).to(b.device, b.dtype)
 
-        return solve, f"scipy-{name}"
+        return solve, f"scipy-{ref.factorization}"
 
     # ------------------------------------------------------------------ pieces (batch-first tensors)
     def _mm(self, name: str, x: torch.Tensor) -> torch.Tensor:
@@ -432,7 +414,8 @@ class ARAPLayer(torch.nn.Module):
         Ph = self._check(handle_positions)
         Bt, nf, n = Ph.shape[0], self.nf, self.n
         start = self._rest_free.expand(Bt, nf, 3) if initial is None else self._check_initial(initial, Bt)
-        P = torch.cat([start, Ph], dim=1)
+        fixed = Ph if len(self._pinned) == 0 else torch.cat([Ph, self._pinned.expand(Bt, -1, 3)], dim=1)
+        P = torch.cat([start, fixed], dim=1)
         if initial_rotations is not None:
             R = self._check_rotations(initial_rotations, Bt)
         else:
@@ -440,11 +423,11 @@ class ARAPLayer(torch.nn.Module):
             R = self._fit_rotations(S)
             if self.lam > 0:
                 R = self._fit_rotations(S + self._coupled(R))
-        LPh = self._mm("L_fh", Ph.transpose(0, 1).reshape(n - nf, Bt * 3))  # (nf, B * 3)
+        LPh = self._mm("L_fh", fixed.transpose(0, 1).reshape(n - nf, Bt * 3))  # (nf, B * 3)
         for it in range(self.iters):
             Rmat = R.permute(3, 1, 0, 2).reshape(3 * n, Bt * 3)  # [c * n + l, (beta, a)] = R_l[a, c]
             Pf = _SymmetricSolve.apply(self._mm("B_f", Rmat) - LPh, self._solve)
-            P = torch.cat([Pf.view(nf, Bt, 3).transpose(0, 1), Ph], dim=1)
+            P = torch.cat([Pf.view(nf, Bt, 3).transpose(0, 1), fixed], dim=1)
             if it == self.iters - 1:
                 break
             R = self._fit_rotations(self._covariances(P) + self._coupled(R))
