@@ -16,12 +16,13 @@ Printed:
 * accuracy per iteration count: mean / max vertex distance (mm) from the start to the converged
   mesh (``SmoothedARAP.solve`` with Anderson acceleration, tol 1e-10) over the frames, and the
   layer's largest deviation from ``SmoothedARAP.solve(..., anderson=0, tol=0)`` at equal iterations;
-* time for the B frames: the numpy solver's forward (one ``solve`` per frame, anderson=0, tol=0,
-  no warm start: the same iterations), the layer's forward without autograd, its forward with
+* time for the B frames: the numpy solver's forward (one batched ``solve`` of the B frames, and one
+  ``solve`` per frame; anderson=0, tol=0, no warm start: the same iterations), the layer's forward without autograd, its forward with
   autograd, and forward + backward (``loss = sum(V * C)`` for a fixed random ``C``), also from
   given positions and rotations (``initial=``, ``initial_rotations=`` of a converged solve); best of
   ``--repeats``, the methods taking turns (the machine is shared: the minimum is the least
-  disturbed). Ratios are against the numpy forward of the same run.
+  disturbed). Ratios are against the batched numpy forward of the same run. The last column is
+  the numpy solve as POE-M runs it (Anderson acceleration, tol 1e-6, at most 25 iterations).
 """
 
 from __future__ import annotations
@@ -82,6 +83,10 @@ def accuracy(env, handles, targets, lam, iters_list):
             out = layer(torch.tensor(targets)).numpy()
         d = np.linalg.norm(ref - conv, axis=2)
         rows.append((iters, float(d.mean()), float(d.max()), float(np.abs(out - ref).max())))
+    # the numpy solver as POE-M runs it (Anderson acceleration, tol 1e-6, at most 25 iterations)
+    acc = np.stack([solver.solve(t, max_iters=25, tol=1e-6, warm_start=False).vertices for t in targets])
+    d = np.linalg.norm(acc - conv, axis=2)
+    rows.append(("numpy, Anderson, <= 25", float(d.mean()), float(d.max()), float("nan")))
     return rows
 
 
@@ -131,9 +136,15 @@ def timings(env, handles, targets, lam, iters, repeats, solver_kind):
     C = torch.tensor(np.random.default_rng(1).normal(size=(len(targets), layer.n, 3)))
     x = torch.tensor(targets)
 
-    def numpy_forward():
+    def numpy_forward():  # one batched solve (the B frames at once)
+        solver.solve(targets, max_iters=iters, tol=0, anderson=0)
+
+    def numpy_per_frame():
         for t in targets:
             solver.solve(t, max_iters=iters, tol=0, anderson=0, warm_start=False)
+
+    def numpy_anderson():
+        solver.solve(targets, max_iters=25, tol=1e-6)
 
     def layer_nograd():
         with torch.no_grad():
@@ -154,7 +165,7 @@ def timings(env, handles, targets, lam, iters, repeats, solver_kind):
         xg = x.clone().requires_grad_(True)
         (layer(xg, initial=V0, initial_rotations=R0) * C).sum().backward()
 
-    r = interleaved({"numpy": numpy_forward, "nograd": layer_nograd, "forward": layer_forward,
+    r = interleaved({"numpy": numpy_forward, "numpy_frames": numpy_per_frame, "anderson": numpy_anderson, "nograd": layer_nograd, "forward": layer_forward,
                      "fwd_bwd": layer_fwd_bwd, "fwd_bwd_start": layer_fwd_bwd_start}, repeats)
     return r, layer
 
@@ -182,7 +193,7 @@ def main(argv=None):
         print("| iterations | mean | max | layer vs SmoothedARAP(anderson=0), max |")
         print("|---:|---:|---:|---:|")
         for iters, mean, mx, dev in accuracy(env, handles, targets, args.lam, args.accuracy_iters):
-            print(f"| {iters} | {mean:.3f} | {mx:.3f} | {dev:.1e} |")
+            print(f"| {iters} | {mean:.3f} | {mx:.3f} | {dev:.1e} |".replace("| nan |", "| - |"))
         print("\ngradient fidelity: relative error |J_layer u - J_conv u| / |J_conv u| and cosine of J_layer u with "
               "J_conv u (mean over 4 frames, random key-point direction u; J_conv: the converged solve)")
         print("| iterations | rest start: error | rest start: cosine | converged start: error | converged start: cosine |")
@@ -190,13 +201,14 @@ def main(argv=None):
         for iters, e_r, c_r, e_f, c_f in gradient_fidelity(env, handles, targets, args.lam, args.accuracy_iters):
             print(f"| {iters} | {e_r:.3f} | {c_r:.3f} | {e_f:.3f} | {c_f:.3f} |")
     print(f"\ntime for B = {args.frames} frames (ms, best of {args.repeats}; ratio to the numpy forward)")
-    print("| iterations | solver | numpy forward | layer no-grad | layer forward | layer fwd+bwd | "
-          "fwd+bwd from a converged start |")
-    print("|---:|---|---:|---:|---:|---:|---:|")
+    print("| iterations | solver | numpy forward (batch) | numpy, frame by frame | layer no-grad | layer forward | "
+          "layer fwd+bwd | fwd+bwd from a converged start | numpy, Anderson, <= 25 iterations (batch) |")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|")
     for iters in args.iters:
         r, layer = timings(env, handles, targets, args.lam, iters, args.repeats, args.solver)
         base = r["numpy"]
-        cells = " | ".join(f"{1e3 * r[k]:.0f} ({r[k] / base:.2f}x)" for k in ("nograd", "forward", "fwd_bwd", "fwd_bwd_start"))
+        cells = " | ".join(f"{1e3 * r[k]:.0f} ({r[k] / base:.2f}x)" for k in ("numpy_frames", "nograd", "forward", "fwd_bwd", "fwd_bwd_start",
+                                                                    "anderson"))
         print(f"| {iters} | {layer.solver} | {1e3 * base:.0f} | {cells} |")
 
 
