@@ -1,118 +1,148 @@
-"""Benchmark poe.arap against Open3D (smoothed ARAP) and libigl (spokes ARAP) in one process.
+"""Benchmark poe.arap against Open3D in one process: whole calls, batches, streaming (issue 15).
 
 Run from the repository root::
 
-    python benchmarks/arap.py                   # both problems at 2k, 8k, 20k vertices + streaming
-    python benchmarks/arap.py --quick           # 2k only
-    python benchmarks/arap.py --problem finger  # one problem
+    python benchmarks/arap.py              # everything (about 10 minutes on a busy 2-core machine)
+    python benchmarks/arap.py --quick      # meshes below 3k vertices, smaller batch check
 
-Problems (same meshes and handles for every library):
-
-* ``finger``: the POE finger's outer envelope (the mesh POE-M deforms), resolution set by its edge
-  length, handles = the base disk + the 7 key points, the key points bent by 0.6 rad; about 90 % of
-  the vertices are free;
-* ``capsule``: a trimesh capsule with the bottom and top 10 % of its height as handles (its caps
-  hold most of the vertices, so only about 10 % are free at 2k: mostly a test of the local step).
+1. **Whole calls**, as a notebook user makes them: ``poe.arap.deform(V, F, ids, targets, lam=5e-4,
+   max_iters=50, tol=0)`` (validation, weights, factorisation and 50 iterations) against Open3D's
+   ``mesh.deform_as_rigid_as_possible(ids, targets, 50, energy=Smoothed, smoothed_alpha=5e-4)``
+   (its own weights and factorisation inside every call; the TriangleMesh is built beforehand).
+   Meshes generated here: trimesh icospheres and a capsule, the POE finger envelope at two
+   resolutions, a non-manifold mesh (an icosphere with fins on 60 edges: those edges have three
+   triangles) and a two-component mesh (the second component has no handle). Handles: the
+   lowest 10 % of the vertices (along z) and the 5 highest, moved. ``deform default`` is the same
+   call with the default ``tol=1e-6`` (it may stop before 50 iterations; ``it`` says when).
+2. **Batch**: 64 frames of the 2k finger envelope (key points bent by 0 to 0.6 rad), one
+   ``solver.solve(frames (64, k, 3), max_iters=10, tol=0)`` against 64 separate ``solve`` calls
+   with the same arguments (same starts: the rest pose; same iteration count).
+3. **Streaming** on the default finger (warm start, key points moving <= 1 mm per frame,
+   ``tol=1e-6``): converged fits per second, five runs.
 
 Every timing is the best of ``--repeats`` runs, the methods taking turns (the machine is shared;
-the minimum is the least disturbed). Ratios < 1 mean poe.arap is faster. Open3D builds its
-weights and factorisation inside every call, so its 50 iterations are measured as
-``(T(50 iterations) - T(1 iteration)) * 50 / 49``; poe.arap and libigl are timed without their
-precomputation, which has its own columns. Targets (issue 3): per 50 iterations <= 0.5x Open3D
-smoothed and <= 0.8x libigl; precomputation <= 2x libigl's; >= 200 converged fits per second when
-streaming on the default finger mesh with targets moving <= 1 mm per frame.
+the minimum is the least disturbed); the spread (median/best) is printed too. Ratios < 1 mean
+poe.arap is faster. Targets (issue 15): whole calls <= 0.8x Open3D below 1.5k vertices, <= 0.45x
+at 1.5k-6k, <= 0.4x at >= 6k; batch >= 3x the frames per second of separate calls; streaming
+>= 200 converged fits per second.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+import warnings
 
 import numpy as np
 
-from poe.arap import SmoothedARAP
-
-# finger envelope edge lengths (mm) giving about 2k, 8k and 20k vertices; capsule counts
-FINGER_EDGES = (2.26, 1.13, 0.715)
-CAPSULE_COUNTS = (45, 90, 140)
+from poe.arap import SmoothedARAP, deform
 
 
-def capsule_problem(count):
+# ---------------------------------------------------------------------------------------- meshes
+def _handles(V, shift):
+    order = np.argsort(V[:, 2], kind="stable")
+    base, top = order[: len(V) // 10], order[-5:]
+    ids = np.concatenate([base, top])
+    targets = V[ids].copy()
+    targets[len(base):] += shift
+    return ids, targets
+
+
+def icosphere(level):
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=level, radius=20.0)
+    return np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
+
+
+def capsule(count):
     import trimesh
 
     m = trimesh.creation.capsule(height=80.0, radius=12.0, count=[count, count])
-    V = np.asarray(m.vertices, dtype=np.float64)
-    F = np.asarray(m.faces, dtype=np.int64)
-    z = V[:, 2]
-    base = np.flatnonzero(z <= z.min() + 0.1 * np.ptp(z))
-    tip = np.flatnonzero(z >= z.max() - 0.1 * np.ptp(z))
-    ids = np.concatenate([base, tip])
-    targets = V[ids].copy()
-    targets[len(base):] += [25.0, 0.0, -10.0]
-    return V, F, ids, targets
+    return np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
 
 
-def finger_problem(edge_length, angle=0.6):
+def finger_envelope(edge_length):
     from poe.finger import FingerConfig
     from poe.finger.model import finger_from_config
 
     env = finger_from_config(FingerConfig(edge_length=edge_length)).envelope
-    V = np.array(env.vertices, dtype=np.float64)  # writeable copies (Open3D wants them)
-    F = np.array(env.faces, dtype=np.int64)
-    ids = np.concatenate([env.base_ids, env.keypoint_ids])
-    z0 = V[env.base_ids, 2].max()
-    length = V[:, 2].max() - z0
-    targets = np.vstack([V[env.base_ids], bend_keypoints(V[env.keypoint_ids], angle, z0, length)])
-    return V, F, ids, targets
+    return np.array(env.vertices, np.float64), np.array(env.faces, np.int64)
 
 
+def with_fins(V, F, count=60, seed=0):
+    """Add a fin triangle (a new vertex off the surface) on ``count`` edges: non-manifold edges."""
+    rng = np.random.default_rng(seed)
+    picks = rng.choice(len(F), size=count, replace=False)
+    a, b = F[picks, 0], F[picks, 1]
+    mid = 0.5 * (V[a] + V[b])
+    new = mid + 0.6 * (mid - V[F[picks, 2]]) + 0.3 * np.linalg.norm(V[a] - V[b], axis=1)[:, None] * mid / np.linalg.norm(mid, axis=1)[:, None]
+    ids = len(V) + np.arange(count)
+    return np.vstack([V, new]), np.vstack([F, np.stack([b, a, ids], axis=1)])
+
+
+def two_parts(V, F, V2, F2):
+    """``(V, F)`` and, beside it, ``(V2, F2)`` (which gets no handle in the benchmark)."""
+    off = np.array([np.ptp(V[:, 0]) + np.ptp(V2[:, 0]), 0.0, 0.0])
+    return np.vstack([V, V2 + off]), np.vstack([F, F2 + len(V)])
+
+
+def whole_call_problems(quick):
+    probs = [("icosphere 3", *icosphere(3)), ("finger 2.26 mm", *finger_envelope(2.26)),
+             ("capsule 45", *capsule(45)), ("icosphere 4", *icosphere(4)),
+             ("non-manifold ico 4", *with_fins(*icosphere(4))),
+             ("2 parts ico 4+3", *two_parts(*icosphere(4), *icosphere(3)))]
+    if not quick:
+        probs += [("finger 1.13 mm", *finger_envelope(1.13)), ("capsule 90", *capsule(90)),
+                  ("icosphere 5", *icosphere(5))]
+    out = []
+    for name, V, F in probs:
+        n_first = len(V) if not name.startswith("2 parts") else len(icosphere(4)[0])
+        ids, targets = _handles(V[:n_first], shift=np.array([6.0, 0.0, -3.0]))
+        out.append((name, V, F, ids, targets))
+    return out
+
+
+# ---------------------------------------------------------------------------------------- timing
 def interleaved(fns, repeats):
-    """Best-of-``repeats`` times of several callables, run in turns so they share the load."""
-    best = {k: np.inf for k in fns}
+    """All times (s) of several callables, ``repeats`` rounds, run in turns so they share the load."""
+    times = {k: [] for k in fns}
     for _ in range(repeats):
         for k, fn in fns.items():
             t = time.perf_counter()
             fn()
-            best[k] = min(best[k], time.perf_counter() - t)
-    return best
+            times[k].append(time.perf_counter() - t)
+    return {k: np.asarray(v) for k, v in times.items()}
 
 
-def bench_mesh(V, F, ids, targets, repeats, iters=50):
-    import igl
+def bench_whole_calls(problems, repeats, iters=50, lam=5e-4):
+    import open3d as o3d
 
-    from poe.arap.open3d_compat import open3d_deform
+    smoothed = o3d.geometry.DeformAsRigidAsPossibleEnergy.Smoothed
+    print(f"\n1. whole calls, {iters} iterations, lam={lam:g}: best of {repeats} (median/best in brackets), ms")
+    print(f"{'mesh':>20} {'n':>6} | {'deform tol=0':>16} {'Open3D':>16} {'ratio':>5} | {'deform default':>14} {'it':>3} "
+          f"{'ratio':>5} | {'unconstrained':>13}")
+    for name, V, F, ids, targets in problems:
+        mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F.astype(np.int32)))
 
-    n = len(V)
-    solver = SmoothedARAP(V, F, ids, lam=5e-4)
-    solver0 = SmoothedARAP(V, F, ids, lam=0.0)
-    compat = SmoothedARAP(V, F, ids, lam=5e-4, compat="open3d")
-    data = igl.ARAPData()
-    data.energy = igl.ARAP_ENERGY_TYPE_SPOKES
-    data.max_iter = iters
-    F64, b32 = np.ascontiguousarray(F), ids.astype(np.int32)
-    igl.arap_precomputation(V, F64, 3, b32, data)
-    fns = {
-        # plain local/global steps (anderson=0): the same kind of iteration as Open3D and libigl
-        "smooth": lambda: solver.solve(targets, max_iters=iters, tol=0, warm_start=False, anderson=0),
-        "plain": lambda: solver0.solve(targets, max_iters=iters, tol=0, warm_start=False, anderson=0),
-        # the default (Anderson-accelerated) iteration
-        "accel": lambda: solver.solve(targets, max_iters=iters, tol=0, warm_start=False),
-        "compat": lambda: compat.solve(targets, max_iters=iters),
-        "o3d": lambda: open3d_deform(V, F, ids, targets, lam=5e-4, max_iters=iters),
-        "o3d_1": lambda: open3d_deform(V, F, ids, targets, lam=5e-4, max_iters=1),
-        "igl": lambda: igl.arap_solve(targets, data, V),
-        "pre": lambda: SmoothedARAP(V, F, ids, lam=5e-4),
-        "igl_pre": lambda: igl.arap_precomputation(V, F64, 3, b32, igl.ARAPData()),
-    }
-    r = interleaved(fns, repeats)
-    r["o3d_iters"] = (r["o3d"] - r["o3d_1"]) * iters / (iters - 1)
-    # the energy reached in 50 iterations, relative to the converged one
-    acc = solver.solve(targets, max_iters=iters, tol=0, warm_start=False)
-    plain = solver.solve(targets, max_iters=iters, tol=0, warm_start=False, anderson=0)
-    ref = solver.solve(targets, max_iters=3000, tol=1e-10, warm_start=False)
-    r.update(n=n, free=1.0 - len(ids) / n, factorization=solver.factorization,
-             gap_plain=plain.energies[-1] / ref.energies[-1] - 1, gap_accel=acc.energies[-1] / ref.energies[-1] - 1)
-    return r
+        def o3d_call():
+            out = mesh.deform_as_rigid_as_possible(o3d.utility.IntVector(ids.tolist()),
+                                                   o3d.utility.Vector3dVector(targets), iters,
+                                                   energy=smoothed, smoothed_alpha=lam)
+            return np.asarray(out.vertices)
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # the handle-less part of "2 parts"
+            ours = deform(V, F, ids, targets, lam=lam, max_iters=iters, tol=0)
+            default = deform(V, F, ids, targets, lam=lam, max_iters=iters)
+            t = interleaved({"ours": lambda: deform(V, F, ids, targets, lam=lam, max_iters=iters, tol=0),
+                             "o3d": o3d_call,
+                             "default": lambda: deform(V, F, ids, targets, lam=lam, max_iters=iters)}, repeats)
+        b = {k: v.min() for k, v in t.items()}
+        spread = {k: np.median(v) / v.min() for k, v in t.items()}
+        print(f"{name:>20} {len(V):>6} | {b['ours'] * 1e3:>8.1f} ({spread['ours']:.2f}) {b['o3d'] * 1e3:>8.1f} "
+              f"({spread['o3d']:.2f}) {b['ours'] / b['o3d']:>5.2f} | {b['default'] * 1e3:>7.1f} ({spread['default']:.2f}) "
+              f"{default.iterations:>3} {b['default'] / b['o3d']:>5.2f} | {len(ours.unconstrained_ids):>13}", flush=True)
 
 
 def bend_keypoints(points, angle, z0, length):
@@ -128,14 +158,36 @@ def bend_keypoints(points, angle, z0, length):
     return out
 
 
-def bend_sequence(rest_kp, dangle, frames, z0, length):
-    """Key points bent by ``dangle`` more each frame; returns them and the largest move per frame."""
-    seq = [bend_keypoints(rest_kp, k * dangle, z0, length) for k in range(1, frames + 1)]
-    moves = [np.linalg.norm(b - a, axis=1).max() for a, b in zip([rest_kp] + seq[:-1], seq)]
-    return seq, float(max(moves))
+def finger_frames(env_vertices, base_ids, keypoint_ids, angles):
+    V = env_vertices
+    z0 = V[base_ids, 2].max()
+    length = V[:, 2].max() - z0
+    return np.stack([np.vstack([V[base_ids], bend_keypoints(V[keypoint_ids], a, z0, length)]) for a in angles])
 
 
-def bench_streaming(repeats, frames=60, step_mm=1.0):
+def bench_batch(repeats, B=64, iters=10):
+    from poe.finger import FingerConfig
+    from poe.finger.model import finger_from_config
+
+    env = finger_from_config(FingerConfig(edge_length=2.26)).envelope
+    V, F = np.array(env.vertices), np.array(env.faces)
+    ids = np.concatenate([env.base_ids, env.keypoint_ids])
+    frames = finger_frames(V, env.base_ids, env.keypoint_ids, np.linspace(0.0, 0.6, B))
+    solver = SmoothedARAP(V, F, ids, lam=5e-4)
+    batch = solver.solve(frames, max_iters=iters, tol=0)
+    diff = max(np.abs(batch.vertices[b] - solver.solve(frames[b], max_iters=iters, tol=0).vertices).max()
+               for b in range(B))
+    t = interleaved({"batch": lambda: solver.solve(frames, max_iters=iters, tol=0),
+                     "separate": lambda: [solver.solve(f, max_iters=iters, tol=0) for f in frames]}, repeats)
+    b = {k: v.min() for k, v in t.items()}
+    print(f"\n2. batch of {B} frames, finger envelope ({len(V)} vertices), {iters} iterations, tol=0, lam=5e-4: "
+          f"batch {b['batch'] * 1e3:.0f} ms ({B / b['batch']:.0f} frames/s, median/best "
+          f"{np.median(t['batch']) / b['batch']:.2f}), separate {b['separate'] * 1e3:.0f} ms ({B / b['separate']:.0f} "
+          f"frames/s, {np.median(t['separate']) / b['separate']:.2f}): {b['separate'] / b['batch']:.2f}x the frames "
+          f"per second; max |batch - separate| = {diff:.1e} mm", flush=True)
+
+
+def bench_streaming(runs=5, frames=60, step_mm=1.0):
     from poe.finger import default_finger
 
     finger = default_finger()
@@ -146,70 +198,44 @@ def bench_streaming(repeats, frames=60, step_mm=1.0):
     rest_kp = V[finger.keypoint_ids]
     # bend step chosen so that the key point moving most moves just under step_mm per frame
     dangle = step_mm / length
-    _, move = bend_sequence(rest_kp, dangle, frames, z0, length)
+    seq = [bend_keypoints(rest_kp, k * dangle, z0, length) for k in range(frames + 1)]
+    move = max(np.linalg.norm(b - a, axis=1).max() for a, b in zip(seq[:-1], seq[1:]))
     dangle *= 0.999 * step_mm / move
-    seq, max_move = bend_sequence(rest_kp, dangle, frames, z0, length)
-    if max_move > step_mm:
-        raise RuntimeError(f"streaming set-up: the key points move {max_move:.3f} mm > {step_mm} mm per frame")
+    seq = [bend_keypoints(rest_kp, k * dangle, z0, length) for k in range(1, frames + 1)]
+    max_move = max(np.linalg.norm(b - a, axis=1).max() for a, b in zip([rest_kp] + seq[:-1], seq))
     base_pos = V[finger.base_ids]
     solver = SmoothedARAP(V, F, ids, lam=5e-4)
-
-    def run():
+    fps, its, conv = [], [], []
+    for _ in range(runs):
         solver.reset()
-        first = solver.solve(np.vstack([base_pos, seq[0]]), max_iters=1000)
-        its, conv = [], []
+        solver.solve(np.vstack([base_pos, seq[0]]), max_iters=1000, warm_start=True)
         t = time.perf_counter()
-        for kp in seq[1:]:
-            r = solver.solve(np.vstack([base_pos, kp]), max_iters=1000)
-            its.append(r.iterations)
-            conv.append(r.converged)
-        return (time.perf_counter() - t), its, conv, first
-
-    results = [run() for _ in range(repeats)]
-    elapsed, its, conv, _ = min(results, key=lambda r: r[0])
-    return dict(n=len(V), fps=(frames - 1) / elapsed, mean_iters=float(np.mean(its)), all_converged=all(conv),
-                max_move=max_move, total_angle=frames * dangle)
+        res = [solver.solve(np.vstack([base_pos, kp]), max_iters=1000, warm_start=True) for kp in seq[1:]]
+        fps.append((frames - 1) / (time.perf_counter() - t))
+        its += [r.iterations for r in res]
+        conv += [r.converged for r in res]
+    fps = np.sort(fps)
+    print(f"\n3. streaming on the default finger ({len(V)} vertices, lam=5e-4, tol=1e-6, warm_start=True, key points "
+          f"move <= {max_move:.2f} mm/frame, {frames * dangle:.2f} rad in all), {runs} runs: "
+          f"{', '.join(f'{x:.0f}' for x in fps)} converged fits/s (min {fps[0]:.0f}, median {np.median(fps):.0f}, "
+          f"max {fps[-1]:.0f}); {np.mean(its):.1f} iterations/fit, all converged: {all(conv)}", flush=True)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="2k vertices only")
-    ap.add_argument("--problem", choices=("finger", "capsule", "both"), default="both")
+    ap.add_argument("--quick", action="store_true", help="meshes below 3k vertices only, 3 repeats")
     ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args(argv)
-    repeats = args.repeats
-    problems = []
-    if args.problem in ("finger", "both"):
-        problems += [("finger", lambda e=e: finger_problem(e)) for e in FINGER_EDGES[:1 if args.quick else 3]]
-    if args.problem in ("capsule", "both"):
-        problems += [("capsule", lambda c=c: capsule_problem(c)) for c in CAPSULE_COUNTS[:1 if args.quick else 3]]
-    print("per 50 iterations, best of", repeats, "(ms); ratios < 1: poe.arap faster")
-    print("plain = anderson=0 (one local + one global step per iteration, like Open3D/libigl); "
-          "accel = default (safeguarded Anderson); O3D call = Open3D incl. its set-up, O3D 50 it = without")
-    print("E gap = energy after 50 iterations / converged energy - 1 (lam=5e-4); fact = poe.arap's factorisation")
-    print(f"{'problem':>7} {'n':>6} {'free':>4} | {'plain 5e-4':>10} {'O3D call':>8} {'O3D 50 it':>9} {'ratio':>5} | "
-          f"{'plain 0':>7} {'libigl':>7} {'ratio':>5} | {'compat':>7} {'ratio':>5} | {'accel':>7} {'ratio':>5} | "
-          f"{'E gap plain':>11} {'accel':>9} | {'pre':>6} {'pre igl':>7} {'ratio':>5} | fact")
-    for name, make in problems:
-        r = bench_mesh(*make(), repeats)
-        o3d = r["o3d_iters"]
-        print(f"{name:>7} {r['n']:>6} {r['free']:>4.0%} | {r['smooth'] * 1e3:>10.1f} {r['o3d'] * 1e3:>8.1f} "
-              f"{o3d * 1e3:>9.1f} {r['smooth'] / o3d:>5.2f} | "
-              f"{r['plain'] * 1e3:>7.1f} {r['igl'] * 1e3:>7.1f} {r['plain'] / r['igl']:>5.2f} | "
-              f"{r['compat'] * 1e3:>7.1f} {r['compat'] / o3d:>5.2f} | "
-              f"{r['accel'] * 1e3:>7.1f} {r['accel'] / o3d:>5.2f} | {r['gap_plain']:>11.2e} "
-              f"{r['gap_accel']:>9.2e} | "
-              f"{r['pre'] * 1e3:>6.1f} {r['igl_pre'] * 1e3:>7.1f} {r['pre'] / r['igl_pre']:>5.2f} | "
-              f"{r['factorization']}", flush=True)
-    try:
-        s = bench_streaming(repeats=min(repeats, 3))
-    except ImportError as exc:  # poe.finger missing
-        print("streaming skipped:", exc)
-        return
-    print(f"streaming on the default finger ({s['n']} vertices, lam=5e-4, tol=1e-6, warm start, "
-          f"key points move <= {s['max_move']:.2f} mm/frame, {s['total_angle']:.2f} rad in all): "
-          f"{s['fps']:.0f} converged fits/s, "
-          f"{s['mean_iters']:.1f} iterations/fit, all converged: {s['all_converged']}")
+    repeats = 3 if args.quick else args.repeats
+    print("poe.arap benchmark,", time.strftime("%Y-%m-%d %H:%M"))
+    problems = whole_call_problems(args.quick)
+    small = [p for p in problems if len(p[1]) < 6000]
+    large = [p for p in problems if len(p[1]) >= 6000]
+    bench_whole_calls(small, repeats)
+    if large:
+        bench_whole_calls(large, max(2, repeats - 2))
+    bench_batch(max(2, repeats - 2))
+    bench_streaming()
 
 
 if __name__ == "__main__":

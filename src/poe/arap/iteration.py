@@ -138,12 +138,10 @@ def _local_step(s, act: _Batch, Mo: np.ndarray, q, accel):
     """Local step of every active frame, written into ``act.X``; with acceleration, the Anderson
     candidate where there is one. Returns ``(R_default, q_default, q, is_candidate)``."""
     ops, n, B = s._ops, s.n, act.B
-    fitter = s._fitter_for(B)
-    Rv = s._rotations_view(act.X)
     if accel is None:  # plain local step, straight into the buffer
-        fitter.fit(ops.local_view(Mo), out=Rv)
+        s._fit(ops.local_view(Mo), out=s._rotations_view(act.X))
         return None, None, q, np.zeros(B, dtype=bool)
-    R_default = fitter.fit(ops.local_view(Mo)).reshape(3, 3, -1)
+    R_default = s._fit(ops.local_view(Mo)).reshape(3, 3, -1)
     q_default = rotations_to_quaternions(R_default)
     q_default *= np.where(np.einsum("an,an->n", q_default, q) < 0, -1.0, 1.0)
     cand, ok = accel.step(_per_frame(q, B), _per_frame(q_default, B))
@@ -173,14 +171,13 @@ def solve_open3d(s, X, T, LPh, chh, max_iters: int):
     B = X.shape[1] // 3
     lamA = s.lam * s.area
     rotation_norms = 6.0 * float(s.valence.sum())  # sum_k sum_{l in N(k)} (|R_k|^2 + |R_l|^2)
-    fitter = s._fitter_for(B)
     Rv = s._rotations_view(X)
     X[:n] = np.tile(ops.rest, (1, B))  # Open3D starts at the rest pose, handles included
     energies = np.empty((B, max_iters))
     for it in range(max_iters):
         # local step from the previous iterate (Jacobi); no smoothing in the first iteration
         # (X[n:] is zero then), where the covariance is not doubled either (same polar factor)
-        fitter.fit(ops.local_view(s._G @ X), out=Rv)
+        s._fit(ops.local_view(s._G @ X), out=Rv)
         # global step, handle rows replaced by identity rows
         BR = ops.B @ X[n:]
         Bq = BR[:nf]

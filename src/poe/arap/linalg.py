@@ -131,13 +131,13 @@ class AndersonAccelerator:
 
 FACTORIZATIONS = ("auto", "splu", "banded", "cholmod")
 
-# "auto" picks the banded Cholesky when its factorisation (about m * bandwidth^2 flops) is below
-# this. Measured here on icospheres, capsules and finger envelopes (0.6k-10k vertices, bandwidth
-# after reverse Cuthill-McKee): up to about 1e7 the banded solve cost at most 1.4x SuperLU's factor
-# nonzeros (LAPACK's banded solve costs about 3-4 ns per band entry and column, SuperLU's about
-# 7 ns per factor nonzero, so banded is faster there); above 2e7 the band holds 1.7x or more.
-# Deciding from the band alone saves computing both factorisations in every set-up.
-_BANDED_MAX_FLOPS = 1e7
+# "auto" picks the banded Cholesky only for a very narrow band (bandwidth after reverse
+# Cuthill-McKee below this), else SuperLU. Measured here (2026-12-16, 2 shared cores): SuperLU's
+# solve with 3 right-hand sides took 0.06 ms against the banded 0.23 ms on a 642-vertex
+# icosphere (bandwidth 48), 0.54 ms against 1.0 ms on the 2k finger envelope (bandwidth 61); and
+# LAPACK's blocked banded factorisation (bandwidth >= 32) calls multi-threaded level-3 BLAS, which
+# on the loaded machine took 2.7 s instead of 11 ms (one thread) for a 2k capsule (bandwidth 70).
+_BANDED_MAX_BANDWIDTH = 16
 def factorize(A: sp.spmatrix, kind: str = "auto"):
     """Factorise the SPD matrix ``A`` once; return ``(solve, name)``.
 
@@ -150,8 +150,7 @@ def factorize(A: sp.spmatrix, kind: str = "auto"):
         ``"splu"``: scipy's SuperLU (minimum-degree ordering on ``A + A^T``, symmetric mode, no
         pivoting); ``"banded"``: LAPACK's banded Cholesky (``scipy.linalg.cholesky_banded``) in the
         given order; ``"cholmod"``: CHOLMOD from the optional scikit-sparse; ``"auto"``: banded
-        where the band is small (``m * bandwidth^2 <= 1e7``: small meshes, where its solve is the
-        cheaper one), else SuperLU.
+        for a bandwidth below 16, else SuperLU (see ``_BANDED_MAX_BANDWIDTH``).
 
     Returns
     -------
@@ -170,7 +169,7 @@ def factorize(A: sp.spmatrix, kind: str = "auto"):
         return (lambda b: np.empty((0,) + np.shape(b)[1:])), "none"
     coo = sp.coo_matrix(A)
     bandwidth = int(np.max(np.abs(coo.row - coo.col))) if coo.nnz else 0
-    if kind == "banded" or (kind == "auto" and m * bandwidth ** 2 <= _BANDED_MAX_FLOPS):
+    if kind == "banded" or (kind == "auto" and bandwidth < _BANDED_MAX_BANDWIDTH):
         return _banded_cholesky(coo, m, bandwidth), "banded"
     try:
         lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,

@@ -57,6 +57,9 @@ logger = logging.getLogger(__name__)
 __all__ = ["ARAPResult", "SmoothedARAP", "deform"]
 
 _COMPAT = (None, "open3d")
+# a batch is solved in groups of about this many cells (frames x vertices): measured here, the
+# rotation fit of 64 frames x 2k cells in one go took 2.4x as long per cell as in groups of 4 frames
+_BATCH_CELLS = 8192
 _ROTATION_WEIGHTS = ("valence", "cotangent", "uniform")
 
 
@@ -269,6 +272,10 @@ class SmoothedARAP:
             self._fitters[B] = RotationFitter(B * self.n)
         return self._fitters[B]
 
+    def _fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """Best-fit rotations of ``M (3, 3, n)`` or, for a batch, ``(3, 3, B, n)``."""
+        return self._fitter_for(1 if M.ndim == 3 else M.shape[2]).fit(M, out=out)
+
     def _rotations_view(self, X):
         return self._ops.rotations_view(X)
 
@@ -305,11 +312,10 @@ class SmoothedARAP:
         """Local step at the positions ``X[:n]`` from scratch, written into ``X[n:]`` (a plain fit,
         then one smoothing step when lam > 0)."""
         ops = self._ops
-        fitter = self._fitter_for(X.shape[1] // 3)
         Rv = ops.rotations_view(X)
-        fitter.fit(ops.local_view(ops.K @ X[:self.n]), out=Rv)
+        self._fit(ops.local_view(ops.K @ X[:self.n]), out=Rv)
         if self.lam > 0:
-            fitter.fit(ops.local_view(self._G @ X), out=Rv)
+            self._fit(ops.local_view(self._G @ X), out=Rv)
 
     def _to_original(self, X: np.ndarray) -> np.ndarray:
         return X[:self.n][self._ops.iperm]
@@ -384,6 +390,13 @@ class SmoothedARAP:
             raise ValueError("warm_start: not available for a batch (each frame starts from the rest pose or initial)")
         if batched and callback is not None:
             raise ValueError("callback: not available for a batch")
+        chunk = max(1, _BATCH_CELLS // self.n)
+        if batched and B > chunk:  # frames are independent: solve cache-sized groups of them
+            hp = np.asarray(handle_positions)
+            P0 = None if initial is None else np.asarray(initial)
+            parts = [self.solve(hp[i:i + chunk], max_iters=max_iters, tol=tol, anderson=anderson,
+                                initial=None if P0 is None else P0[i:i + chunk]) for i in range(0, B, chunk)]
+            return _concatenate(parts)
         ops, n = self._ops, self.n
         LPh = self.L_fh @ T  # (n_free, 3B)
         chh = frame_dot(T, self.L_hh @ T)
@@ -479,6 +492,21 @@ class SmoothedARAP:
         return ARAPResult(vertices=np.ascontiguousarray(V[0]), rotations=np.ascontiguousarray(R[0]),
                           energies=energies[0].copy(), iterations=int(iterations[0]), converged=bool(converged[0]),
                           unconstrained_ids=self.unconstrained_ids, extra=extra)
+
+
+def _concatenate(parts: list[ARAPResult]) -> ARAPResult:
+    """One batch result from the results of consecutive groups of frames."""
+    width = max(p.energies.shape[1] for p in parts)
+    energies = np.concatenate([np.pad(p.energies, ((0, 0), (0, width - p.energies.shape[1])),
+                                      constant_values=np.nan) for p in parts])
+    extra = {}
+    if "anderson_rejected" in parts[0].extra:
+        extra["anderson_rejected"] = np.concatenate([p.extra["anderson_rejected"] for p in parts])
+    return ARAPResult(vertices=np.concatenate([p.vertices for p in parts]),
+                      rotations=np.concatenate([p.rotations for p in parts]), energies=energies,
+                      iterations=np.concatenate([p.iterations for p in parts]),
+                      converged=np.concatenate([p.converged for p in parts]),
+                      unconstrained_ids=parts[0].unconstrained_ids, extra=extra)
 
 
 def _check_options(compat, rotation_weights, factorization) -> None:
