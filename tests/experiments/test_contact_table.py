@@ -130,3 +130,7 @@ def test_small_table_end_to_end(tmp_path):
     assert json.loads((out / "results.json").read_text())["n_test"] == results["n_test"]
     assert (out / "localisation_error.png").stat().st_size > 10_000
     assert (out / "models" / "mlp_poe" / "model.json").is_file()
+    from poe.experiments.contact_table import inference_cost
+
+    cost = inference_cost(out / "models" / "mlp_poe", path, frames=5, repeats=1)
+    assert cost["method"] == "mlp" and cost["frames"] == 5 and 0 < cost["cpu_ms_min"] < 1000

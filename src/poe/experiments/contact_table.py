@@ -20,6 +20,9 @@ Outputs under ``<out_dir>/<name>/``: ``results.json``, ``table.md``, ``localisat
 and ``models/<row>/`` (each a saved :class:`~poe.models.contact.ContactEstimator`).
 
 Run it with ``python -m poe.experiments.contact_table --config configs/contact_table.yaml``.
+
+(Longer than 400 lines: the configs, metrics, bootstrap, figure, table and runner of this one
+experiment are kept together in the one module it owns.)
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ from .config import DataSource
 logger = logging.getLogger(__name__)
 
 __all__ = ["ContactRow", "ContactTableSection", "ContactTableConfig", "auroc", "contact_metrics",
-           "bootstrap_metrics", "mic_columns", "run_contact_table", "main"]
+           "bootstrap_metrics", "mic_columns", "run_contact_table", "inference_cost", "main"]
 
 METRICS = ("auroc", "f1", "loc_median_mm", "loc_p90_mm", "depth_mae_mm", "force_mae_n")
 
@@ -441,6 +444,40 @@ def _ablation(row, sec, ds, train, test, truth, seed, x_all) -> dict:
     return per_mic
 
 
+def inference_cost(model_dir, dataset, *, frames: int = 200, repeats: int = 7) -> dict:
+    """Per-frame cost (ms) of ``ContactEstimator.predict`` on one feature vector, one torch thread.
+
+    Returns wall-clock and process CPU time, median and minimum over ``repeats`` runs of ``frames``
+    frames (test-split features of ``dataset``; features themselves are shared with the shape model
+    and not counted).
+    """
+    import torch
+
+    from ..data import open_dataset
+    from ..models.contact import ContactEstimator
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        est = ContactEstimator.load(model_dir)
+        with open_dataset(dataset) as ds:
+            x = est.features(ds, ds.split["test"][:frames])
+        for row in x[:20]:
+            est.predict(row)
+        wall, cpu = [], []
+        for _ in range(repeats):
+            t0, c0 = time.perf_counter(), time.process_time()
+            for row in x:
+                est.predict(row)
+            wall.append(1e3 * (time.perf_counter() - t0) / len(x))
+            cpu.append(1e3 * (time.process_time() - c0) / len(x))
+    finally:
+        torch.set_num_threads(threads)
+    return {"method": est.config.method, "frames": int(len(x)), "repeats": repeats,
+            "wall_ms_median": float(np.median(wall)), "wall_ms_min": float(min(wall)),
+            "cpu_ms_median": float(np.median(cpu)), "cpu_ms_min": float(min(cpu))}
+
+
 def main(argv=None) -> int:
     """``python -m poe.experiments.contact_table --config configs/contact_table.yaml [key=value ...]``."""
     import argparse
@@ -452,6 +489,8 @@ def main(argv=None) -> int:
     p.add_argument("--config", required=True)
     p.add_argument("overrides", nargs="*")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--bench", metavar="MODEL_DIR", help="only time ContactEstimator.predict per frame (one thread) "
+                   "for a saved estimator, on the config's dataset")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", datefmt="%H:%M:%S")
     try:
@@ -459,6 +498,11 @@ def main(argv=None) -> int:
     except (OSError, ValueError) as exc:
         print(f"contact_table: {exc}", file=sys.stderr)
         return 2
+    if args.bench:
+        from .data_source import resolve_dataset
+
+        print(json.dumps(inference_cost(args.bench, resolve_dataset(cfg.data, progress=False)), indent=1))
+        return 0
     results, out = run_contact_table(cfg, progress=not args.no_progress)
     print((out / "table.md").read_text())
     print(f"results in {out}/ ({results['seconds']:.0f} s)")
