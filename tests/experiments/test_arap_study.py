@@ -56,6 +56,35 @@ def test_study_fits_better_than_the_rest_pose_and_writes_its_files(bent_dataset,
     assert json.loads((tmp_path / "out" / "results.json").read_text())["n_samples"] == 2
 
 
+@pytest.mark.slow
+def test_study_orders_lambdas_as_a_recomputation_does(bent_dataset, tmp_path, finger):
+    """The study's per-lambda errors against fits redone here with poe.arap.deform (its own solver set-up)
+    and scored on an independent set of as many surface samples."""
+    from poe.arap import deform
+    from poe.models.surface_samples import SurfaceSamples, envelope_outer_face_mask
+
+    lams = [0.0, 1e-4, 1e-2]
+    cfg = ARAPStudyConfig(lams=lams, n_samples=2, max_iters=20, curve_samples=1, surface_points=4000)
+    env = finger.envelope
+    dense = SurfaceSamples(env.vertices, env.faces, 4000, seed=5, face_mask=envelope_outer_face_mask(env))
+    handles = np.concatenate([env.keypoint_ids, np.setdiff1d(env.base_ids, env.keypoint_ids)])
+    with PoeDataset(bent_dataset) as ds:
+        res = run_arap_study(ds, cfg, tmp_path / "out", progress=False)
+        gts = [env.from_full(ds.mesh_vertices(i).astype(np.float64)) for i in res["sample_indices"]]
+    chamfer, vertex = [], []
+    for lam in lams:
+        fits = [deform(env.vertices, env.faces, handles, gt[handles], lam=lam, max_iters=20, tol=0.0).vertices
+                for gt in gts]
+        chamfer.append(np.mean([unidirectional_chamfer(dense.points(gt), dense.points(f)) for gt, f in zip(gts, fits)]))
+        vertex.append(np.mean([np.linalg.norm(f - gt, axis=1).mean() for gt, f in zip(gts, fits)]))
+    reported = [r["chamfer_mean"] for r in res["rows"]]
+    assert [r["lam"] for r in res["rows"]] == lams
+    assert np.argsort(reported).tolist() == np.argsort(chamfer).tolist()
+    assert reported == pytest.approx(chamfer, rel=0.05)
+    assert [r["vertex_error_mean"] for r in res["rows"]] == pytest.approx(vertex, rel=1e-6)
+    assert min(np.diff(sorted(chamfer))) > 0.05 * max(chamfer)        # the ordering is not a coin toss
+
+
 def test_study_needs_ground_truth_meshes(tmp_path, finger):
     path = tmp_path / "nomesh.h5"
     with DatasetWriter(path, finger=finger, sr=16000, background=np.zeros((6, 1600), np.int16)) as w:

@@ -61,3 +61,15 @@ def test_bad_config_is_a_clean_error(tmp_path, capsys):
     assert "unknown key 'table1.nope'" in capsys.readouterr().err
     assert evaluate.main(["--config", str(tmp_path / "missing.yaml")]) == 2
     assert "config file not found" in capsys.readouterr().err
+
+
+def test_bad_row_config_is_an_input_error(tmp_path, finger, capsys):
+    from tests.conftest import make_synthetic_dataset
+
+    path = tmp_path / "good.h5"
+    make_synthetic_dataset(path, finger, n=6)
+    code = evaluate.main(["--config", str(REPO / "configs/table1.yaml"), f"data.path={path}", f"out_dir={tmp_path / 'runs'}",
+                          "table1.rows=[{label: X, config: nowhere.yaml}]"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.startswith("poe-eval: error: table1.rows: config file not found: nowhere.yaml"), err
+    assert not (tmp_path / "runs").exists()

@@ -88,3 +88,16 @@ def test_arap_study_from_a_simulated_config(tmp_path, monkeypatch, capsys):
     assert all(np.isfinite(r["chamfer_mean"]) and np.isfinite(r["chamfer_max"]) for r in results["rows"])
     assert list((tmp_path / "data" / "sim").glob("tiny-*.h5"))
     assert "| 0.0005 |" in capsys.readouterr().out
+    # nothing changed: the stored study is reused, not recomputed
+    from poe.experiments import arap_study
+
+    def fail(*args, **kwargs):
+        raise AssertionError("recomputed an unchanged study")
+
+    monkeypatch.setattr(arap_study, "run_arap_study", fail)
+    assert evaluate.main(["--config", str(REPO / "configs/arap_study.yaml"), "--no-progress", *overrides]) == 0
+    assert json.loads((out / "results.json").read_text()) == results
+    assert "| 0.0005 |" in capsys.readouterr().out
+    with pytest.raises(AssertionError, match="recomputed"):                    # a changed config is recomputed
+        evaluate.main(["--config", str(REPO / "configs/arap_study.yaml"), "--no-progress", *overrides,
+                       "arap_study.max_iters=7"])

@@ -63,7 +63,10 @@ def run(cfg: EvalConfig, *, progress: bool = True):
     out = Path(cfg.out_dir) / cfg.name
     path, ds = _open_dataset(cfg, progress)
     with ds:
-        key = experiment_key(cfg, path, out)
+        try:
+            key = experiment_key(cfg, path, out)
+        except (OSError, ValueError) as exc:  # e.g. a row's training config that does not load
+            raise InputError(f"table1.rows: {exc}") from exc
         hit = cached_results(out, key, OUTPUT_FILES[cfg.task])
         if hit is not None:
             import logging

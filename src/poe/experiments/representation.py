@@ -32,7 +32,7 @@ from ..eval import evaluate_predictions, resample_cloud
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["representation_of", "predict_points", "GroundTruthRenderer", "row_floors"]
+__all__ = ["representation_of", "predict_points", "GroundTruthRenderer", "row_floors", "floor_curve"]
 
 _KIND_REPRESENTATION = {"position_knn": "camera", "poe_knn": "camera", "deepsoro": "prototype", "poem": "envelope"}
 
@@ -182,3 +182,30 @@ def row_floors(renderer: GroundTruthRenderer | None, model, indices, observed, n
         else:
             cache[key] = evaluate_predictions(observed, truth)
     return cache[key]
+
+
+def floor_curve(ds, indices, counts, *, seed: int = 0) -> dict[str, list[float]]:
+    """Mean floor of each representation (envelope, prototype, camera) over samples ``indices``
+    for each point count in ``counts``: how the choice of ``table1.n_points`` was made."""
+    renderer = GroundTruthRenderer(ds, seed=seed)
+    observed = ds.clouds(indices)
+    out: dict[str, list[float]] = {}
+    for rep in ("envelope", "prototype", "camera"):
+        out[rep] = [float(evaluate_predictions(observed, [renderer.render(rep, int(i), int(n)) for i in indices]).mean())
+                    for n in counts]
+    return out
+
+
+if __name__ == "__main__":  # python -m poe.experiments.representation DATASET.h5 [N ...]
+    import sys
+
+    from ..data import PoeDataset
+
+    counts = [int(a) for a in sys.argv[2:]] or [1000, 2000, 4000, 6000, 8000, 12000]
+    with PoeDataset(sys.argv[1]) as ds:
+        curve = floor_curve(ds, ds.split["test"], counts)
+    print("| N | " + " | ".join(curve) + " | spread |")
+    print("|---:|" + "---:|" * (len(curve) + 1))
+    for k, n in enumerate(counts):
+        vals = [curve[rep][k] for rep in curve]
+        print(f"| {n} | " + " | ".join(f"{v:.3f}" for v in vals) + f" | {max(vals) - min(vals):.3f} |")
