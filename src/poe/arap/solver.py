@@ -154,6 +154,9 @@ class SmoothedARAP:
         Rest area of the non-degenerate triangles (``A`` of the energy).
     valence : (n,) float64
         Number of mesh neighbours of each vertex.
+    coupling_weights : (2e,) float64
+        ``c_kl`` of the ordered edges ``(edges[:, 0], edges[:, 1])``, then the reversed ones
+        (used when ``lam > 0``).
     operators : :class:`poe.arap.operators.ARAPOperators`
         The permuted operators: vertex order ``operators.perm`` = ``[free (bandwidth order),
         handle_ids, unconstrained_ids]``, ``operators.nf`` free rows first; ``B``, ``K``, ``G``.
@@ -229,6 +232,7 @@ class SmoothedARAP:
             cw = np.concatenate([w, w])
         else:
             cw = np.ones(len(src))
+        self.coupling_weights = cw
         lamA = lam * self.area
         # free vertices in reverse Cuthill-McKee order: a small band for the factorisation and
         # neighbours close in memory for the sparse products
