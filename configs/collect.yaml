@@ -3,6 +3,7 @@
 output: data/hardware.h5
 resume: true          # rerun the same command to continue after an interruption
 force_resume: false   # true (or --force): resume even if the file was recorded with other settings
+allow_bad_mics: false # true (or --allow-bad-mics): collect although a microphone is dead in the background
 progress: true
 
 servo:                # two XC330-M288-T, Protocol 2.0

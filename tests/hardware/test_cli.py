@@ -168,3 +168,40 @@ def test_ctrl_c_reaches_only_the_collector_and_torque_off_is_verified(tmp_path):
     assert "dry run: emulator registers after the run: servo 1 torque_enable=0, servo 2 torque_enable=0" in log, log
     with open_dataset(out) as ds:
         assert len(ds) >= 2
+
+
+def _dry_run_with_dead_channel(monkeypatch, channel):
+    """The dry run's replayed noise recording with one device channel all zeros (an unplugged mic)."""
+    from poe.hardware import microphones
+
+    real = microphones.ReplayStream
+
+    def replay(recording, *args, **kwargs):
+        recording = np.array(recording)
+        recording[:, channel] = 0
+        return real(recording, *args, **kwargs)
+
+    monkeypatch.setattr(microphones, "ReplayStream", replay)
+
+
+def test_collect_refuses_a_dead_mic_in_one_line_unless_allowed(tmp_path, capsys, monkeypatch):
+    from poe.data import open_dataset
+
+    _dry_run_with_dead_channel(monkeypatch, 3)  # channel_map [0..5]: device channel 3 is mic4
+    out = tmp_path / "dry.h5"
+    args = ["--config", COLLECT_YAML, "--dry-run", "--no-progress", f"output={out}", "trajectory.samples=2",
+            "trajectory.dwell_s=0", "servo.profile_velocity=0", "audio.background_s=0.3"]
+    capsys.readouterr()
+    assert collect_cli.main(args) == 2
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.startswith("poe-collect:")]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith("poe-collect: background: mic4 dead (")
+    assert "refusing to collect with a dead microphone (mic4)" in lines[0] and "--allow-bad-mics" in lines[0]
+    assert "servo 1: torque off (read back 0); servo 2: torque off (read back 0)" in lines[0]
+    assert not out.exists()
+    # the flag (or allow_bad_mics=true) lets it run; the samples say which microphone was dead
+    assert collect_cli.main([*args, "--allow-bad-mics"]) == 0
+    with open_dataset(out) as ds:
+        assert len(ds) == 2
+        assert [ds.mic_statuses(i) for i in range(2)] == [("ok", "ok", "ok", "dead", "ok", "ok")] * 2

@@ -129,3 +129,125 @@ def test_collect_interrupt_unplug_and_resume(emulator, virtual_array, tmp_path):
     for s, truth in zip(samples[4:], trigger.truth):
         err = np.linalg.norm(s.keypoints - truth, axis=1)[s.keypoint_visible]
         assert s.keypoint_visible.sum() >= 3 and np.all(err < 1.0), err
+
+
+# -- microphone health (issue 18) -----------------------------------------------------------
+
+class MicFault:
+    """Audio of the test's array with some device channels forced to zero (a dead capsule or an
+    unplugged wire): wraps the stream callback of the real PortAudio device (or of the FAKE one)."""
+
+    def __init__(self, virtual_array, dead=()):
+        self.virtual_array, self.dead = virtual_array, set(dead)
+
+    def __call__(self, **kw):
+        callback = kw["callback"]
+
+        def faulty(indata, outdata, frames, time_info, status):
+            dead = sorted(self.dead)
+            if dead:
+                indata = np.array(indata)
+                indata[:, dead] = 0
+            callback(indata, outdata, frames, time_info, status)
+
+        kw = {**kw, "callback": faulty}
+        if self.virtual_array.fake:
+            return self.virtual_array.stream_factory(**kw)
+        import sounddevice as sd
+
+        return sd.Stream(device=self.virtual_array.name, latency="low", **kw)
+
+
+class HookedTrigger(RenderingTrigger):
+    """A RenderingTrigger that calls ``hooks[n]()`` before the n-th capture."""
+
+    def __init__(self, *args, hooks):
+        super().__init__(*args)
+        self.hooks = hooks
+
+    def __call__(self):
+        self.hooks.get(self.count + 1, lambda: None)()
+        super().__call__()
+
+
+def _health_warnings(caplog):
+    return [r.getMessage() for r in caplog.records if r.name == "poe.hardware.collect" and r.levelname == "WARNING"
+            and (r.getMessage().startswith("sample ") or r.getMessage().startswith("background"))]
+
+
+def test_dead_mic_in_the_background_is_refused_unless_allowed(emulator, virtual_array, tmp_path, caplog):
+    import h5py
+
+    from poe.data import open_dataset
+    from poe.hardware.collect import BadMicrophoneError
+
+    finger = default_finger()
+    cfg = make_config(emulator, virtual_array, tmp_path, samples=2)
+    mic3 = cfg.audio.channel_map[2]  # device channel of mic3
+    audio = MicFault(virtual_array, dead=[mic3])
+    trigger = RenderingTrigger(emulator, finger, cfg.camera.directory)
+    with pytest.raises(BadMicrophoneError, match=r"^background: mic3 dead \(.*refusing to collect with a dead "
+                       r"microphone \(mic3\).*allow_bad_mics: true, poe-collect --allow-bad-mics\)$") as info:
+        collect(cfg, finger=finger, camera=DirectoryCamera(cfg.camera, trigger=trigger), audio_stream_factory=audio)
+    assert "\n" not in str(info.value)
+    assert not cfg.output.exists() and trigger.count == 0  # nothing recorded, no file
+    assert [emulator.register(i, "torque_enable") for i in (1, 2)] == [0, 0]
+    assert [r.verified for r in info.value.torque_report] == [True, True]
+
+    # allowed: it runs, and every sample is marked; the constant fault is warned about once, at start-up
+    cfg.allow_bad_mics = True
+    caplog.clear()
+    with caplog.at_level("INFO", logger="poe"):
+        result = collect(cfg, finger=finger, camera=DirectoryCamera(cfg.camera, trigger=trigger),
+                         audio_stream_factory=audio)
+    assert result.n_written == 2 and result.mic_problem_samples == 2
+    assert result.background_health.status == ("ok", "ok", "dead", "ok", "ok", "ok")
+    warnings = _health_warnings(caplog)
+    assert len(warnings) == 1 and warnings[0].startswith("background: mic3 dead"), warnings
+    assert "collecting anyway with mic3 dead (allow_bad_mics)" in warnings[0]
+    expected = np.zeros((2, 6), np.uint8)
+    expected[:, 2] = 1  # dead
+    with open_dataset(cfg.output) as ds:
+        np.testing.assert_array_equal(ds.mic_status, expected)
+        assert np.all(ds.audio(0)[2] == 0) and np.ptp(ds.audio(0)[3]) > 100  # the oracle: what was recorded
+
+    # a file recorded before mic_status existed still reads, and a resume adds no partial field
+    with h5py.File(cfg.output, "a") as f:
+        del f["samples/mic_status"]
+    with open_dataset(cfg.output) as ds:
+        assert ds.mic_status is None and len(ds) == 2
+    cfg.trajectory.samples = 3
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="poe"):
+        collect(cfg, finger=finger, camera=DirectoryCamera(cfg.camera, trigger=trigger), audio_stream_factory=audio)
+    assert any("has no samples/mic_status" in r.getMessage() for r in caplog.records)
+    with open_dataset(cfg.output) as ds:
+        assert ds.mic_status is None and len(ds) == 3
+
+
+def test_samples_are_marked_when_a_mic_dies_mid_collection(emulator, virtual_array, tmp_path, caplog):
+    from poe.data import open_dataset
+
+    finger = default_finger()
+    cfg = make_config(emulator, virtual_array, tmp_path, samples=5)
+    mic5 = cfg.audio.channel_map[4]
+    audio = MicFault(virtual_array)
+    # mic5 dies while sample 1's cloud is taken (samples 2 and 3 record it dead) and is back for sample 4
+    trigger = HookedTrigger(emulator, finger, cfg.camera.directory,
+                            hooks={2: lambda: audio.dead.add(mic5), 4: lambda: audio.dead.discard(mic5)})
+    with caplog.at_level("INFO", logger="poe"):
+        result = collect(cfg, finger=finger, camera=DirectoryCamera(cfg.camera, trigger=trigger),
+                         audio_stream_factory=audio)
+    assert result.n_written == 5 and result.mic_problem_samples == 2 and result.background_health.ok
+    expected = np.zeros((5, 6), np.uint8)
+    expected[2:4, 4] = 1
+    with open_dataset(cfg.output) as ds:
+        np.testing.assert_array_equal(ds.mic_status, expected)
+        assert ds.mic_statuses(2) == ("ok", "ok", "ok", "ok", "dead", "ok")
+        # the oracle: mic5's stored clips are zero exactly where marked dead
+        assert [bool(np.all(ds.audio(i)[4] == 0)) for i in range(5)] == [False, False, True, True, False]
+        np.testing.assert_array_equal(ds.sample(3).mic_status, expected[3])
+    # one warning when it died (not one per sample), a note when it came back
+    warnings = _health_warnings(caplog)
+    assert len(warnings) == 1 and warnings[0].startswith("sample 2: mic5 dead ("), warnings
+    assert any(r.getMessage().startswith("sample 4: mic5 ok again; all 6 microphones ok") for r in caplog.records)

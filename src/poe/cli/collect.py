@@ -13,6 +13,10 @@ servos' torque off (the final message says, servo by servo, whether that was con
 it back); rerunning the same command resumes after the last completed sample.  A resume with
 settings that change the data (trajectory, servo, audio, camera, point cloud) is refused, naming
 the differing fields; ``--force`` continues anyway.
+A microphone dead in the start-up background stops the run before the first sample (exit status 2,
+one line naming it); ``--allow-bad-mics`` collects anyway.  Every sample's microphone health is
+stored in the dataset (``samples/mic_status``) and a warning is logged when a microphone's status
+changes to dead, clipped or noisy.
 ``--dry-run`` replaces the hardware by the servo emulator on a pseudo-terminal, a synthetic
 camera and a replayed noise recording (a FAKE audio stream), to check the whole chain.
 """
@@ -38,6 +42,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="emulated servos, synthetic camera and fake audio instead of the hardware")
     p.add_argument("--force", action="store_true",
                    help="resume even if the file was recorded with other settings (same as force_resume=true)")
+    p.add_argument("--allow-bad-mics", action="store_true",
+                   help="collect although a microphone is dead in the background (same as allow_bad_mics=true)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
@@ -60,8 +66,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.force:
         cfg.force_resume = True
+    if args.allow_bad_mics:
+        cfg.allow_bad_mics = True
     signal.signal(signal.SIGTERM, _sigterm_to_interrupt)
-    from ..hardware.collect import ResumeMismatchError, collect
+    from ..hardware.collect import BadMicrophoneError, ResumeMismatchError, collect
 
     emulator = None
     kwargs = {}
@@ -89,7 +97,13 @@ def main(argv: list[str] | None = None) -> int:
         logger.info("%s: %d samples (%d new) at %.2f samples/s; %d clips re-recorded after overflows, "
                     "%d clouds re-captured", result.path, result.n_total, result.n_written, result.rate_hz,
                     result.audio_retries, result.cloud_retries)
+        if result.mic_problem_samples:
+            logger.warning("%d of the %d new samples have a microphone that is not ok (samples/mic_status)",
+                           result.mic_problem_samples, result.n_written)
         return 0
+    except BadMicrophoneError as exc:
+        print(f"poe-collect: {exc}; servos: {_torque_summary(exc)}", file=sys.stderr)
+        return 2
     except ResumeMismatchError as exc:
         print(f"poe-collect: {exc}", file=sys.stderr)
         return 2

@@ -3,7 +3,7 @@
 See ``data/README.md`` for the field-by-field description.
 """
 
-from .layout import FORMAT_VERSION
+from .layout import FORMAT_VERSION, MIC_STATUS_CODES
 from .reader import PoeDataset, open_dataset
 from .sample import Sample
 from .split import split_indices, trajectory_split, validation_split
@@ -18,5 +18,5 @@ def __getattr__(name):
     raise AttributeError(f"module 'poe.data' has no attribute {name!r}")
 
 
-__all__ = ["FORMAT_VERSION", "DatasetWriter", "PoeDataset", "Sample", "TorchPoeDataset", "open_dataset",
+__all__ = ["FORMAT_VERSION", "MIC_STATUS_CODES", "DatasetWriter", "PoeDataset", "Sample", "TorchPoeDataset", "open_dataset",
            "split_indices", "trajectory_split", "validation_split"]

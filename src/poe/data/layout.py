@@ -30,6 +30,10 @@ CONTACT_FORCE = "contact_force"  # (N,) float32, newtons (the twin writes it; th
 CLOUD_POINTS = "cloud_points"
 CLOUD_OFFSETS = "cloud_offsets"
 MESH_VERTICES = "mesh_vertices"
+MIC_STATUS = "mic_status"  # (N, M) uint8 codes of MIC_STATUS_CODES, one per sample and microphone (the collector)
+#: ``samples/mic_status`` code -> microphone status (code 0 = "ok"); fixed by the format, stored with the
+#: field as its attribute ``codes`` (JSON); the names are :data:`poe.audio.health.STATUSES`
+MIC_STATUS_CODES = ("ok", "dead", "clipped", "noisy")
 N_SAMPLES_ATTR = "n_samples"
 
 SPLIT_GROUP = "split"

@@ -56,6 +56,11 @@ class PoeDataset:
         Normal contact force in newtons; ``None`` when the file has none (hardware without a
         force sensor, files written before the field existed); see ``has_contact_force``.
     has_contact_force : bool
+    mic_status : (N, n_mics) uint8 or None
+        Health of each microphone in each sample's clip as checked by the collector, codes of
+        :data:`poe.data.MIC_STATUS_CODES` (0 ok, 1 dead, 2 clipped, 3 noisy); ``None`` when the
+        file has none (the twin, files written before the field existed); see :meth:`mic_statuses`.
+    has_mic_status : bool
     audio_format : poe.audio.AudioFormat
         sr, microphone count, clip and background lengths of the recordings.
     timestamp : (N,) float64
@@ -172,10 +177,39 @@ class PoeDataset:
             if value is not None and not np.all(np.isfinite(value)):
                 bad = np.flatnonzero(~np.all(np.isfinite(value.reshape(n, -1)), axis=1))
                 raise ValueError(f"{self.path}: 'samples/{name}' contains NaN or inf in samples {_ids(bad)}")
+        self._load_mic_status(sg, n)
         self.has_mesh = L.MESH_VERTICES in sg
         if self.has_mesh and sg[L.MESH_VERTICES].shape[1:] != (self.finger.n_vertices, 3):
             raise ValueError(f"{self.path}: 'samples/mesh_vertices': expected shape (N, {self.finger.n_vertices}, 3), "
                              f"got {sg[L.MESH_VERTICES].shape}")
+
+    def _load_mic_status(self, sg, n: int) -> None:
+        """``samples/mic_status`` (optional): shape, stored code names and code range checked."""
+        self.has_mic_status = L.MIC_STATUS in sg
+        self.mic_status = None
+        if not self.has_mic_status:
+            return
+        ds = sg[L.MIC_STATUS]
+        m = self.finger.n_mics
+        if ds.ndim != 2 or ds.shape[0] < n or ds.shape[1] != m:
+            raise ValueError(f"{self.path}: 'samples/{L.MIC_STATUS}': expected shape (N, {m}) with N = {n}, got {ds.shape}")
+        codes = ds.attrs.get("codes")
+        if codes is not None and json.loads(codes) != list(L.MIC_STATUS_CODES):
+            raise ValueError(f"{self.path}: 'samples/{L.MIC_STATUS}': expected codes {list(L.MIC_STATUS_CODES)}, "
+                             f"got {json.loads(codes)}")
+        status = np.asarray(ds[:n])
+        if status.dtype.kind not in "iu":
+            raise ValueError(f"{self.path}: 'samples/{L.MIC_STATUS}': expected uint8 codes, got {status.dtype}")
+        bad = np.flatnonzero(np.any((status < 0) | (status >= len(L.MIC_STATUS_CODES)), axis=1))
+        if bad.size:
+            raise ValueError(f"{self.path}: 'samples/{L.MIC_STATUS}' has codes outside 0..{len(L.MIC_STATUS_CODES) - 1} "
+                             f"in samples {_ids(bad)}")
+        self.mic_status = status.astype(np.uint8)
+
+    def mic_statuses(self, i: int) -> tuple[str, ...] | None:
+        """Status names of the microphones in sample ``i`` (``("ok", "dead", ...)``), None without ``mic_status``."""
+        i = self._index(i)
+        return None if self.mic_status is None else tuple(L.MIC_STATUS_CODES[c] for c in self.mic_status[i])
 
     @property
     def audio_format(self) -> AudioFormat:
@@ -263,7 +297,8 @@ class PoeDataset:
                       trajectory=int(self.trajectory[i]), contact=bool(self.contact[i]),
                       contact_point=self.contact_point[i], contact_depth=float(self.contact_depth[i]),
                       mesh_vertices=self.mesh_vertices(i) if self.has_mesh else None,
-                      contact_force=None if self.contact_force is None else float(self.contact_force[i]))
+                      contact_force=None if self.contact_force is None else float(self.contact_force[i]),
+                      mic_status=None if self.mic_status is None else self.mic_status[i].copy())
 
     def close(self) -> None:
         self._file.close()
@@ -276,7 +311,8 @@ class PoeDataset:
 
     def __repr__(self) -> str:
         return (f"PoeDataset({str(self.path)!r}, n={self._n}, source={self.source!r}, sr={self.sr}, "
-                f"mics={self.finger.n_mics}, mesh={self.has_mesh}, contact_force={self.has_contact_force})")
+                f"mics={self.finger.n_mics}, mesh={self.has_mesh}, contact_force={self.has_contact_force}, "
+                f"mic_status={self.has_mic_status})")
 
 
 def open_dataset(path) -> PoeDataset:

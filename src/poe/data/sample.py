@@ -6,7 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Sample", "check_array"]
+from .layout import MIC_STATUS_CODES
+
+__all__ = ["Sample", "check_array", "check_mic_status"]
 
 
 def check_array(name: str, value, shape: tuple, *, dtype_kind: str = "f", allow_nan: bool = False) -> np.ndarray:
@@ -61,6 +63,11 @@ class Sample:
     contact_force : float or None
         Normal contact force in newtons (0 without contact); ``None`` when not measured (the
         collector without a force sensor). Given for every sample of a file or for none.
+    mic_status : (n_mics,) uint8 or None
+        Health of each microphone in this clip, codes of :data:`poe.data.MIC_STATUS_CODES`
+        (0 ok, 1 dead, 2 clipped, 3 noisy); status names (``("ok", "dead", ...)``, as
+        :attr:`poe.audio.MicHealth.status`) are accepted too. ``None`` when not checked (the
+        twin). Given for every sample of a file or for none.
     """
 
     audio: np.ndarray
@@ -75,6 +82,7 @@ class Sample:
     contact_depth: float = 0.0
     mesh_vertices: np.ndarray | None = None
     contact_force: float | None = None
+    mic_status: np.ndarray | None = None
 
     def validated(self, *, n_mics: int, n_keypoints: int, n_vertices: int | None = None,
                   n_clip: int | None = None) -> "Sample":
@@ -107,10 +115,33 @@ class Sample:
         for name in ("timestamp", "contact_depth"):
             _check_finite_scalar(name, getattr(self, name))
         force = None if self.contact_force is None else _check_finite_scalar("contact_force", self.contact_force)
+        status = None if self.mic_status is None else check_mic_status(self.mic_status, n_mics)
         return Sample(audio=audio, servo_positions=servo, keypoints=kp, keypoint_visible=vis.astype(bool),
                       cloud=cloud, timestamp=float(self.timestamp), trajectory=int(self.trajectory),
                       contact=bool(self.contact), contact_point=cp, contact_depth=float(self.contact_depth),
-                      mesh_vertices=mesh, contact_force=force)
+                      mesh_vertices=mesh, contact_force=force, mic_status=status)
+
+
+def check_mic_status(value, n_mics: int) -> np.ndarray:
+    """``value`` (codes or status names, one per microphone) as ``(n_mics,) uint8`` codes.
+
+    ``TypeError`` for values that are neither integers nor names, ``ValueError`` for a wrong
+    length, an unknown name or a code outside ``0..len(MIC_STATUS_CODES) - 1``.
+    """
+    arr = np.asarray(value)
+    if arr.ndim != 1 or arr.shape[0] != n_mics:
+        raise ValueError(f"mic_status: expected shape ({n_mics},), got {arr.shape}")
+    if arr.dtype.kind in "US":
+        unknown = [str(v) for v in arr.tolist() if v not in MIC_STATUS_CODES]
+        if unknown:
+            raise ValueError(f"mic_status: expected statuses in {list(MIC_STATUS_CODES)}, got {unknown}")
+        return np.array([MIC_STATUS_CODES.index(str(v)) for v in arr.tolist()], np.uint8)
+    if arr.dtype.kind not in "iu":
+        raise TypeError(f"mic_status: expected integer codes or status names, got dtype {arr.dtype}")
+    if np.any(arr < 0) or np.any(arr >= len(MIC_STATUS_CODES)):
+        raise ValueError(f"mic_status: expected codes in 0..{len(MIC_STATUS_CODES) - 1} "
+                         f"({', '.join(f'{k} {n}' for k, n in enumerate(MIC_STATUS_CODES))}), got {arr.tolist()}")
+    return arr.astype(np.uint8)
 
 
 def _check_finite_scalar(name: str, value) -> float:

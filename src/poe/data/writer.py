@@ -76,6 +76,7 @@ class DatasetWriter:
         self._n_clip: int | None = None
         self._has_mesh: bool | None = None
         self._has_force: bool | None = None
+        self._has_mic_status: bool | None = None
         self._file = None
         if self.path.exists() and not resume and not overwrite:
             raise FileExistsError(f"{self.path} exists; pass resume=True to continue it or overwrite=True")
@@ -100,6 +101,7 @@ class DatasetWriter:
             self._n_clip = int(self._samples["audio"].shape[2])
             self._has_mesh = L.MESH_VERTICES in self._samples
             self._has_force = L.CONTACT_FORCE in self._samples
+            self._has_mic_status = L.MIC_STATUS in self._samples
             self._start_swmr()
 
     # -- file structure -------------------------------------------------------------------
@@ -143,7 +145,7 @@ class DatasetWriter:
     def _truncate_to(self, n: int) -> None:
         """Drop partially written rows after the last completed sample."""
         s = self._samples
-        for name in (*L.SAMPLE_FIELDS, L.MESH_VERTICES, L.CONTACT_FORCE):
+        for name in (*L.SAMPLE_FIELDS, L.MESH_VERTICES, L.CONTACT_FORCE, L.MIC_STATUS):
             if name in s and s[name].shape[0] > n:
                 s[name].resize(n, axis=0)
         off = s[L.CLOUD_OFFSETS]
@@ -167,13 +169,23 @@ class DatasetWriter:
                              chunks=(1, n, 3), compression="gzip", compression_opts=1)
         if sample.contact_force is not None:
             s.create_dataset(L.CONTACT_FORCE, shape=(0,), maxshape=(None,), dtype=np.float32, chunks=(1024,))
+        if sample.mic_status is not None:
+            m = self.finger.n_mics
+            ds = s.create_dataset(L.MIC_STATUS, shape=(0, m), maxshape=(None, m), dtype=np.uint8, chunks=(1024, m))
+            ds.attrs["codes"] = json.dumps(list(L.MIC_STATUS_CODES))
         self._has_mesh = sample.mesh_vertices is not None
         self._has_force = sample.contact_force is not None
+        self._has_mic_status = sample.mic_status is not None
         self._n_clip = sample.audio.shape[1]
 
     # -- public API ----------------------------------------------------------------------
     def __len__(self) -> int:
         return self._n
+
+    @property
+    def has_mic_status(self) -> bool | None:
+        """Whether the file stores ``samples/mic_status`` (None until the first sample decides it)."""
+        return self._has_mic_status
 
     def append(self, sample: Sample) -> int:
         """Validate and append one sample; returns its index. The file is flushed afterwards."""
@@ -197,6 +209,9 @@ class DatasetWriter:
         if self._has_force != (sample.contact_force is not None):
             raise ValueError("contact_force: must be given for every sample or for none "
                              f"(this file {'has' if self._has_force else 'has no'} contact_force)")
+        if self._has_mic_status != (sample.mic_status is not None):
+            raise ValueError("mic_status: must be given for every sample or for none "
+                             f"(this file {'has' if self._has_mic_status else 'has no'} mic_status)")
         i = self._n
         values = {
             "audio": sample.audio, "servo_positions": sample.servo_positions, "keypoints": sample.keypoints,
@@ -208,6 +223,8 @@ class DatasetWriter:
             values[L.MESH_VERTICES] = sample.mesh_vertices
         if self._has_force:
             values[L.CONTACT_FORCE] = sample.contact_force
+        if self._has_mic_status:
+            values[L.MIC_STATUS] = sample.mic_status
         for name, value in values.items():
             ds = s[name]
             ds.resize(i + 1, axis=0)

@@ -10,6 +10,15 @@ again resumes after the last completed sample, on the same trajectory; a resume
 with settings that change the data (trajectory, servo, audio, camera, point-cloud
 settings or the channel map) is refused, naming the differing fields, unless forced
 (``force_resume`` / ``poe-collect --force``).
+
+Microphone health (:class:`poe.audio.MicHealthMonitor`): the start-up background is checked first,
+and a microphone dead in it stops the run before the first sample (:class:`BadMicrophoneError`)
+unless ``allow_bad_mics`` (``poe-collect --allow-bad-mics``); every clip is then checked against
+the background, its statuses are stored in ``samples/mic_status``, and a warning is logged when a
+microphone's status changes to a bad one (not for every sample).
+
+(Over 400 lines: the run, its resume checks and its microphone checks; the resume checks,
+``resume_differences`` and helpers, are the part to move out first.)
 """
 
 from __future__ import annotations
@@ -22,13 +31,16 @@ from typing import Callable, TypeVar
 
 import numpy as np
 
+from ..audio.health import MicHealth, MicHealthMonitor
+from ..audio.mics import mic_name
 from .camera import DirectoryCamera
 from .config import CollectConfig, CollectTrajectoryConfig, ServoBusConfig
 from .microphones import AudioOverflowError, DuplexAudio
 from .pointclouds import CloudProcessor
 from .servos import ServoBus
 
-__all__ = ["plan_trajectory", "CollectResult", "ResumeMismatchError", "collect", "resume_differences"]
+__all__ = ["plan_trajectory", "CollectResult", "ResumeMismatchError", "BadMicrophoneError", "check_background",
+           "collect", "resume_differences"]
 
 logger = logging.getLogger(__name__)
 
@@ -37,7 +49,7 @@ MAX_RETRIES = 3
 
 #: settings that do not change the recorded data: they may differ between a run and its resume
 RESUME_IGNORED = frozenset({
-    "output", "resume", "force_resume", "progress", "trajectory.samples",
+    "output", "resume", "force_resume", "allow_bad_mics", "progress", "trajectory.samples",
     "servo.port", "servo.retries", "servo.latency_timer_ms", "servo.move_timeout_s", "servo.reboot_on_error",
     "servo.write_limits_to_eeprom",
     "audio.device", "audio.latency", "audio.blocksize", "audio.max_overflows", "audio.samplerate",
@@ -49,6 +61,10 @@ T = TypeVar("T")
 
 class ResumeMismatchError(ValueError):
     """The output file was recorded with settings that change the data (raised before anything moves)."""
+
+
+class BadMicrophoneError(ValueError):
+    """A microphone is dead in the start-up background (raised before the first sample is recorded)."""
 
 
 def plan_trajectory(servo: ServoBusConfig, trajectory: CollectTrajectoryConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -92,6 +108,10 @@ class CollectResult:
     duration_s : float
     audio_retries, cloud_retries : int
         Clips re-recorded after an input overflow; clouds re-captured.
+    mic_problem_samples : int
+        Samples of this run with at least one microphone not ``"ok"``.
+    background_health : MicHealth or None
+        The start-up background's microphone health (None if the run stopped before it).
     """
 
     path: Path
@@ -100,6 +120,8 @@ class CollectResult:
     duration_s: float
     audio_retries: int = 0
     cloud_retries: int = 0
+    mic_problem_samples: int = 0
+    background_health: MicHealth | None = None
 
     @property
     def n_total(self) -> int:
@@ -191,6 +213,71 @@ def _with_retries(what: str, func: Callable[[], T], retry_on: type[BaseException
     raise AssertionError("unreachable")  # pragma: no cover
 
 
+class _Quiet(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return False
+
+
+def check_background(background, cfg: CollectConfig) -> MicHealthMonitor:
+    """The run's microphone health monitor; a microphone dead in ``background`` stops the run.
+
+    Parameters
+    ----------
+    background : (n_mics, n_bg) int16 or float32
+        The start-up background recording.
+    cfg : CollectConfig
+
+    Returns
+    -------
+    MicHealthMonitor
+        Its ``background_health`` is logged (a warning unless every microphone is ok).
+
+    Raises
+    ------
+    BadMicrophoneError
+        One line naming the dead microphone(s), unless ``cfg.allow_bad_mics``.
+    """
+    health_logger = logging.getLogger(MicHealthMonitor.__module__)
+    quiet = _Quiet()
+    health_logger.addFilter(quiet)  # the collector reports the background's health itself, once
+    try:
+        monitor = MicHealthMonitor(background, cfg.audio.sr)
+    finally:
+        health_logger.removeFilter(quiet)
+    health = monitor.background_health
+    dead = ", ".join(mic_name(k) for k in health.channels("dead"))
+    if dead and not cfg.allow_bad_mics:
+        raise BadMicrophoneError(f"background: {health.summary()}: refusing to collect with a dead microphone "
+                                 f"({dead}); check its capsule and wiring, or collect anyway (allow_bad_mics: true, "
+                                 "poe-collect --allow-bad-mics)")
+    if health.ok:
+        logger.info("background: %s", health.summary())
+    else:
+        logger.warning("background: %s%s; samples/mic_status marks every sample", health.summary(),
+                       f"; collecting anyway with {dead} dead (allow_bad_mics)" if dead else "")
+    return monitor
+
+
+class _MicWatch:
+    """Checks every clip; logs a microphone's status only when it changes (a warning if to a bad one)."""
+
+    def __init__(self, monitor: MicHealthMonitor, result: CollectResult) -> None:
+        self.monitor, self.result = monitor, result
+        self.last = monitor.background_health.status
+
+    def check(self, i: int, clip) -> MicHealth:
+        health = self.monitor.check(clip)
+        changed = [k for k, (a, b) in enumerate(zip(self.last, health.status)) if a != b]
+        if any(health.status[k] != "ok" for k in changed):
+            logger.warning("sample %d: %s (logged again only when a microphone's status changes)", i, health.summary())
+        elif changed:
+            logger.info("sample %d: %s ok again; %s", i, ", ".join(mic_name(k) for k in changed), health.summary())
+        self.last = health.status
+        if not health.ok:
+            self.result.mic_problem_samples += 1
+        return health
+
+
 def _check_setup(cfg: CollectConfig, finger) -> Path:
     if cfg.audio.n_mics != finger.n_mics:
         raise ValueError(f"audio.channel_map: expected {finger.n_mics} channels (one per microphone), "
@@ -207,9 +294,14 @@ class _Session:
     """One collection run on connected hardware: records and appends samples ``start..end``."""
 
     def __init__(self, cfg: CollectConfig, audio, bus, camera, processor, writer, result: CollectResult,
-                 prompt: Callable[[str], str], progress, t_offset: float) -> None:
+                 prompt: Callable[[str], str], progress, t_offset: float, mics: _MicWatch) -> None:
         self.cfg, self.audio, self.bus, self.camera, self.processor = cfg, audio, bus, camera, processor
         self.writer, self.result, self.prompt, self.progress = writer, result, prompt, progress
+        self.mics = mics
+        self.store_mic_status = writer.has_mic_status is not False
+        if not self.store_mic_status:
+            logger.warning("%s has no samples/mic_status (recorded before poe stored microphone health): "
+                           "resuming without it; microphone health is checked and logged only", writer.path)
         self.t_offset, self.t_start = t_offset, time.monotonic()
         self.reference = None
         self.contact = False
@@ -231,6 +323,7 @@ class _Session:
         self.bus.move_to(target)
         time.sleep(self.cfg.trajectory.dwell_s)
         clip = _with_retries(f"sample {i}", self.audio.record, AudioOverflowError, self._count_audio)
+        health = self.mics.check(i, clip)
         positions = self.bus.read_positions()
         self.bus.check_hardware_errors()
         observation = _with_retries(f"sample {i}", lambda: self.processor.process(self.camera.capture(), reference=self.reference),
@@ -241,12 +334,12 @@ class _Session:
         sample = Sample(audio=clip, servo_positions=positions, keypoints=observation.keypoints,
                         keypoint_visible=observation.keypoint_visible, cloud=observation.cloud,
                         timestamp=self.t_offset + time.monotonic() - self.t_start, trajectory=trajectory_id,
-                        contact=self.contact)
-        return sample, observation
+                        contact=self.contact, mic_status=health.status if self.store_mic_status else None)
+        return sample, observation, health
 
     def run(self, targets: np.ndarray, waypoint: np.ndarray) -> None:
         for i in range(len(self.writer), len(targets)):
-            sample, observation = self.record_sample(i, targets[i], int(waypoint[i]))
+            sample, observation, health = self.record_sample(i, targets[i], int(waypoint[i]))
             self.writer.append(sample)
             self.result.n_written += 1
             self.result.duration_s = time.monotonic() - self.t_start
@@ -255,6 +348,7 @@ class _Session:
                     "visible": int(observation.keypoint_visible.sum()),
                     "points": len(observation.cloud),
                     "overflows": self.audio.input_overflows,
+                    "bad_mics": len(health.problems),
                 })
 
 
@@ -287,6 +381,10 @@ def collect(config: CollectConfig, *, finger=None, camera=None, audio_stream_fac
     ------
     ResumeMismatchError
         Before anything moves, for a resume with other settings (see :func:`resume_differences`).
+    BadMicrophoneError
+        After the background, before the first sample (and before a new file is created), for a
+        microphone dead in the background, unless ``config.allow_bad_mics`` (see
+        :func:`check_background`).
     BaseException
         Whatever stopped the run (``KeyboardInterrupt``, a :class:`~poe.hardware.servos.ServoError`,
         ...), with attribute ``torque_report``: one :class:`~poe.hardware.servos.TorqueOff` per
@@ -310,6 +408,8 @@ def collect(config: CollectConfig, *, finger=None, camera=None, audio_stream_fac
             home = bus.move_to(cfg.servo.home_positions)
             background = audio.background()
             logger.info("background recorded at home pose %s", home.tolist())
+            monitor = check_background(background, cfg)
+            result.background_health = monitor.background_health
             cam = camera(bus) if callable(camera) and not hasattr(camera, "capture") else camera
             cam = DirectoryCamera(cfg.camera) if cam is None else cam
             with DatasetWriter(path, finger=finger, sr=cfg.audio.sr, background=background,
@@ -321,7 +421,7 @@ def collect(config: CollectConfig, *, finger=None, camera=None, audio_stream_fac
                 if result.n_before >= len(targets):
                     logger.info("%s already holds %d samples; nothing to do", path, result.n_before)
                 _Session(cfg, audio, bus, cam, processor, writer, result, input if prompt is None else prompt,
-                         progress, t_offset).run(targets, waypoint)
+                         progress, t_offset, _MicWatch(monitor, result)).run(targets, waypoint)
     except BaseException as exc:
         try:
             exc.torque_report = list(bus.torque_report)

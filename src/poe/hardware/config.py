@@ -322,6 +322,10 @@ class CollectConfig:
     (everything that changes the data: see :func:`poe.hardware.collect.resume_differences`);
     ``force_resume`` (``poe-collect --force``) continues it anyway, with a warning naming the
     differing fields.
+
+    ``allow_bad_mics`` (``poe-collect --allow-bad-mics``): collect even when a microphone is dead
+    in the start-up background (by default the collector refuses to start, naming it); every
+    sample's microphone health is stored in ``samples/mic_status`` either way.
     """
 
     output: Path = Path("data/hardware.h5")
@@ -332,6 +336,7 @@ class CollectConfig:
     trajectory: CollectTrajectoryConfig = field(default_factory=CollectTrajectoryConfig)
     resume: bool = True
     force_resume: bool = False
+    allow_bad_mics: bool = False
     progress: bool = True
 
 
