@@ -313,7 +313,9 @@ class ContactEstimator:
             raise ValueError(f"features: expected shape (k, {self.input_dim}), got {np.shape(features)}")
         p, out = self.backend.predict(self.x_norm.transform(x))
         y = out * self.y_norm.std + self.y_norm.mean
-        loc, _, _ = rest_projector(self.finger).project(np.nan_to_num(y[:, :3]))
+        if getattr(self, "_projector", None) is None:
+            self._projector = rest_projector(self.finger)
+        loc, _, _ = self._projector.project(np.nan_to_num(y[:, :3]))
         h, az = height_azimuth(loc)
         force = np.maximum(y[:, 4], 0.0) if self.has_force else None
         return ContactPrediction(probability=p, contact=p >= self.threshold, location=loc, height=h, azimuth=az,

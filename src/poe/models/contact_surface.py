@@ -140,13 +140,15 @@ def outer_faces(finger) -> np.ndarray:
     return np.asarray(finger.faces)[finger.outer_face_mask()]
 
 
+_REST_PROJECTORS: dict[str, SurfaceProjector] = {}
+
+
 def rest_projector(finger) -> SurfaceProjector:
-    """Projector onto the rest outer surface of ``finger`` (cached on the finger object)."""
-    cached = getattr(finger, "_contact_rest_projector", None)
-    if cached is None:
-        cached = SurfaceProjector(finger.vertices, outer_faces(finger))
-        object.__setattr__(finger, "_contact_rest_projector", cached)  # Finger is a frozen dataclass
-    return cached
+    """Projector onto the rest outer surface of ``finger`` (cached per finger geometry)."""
+    key = finger.to_metadata()
+    if key not in _REST_PROJECTORS:
+        _REST_PROJECTORS[key] = SurfaceProjector(finger.vertices, outer_faces(finger))
+    return _REST_PROJECTORS[key]
 
 
 def height_azimuth(points) -> tuple[np.ndarray, np.ndarray]:
