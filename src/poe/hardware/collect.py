@@ -253,7 +253,7 @@ def check_background(background, cfg: CollectConfig) -> MicHealthMonitor:
     if health.ok:
         logger.info("background: %s", health.summary())
     else:
-        logger.warning("background: %s%s; samples/mic_status marks every sample", health.summary(),
+        logger.warning("background: %s%s; every sample's microphones are checked and marked", health.summary(),
                        f"; collecting anyway with {dead} dead (allow_bad_mics)" if dead else "")
     return monitor
 
