@@ -4,7 +4,7 @@ audio:
   sr: 16000               # replaced by the model's feature sample rate
   input_channels: 8
   channel_map: [0, 1, 2, 3, 4, 5]
-  excitation: white_noise
+  excitation: white
   amplitude: 0.3
   background_s: 1.0
   latency: low

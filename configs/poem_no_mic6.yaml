@@ -19,6 +19,8 @@ poem:
   min_visible_fraction: 0.02
   surface_points: 8000
   surface: outer
+  mic_dropout: 0.3         # 30 % of training samples lose one random mic: a dead mic at inference costs <= 1.4x, not 12-25x (benchmarks/dead_mic.py)
+  dead_mic_db: -20.0       # a mic this far below its background is left out at inference
 train:
   epochs: 300
   batch_size: 32

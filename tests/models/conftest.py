@@ -25,8 +25,9 @@ def displacement(points, u, finger, bend_mm=12.0):
     return bend_mm * s[:, None] * np.array([u[0], u[1], 0.0])[None]
 
 
-def make_learnable_dataset(path, n=60, *, seed=0, visible=True, cloud_points=300, finger=None):
-    """Write a learnable synthetic dataset; returns the latents (n, 2)."""
+def make_learnable_dataset(path, n=60, *, seed=0, visible=True, cloud_points=300, finger=None, dead_mic=None):
+    """Write a learnable synthetic dataset; returns the latents (n, 2). ``dead_mic``: a channel
+    that is all zeros in every clip (the background keeps it, as when a wire breaks after start-up)."""
     from poe.data import DatasetWriter, Sample
     from poe.models.surface_samples import SurfaceSamples
 
@@ -55,6 +56,8 @@ def make_learnable_dataset(path, n=60, *, seed=0, visible=True, cloud_points=300
             if visible and i % 5 == 1:
                 vis[i % finger.n_keypoints] = False
             vis[HIDDEN_MARKER] = False  # one marker the camera never sees
+            if dead_mic is not None:
+                clip[dead_mic] = 0.0
             w.append(Sample(audio=(clip * 32767).astype(np.int16),
                             servo_positions=np.round(2048 + 400 * u[i]).astype(int),
                             keypoints=kp, keypoint_visible=vis, cloud=cloud, timestamp=0.25 * i,

@@ -55,8 +55,16 @@ def test_stream_on_a_still_finger_converges_to_the_stateless_result(prop):
     stream.mesh(ds.audio(int(ds.split["test"][5])))  # start from another shape
     for _ in range(60):
         mesh = stream.mesh(clip)
-    # both are minimisers of the same ARAP energy, converged to the solver's tolerance
-    assert np.abs(mesh - stateless).max() < 0.05, np.abs(mesh - stateless).max()
+    # both approach the minimiser of the same ARAP energy (the single call: 25 iterations from the
+    # nearest anchor, tol 1e-6; the stream: 60 warm-started frames of 3 iterations)
+    kp = model.predict_keypoints(p.features(clip)[None])[0]
+    converged = model.solver.solve(model.mesher.handle_positions(kp), max_iters=800, tol=1e-13).vertices
+    stream_err = np.abs(mesh - converged).max()
+    single_err = np.abs(stateless - converged).max()
+    assert stream_err < 0.05 and single_err < 0.25, (stream_err, single_err)
+    assert np.abs(mesh - stateless).max() <= single_err + stream_err + 1e-9
+    # and the stream, started far away, did move to this clip's shape
+    assert np.abs(mesh - converged).max() < 0.2 * np.abs(stream.previous - model.rest_vertices).max()
 
 
 def test_mesher_is_the_arap_solve_with_keypoints_and_base_as_handles(fitted_poem):

@@ -125,6 +125,9 @@ class LiveStats:
         Per stage (audio wait, features, model, output, total): mean and 95th percentile (ms).
     overflows : int
         Input overflows of the audio stream.
+    mic_health : str
+        The latest microphone health (:meth:`poe.audio.MicHealth.summary`), checked on the
+        background and at every report.
     """
 
     frames: int = 0
@@ -132,6 +135,7 @@ class LiveStats:
     duration_s: float = 0.0
     overflows: int = 0
     latency_ms: dict = field(default_factory=dict)
+    mic_health: str = "not checked"
 
     @property
     def rate_hz(self) -> float:
@@ -142,7 +146,7 @@ class LiveStats:
                  f"{self.overflows} input overflows)"]
         for stage, (mean, p95) in self.latency_ms.items():
             parts.append(f"{stage} {mean:.1f}/{p95:.1f} ms")
-        return "; ".join(parts) + " (mean/p95)"
+        return "; ".join(parts) + f" (mean/p95); microphones: {self.mic_health}"
 
 
 def _latency(samples: dict[str, list[float]]) -> dict:
@@ -171,6 +175,40 @@ def make_sink(config: LiveConfig, faces):
     if config.output is not None:
         return FrameWriter(config.output, faces, config.save_every, config.save_format)
     return None
+
+
+def _background_health(proprioceptor) -> str:
+    """One line on the background's microphones (logged as a warning when one is not ok)."""
+    try:
+        health = proprioceptor.health_monitor.background_health
+    except ValueError as exc:  # a mic-subset model without this session's background
+        return f"not checked ({exc})"
+    if not health.ok:
+        logger.warning("live: background microphones: %s", health.summary())
+    return health.summary()
+
+
+def _keep_recent(recent, block, n: int):
+    block = np.asarray(block)
+    if block.ndim != 2 or block.shape[-1] == 0:
+        return recent
+    joined = block if recent is None else np.concatenate([recent, block], axis=-1)
+    return joined[..., -n:]
+
+
+def _clip_health(proprioceptor, recent, previous: str) -> str:
+    """Health of the newest samples (warned about when not ok); the live loop keeps running either way."""
+    if recent is None or recent.shape[-1] < proprioceptor.extractor.config.n_fft:
+        return previous
+    try:
+        health = proprioceptor.mic_health(recent)
+    except ValueError as exc:
+        return f"not checked ({exc})"
+    if not health.ok:
+        logger.warning("live: microphones: %s (shapes keep coming%s)", health.summary(),
+                       "; dead microphones are left out" if getattr(proprioceptor.model, "handles_dead_mics", False)
+                       else "; this model was not trained to leave microphones out")
+    return health.summary()
 
 
 def run_live(config: LiveConfig, model, *, audio: DuplexAudio | None = None, sink=None,
@@ -208,6 +246,8 @@ def run_live(config: LiveConfig, model, *, audio: DuplexAudio | None = None, sin
     try:
         background = audio.background()
         shapes = Proprioceptor(model, background, config.audio.sr).stream()
+        stats.mic_health = _background_health(shapes.proprioceptor)
+        recent = None  # the newest clip's worth of samples, for the microphone health in each report
         hop_s = config.hop_s
         stream = StreamingFeatureExtractor(shapes.proprioceptor.extractor, hop_s)
         logger.info("live: background recorded; windows of %d samples every %d samples (%.1f ms)",
@@ -220,6 +260,7 @@ def run_live(config: LiveConfig, model, *, audio: DuplexAudio | None = None, sin
             if t_end is not None and t0 >= t_end:
                 break
             block, frame = audio.read_since(frame, timeout_s=max(2.0, 10 * hop_s))
+            recent = _keep_recent(recent, block, stream.window_samples)
             t1 = time.monotonic()
             features = stream.push(block)
             t2 = time.monotonic()
@@ -245,6 +286,7 @@ def run_live(config: LiveConfig, model, *, audio: DuplexAudio | None = None, sin
             if t4 - t_report >= config.report_every_s:
                 stats.duration_s, stats.latency_ms = t_last - t_first, _latency(timings)
                 stats.overflows = audio.input_overflows
+                stats.mic_health = _clip_health(shapes.proprioceptor, recent, stats.mic_health)
                 logger.info("live: %s", stats.summary())
                 if on_report is not None:
                     on_report(stats)

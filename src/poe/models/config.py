@@ -161,6 +161,14 @@ class POEMConfig:
     min_visible_fraction : float
         A key point is an ARAP handle only if it was visible in at least this share of the
         training samples (markers the camera never saw have no supervision; they are left free).
+    mic_dropout : float
+        Probability that a training sample loses one random microphone (its features zeroed, a
+        mask input set; see :mod:`poe.models.keypoint_mlp`), so that the model still estimates the
+        shape when a microphone dies. 0 (the paper's POE-M) trains without the mask input.
+    dead_mic_db : float
+        With ``mic_dropout > 0``, a microphone whose features average below this (dB relative to
+        the background) is treated as dead and left out at inference (-20 dB, as
+        ``poe.audio.MicHealthConfig.dead_db``).
     """
 
     mlp: KeypointMLPConfig = field(default_factory=KeypointMLPConfig)
@@ -175,8 +183,12 @@ class POEMConfig:
     surface_points: int = 8000
     surface: Literal["outer", "all"] = "outer"
     min_visible_fraction: float = 0.02
+    mic_dropout: float = 0.0
+    dead_mic_db: float = -20.0
 
     def __post_init__(self) -> None:
+        check_float("poem.mic_dropout", self.mic_dropout, minimum=0.0, strict=False, maximum=1.0, maximum_strict=True)
+        check_float("poem.dead_mic_db", self.dead_mic_db, minimum=None, maximum=0.0, maximum_strict=True)
         _positive_float("poem.lam", self.lam, allow_zero=True)
         if not 0.0 <= float(self.min_visible_fraction) <= 1.0:
             raise ValueError(f"poem.min_visible_fraction: expected a float in [0, 1], got {self.min_visible_fraction!r}")

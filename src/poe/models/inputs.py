@@ -20,7 +20,7 @@ from ..audio import FeatureConfig, FeatureExtractor
 logger = logging.getLogger(__name__)
 
 __all__ = ["Standardizer", "make_feature_extractor", "audio_features", "servo_inputs", "keypoint_targets",
-           "check_indices"]
+           "check_indices", "check_dataset_mics"]
 
 
 def check_indices(ds, indices) -> np.ndarray:
@@ -99,6 +99,34 @@ def _require_keys(state, keys, what: str) -> None:
     missing = [k for k in keys if k not in state]
     if missing:
         raise ValueError(f"{what}: checkpoint state lacks {missing} (has {sorted(state)})")
+
+
+def check_dataset_mics(ds, mics=None, *, n_clips: int = 32) -> dict[str, str]:
+    """Microphone health of a dataset: its background and ``n_clips`` evenly spaced clips.
+
+    Returns ``{mic name: status}`` for the microphones (of ``mics``, default all) that are not
+    ``"ok"`` in the background or in more than half of the clips checked, and logs one warning
+    naming them (training on a dead microphone silently teaches the model that channel's noise).
+    """
+    from ..audio import MicHealthMonitor, mic_name
+
+    mics = tuple(range(ds.finger.n_mics)) if mics is None else tuple(mics)
+    monitor = MicHealthMonitor(ds.background, ds.sr)
+    bad: dict[str, str] = {}
+    for m in mics:
+        if monitor.background_health.status[m] != "ok":
+            bad[mic_name(m)] = f"{monitor.background_health.status[m]} in the background"
+    picks = np.unique(np.linspace(0, len(ds) - 1, min(n_clips, len(ds))).astype(int)) if len(ds) else []
+    statuses = [monitor.check(ds.audio(int(i))).status for i in picks]
+    for m in mics:
+        worst = [s[m] for s in statuses if s[m] != "ok"]
+        if len(worst) > len(statuses) / 2 and mic_name(m) not in bad:
+            common = max(set(worst), key=worst.count)
+            bad[mic_name(m)] = f"{common} in {len(worst)} of {len(statuses)} clips checked"
+    if bad:
+        logger.warning("%s: microphone problem(s) in the training data: %s", getattr(ds, "path", "dataset"),
+                       "; ".join(f"{k} {v}" for k, v in bad.items()))
+    return bad
 
 
 class Standardizer:
@@ -180,10 +208,15 @@ class AudioInput:
         return self.config.dim
 
     def fit(self, ds) -> "AudioInput":
-        """Resolve sr and channels from ``ds`` and keep its background spectrum."""
+        """Resolve sr and channels from ``ds`` and keep its background spectrum.
+
+        Warns (log) naming every used microphone that is dead, clipped or noisy in the dataset's
+        background or in most of a sample of its clips (:func:`check_dataset_mics`).
+        """
         ex = make_feature_extractor(self.config, ds)
         self.config = ex.config
         self.background_power = np.asarray(ex.background_power, np.float64)
+        check_dataset_mics(ds, self.config.mic_indices)
         return self
 
     def extractor(self, background=None, sr: int | None = None) -> FeatureExtractor:

@@ -3,6 +3,13 @@
 A two-layer MLP (``dim -> 256 -> 21`` by default) on standardised features, predicting
 standardised marker displacements (observed minus rest position, mm), trained with an MSE
 masked where a marker was hidden.
+
+Microphone dropout (``mic_dropout > 0``): the features are ``n_groups`` equal blocks, one per
+microphone. The network then also takes a mask (one input per microphone, 1 = missing); during
+training each sample, with probability ``mic_dropout``, loses one microphone chosen at random (its
+standardised block set to 0, its mask bit to 1), so the network learns to estimate the shape from
+the other five. At inference :meth:`KeypointRegressor.predict` takes the missing microphones
+(``dead``); validation (early stopping) always uses all microphones.
 """
 
 from __future__ import annotations
@@ -43,16 +50,46 @@ class KeypointRegressor:
     config : KeypointMLPConfig
     """
 
-    def __init__(self, input_dim: int, n_keypoints: int, config: KeypointMLPConfig):
+    def __init__(self, input_dim: int, n_keypoints: int, config: KeypointMLPConfig, *, n_groups: int = 1,
+                 mic_dropout: float = 0.0):
         self.input_dim = int(input_dim)
         self.n_keypoints = int(n_keypoints)
         self.config = config
+        self.n_groups = int(n_groups)
+        self.mic_dropout = float(mic_dropout)
+        if self.n_groups < 1 or self.input_dim % self.n_groups:
+            raise ValueError(f"n_groups: expected a divisor of input_dim {self.input_dim}, got {n_groups}")
+        self.masked = self.mic_dropout > 0
         out = 3 * self.n_keypoints
-        self.net = build_mlp([self.input_dim, *config.hidden, out], config.dropout)
+        net_in = self.input_dim + (self.n_groups if self.masked else 0)
+        self.net = build_mlp([net_in, *config.hidden, out], config.dropout)
         self.net.eval()
         self.x_norm = Standardizer(np.zeros(self.input_dim), np.ones(self.input_dim))
         self.y_norm = Standardizer(np.zeros(out), np.ones(out))
         self._device = None
+
+    # -- microphone masks ------------------------------------------------------------------
+    def _net_input(self, z, dead):
+        """Standardised features (k, d) tensor and missing mics (k, n_groups) float tensor -> net input."""
+        import torch
+
+        if not self.masked:
+            return z
+        keep = 1.0 - dead.repeat_interleave(self.input_dim // self.n_groups, dim=1)
+        return torch.cat([z * keep, dead], dim=1)
+
+    def _check_dead(self, dead, k: int) -> np.ndarray:
+        if dead is None:
+            return np.zeros((k, self.n_groups), np.float32)
+        d = np.asarray(dead, bool)
+        if d.ndim == 1:
+            d = np.broadcast_to(d, (k, d.shape[0]))
+        if d.shape != (k, self.n_groups):
+            raise ValueError(f"dead: expected shape ({k}, {self.n_groups}) or ({self.n_groups},), got {np.shape(dead)}")
+        if d.any() and not self.masked:
+            raise ValueError("dead: this key-point model was trained without microphone dropout (poem.mic_dropout=0); "
+                             "it cannot leave out microphones")
+        return d.astype(np.float32)
 
     # -- shapes ----------------------------------------------------------------------------
     def _check_x(self, x) -> np.ndarray:
@@ -102,17 +139,24 @@ class KeypointRegressor:
         MV = torch.as_tensor(mv if mv is not None else np.zeros_like(yv, bool), device=dev, dtype=torch.float32)
         std = torch.as_tensor(self.y_norm.std, device=dev)
         mean = torch.as_tensor(self.y_norm.mean, device=dev)
+        gen = torch.Generator().manual_seed(train.seed + 1)  # the dropped microphones (CPU, seeded)
+        clean_val = torch.zeros((len(XV), self.n_groups), device=dev)
 
         def batch_loss(idx):
             idx = idx.to(dev)
-            err = (self.net(X[idx]) - Y[idx]) ** 2 * M[idx]
+            dead = torch.zeros((len(idx), self.n_groups))
+            if self.masked:
+                drop = torch.rand(len(idx), generator=gen) < self.mic_dropout
+                mic = torch.randint(0, self.n_groups, (len(idx),), generator=gen)
+                dead[drop, mic[drop]] = 1.0
+            err = (self.net(self._net_input(X[idx], dead.to(dev))) - Y[idx]) ** 2 * M[idx]
             return err.sum() / M[idx].sum().clamp_min(1.0)
 
         def val_loss():
             if float(MV.sum()) == 0:
                 return float("nan")
             with torch.no_grad():
-                pred = self.net(XV) * std + mean
+                pred = self.net(self._net_input(XV, clean_val)) * std + mean
                 return float((((pred - YV) ** 2) * MV).sum() / MV.sum().clamp_min(1.0))
 
         info = train_loop(self.net, len(X), batch_loss, val_loss, train, metrics=metrics, desc="poem keypoints")
@@ -122,13 +166,17 @@ class KeypointRegressor:
         return info
 
     # -- inference -------------------------------------------------------------------------
-    def predict(self, x) -> np.ndarray:
-        """Displacements (k, n_keypoints, 3) float64 mm for features ``x`` (k, d)."""
+    def predict(self, x, dead=None) -> np.ndarray:
+        """Displacements (k, n_keypoints, 3) float64 mm for features ``x`` (k, d).
+
+        ``dead`` (k, n_groups) or (n_groups,) bool: microphones to leave out (mic-dropout models only).
+        """
         import torch
 
         z = self.x_norm.transform(self._check_x(x))
+        d = self._check_dead(dead, len(z))
         with torch.no_grad():
-            out = self.net(torch.as_tensor(z)).numpy()
+            out = self.net(self._net_input(torch.as_tensor(z), torch.as_tensor(d))).numpy()
         return self.y_norm.inverse(out).astype(np.float64).reshape(len(z), self.n_keypoints, 3)
 
     def predict_one(self, x) -> np.ndarray:

@@ -52,11 +52,30 @@ class POEM(ShapeModel):
     def __init__(self, config, finger):
         super().__init__(config, finger)
         self.input = AudioInput(config.features)
-        self.regressor = KeypointRegressor(self.input.dim, finger.n_keypoints, config.poem.mlp)
+        self.regressor = self._make_regressor()
         self.keypoints_used = np.ones(finger.n_keypoints, bool)
         self.anchor_keypoints = None  # (a, 3 * used) anchor poses for eval_start="anchor"
         self._mesher = None
         self._samples: dict[int, SurfaceSamples] = {}
+
+    def _make_regressor(self) -> KeypointRegressor:
+        return KeypointRegressor(self.input.dim, self.finger.n_keypoints, self.config.poem.mlp,
+                                 n_groups=len(self.input.config.mic_indices), mic_dropout=self.config.poem.mic_dropout)
+
+    @property
+    def handles_dead_mics(self) -> bool:
+        """True when the key-point MLP was trained with microphone dropout (``poem.mic_dropout > 0``)."""
+        return self.regressor.masked
+
+    def dead_mics(self, x) -> np.ndarray:
+        """(k, n_mics) bool: microphones whose features in ``x`` (k, input_dim) are, averaged over
+        their bins, more than ``-poem.dead_mic_db`` dB below the background (a dead or unplugged mic).
+        Features not in dB (``features.db=False``) are never judged (all False)."""
+        x = self.check_inputs(x)
+        blocks = x.reshape(len(x), len(self.input.config.mic_indices), -1)
+        if not self.input.config.db:
+            return np.zeros(blocks.shape[:2], bool)
+        return blocks.mean(axis=2) < self.config.poem.dead_mic_db
 
     # -- geometry helpers --------------------------------------------------------------------
     @property
@@ -116,7 +135,7 @@ class POEM(ShapeModel):
             vv = np.zeros((len(val_idx), self.finger.n_keypoints), bool)
         self.input.fit(ds)
         self.config.features = self.input.config  # the model's own copy of the config
-        self.regressor = KeypointRegressor(self.input.dim, self.finger.n_keypoints, self.config.poem.mlp)
+        self.regressor = self._make_regressor()
         share = vis.mean(axis=0)
         self.keypoints_used = share >= max(self.config.poem.min_visible_fraction, 1e-12)
         self._mesher = None
@@ -133,13 +152,21 @@ class POEM(ShapeModel):
         return info
 
     # -- inference ---------------------------------------------------------------------------
-    def predict_keypoints(self, x) -> np.ndarray:
+    def predict_keypoints(self, x, *, dead=None) -> np.ndarray:
         """Key-point positions (k, 7, 3) float64 mm for features ``x`` (k, input_dim).
 
         Key points that are not handles (never seen in training, see ``keypoints_used``) are NaN.
+        ``dead`` (k, n_mics) or (n_mics,) bool leaves microphones out; by default a model trained
+        with microphone dropout leaves out the microphones :meth:`dead_mics` finds in ``x`` (a model
+        trained without it uses every microphone as it is).
         """
         self._check_fitted()
-        kp = np.asarray(self.finger.keypoint_positions)[None] + self.regressor.predict(self.check_inputs(x))
+        x = self.check_inputs(x)
+        if dead is None and self.handles_dead_mics:
+            dead = self.dead_mics(x)
+            if dead.any():
+                logger.debug("POE-M: leaving out dead microphone(s) %s", sorted(set(np.nonzero(dead)[1].tolist())))
+        kp = np.asarray(self.finger.keypoint_positions)[None] + self.regressor.predict(x, dead)
         kp[:, ~self.keypoints_used] = np.nan
         return kp
 
@@ -237,7 +264,7 @@ class POEM(ShapeModel):
         sd, path = read_checkpoint(directory)
         self.input = AudioInput(self.config.features)
         self.input.load_state(sd)
-        self.regressor = KeypointRegressor(self.input.dim, self.finger.n_keypoints, self.config.poem.mlp)
+        self.regressor = self._make_regressor()
         self.regressor.load_state_dict(sd, "keypoints.")
         used = sd["keypoints_used"].numpy().astype(bool)
         if used.shape != (self.finger.n_keypoints,):

@@ -63,6 +63,8 @@ class Proprioceptor:
             raise ValueError("sr: the sample rate of the background and clips is required with background")
         self.model = model
         self.extractor = model.input.extractor(background, sr)
+        self._background = background
+        self._health = None
 
     @classmethod
     def from_run(cls, run_dir, background=None, sr: int | None = None) -> "Proprioceptor":
@@ -108,6 +110,32 @@ class Proprioceptor:
         """Deformed mesh vertices (n, 3) float64 mm of one raw clip (POE-M only); stateless."""
         self._require_mesh()
         return self.model.predict_meshes(self.features(clip)[None])[0]
+
+    @property
+    def health_monitor(self):
+        """The :class:`poe.audio.MicHealthMonitor` of this session's background (built on first use)."""
+        if self._health is None:
+            from ..audio import MicHealthMonitor
+
+            fx = self.extractor
+            if self._background is not None:
+                self._health = MicHealthMonitor(self._background, fx.config.sr, front_end=fx.front_end)
+            elif len(fx.config.mic_indices) == fx.config.n_channels:
+                self._health = MicHealthMonitor.from_background_power(fx.background_power, fx.config.sr,
+                                                                      front_end=fx.front_end)
+            else:
+                raise ValueError("mic_health: this model uses a subset of the microphones and stores only their "
+                                 "background; pass this session's background recording to Proprioceptor")
+        return self._health
+
+    def mic_health(self, clip):
+        """Per-microphone status of a raw clip (n_mics, samples): a :class:`poe.audio.MicHealth`
+        (``ok``, ``dead``, ``clipped`` or ``noisy`` for each microphone, against the background).
+
+        A POE-M trained with microphone dropout (``poem.mic_dropout > 0``) leaves dead microphones
+        out by itself (:meth:`POEM.dead_mics`); other models use every microphone as it is.
+        """
+        return self.health_monitor.check(clip)
 
     def stream(self) -> "ShapeStream":
         """A new :class:`ShapeStream` (warm-started frames) on this predictor."""
