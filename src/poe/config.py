@@ -10,7 +10,11 @@ allowed, e.g.::
 
     ValueError: unknown key 'train.lrr'; allowed keys of 'train': batch_size, epochs, lr
 
-Dataclasses validate their own values in ``__post_init__`` (raising ``ValueError``).
+Dataclasses validate their own values in ``__post_init__`` (with the checks of :mod:`poe.validation`).
+
+A renamed field keeps loading under its old name: a dataclass lists ``RENAMED_KEYS = {"old": "new"}``
+(a class attribute, not a field) and :func:`config_from_dict` maps the old key to the new one with a
+``DeprecationWarning``; saved configs only ever contain the new names.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
+import warnings
 from pathlib import Path
 from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
@@ -136,6 +141,7 @@ def config_from_dict(cls: type[T], data: dict | None, *, _prefix: str = "") -> T
     data = {} if data is None else data
     if not isinstance(data, dict):
         raise ValueError(f"{_prefix or cls.__name__!r}: expected a mapping, got {data!r}")
+    data = _rename_deprecated_keys(cls, data, _prefix)
     hints = get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     kwargs = {}
@@ -149,6 +155,23 @@ def config_from_dict(cls: type[T], data: dict | None, *, _prefix: str = "") -> T
         return cls(**kwargs)
     except TypeError as exc:
         raise ValueError(f"{_prefix or cls.__name__}: {exc}") from exc
+
+
+def _rename_deprecated_keys(cls, data: dict, prefix: str) -> dict:
+    """``data`` with the old keys of ``cls.RENAMED_KEYS`` renamed (DeprecationWarning each)."""
+    renamed = getattr(cls, "RENAMED_KEYS", None) or {}
+    if not any(old in data for old in renamed):
+        return data
+    data = dict(data)
+    for old, new in renamed.items():
+        if old not in data:
+            continue
+        full_old, full_new = (f"{prefix}.{old}", f"{prefix}.{new}") if prefix else (old, new)
+        if new in data:
+            raise ValueError(f"{full_old!r} is the deprecated name of {full_new!r}; give only {full_new!r}")
+        warnings.warn(f"config key {full_old!r} is deprecated; use {full_new!r}", DeprecationWarning, stacklevel=3)
+        data[new] = data.pop(old)
+    return data
 
 
 def config_to_dict(cfg: Any) -> Any:

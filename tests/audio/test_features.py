@@ -176,7 +176,7 @@ def test_silent_background_is_floored(caplog):
         ({"n_fft": 1}, "n_fft: expected an int >= 2"),
         ({"hop_length": 0}, "hop_length: expected an int >= 1"),
         ({"scaling": "magnitude"}, "scaling: expected 'density' or 'spectrum'"),
-        ({"clip_seconds": 0.001}, "clip_seconds: expected at least n_fft / sr"),
+        ({"clip_s": 0.001}, "clip_s: expected at least n_fft / sr"),
         ({"amin": 0.0}, "amin: expected a positive float"),
     ],
 )
@@ -214,7 +214,7 @@ def test_audio_format_round_trip_and_check(recordings):
     assert cfg.audio_format == AudioFormat(sr=16000, n_channels=6, clip_s=0.25, background_s=1.0)
     fmt = AudioFormat(sr=32000, n_channels=8, clip_s=0.5, background_s=2.0)
     back = FeatureConfig.from_audio_format(fmt, mics=(0, 7), db=False)
-    assert (back.sr, back.n_channels, back.clip_seconds, back.background_seconds) == (32000, 8, 0.5, 2.0)
+    assert (back.sr, back.n_channels, back.clip_s, back.background_s) == (32000, 8, 0.5, 2.0)
     assert back.mics == (0, 7) and not back.db and back.audio_format == fmt
     assert back.clip_samples == fmt.clip_samples == 16000
     with pytest.raises(ValueError, match=r"from_audio_format: \['sr'\] come from the AudioFormat"):
@@ -225,10 +225,19 @@ def test_audio_format_round_trip_and_check(recordings):
     with pytest.raises(ValueError, match=r"config does not match the recording's audio format: "
                                          r"sr=16000 \(audio format: 48000\), n_channels=6 \(audio format: 4\)"):
         cfg.check_audio_format(AudioFormat(sr=48000, n_channels=4))
-    with pytest.raises(ValueError, match=r"clip_seconds=0.25 \(audio format: 0.5\)"):
+    with pytest.raises(ValueError, match=r"clip_s=0.25 \(audio format: 0.5\)"):
         cfg.check_audio_format(AudioFormat(clip_s=0.5), lengths=True)
     background, clips = recordings
     fx = FeatureExtractor(FeatureConfig(), background, audio_format=AudioFormat())
     assert fx.transform(clips[0]).shape == (504,)
     with pytest.raises(ValueError, match=r"sr=16000 \(audio format: 44100\)"):
         FeatureExtractor(FeatureConfig(), background, audio_format=AudioFormat(sr=44100))
+
+
+def test_old_clip_length_keys_of_saved_runs_still_load():
+    from poe.config import config_from_dict, config_to_dict
+
+    with pytest.warns(DeprecationWarning, match="config key 'clip_seconds' is deprecated; use 'clip_s'"):
+        cfg = config_from_dict(FeatureConfig, {"clip_seconds": 0.5, "background_seconds": 2.0})
+    assert (cfg.clip_s, cfg.background_s) == (0.5, 2.0)
+    assert "clip_seconds" not in config_to_dict(cfg)

@@ -50,9 +50,15 @@ def test_old_spellings_still_load_with_a_deprecation_warning(tmp_path):
     old.write_text("audio:\n  samplerate: 8000\n  excitation: white_noise\n  chirp_f1: 4000.0\n")
     with pytest.warns(DeprecationWarning) as record:
         cfg = load_config(CollectConfig, old)
-    assert {str(w.message) for w in record} >= {"audio.samplerate is deprecated; use audio.sr",
+    assert {str(w.message) for w in record} >= {"config key 'audio.samplerate' is deprecated; use 'audio.sr'",
                                                 "audio.excitation 'white_noise' is deprecated; use 'white'"}
-    assert cfg.audio.sr == 8000 and cfg.audio.excitation == "white" and cfg.audio.samplerate is None
+    assert cfg.audio.sr == 8000 and cfg.audio.excitation == "white" and not hasattr(cfg.audio, "samplerate")
+    # saved configs hold only the new names
+    from poe.config import config_to_dict
+
+    assert "samplerate" not in config_to_dict(cfg.audio) and config_to_dict(cfg.audio)["sr"] == 8000
+    with pytest.raises(ValueError, match="'audio.samplerate' is the deprecated name of 'audio.sr'; give only"):
+        load_config(CollectConfig, None, ["audio.samplerate=8000", "audio.sr=8000"])
     assert cfg.audio.clip_samples == 2000
 
 

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 
@@ -66,11 +66,14 @@ class FeatureConfig:
     mics : tuple of int, optional
         0-based channels used, in output order (``None``: all; ``(1, 2, 3, 4, 5)`` is the
         paper's "-mic1" ablation).
-    clip_seconds : float
+    clip_s : float
         Length of one clip (0.25 s): the window of the streaming extractor.
-    background_seconds : float
+    background_s : float
         Length of the background recording (1.0 s), for recorders.
     """
+
+    #: Old YAML keys still accepted (saved runs of poe <= 0.1), see :mod:`poe.config`.
+    RENAMED_KEYS: ClassVar[dict[str, str]] = {"clip_seconds": "clip_s", "background_seconds": "background_s"}
 
     sr: int = 16000
     n_fft: int = 168
@@ -85,8 +88,8 @@ class FeatureConfig:
     amin: float = 1e-20
     n_channels: int = 6
     mics: tuple[int, ...] | None = None
-    clip_seconds: float = 0.25
-    background_seconds: float = 1.0
+    clip_s: float = 0.25
+    background_s: float = 1.0
 
     def __post_init__(self) -> None:
         def _int(name: str, lo: int) -> None:
@@ -123,7 +126,7 @@ class FeatureConfig:
                     f"(0 = mic1), got {self.mics!r}"
                 )
             self.mics = tuple(int(m) for m in mics)
-        for name in ("clip_seconds", "background_seconds"):
+        for name in ("clip_s", "background_s"):
             if not float(getattr(self, name)) * self.sr >= self.n_fft:
                 raise ValueError(
                     f"{name}: expected at least n_fft / sr = {self.n_fft / self.sr:.4g} s, "
@@ -165,16 +168,15 @@ class FeatureConfig:
 
     @property
     def clip_samples(self) -> int:
-        """Samples per clip, ``round(clip_seconds * sr)`` (4000)."""
-        return int(round(self.clip_seconds * self.sr))
+        """Samples per clip, ``round(clip_s * sr)`` (4000)."""
+        return int(round(self.clip_s * self.sr))
 
     # -- the shared recording format ---------------------------------------------------
     @property
     def audio_format(self) -> AudioFormat:
-        """This config's recording format: ``AudioFormat(sr, n_channels, clip_s=clip_seconds,
-        background_s=background_seconds)``."""
+        """This config's recording format: ``AudioFormat(sr, n_channels, clip_s, background_s)``."""
         return AudioFormat(sr=int(self.sr), n_channels=int(self.n_channels),
-                           clip_s=self.clip_seconds, background_s=self.background_seconds)
+                           clip_s=self.clip_s, background_s=self.background_s)
 
     @classmethod
     def from_audio_format(cls, audio_format: AudioFormat, **kwargs) -> "FeatureConfig":
@@ -184,11 +186,11 @@ class FeatureConfig:
         """
         if not isinstance(audio_format, AudioFormat):
             raise TypeError(f"audio_format: expected an AudioFormat, got {type(audio_format).__name__}")
-        taken = sorted(set(kwargs) & {"sr", "n_channels", "clip_seconds", "background_seconds"})
+        taken = sorted(set(kwargs) & {"sr", "n_channels", "clip_s", "background_s"})
         if taken:
             raise ValueError(f"from_audio_format: {taken} come from the AudioFormat; pass the other fields only")
-        return cls(sr=audio_format.sr, n_channels=audio_format.n_channels, clip_seconds=audio_format.clip_s,
-                   background_seconds=audio_format.background_s, **kwargs)
+        return cls(sr=audio_format.sr, n_channels=audio_format.n_channels, clip_s=audio_format.clip_s,
+                   background_s=audio_format.background_s, **kwargs)
 
     def check_audio_format(self, audio_format: AudioFormat, *, lengths: bool = False) -> None:
         """Raise ``ValueError`` naming every field where ``audio_format`` differs from this config.
@@ -200,8 +202,8 @@ class FeatureConfig:
             raise TypeError(f"audio_format: expected an AudioFormat, got {type(audio_format).__name__}")
         pairs = [("sr", self.sr, audio_format.sr), ("n_channels", self.n_channels, audio_format.n_channels)]
         if lengths:
-            pairs += [("clip_seconds", self.clip_seconds, audio_format.clip_s),
-                      ("background_seconds", self.background_seconds, audio_format.background_s)]
+            pairs += [("clip_s", self.clip_s, audio_format.clip_s),
+                      ("background_s", self.background_s, audio_format.background_s)]
         diff = [f"{name}={mine!r} (audio format: {theirs!r})" for name, mine, theirs in pairs
                 if float(mine) != float(theirs)]
         if diff:

@@ -1,7 +1,7 @@
 """Streaming features for live use: feed audio blocks, get a feature vector per hop.
 
 :class:`StreamingFeatureExtractor` keeps the latest audio and returns, every
-``hop_seconds``, the feature vector of the latest ``clip_seconds`` window, the
+``hop_seconds``, the feature vector of the latest ``clip_s`` window, the
 same vector :meth:`FeatureExtractor.transform` gives for those samples: both use the
 extractor's :class:`~poe.audio.SpectralFrontEnd` (``extractor.front_end``) and its public
 :meth:`~FeatureExtractor.prepare` / :meth:`~FeatureExtractor.features_from_power`.
@@ -70,7 +70,7 @@ class StreamingFeatureExtractor:
     hop_seconds : float
         Time between outputs (default 1/30 s); see the module doc for rounding.
     window_seconds : float, optional
-        Window length (default ``extractor.config.clip_seconds``, 0.25 s).
+        Window length (default ``extractor.config.clip_s``, 0.25 s).
     reuse_frames : bool
         Compute every FFT frame once (default True).
 
@@ -101,7 +101,7 @@ class StreamingFeatureExtractor:
         c = extractor.config
         if not float(hop_seconds) > 0:
             raise ValueError(f"hop_seconds: expected a positive float, got {hop_seconds!r}")
-        window_seconds = c.clip_seconds if window_seconds is None else float(window_seconds)
+        window_seconds = c.clip_s if window_seconds is None else float(window_seconds)
         self.window_samples = int(round(window_seconds * c.sr))
         if self.window_samples < c.n_fft:
             raise ValueError(

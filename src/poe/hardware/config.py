@@ -17,7 +17,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Optional, Union
+from typing import ClassVar, Literal, Optional, Union
 
 from ..audio.audio_format import AudioFormat
 from ..validation import check_choice, check_float, check_int
@@ -116,10 +116,11 @@ class AudioConfig:
     the default device).  ``sr`` is the sample rate in Hz; the recording format
     (sr, microphones, clip and background lengths) is :attr:`audio_format`.
 
-    ``samplerate`` is the deprecated spelling of ``sr``: accepted (with a
-    ``DeprecationWarning``) so that old YAML files load, and always ``None``
-    afterwards; read ``sr``.
+    ``samplerate`` is the deprecated YAML spelling of ``sr``: old files still load, with a
+    ``DeprecationWarning`` (:data:`RENAMED_KEYS`, see :mod:`poe.config`).
     """
+
+    RENAMED_KEYS: ClassVar[dict[str, str]] = {"samplerate": "sr"}
 
     device: Union[int, str, None] = None
     sr: int = 16000
@@ -139,12 +140,8 @@ class AudioConfig:
     latency: Union[float, str] = "high"
     dtype: Literal["int16", "float32"] = "int16"
     max_overflows: int = 0
-    samplerate: Optional[int] = field(default=None, repr=False, compare=False)  # deprecated: sr
 
     def __post_init__(self) -> None:
-        if self.samplerate is not None:
-            _deprecated("audio.samplerate", "audio.sr")
-            self.sr, self.samplerate = self.samplerate, None
         if self.excitation == "white_noise":
             _deprecated("audio.excitation 'white_noise'", "'white'")
             self.excitation = "white"
