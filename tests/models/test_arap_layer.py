@@ -113,10 +113,14 @@ def test_part_without_handle_stays_at_rest_as_in_the_solver():
 
 
 def test_dense_solver_and_svd_fit_paths_agree():
-    """The CUDA defaults (dense Cholesky, SVD rotation fit), run on CPU, give the same vertices."""
+    """The CUDA defaults (dense Cholesky, SVD rotation fit), run on CPU, and the solver's own
+    factorisation give the same vertices as the default (banded)."""
     layer, T = grid_case(lam=1e-3, iters=5)
     other, _ = grid_case(lam=1e-3, iters=5, solver="dense", rotation_fit="svd")
-    assert other.solver == "dense" and other.rotation_fit == "svd"
+    own, _ = grid_case(lam=1e-3, iters=5, solver="scipy")
+    assert own.solver == f"scipy-{own.reference.factorization}"
+    assert torch.allclose(layer(torch.tensor(T)), own(torch.tensor(T)), atol=1e-10, rtol=0)
+    assert other.solver == "dense" and other.rotation_fit == "svd" and layer.solver == "scipy-banded"
     x = torch.tensor(T)
     assert torch.allclose(layer(x), other(x), atol=1e-10, rtol=0)
     assert np.abs(other(x).numpy() - reference(layer, T)).max() < 1e-8

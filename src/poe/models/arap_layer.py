@@ -13,11 +13,10 @@ Two custom autograd functions carry the work:
 
 * the global step solves ``L_ff P_f = B_f R - L_fh P_h`` with one factorisation of the
   symmetric positive definite free-vertex Laplacian made at construction; the backward pass is the
-  same solve (``L_ff`` is symmetric). ``solver="scipy"`` (the default on CPU) reuses the
-  solver's ``solve_free`` (banded Cholesky for the finger envelope); ``solver="dense"``
-  (the default on CUDA) keeps a dense torch Cholesky factor on the device. On this project's CPU
-  the two cost about the same for the finger envelope (1,737 free vertices, 96 right-hand sides:
-  ~10 ms vs ~12-14 ms per solve), and the sparse factor scales to large meshes;
+  same solve (``L_ff`` is symmetric). On CPU it is LAPACK's banded Cholesky in the solver's
+  bandwidth order where that is small (the finger envelope; the layer solves for 3B columns at
+  once, where SuperLU is several times slower), else the solver's own ``solve_free``; on CUDA a
+  dense torch Cholesky factor on the device (``solver=`` chooses);
 * the rotation fit ``R = argmax_{R in SO(3)} trace(R^T M)`` (the polar factor) is computed on CPU
   by :class:`poe.arap.polar.RotationFitter` (the solver's own closed form; ``torch.linalg.svd``
   of 62k 3x3 matrices took ~140 ms here against its ~13 ms) and on other devices by a batched SVD.
@@ -42,13 +41,19 @@ import torch
 from torch.autograd.function import once_differentiable
 
 from ..arap import SmoothedARAP
+from ..arap.linalg import factorize
 from ..arap.polar import RotationFitter
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["ARAPLayer", "polar_rotation"]
 
-_SOLVERS = ("auto", "scipy", "dense")
+_SOLVERS = ("auto", "scipy", "banded", "dense")
+# "auto" on CPU: LAPACK's banded Cholesky when its factorisation (about nf * bandwidth^2 flops) is
+# small. Its solve is linear in the number of right-hand sides, SuperLU's much slower per column:
+# on the finger envelope with 96 columns (B = 32) banded took 9-13 ms, SuperLU 12-30 ms here (best
+# of 10, four runs on the shared 2-core machine).
+_BANDED_MAX_FLOPS = 3e7
 _ROTATION_FITS = ("auto", "closed_form", "svd")
 # relative clamp of det(tr(H) I - H) = (a + b)(a + c)(b + c) in the rotation-fit gradient
 _DET_MIN = 1e-15
@@ -237,10 +242,12 @@ class ARAPLayer(torch.nn.Module):
         Dtype of the computation and of the output.
     rotation_weights : {"valence", "cotangent", "uniform"}
         As in :class:`poe.arap.SmoothedARAP`.
-    solver : {"auto", "scipy", "dense"}
-        Factorisation of the free-vertex system: the solver's (``SmoothedARAP.solve_free``, on the
-        CPU, right-hand sides copied there and back) or a dense torch Cholesky factor on
-        ``device``; ``"auto"``: scipy on CPU, dense elsewhere.
+    solver : {"auto", "scipy", "banded", "dense"}
+        Factorisation of the free-vertex system: the solver's (``"scipy"``:
+        ``SmoothedARAP.solve_free``), LAPACK's banded Cholesky in the solver's bandwidth order
+        (``"banded"``, :func:`poe.arap.linalg.factorize`), both on the CPU (right-hand sides copied
+        there and back), or a dense torch Cholesky factor on ``device``; ``"auto"``: banded on
+        CPU where its factorisation is small (the finger envelope), else scipy; dense elsewhere.
     rotation_fit : {"auto", "closed_form", "svd"}
         Forward rotation fit (see :func:`polar_rotation`).
 
@@ -295,23 +302,27 @@ class ARAPLayer(torch.nn.Module):
 
     @staticmethod
     def _make_solve(ref: SmoothedARAP, kind: str, dev, dtype):
-        if kind == "auto":
-            kind = "scipy" if dev.type == "cpu" else "dense"
         nf = ref.operators.nf
+        perm = ref.operators.perm[:nf]  # free vertices in the solver's bandwidth order
+        L_ff = ref.L[perm][:, perm].tocoo()
+        if kind == "auto":
+            bandwidth = int(np.abs(L_ff.row - L_ff.col).max()) if L_ff.nnz else 0
+            kind = "dense" if dev.type != "cpu" else ("banded" if nf * bandwidth ** 2 <= _BANDED_MAX_FLOPS else "scipy")
+        if nf == 0:
+            return (lambda b: b.new_zeros(b.shape)), kind
         if kind == "dense":
-            if nf == 0:
-                return (lambda b: b.new_zeros(b.shape)), "dense"
-            perm = ref.operators.perm[:nf]
-            L_ff = ref.L[perm][:, perm].toarray()
-            C = torch.linalg.cholesky(torch.as_tensor(L_ff, dtype=torch.float64, device=dev)).to(dtype)
+            C = torch.linalg.cholesky(torch.as_tensor(L_ff.toarray(), dtype=torch.float64, device=dev)).to(dtype)
             return (lambda b: torch.cholesky_solve(b, C)), "dense"
-        np_solve = ref.solve_free  # the solver's factorisation of L_ff
+        if kind == "banded":
+            np_solve, name = factorize(L_ff.tocsc(), "banded")
+        else:
+            np_solve, name = ref.solve_free, ref.factorization  # the solver's own factorisation
 
         def solve(b: torch.Tensor) -> torch.Tensor:
             x = np_solve(b.detach().to("cpu", torch.float64).numpy())
             return torch.from_numpy(np.ascontiguousarray(x).reshape(b.shape)).to(b.device, b.dtype)
 
-        return solve, f"scipy-{ref.factorization}"
+        return solve, f"scipy-{name}"
 
     # ------------------------------------------------------------------ pieces (batch-first tensors)
     def _mm(self, name: str, x: torch.Tensor) -> torch.Tensor:
