@@ -6,7 +6,8 @@ Usage::
 
 Writes sim_meshes.png, sim_cloud.png, sim_spectrograms.png, sim_transfer.png, sim_hysteresis.png,
 sim_contact_episodes.png.
-``--p1-p2`` instead prints the P1-vs-P2 bending table of the docs (needs felupe; P2 takes ~1 min).
+``--p1-p2`` instead prints the P1-vs-P2 bending table of the docs (needs felupe; P2 takes ~1 min);
+``--acoustic-table`` the duct-resonance table.
 """
 
 from __future__ import annotations
@@ -177,10 +178,16 @@ def _sweep(twin, path):
 def fig_hysteresis(twin, out):
     path = np.concatenate([np.linspace(0, 22, 12), np.linspace(22, -22, 23)[1:], np.linspace(-22, 22, 23)[1:]])
     fig, ax = plt.subplots(figsize=(4.2, 3))
+    plain = replace(twin.config, servo=replace(twin.config.servo, channel_friction=0.0))
     for cfg, label in ((twin.config, f"capstan mu = {twin.config.servo.channel_friction:g} (default)"),
-                       (replace(twin.config, servo=replace(twin.config.servo, channel_friction=0.0)), "mu = 0: play only")):
+                       (plain, "mu = 0: play only")):
         reading, x = _sweep(FingerTwin(cfg) if cfg is not twin.config else twin, path)
         ax.plot(reading, x, ".-", lw=0.8, ms=3, label=label)
+        r, x = np.asarray(reading, float), np.asarray(x)
+        down, up = slice(11, 34), slice(33, None)        # 22 -> -22 and -22 -> 22 mm
+        grid = np.linspace(max(r[down].min(), r[up].min()), min(r[down].max(), r[up].max()), 50)
+        gap = np.interp(grid, r[down][::-1], x[down][::-1]) - np.interp(grid, r[up], x[up])
+        print(f"hysteresis ({label}): tip-x gap at equal readings {np.abs(gap).min():.1f}-{np.abs(gap).max():.1f} mm")
     ax.set_xlabel("servo 1 encoder (ticks)", fontsize=8)
     ax.set_ylabel("tip x (mm)", fontsize=8)
     ax.set_title("routing friction: same reading, two shapes", fontsize=8)
@@ -229,6 +236,39 @@ def fig_episodes(twin, out, seeds=(3, 5, 11)):
     fig.tight_layout()
     fig.savefig(out / "sim_contact_episodes.png", dpi=72)
     plt.close(fig)
+
+
+def acoustic_table(pulls=(12.0, 24.0)) -> None:
+    """Duct resonances and per-mic spectral change of tendon bends (the acoustics table of the docs)."""
+    from scipy.signal import find_peaks
+
+    from poe.config import config_from_dict
+
+    cfg = config_from_dict(SimConfig, {"servo": {"tendon_preload": [0.0, 0.0]}})
+    twin = FingerTwin(cfg)
+    model = AcousticModel(twin.finger, cfg.acoustics)
+    freqs = np.linspace(100, 7900, 8000)
+    cap = np.asarray(twin.finger.vertices)[:, 2] > 104.0
+
+    def peaks(H):
+        idx, _ = find_peaks(np.abs(H[0]))
+        return freqs[idx][:3]
+
+    twin.reset()
+    rest = model.transfer(twin.surface(), freqs, device=False)
+    print("rest: resonances", np.round(peaks(rest)).tolist())
+    for pull in pulls:
+        twin.reset()
+        for k in range(1, 5):
+            twin.solve(np.array([pull, 0.0, -pull, 0.0]) * k / 4)
+        H = model.transfer(twin.surface(), freqs, device=False)
+        change = np.abs(20 * np.log10(np.abs(H) / np.abs(rest))).mean(axis=1)
+        print(f"tendon {pull:g} mm: tip x {twin.surface()[cap, 0].mean():.0f} mm, T {twin.tensions[0]:.1f} N, "
+              f"resonances {np.round(peaks(H)).tolist()} ({100 * (peaks(H) / peaks(rest) - 1).mean():+.1f}%), "
+              f"change per mic (dB) {np.round(change, 1).tolist()}")
+    for T in (12.0, 32.0):
+        H = model.transfer(np.asarray(twin.finger.vertices), freqs, temperature=T, device=False)
+        print(f"rest at {T:g} C: {100 * (peaks(H) / peaks(rest) - 1).mean():+.1f}%")
 
 
 def p1_p2_table(forces=(0.6, 1.5)) -> None:
@@ -293,10 +333,14 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--out", default="docs/figures")
     p.add_argument("--p1-p2", action="store_true", help="print the P1-vs-P2 table instead of drawing")
+    p.add_argument("--acoustic-table", action="store_true", help="print the acoustics table instead of drawing")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.INFO)
     if args.p1_p2:
         p1_p2_table()
+        return 0
+    if args.acoustic_table:
+        acoustic_table()
         return 0
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

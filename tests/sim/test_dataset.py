@@ -170,3 +170,55 @@ def test_ray_backend_runs_the_same_shards(tmp_path):
     ra, rb = _arrays(a), _arrays(b)
     for key in ra:
         np.testing.assert_array_equal(ra[key], rb[key], err_msg=key)
+
+
+def test_old_spellings_and_names_still_work_with_a_warning():
+    from poe.config import config_from_dict
+
+    with pytest.warns(DeprecationWarning, match="clip_seconds is deprecated; use clip_s"):
+        cfg = config_from_dict(SimConfig, {"acoustics": {"clip_seconds": 0.5, "background_seconds": 2.0}})
+    assert cfg.acoustics.clip_s == 0.5 and cfg.acoustics.background_s == 2.0
+    assert cfg.acoustics.clip_seconds is None and cfg.acoustics.n_clip == 8000
+    fmt = cfg.acoustics.audio_format(6)
+    assert (fmt.sr, fmt.n_channels, fmt.clip_s, fmt.background_s) == (16000, 6, 0.5, 2.0)
+    import poe.sim
+    import poe.sim.config
+
+    for old, new in (("ServoConfig", "TwinServoConfig"), ("CameraConfig", "TwinCameraConfig"),
+                     ("TrajectoryConfig", "TwinTrajectoryConfig"), ("ContactConfig", "TwinContactConfig")):
+        for module in (poe.sim, poe.sim.config):
+            with pytest.warns(DeprecationWarning, match=new):
+                assert getattr(module, old) is getattr(poe.sim.config, new)
+
+
+def test_sensitivity_knobs_are_plain_overrides():
+    from poe.config import load_config
+
+    cfg = load_config(SimConfig, None, ["contact.travel_scale=0.5", "servo.channel_friction=0.0",
+                                        "acoustics.nuisance_scale=2.0"])
+    assert cfg.contact.travel_scale == 0.5 and cfg.servo.channel_friction == 0.0
+    assert cfg.acoustics.nuisance("room_noise") == pytest.approx(2 * cfg.acoustics.room_noise)
+    with pytest.raises(ValueError, match="travel_scale must be >= 0"):
+        load_config(SimConfig, None, ["contact.travel_scale=-1"])
+
+
+def test_contact_statistics(tiny_dataset_path):
+    from poe.sim.stats import contact_statistics, pre_contact_index, tip_positions
+
+    contact = np.array([0, 1, 1, 0, 1, 0, 1, 1], bool)
+    traj = np.array([0, 0, 0, 0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(pre_contact_index(contact, traj), [-1, 0, 0, 0, 3, -1, 5, 5])
+    stats = contact_statistics(tiny_dataset_path)
+    with PoeDataset(tiny_dataset_path) as ds:
+        c = ds.contact
+        tips = tip_positions(ds)
+        i = int(np.flatnonzero(c)[0])
+        j = max(k for k in range(i) if not c[k] and ds.trajectory[k] == ds.trajectory[i])
+        cap = ds.finger.vertices[:, 2] > 104.0
+        np.testing.assert_allclose(tips[i], ds.mesh_vertices(i)[cap].mean(axis=0))
+        shifts = [np.linalg.norm(tips[k] - tips[max(m for m in range(k) if not c[m])]) for k in np.flatnonzero(c)
+                  if any(not c[m] and ds.trajectory[m] == ds.trajectory[k] for m in range(k))]
+        assert j >= 0
+    assert stats["contact_share"] == pytest.approx(c.mean())
+    assert stats["tip_shift_vs_pre_contact"]["max"] == pytest.approx(max(shifts))
+    assert stats["contact_force"]["max"] <= stats["force_limit"]

@@ -90,8 +90,8 @@ class ArmRunner:
             travel = step.travel_fraction * ep.travel
             move = np.linalg.norm((travel - self.travel) * d - (step.sweep_fraction - self.sweep_fraction) * sweep)
             n = max(1, int(np.ceil(move / self.cfg.max_substep)))
-            path = [(self.travel + (travel - self.travel) * k / n,
-                     self.sweep_fraction + (step.sweep_fraction - self.sweep_fraction) * k / n) for k in range(1, n + 1)]
+            t0, s0 = self.travel, self.sweep_fraction
+            path = [(t0 + (travel - t0) * k / n, s0 + (step.sweep_fraction - s0) * k / n) for k in range(1, n + 1)]
         for travel, sf in path:
             centre = self.touch - travel * d + sf * sweep
             state = self.twin.step(step.goal_ticks, rng, self._probe_at(centre), force_limit=self.cfg.force_limit,

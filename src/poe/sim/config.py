@@ -136,7 +136,7 @@ class TwinContactConfig:
     elevation_deg: tuple[float, float] = (-45.0, 45.0)  # approach elevation above the horizontal
     travel: tuple[float, float] = (3.0, 25.0)        # push past first touch (mm)
     travel_scale: float = 1.0          # multiplies ``travel`` (and ``sweep``): one knob for a sensitivity grid
-    force_limit: float = 3.0           # N, the arm's compliant controller stops here
+    force_limit: float = 5.0           # N, the arm's compliant controller stops here
     steps: int = 3                     # push samples per episode
     sweep_probability: float = 0.5
     sweep: tuple[float, float] = (5.0, 15.0)         # sideways sweep in contact (mm)

@@ -27,8 +27,8 @@ from ..config import config_hash, config_to_dict
 from ..data import DatasetWriter, PoeDataset, Sample
 from ..finger import finger_from_config
 from .config import SimConfig
-from .twin import tendon_preload
 from .shard import background_recording, shard_layout, simulate_shard, trajectory_lengths
+from .twin import tendon_preload
 
 logger = logging.getLogger(__name__)
 
@@ -191,9 +191,9 @@ def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int
              "units": {"length": "mm", "time": "s", "servo_positions": "XC330 ticks (4096/rev)"}}
     tic = time.perf_counter()
     background = background_recording(cfg_json)
-    writer = DatasetWriter(partial, finger=finger, sr=cfg.acoustics.audio_format(finger.n_mics).sr, background=background, source="sim",
-                           attrs=attrs, resume=partial.exists(), overwrite=not partial.exists(),
-                           split_seed=cfg.seed)
+    fmt = cfg.acoustics.audio_format(finger.n_mics)
+    writer = DatasetWriter(partial, finger=finger, sr=fmt.sr, background=background, source="sim", attrs=attrs,
+                           resume=partial.exists(), overwrite=not partial.exists(), split_seed=cfg.seed)
     bar = None
     try:
         done = len(writer)
