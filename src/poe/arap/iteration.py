@@ -156,7 +156,11 @@ def _local_step(s, act: _Batch, Mo: np.ndarray, q, accel):
         return R_default, q_default, q_default, ok
     if ok.all():
         q_new = cand / norm
-        s._put_rotations(act.X, quaternions_to_rotations(q_new))
+        Rv = s._rotations_view(act.X)
+        if Rv.ndim == 3:  # one frame: straight into the buffer
+            quaternions_to_rotations(q_new, out=Rv)
+        else:
+            s._put_rotations(act.X, quaternions_to_rotations(q_new))
         return R_default, q_default, q_new, ok
     mask = _cell_mask(ok, n)
     q_new = np.where(mask[0], cand / np.where(mask[0, 0], norm, 1.0), q_default)

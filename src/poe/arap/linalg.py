@@ -78,7 +78,7 @@ class AndersonAccelerator:
             self.gram[upd, h, :] = row
             self.gram[upd, :, h] = row
             self.head[upd] = (h + 1) % m
-        self.prev_f, self.prev_g = f, g.copy()  # f is a fresh array; g may be the caller's
+        self.prev_f, self.prev_g = f, g  # rebound, never written into (see _step_uniform)
         self.has_prev[...] = True
         k = self.count
         ok = k > 0
@@ -104,7 +104,9 @@ class AndersonAccelerator:
             self.gram[:, h, :k] = row
             self.gram[:, :k, h] = row
             self.count[:], self.head[:] = k, (h + 1) % m
-        self.prev_f, self.prev_g = f, g.copy()  # f is a fresh array; g may be the caller's
+        # f is a fresh array; g is kept by reference (the prev arrays are only ever rebound,
+        # never written into, and the caller does not modify g afterwards)
+        self.prev_f, self.prev_g = f, g
         self.has_prev[:] = True
         if k == 0:
             return g, np.zeros(self.B, dtype=bool)
