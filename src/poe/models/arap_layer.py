@@ -233,9 +233,11 @@ class ARAPLayer(torch.nn.Module):
     lam : float
         Smoothing weight (``0``: plain ARAP).
     iters : int
-        Local/global iterations (global solves) per forward, ``>= 1``. Default 5: from the rest
-        pose a finger bend is within about a tenth of a millimetre of the converged mesh there,
-        and the cost grows linearly (see docs/arap_layer.md).
+        Local/global iterations (global solves) per forward, ``>= 1``. Default 5, meant for a
+        start at a converged solution (``initial``, ``initial_rotations``): the forward is then
+        exact and the gradient's cosine with the converged one about 0.92 (0.94 at 10 iterations,
+        for twice the cost). From the rest pose plain iterations converge slowly: 5 leave bent
+        finger meshes about 0.9 mm (mean) from converged; see docs/arap_layer.md.
     device : None, str or torch.device
         Where the layer computes (None: CPU). ``"cuda"`` without CUDA raises ``ValueError``.
     dtype : torch.float64 or torch.float32
@@ -280,7 +282,6 @@ class ARAPLayer(torch.nn.Module):
         self.reference = ref
         self.n, self.n_handles, self.iters, self.lam = ref.n, len(ref.handle_ids), int(iters), ref.lam
         self.device, self.dtype = dev, dtype
-        # free vertices in reverse Cuthill-McKee order (a small band), then the handles
         # the solver's own operators, vertex order [free (bandwidth order), handles, unconstrained]
         ops, n = ref.operators, ref.n
         nf = self.nf = ops.nf
@@ -371,8 +372,10 @@ class ARAPLayer(torch.nn.Module):
         x = initial.unsqueeze(0).expand(Bt, n, 3) if initial.ndim == 2 and initial.shape == (n, 3) else initial
         if x.shape != (Bt, n, 3):
             raise ValueError(f"initial: expected shape ({Bt}, {n}, 3) or ({n}, 3), got {tuple(initial.shape)}")
-        if not x.is_floating_point() or x.device != self.device:
-            raise TypeError(f"initial: expected a floating point tensor on {self.device}, got {x.dtype} on {x.device}")
+        if not x.is_floating_point():
+            raise TypeError(f"initial: expected a floating point tensor, got {x.dtype}")
+        if x.device != self.device:
+            raise ValueError(f"initial: on {x.device}, but the layer computes on {self.device}")
         if not bool(torch.isfinite(x).all()):
             raise ValueError(f"initial: expected finite values ({Bt}, {n}, 3), got NaN or inf")
         return x.to(self.dtype)[:, self._perm_free]
