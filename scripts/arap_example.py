@@ -1,6 +1,6 @@
 """Deform the POE finger mesh from moved key points with poe.arap and save a before/after picture.
 
-    python scripts/arap_example.py --out arap_example.png --bend-deg 40
+    python scripts/arap_example.py --out runs/examples/arap_example.png --bend-deg 40
 
 The same three steps work in a notebook::
 
@@ -13,6 +13,7 @@ The same three steps work in a notebook::
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 import numpy as np
 
@@ -63,7 +64,8 @@ def bend(points, angle_rad, z0, length):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", default="arap_example.png", help="output picture (png)")
+    ap.add_argument("--out", default="runs/examples/arap_example.png",
+                    help="output picture (png); the default folder runs/ is ignored by git")
     ap.add_argument("--bend-deg", type=float, default=40.0, help="bend angle of the key points")
     ap.add_argument("--lam", type=float, default=5e-4, help="rotation smoothing weight")
     args = ap.parse_args(argv)
@@ -100,6 +102,7 @@ def main(argv=None):
         ax.set_ylim(lo[1], hi[1])
         ax.set_zlim(lo[2], hi[2])
     fig.tight_layout()
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=120)
     print("saved", args.out)
 

@@ -50,19 +50,27 @@ def test_decoder_overfits_one_cloud(finger, residual, steps, max_ucd):
 
 def test_fit_predict_save_load(learnable, tmp_path):
     path, _ = learnable
-    cfg = fast_config("deepsoro", epochs=4, lr=1e-3)
+    torch.manual_seed(0)
+    cfg = fast_config("deepsoro", epochs=8, lr=1e-3)
     cfg.deepsoro = DeepSoRoConfig(encoder_hidden=(64,), codeword=64, point_hidden=(32, 64), fold_hidden=(64,),
                                   prototype_points=200, target_points=128)
     with PoeDataset(path) as ds:
         model = POEDeepSoRo(cfg, ds.finger)
         fit, val = validation_split(ds.split["train"], 0.2)
         info = model.fit(ds, fit, val)
-        assert info["epochs"] == 4 and np.isfinite(info["best_val_loss"])
+        assert info["epochs"] == 8 and np.isfinite(info["best_val_loss"])
         test = ds.split["test"][:4]
         preds = model.predict_dataset(ds, test)
         assert all(p.shape == (200, 3) for p in preds)
         # predictions near the finger (not a collapsed or exploded cloud)
         assert all(unidirectional_chamfer(ds.cloud(i), p) < 10 for i, p in zip(test, preds))
+        # and better than an untrained network, which outputs about its rest prototype (same 200 points):
+        # 4.17 mm for the prototype, 3.3-3.5 mm after 4-30 epochs on this data
+        every = ds.split["test"]
+        proto = prototype_cloud(ds.finger, 200)
+        ucd = np.mean([unidirectional_chamfer(ds.cloud(i), p) for i, p in zip(every, model.predict_dataset(ds, every))])
+        ucd_rest = np.mean([unidirectional_chamfer(ds.cloud(i), proto) for i in every])
+        assert ucd < 0.9 * ucd_rest, (ucd, ucd_rest)
         model.save(tmp_path / "ds")
         back = load(tmp_path / "ds")
         for a, b in zip(preds, back.predict_dataset(ds, test)):

@@ -81,6 +81,19 @@ def test_poe_train_end_to_end(twin, tmp_path, caplog):
         np.testing.assert_allclose(prop.mesh(ds.audio(test[0]))[ds.finger.envelope.keypoint_ids[used]], kp[used], atol=1e-6)
         assert prop(ds.audio(test[0])).shape == (8000, 3) and prop.faces.shape[1] == 3
 
+    # a finished run is reused; --force retrains (checked below); trained longer, POE-M must beat the
+    # rest shape clearly (3 epochs do not: 3.46 vs 4.09 mm on this data; 40 epochs: 2.53 mm)
+    accurate = tmp_path / "runs40"
+    assert main([*args[:4], "--out", str(accurate), "--no-progress", "train.epochs=40", "train.max_minutes=0",
+                 "poem.max_iters=5"]) == 0
+    trained = load(accurate / "poem")
+    with PoeDataset(twin) as ds:
+        test = ds.split["test"]
+        ucd = np.mean([unidirectional_chamfer(ds.cloud(i), c) for i, c in zip(test, trained.predict_dataset(ds, test))])
+        rest = trained.surface_samples.points(trained.rest_vertices)
+        ucd_rest = np.mean([unidirectional_chamfer(ds.cloud(i), rest) for i in test])
+    assert ucd < 0.8 * ucd_rest, (ucd, ucd_rest)
+
     # a finished run is reused; --force retrains
     stamp = (run / "checkpoint.pt").stat().st_mtime_ns
     assert main(args) == 0
