@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from ..audio import FeatureConfig
-from ..validation import check_float, check_int, check_widths
+from ..validation import check_choice, check_float, check_int, check_widths
 
 __all__ = ["KNNConfig", "DeepSoRoConfig", "KeypointMLPConfig", "POEMConfig", "TrainConfig", "RunConfig",
            "MODEL_KINDS"]
@@ -169,6 +169,15 @@ class POEMConfig:
         With ``mic_dropout > 0``, a microphone whose features average below this (dB relative to
         the background) is treated as dead and left out at inference (-20 dB, as
         ``poe.audio.MicHealthConfig.dead_db``).
+    supervision : {"markers", "e2e", "markerless"}
+        What trains the key-point MLP: the markers (the paper), markers plus the observed clouds
+        through the differentiable ARAP layer (``"e2e"``), or the clouds alone (``"markerless"``).
+    cloud_weight : float
+        Weight of the cloud loss (mm) against the marker loss (standardised MSE) for ``"e2e"``.
+    layer_iters : int
+        Local-global iterations of the ARAP layer during cloud-supervised training.
+    cloud_points : int
+        Surface samples of the deformed mesh in the cloud loss.
     """
 
     mlp: KeypointMLPConfig = field(default_factory=KeypointMLPConfig)
@@ -185,8 +194,16 @@ class POEMConfig:
     min_visible_fraction: float = 0.02
     mic_dropout: float = 0.0
     dead_mic_db: float = -20.0
+    supervision: Literal["markers", "e2e", "markerless"] = "markers"
+    cloud_weight: float = 1.0
+    layer_iters: int = 5
+    cloud_points: int = 1000
 
     def __post_init__(self) -> None:
+        check_choice("poem.supervision", self.supervision, ("markers", "e2e", "markerless"))
+        check_float("poem.cloud_weight", self.cloud_weight, minimum=0.0, strict=False)
+        check_int("poem.layer_iters", self.layer_iters)
+        check_int("poem.cloud_points", self.cloud_points)
         check_float("poem.mic_dropout", self.mic_dropout, minimum=0.0, strict=False, maximum=1.0, maximum_strict=True)
         check_float("poem.dead_mic_db", self.dead_mic_db, minimum=None, maximum=0.0, maximum_strict=True)
         _positive_float("poem.lam", self.lam, allow_zero=True)

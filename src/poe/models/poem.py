@@ -123,10 +123,21 @@ class POEM(ShapeModel):
 
     # -- training ----------------------------------------------------------------------------
     def fit(self, ds, fit_indices, val_indices, *, metrics=None) -> dict:
-        """Train the key-point MLP (masked MSE on marker displacements), early-stopping on validation."""
+        """Train the key-point MLP, early-stopping on validation.
+
+        ``poem.supervision``: ``"markers"`` (the paper): masked MSE on marker displacements;
+        ``"e2e"``: that loss plus ``poem.cloud_weight`` times the unidirectional Chamfer loss from
+        the observed clouds to the ARAP-deformed surface, back-propagated through
+        :class:`~poe.models.arap_layer.ARAPLayer`; ``"markerless"``: the cloud loss alone (the
+        dataset's ``keypoints`` are never read). See :mod:`poe.models.poem_e2e`.
+        """
         fit_idx = check_indices(ds, fit_indices)
         val_idx = check_indices(ds, val_indices)
         self.finger = ds.finger
+        if self.config.poem.supervision != "markers":
+            from .poem_e2e import fit_cloud_supervised
+
+            return fit_cloud_supervised(self, ds, fit_idx, val_idx, metrics=metrics)
         disp, vis = keypoint_targets(ds, fit_idx)  # raises for a dataset without key points
         if len(val_idx) and ds.keypoint_visible[val_idx].any():
             dv, vv = keypoint_targets(ds, val_idx)
