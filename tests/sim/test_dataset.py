@@ -175,8 +175,11 @@ def test_ray_backend_runs_the_same_shards(tmp_path):
 def test_old_spellings_and_names_still_work_with_a_warning():
     from poe.config import config_from_dict
 
-    with pytest.warns(DeprecationWarning, match="clip_seconds is deprecated; use clip_s"):
+    with pytest.warns(DeprecationWarning) as record:
         cfg = config_from_dict(SimConfig, {"acoustics": {"clip_seconds": 0.5, "background_seconds": 2.0}})
+    messages = sorted(str(w.message) for w in record)
+    assert messages == ["AcousticsConfig.background_seconds is deprecated; use background_s",
+                        "AcousticsConfig.clip_seconds is deprecated; use clip_s"]
     assert cfg.acoustics.clip_s == 0.5 and cfg.acoustics.background_s == 2.0
     assert cfg.acoustics.clip_seconds is None and cfg.acoustics.n_clip == 8000
     fmt = cfg.acoustics.audio_format(6)
