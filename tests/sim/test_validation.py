@@ -201,3 +201,30 @@ def test_capstan_friction_widens_the_dead_band_with_the_bend():
     small0, large0 = _direction_gap(plain, 6.0), _direction_gap(plain, 18.0)
     assert small > small0 and large > large0                      # friction adds to the play
     assert large / small > 1.2 * (large0 / small0)               # ... and more so at the larger bend
+
+
+def test_capsule_end_effector_episode():
+    """A capsule end-effector: first touch from its whole length, force limit, and the camera segments it out."""
+    from poe.sim.camera import VirtualCamera
+    from poe.sim.config import TwinCameraConfig
+    from poe.sim.contact import first_touch, segment_distance
+
+    pts = np.array([[0.0, 10.0, 0.0], [0.0, -30.0, 0.0]])
+    # Moving along +x from x = -20: a sphere misses both points; a capsule along y (half length 25,
+    # radius 6) first touches (0, 10, 0) when its axis reaches x = -6, i.e. after 14 mm (the other at 16.7).
+    assert first_touch(pts, [-20.0, 0.0, 0.0], [1.0, 0, 0], 6.0) is None
+    s = first_touch(pts, [-20.0, 0.0, 0.0], [1.0, 0, 0], 6.0, axis=np.array([0.0, 1.0, 0.0]), half_length=25.0)
+    assert s == pytest.approx(20.0 - 6.0, abs=0.01)
+    cfg = tiny_config(contact={"shape": "capsule", "capsule_length": 30.0, "force_limit": 1.0})
+    tw = FingerTwin(cfg)
+    goal = np.full(2, float(cfg.servo.center_tick))
+    tw.step(goal, np.random.default_rng(0))
+    ep = ArmEpisode(direction=np.array([0.0, -1.0, 0.0]), height=80.0, travel=15.0, sweep=np.zeros(3),
+                    axis=np.array([0.0, 0.0, 1.0]))
+    states = _run_episode(tw, goal, ep, [("push", 0.5, 0.0), ("push", 1.0, 0.0)])
+    assert all(0 < s.contact_force <= 1.0 for s in states)
+    probe = states[-1].probe
+    assert np.linalg.norm(np.asarray(probe.b) - probe.a) == pytest.approx(30.0)
+    cam = VirtualCamera(TwinCameraConfig(nuisances=False), tw.finger.faces)
+    cloud, _, _ = cam.observe(states[-1].surface, np.asarray(tw.finger.keypoint_ids), np.random.default_rng(0), probe)
+    assert segment_distance(cloud.astype(float), probe.a, probe.b)[0].min() > probe.radius - 1.0
