@@ -80,8 +80,8 @@ def _probe(ax, probe, color="tab:blue"):
     u, v = np.mgrid[0:2 * np.pi:16j, 0:np.pi:8j]
     r = probe.radius
     for c in {tuple(np.asarray(probe.a)), tuple(np.asarray(probe.b))}:
-        ax.plot_wireframe(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
-                          c[2] + r * np.cos(v), color=color, linewidth=0.5)
+        ax.plot_surface(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
+                        c[2] + r * np.cos(v), color=color, alpha=0.8, linewidth=0)
 
 
 def fig_meshes(twin, sts, out):
@@ -222,7 +222,7 @@ def fig_episodes(twin, out, seeds=(3, 5, 11)):
         ax = fig.add_subplot(1, len(seeds), k + 1, projection="3d")
         _surface(ax, pre.surface, F, "", color="0.7", alpha=0.25)
         _surface(ax, deepest[0].surface, F, "")
-        _probe(ax, deepest[0].probe)
+        _probe(ax, deepest[0].probe, color="tab:red")
         shift = np.linalg.norm(deepest[0].surface[np.asarray(twin.finger.vertices)[:, 2] > 104].mean(0)
                                - pre.surface[np.asarray(twin.finger.vertices)[:, 2] > 104].mean(0))
         el = np.degrees(np.arcsin(episode.direction[2]))
@@ -230,7 +230,8 @@ def fig_episodes(twin, out, seeds=(3, 5, 11)):
                      f"travel {deepest[1]:.1f} mm, {deepest[0].contact_force:.2f} N, tip moved {shift:.1f} mm",
                      fontsize=7)
         ax.set_box_aspect((1, 1, 0.9))
-        ax.view_init(elev=12, azim=-60)
+        # Look across the approach, so the end-effector is beside the finger, not behind it.
+        ax.view_init(elev=12, azim=float(np.degrees(np.arctan2(episode.direction[1], episode.direction[0]))) + 90)
         ax.tick_params(labelsize=6)
     twin.reset()
     fig.tight_layout()
