@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import trimesh
 
 __all__ = ["edge_face_counts", "check_surface_mesh"]
 
@@ -45,7 +46,7 @@ def check_surface_mesh(vertices: np.ndarray, faces: np.ndarray, *, min_area: flo
         raise ValueError("vertices: contain NaN or inf")
     if F.size and (F.min() < 0 or F.max() >= len(V)):
         raise ValueError(f"faces: indices must be in [0, {len(V)}), got [{F.min()}, {F.max()}]")
-    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    area = trimesh.triangles.area(V[F])
     bad = np.flatnonzero(area < min_area)
     if bad.size:
         raise ValueError(f"faces: {bad.size} degenerate triangles (area < {min_area}), first is face {bad[0]}")
@@ -62,6 +63,6 @@ def check_surface_mesh(vertices: np.ndarray, faces: np.ndarray, *, min_area: flo
     used[F.ravel()] = True
     if not used.all():
         raise ValueError(f"mesh has {(~used).sum()} unreferenced vertices")
-    vol = np.einsum("ij,ij->i", V[F[:, 0]], np.cross(V[F[:, 1]], V[F[:, 2]])).sum() / 6.0
+    vol = trimesh.Trimesh(V, F, process=False).volume
     if vol <= 0:
         raise ValueError(f"mesh is oriented inward (signed volume {vol:.3g} <= 0)")

@@ -7,6 +7,7 @@ corresponding surface points, so meshes can be compared with point clouds at a f
 from __future__ import annotations
 
 import numpy as np
+import trimesh
 
 __all__ = ["surface_sample_coords", "apply_surface_samples"]
 
@@ -34,7 +35,7 @@ def surface_sample_coords(vertices: np.ndarray, faces: np.ndarray, n: int, *, fa
     F = np.asarray(faces)
     if n < 1:
         raise ValueError(f"n: expected >= 1 samples, got {n}")
-    area = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    area = trimesh.triangles.area(V[F])
     if face_mask is not None:
         mask = np.asarray(face_mask, bool)
         if mask.shape != (len(F),):

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..finger.sampling import surface_sample_coords
+from ..finger.sampling import apply_surface_samples, surface_sample_coords
 
 __all__ = ["SurfaceSamples", "envelope_outer_face_mask", "truth_surface_points"]
 
@@ -52,7 +52,7 @@ class SurfaceSamples:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
             raise ValueError(f"n: expected an int >= 1, got {n!r}")
         self.face_ids, self.barycentric = surface_sample_coords(V, F, int(n), face_mask=face_mask, seed=seed)
-        self._corners = F[self.face_ids]
+        self._faces = F
         self.n_vertices = len(V)
 
     def __len__(self) -> int:
@@ -63,7 +63,7 @@ class SurfaceSamples:
         V = np.asarray(vertices, np.float64)
         if V.shape != (self.n_vertices, 3):
             raise ValueError(f"vertices: expected shape ({self.n_vertices}, 3), got {V.shape}")
-        return np.einsum("nk,nkd->nd", self.barycentric, V[self._corners])
+        return apply_surface_samples(V, self._faces, self.face_ids, self.barycentric)
 
 
 def truth_surface_points(ds, indices, n_points: int, *, seed: int = 0) -> list[np.ndarray]:
