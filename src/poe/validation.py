@@ -10,11 +10,13 @@ from __future__ import annotations
 import math
 from typing import Iterable
 
+import numpy as np
+
 __all__ = ["check_int", "check_float", "check_choice", "check_range", "check_widths"]
 
 
 def _is_int(value) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
 def check_int(name: str, value, *, minimum: int | None = 1, maximum: int | None = None) -> int:
@@ -40,7 +42,7 @@ def check_float(name: str, value, *, minimum: float | None = 0.0, strict: bool =
     ``maximum`` bounds it from above (``< maximum`` if ``maximum_strict`` else ``<=``).
     Raises TypeError for a non-number (bool included), ValueError for NaN, inf or out of range.
     """
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise TypeError(f"{name}: expected a number, got {type(value).__name__} {value!r}")
     v = float(value)
     if not math.isfinite(v):

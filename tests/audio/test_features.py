@@ -166,7 +166,7 @@ def test_silent_background_is_floored(caplog):
     "kwargs, match",
     [
         ({"window": "kaiser"}, "window: expected one of"),
-        ({"tukey_alpha": 1.5}, r"tukey_alpha: expected a float in \[0, 1\]"),
+        ({"tukey_alpha": 1.5}, r"tukey_alpha: expected a number >= 0 and <= 1, got 1.5"),
         ({"mics": (0, 6)}, r"mics: expected distinct channel indices in \[0, 5\]"),
         ({"mics": (1, 1)}, "mics: expected distinct"),
         ({"mics": ()}, "mics: expected distinct"),
@@ -175,9 +175,9 @@ def test_silent_background_is_floored(caplog):
         ({"fmin": 9000.0}, r"fmin: expected a frequency in \[0, 8000.0\] Hz"),
         ({"n_fft": 1}, "n_fft: expected an int >= 2"),
         ({"hop_length": 0}, "hop_length: expected an int >= 1"),
-        ({"scaling": "magnitude"}, "scaling: expected 'density' or 'spectrum'"),
+        ({"scaling": "magnitude"}, "scaling: expected one of 'density', 'spectrum'"),
         ({"clip_s": 0.001}, "clip_s: expected at least n_fft / sr"),
-        ({"amin": 0.0}, "amin: expected a positive float"),
+        ({"amin": 0.0}, "amin: expected a number > 0, got 0.0"),
     ],
 )
 def test_config_validation(kwargs, match):

@@ -23,9 +23,10 @@ from typing import ClassVar, Literal
 
 import numpy as np
 
+from ..validation import check_choice, check_float, check_int
 from .audio_format import AudioFormat
-from .mics import MIC_NAMES, mic_index, mic_name
 from .frontend import WINDOWS, SpectralFrontEnd, band_bins, fft_frequencies
+from .mics import MIC_NAMES, mic_index, mic_name
 from .spectrogram import power_to_db
 from .validation import as_float_audio, check_sample_rate
 
@@ -92,25 +93,16 @@ class FeatureConfig:
     background_s: float = 1.0
 
     def __post_init__(self) -> None:
-        def _int(name: str, lo: int) -> None:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-                raise ValueError(f"{name}: expected an int >= {lo}, got {v!r}")
-
-        _int("sr", 1)
-        _int("n_fft", 2)
-        _int("hop_length", 1)
-        _int("n_channels", 1)
-        if self.window not in WINDOWS:
-            raise ValueError(f"window: expected one of {list(WINDOWS)}, got {self.window!r}")
-        if not 0.0 <= float(self.tukey_alpha) <= 1.0:
-            raise ValueError(f"tukey_alpha: expected a float in [0, 1], got {self.tukey_alpha!r}")
-        if self.scaling not in ("density", "spectrum"):
-            raise ValueError(f"scaling: expected 'density' or 'spectrum', got {self.scaling!r}")
+        check_int("sr", self.sr)
+        check_int("n_fft", self.n_fft, minimum=2)
+        check_int("hop_length", self.hop_length)
+        check_int("n_channels", self.n_channels)
+        check_choice("window", self.window, WINDOWS)
+        check_float("tukey_alpha", self.tukey_alpha, minimum=0.0, strict=False, maximum=1.0)
+        check_choice("scaling", self.scaling, ("density", "spectrum"))
         if not isinstance(self.detrend, bool) or not isinstance(self.db, bool):
-            raise ValueError(f"detrend, db: expected bools, got {self.detrend!r}, {self.db!r}")
-        if not float(self.amin) > 0:
-            raise ValueError(f"amin: expected a positive float, got {self.amin!r}")
+            raise TypeError(f"detrend, db: expected bools, got {self.detrend!r}, {self.db!r}")
+        check_float("amin", self.amin)
         nyquist = self.sr / 2
         if not 0.0 <= float(self.fmin) <= nyquist:
             raise ValueError(f"fmin: expected a frequency in [0, {nyquist}] Hz, got {self.fmin!r}")
