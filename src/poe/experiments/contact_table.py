@@ -264,15 +264,18 @@ def _skip_reason(cfg) -> str | None:
 
 
 def _reference(ds, train, test, truth, location: str) -> dict:
-    """Chance levels: the mean training contact location (on the surface) and mean depth for every contact."""
+    """Chance levels: the mean training contact location (on the surface), depth and force for every contact."""
     from ..models.contact_surface import contact_targets, rest_projector
 
     t = contact_targets(ds, train, location=location)
     mean_loc, _, _ = rest_projector(ds.finger).project(np.nanmean(t.location[t.contact], axis=0)[None])
     err = np.linalg.norm(truth.location[truth.contact] - mean_loc, axis=1)
     depth = np.abs(truth.depth[truth.contact] - t.depth[t.contact].mean())
+    force = None
+    if truth.force is not None and t.force is not None:
+        force = float(np.abs(truth.force[truth.contact] - t.force[t.contact].mean()).mean())
     return {"loc_median_mm": float(np.median(err)), "loc_p90_mm": float(np.percentile(err, 90)),
-            "depth_mae_mm": float(depth.mean()), "auroc": 0.5}
+            "depth_mae_mm": float(depth.mean()), "force_mae_n": force, "auroc": 0.5}
 
 
 # -- figure and table -------------------------------------------------------------------
@@ -331,8 +334,9 @@ def render_table(results: dict) -> str:
                      f"{_cell(m, 'loc_median_mm', '.1f')} | {_cell(m, 'loc_p90_mm', '.1f')} | "
                      f"{_cell(m, 'depth_mae_mm', '.2f')} | {_cell(m, 'force_mae_n', '.2f')} |")
     ref = results["reference"]
-    lines.append(f"| chance (mean training location and depth) | 0.5 | | {ref['loc_median_mm']:.1f} | "
-                 f"{ref['loc_p90_mm']:.1f} | {ref['depth_mae_mm']:.2f} | |")
+    force = "" if ref.get("force_mae_n") is None else f"{ref['force_mae_n']:.2f}"
+    lines.append(f"| chance (mean training location, depth and force) | 0.5 | | {ref['loc_median_mm']:.1f} | "
+                 f"{ref['loc_p90_mm']:.1f} | {ref['depth_mae_mm']:.2f} | {force} |")
     bands = [(label, m["by_mic_distance"]) for label, m in results["rows"].items() if "by_mic_distance" in m]
     if bands:
         names = list(bands[0][1])
