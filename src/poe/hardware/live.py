@@ -231,68 +231,19 @@ def run_live(config: LiveConfig, model, *, audio: DuplexAudio | None = None, sin
     -------
     LiveStats
     """
-    from ..audio import StreamingFeatureExtractor
-    from ..models import MeshModel, Proprioceptor
+    from ..models import MeshModel
 
     audio = DuplexAudio(config.audio) if audio is None else audio
     faces = np.asarray(model.faces) if isinstance(model, MeshModel) else None
     sink = make_sink(config, faces) if sink is None else sink
-    stats = LiveStats()
-    timings: dict[str, list[float]] = {s: [] for s in STAGES}
+    loop = _LiveLoop(config, audio, sink, on_report)
     own_stream = audio._stream is None
-    t_first = t_last = None
     if own_stream:
         audio.start()
     try:
-        background = audio.background()
-        shapes = Proprioceptor(model, background, config.audio.sr).stream()
-        stats.mic_health = _background_health(shapes.proprioceptor)
-        recent = None  # the newest clip's worth of samples, for the microphone health in each report
-        hop_s = config.hop_s
-        stream = StreamingFeatureExtractor(shapes.proprioceptor.extractor, hop_s)
-        logger.info("live: background recorded; windows of %d samples every %d samples (%.1f ms)",
-                    stream.window_samples, stream.hop_samples, 1000 * stream.hop_seconds)
-        frame = audio.frames_received
-        t_report = time.monotonic()
-        t_end = time.monotonic() + config.duration_s if config.duration_s > 0 else None
-        while stop is None or not stop.is_set():
-            t0 = time.monotonic()
-            if t_end is not None and t0 >= t_end:
-                break
-            block, frame = audio.read_since(frame, timeout_s=max(2.0, 10 * hop_s))
-            recent = _keep_recent(recent, block, stream.window_samples)
-            t1 = time.monotonic()
-            features = stream.push(block)
-            t2 = time.monotonic()
-            if not features:
-                continue
-            keep = features[-config.max_backlog:]
-            stats.dropped += len(features) - len(keep)
-            keep_going = True
-            for k, feature in enumerate(keep):
-                t2 = time.monotonic() if k else t2
-                shape = shapes.shape(feature)
-                t3 = time.monotonic()
-                keep_going = True if sink is None else sink(shape, t3)
-                t4 = time.monotonic()
-                for stage, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t1)):
-                    if k == 0 or stage in ("model", "output"):
-                        timings[stage].append(dt)
-                stats.frames += 1
-                t_first = t4 if t_first is None else t_first
-                t_last = t4
-                if keep_going is False:
-                    break
-            if t4 - t_report >= config.report_every_s:
-                stats.duration_s, stats.latency_ms = t_last - t_first, _latency(timings)
-                stats.overflows = audio.input_overflows
-                stats.mic_health = _clip_health(shapes.proprioceptor, recent, stats.mic_health)
-                logger.info("live: %s", stats.summary())
-                if on_report is not None:
-                    on_report(stats)
-                t_report = t4
-            if keep_going is False:
-                break
+        loop.start(model)
+        while (stop is None or not stop.is_set()) and loop.step():
+            pass
     except KeyboardInterrupt:
         logger.info("live: interrupted")
     finally:
@@ -300,8 +251,80 @@ def run_live(config: LiveConfig, model, *, audio: DuplexAudio | None = None, sin
             audio.stop()
         if sink is not None and hasattr(sink, "close"):
             sink.close()
-    if t_first is not None:
-        stats.duration_s = t_last - t_first
-    stats.latency_ms = _latency(timings)
-    stats.overflows = audio.input_overflows
-    return stats
+    return loop.finish()
+
+
+class _LiveLoop:
+    """The state of one :func:`run_live` run: the shape stream, timings, stats and the newest samples."""
+
+    def __init__(self, config: LiveConfig, audio: DuplexAudio, sink, on_report) -> None:
+        self.config, self.audio, self.sink, self.on_report = config, audio, sink, on_report
+        self.stats = LiveStats()
+        self.timings: dict[str, list[float]] = {s: [] for s in STAGES}
+        self.t_first = self.t_last = None
+        self.recent = None  # the newest clip's worth of samples, for the microphone health in each report
+
+    def start(self, model) -> None:
+        """Record the background, build the Proprioceptor stream and the streaming features."""
+        from ..audio import StreamingFeatureExtractor
+        from ..models import Proprioceptor
+
+        background = self.audio.background()
+        self.shapes = Proprioceptor(model, background, self.config.audio.sr).stream()
+        self.stats.mic_health = _background_health(self.shapes.proprioceptor)
+        self.features = StreamingFeatureExtractor(self.shapes.proprioceptor.extractor, self.config.hop_s)
+        logger.info("live: background recorded; windows of %d samples every %d samples (%.1f ms)",
+                    self.features.window_samples, self.features.hop_samples, 1000 * self.features.hop_seconds)
+        self.frame = self.audio.frames_received
+        self.t_report = time.monotonic()
+        self.t_end = time.monotonic() + self.config.duration_s if self.config.duration_s > 0 else None
+
+    def step(self) -> bool:
+        """Read the newest samples and turn the ready windows into shapes; False ends the run."""
+        t0 = time.monotonic()
+        if self.t_end is not None and t0 >= self.t_end:
+            return False
+        block, self.frame = self.audio.read_since(self.frame, timeout_s=max(2.0, 10 * self.config.hop_s))
+        self.recent = _keep_recent(self.recent, block, self.features.window_samples)
+        t1 = time.monotonic()
+        features = self.features.push(block)
+        t2 = time.monotonic()
+        if not features:
+            return True
+        keep = features[-self.config.max_backlog:]
+        self.stats.dropped += len(features) - len(keep)
+        keep_going, t4 = True, t2
+        for k, feature in enumerate(keep):
+            t2 = time.monotonic() if k else t2
+            shape = self.shapes.shape(feature)
+            t3 = time.monotonic()
+            keep_going = True if self.sink is None else self.sink(shape, t3)
+            t4 = time.monotonic()
+            for stage, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t1)):
+                if k == 0 or stage in ("model", "output"):
+                    self.timings[stage].append(dt)
+            self.stats.frames += 1
+            self.t_first = t4 if self.t_first is None else self.t_first
+            self.t_last = t4
+            if keep_going is False:
+                break
+        if t4 - self.t_report >= self.config.report_every_s:
+            self.report()
+            self.t_report = t4
+        return keep_going is not False
+
+    def report(self) -> None:
+        stats = self.stats
+        stats.duration_s, stats.latency_ms = self.t_last - self.t_first, _latency(self.timings)
+        stats.overflows = self.audio.input_overflows
+        stats.mic_health = _clip_health(self.shapes.proprioceptor, self.recent, stats.mic_health)
+        logger.info("live: %s", stats.summary())
+        if self.on_report is not None:
+            self.on_report(stats)
+
+    def finish(self) -> LiveStats:
+        if self.t_first is not None:
+            self.stats.duration_s = self.t_last - self.t_first
+        self.stats.latency_ms = _latency(self.timings)
+        self.stats.overflows = self.audio.input_overflows
+        return self.stats
