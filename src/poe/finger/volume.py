@@ -100,15 +100,7 @@ def mesh_revolved(meridian: np.ndarray, edge_length: float) -> tuple[np.ndarray,
         # The meridian in the x-z plane (x = r), closed along the axis between the two poles.
         pts = [occ.addPoint(float(r), 0.0, float(z)) for r, z in merid]
         curves = []
-        # Split the meridian into its smooth pieces at the corners so splines stay faithful.
-        corner_idx = [0]
-        for i in range(1, len(merid) - 1):
-            v1 = merid[i] - merid[i - 1]
-            v2 = merid[i + 1] - merid[i]
-            cosang = np.dot(v1, v2) / (np.linalg.norm(v1) * np.linalg.norm(v2) + 1e-12)
-            if cosang < 0.95:
-                corner_idx.append(i)
-        corner_idx.append(len(merid) - 1)
+        corner_idx = _corners(merid)
         for a, b in zip(corner_idx[:-1], corner_idx[1:]):
             if b - a == 1:
                 curves.append(occ.addLine(pts[a], pts[b]))
@@ -144,18 +136,35 @@ def mesh_revolved(meridian: np.ndarray, edge_length: float) -> tuple[np.ndarray,
         gmsh.model.remove()
         if initialized_here:
             gmsh.finalize()
-    coords = np.asarray(coords, dtype=np.float64).reshape(-1, 3)
-    tags = np.asarray(tags, dtype=np.int64)
-    # Keep only nodes used by tets, renumbered compactly in gmsh tag order.
+    nodes, tets = _compact(np.asarray(coords, dtype=np.float64).reshape(-1, 3), np.asarray(tags, dtype=np.int64),
+                           tet_nodes)
+    return nodes, orient_tets(nodes, tets)
+
+
+def _corners(merid: np.ndarray) -> list[int]:
+    """Indices where the meridian (k, 2) turns by more than ~18 degrees, plus both ends: the smooth
+    pieces between them become splines, so the corners stay sharp."""
+    corner_idx = [0]
+    for i in range(1, len(merid) - 1):
+        v1 = merid[i] - merid[i - 1]
+        v2 = merid[i + 1] - merid[i]
+        cosang = np.dot(v1, v2) / (np.linalg.norm(v1) * np.linalg.norm(v2) + 1e-12)
+        if cosang < 0.95:
+            corner_idx.append(i)
+    corner_idx.append(len(merid) - 1)
+    return corner_idx
+
+
+def _compact(coords: np.ndarray, tags: np.ndarray, tet_nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Keep only the nodes used by tets, renumbered compactly in gmsh tag order."""
     used = np.unique(tet_nodes)
     lookup = np.full(tags.max() + 1, -1, dtype=np.int64)
     lookup[tags] = np.arange(len(tags))
     nodes = coords[lookup[used]]
     remap = np.full(tags.max() + 1, -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
-    tets = remap[tet_nodes]
     nodes[np.abs(nodes) < 1e-12] = 0.0
-    return nodes, orient_tets(nodes, tets)
+    return nodes, remap[tet_nodes]
 
 
 def volume_mesh(cfg: FingerConfig | None = None, edge_length: float = 6.0) -> tuple[np.ndarray, np.ndarray]:
