@@ -113,3 +113,32 @@ def test_auto_display_without_display_or_output_warns(monkeypatch, caplog):
     with caplog.at_level("WARNING", logger="poe.hardware.live"):
         assert make_sink(LiveConfig(display="auto"), None) is None
     assert "neither shown nor saved" in caplog.text
+
+
+def test_live_reports_contact_with_every_shape(tmp_path, poem, monkeypatch):
+    """With a contact run, every frame carries the contact estimate of its own feature vector."""
+    from poe.data import PoeDataset
+    from poe.models import ContactConfig, ContactEstimator
+
+    from ..conftest import make_synthetic_dataset
+
+    path = tmp_path / "contact.h5"
+    make_synthetic_dataset(path, poem.finger, n=16)
+    cfg_c = ContactConfig(train=TrainConfig(epochs=2, progress=False, device="cpu", val_chamfer=False))
+    with PoeDataset(path) as ds:
+        est = ContactEstimator(cfg_c, ds.finger)
+        est.fit(ds, ds.split["train"][:8], ds.split["train"][8:])
+    est.save(tmp_path / "contact_run")
+    rec = recording(2.0)
+    cfg = LiveConfig(audio=AudioConfig(sr=16000, settle_s=0.0), duration_s=1.0, display="headless",
+                     contact_run=tmp_path / "contact_run", output=tmp_path / "frames")
+    factory = lambda **kw: ReplayStream(rec, kw["samplerate"], 256, kw["callback"], realtime=True)
+    audio = DuplexAudio(cfg.audio, stream_factory=factory)
+    got = []
+    sink = FrameWriter(cfg.output, poem.faces)
+    stats = run_live(cfg, poem, audio=audio, sink=lambda v, t, contact=None: got.append(contact) or sink(v, t, contact))
+    assert stats.frames >= 1 and len(got) == stats.frames and all(c is not None and len(c) == 1 for c in got)
+    assert stats.contact.startswith(("contact", "no contact"))
+    frame = np.load(sorted((tmp_path / "frames").glob("frame_*.npz"))[0])
+    np.testing.assert_allclose(frame["contact_location"], got[0].location[0], atol=1e-4)
+    assert 0.0 <= float(frame["contact_probability"]) <= 1.0

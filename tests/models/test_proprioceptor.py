@@ -172,3 +172,31 @@ def test_proprioceptor_errors(fitted_poem):
         Proprioceptor(POEM(RunConfig(model="poem"), ds.finger))
     with pytest.raises(ValueError, match="sr: the sample rate"):
         Proprioceptor(model, ds.background)
+
+
+def test_contact_from_the_same_clip(finger, tmp_path):
+    from poe.cli.train import main
+    from poe.data import PoeDataset
+    from poe.models import ContactEstimator, load
+
+    from ..conftest import make_synthetic_dataset
+
+    path = tmp_path / "contact.h5"
+    make_synthetic_dataset(path, finger, n=24)  # every third sample touched
+    # poe-train trains a contact run from configs/contact.yaml like the shape models
+    assert main(["--config", "configs/contact.yaml", "--data", str(path), "--out", str(tmp_path),
+                 "--no-progress", "train.epochs=3"]) == 0
+    est = load(tmp_path / "contact")
+    assert isinstance(est, ContactEstimator)
+    with PoeDataset(path) as ds:
+        knn = POEKNN(fast_config("poe_knn"), ds.finger)
+        knn.fit(ds, ds.split["train"])
+        p = Proprioceptor(knn, ds.background, sr=ds.sr, contact=tmp_path / "contact")
+        i = int(ds.split["test"][0])
+        got = p.contact(ds.audio(i))
+        ref = est.predict_dataset(ds, [i])
+        np.testing.assert_allclose(got.probability, ref.probability, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(got.location, ref.location, atol=1e-3)
+        assert got.force is None  # this dataset has no contact_force
+        with pytest.raises(ValueError, match="no contact estimator"):
+            Proprioceptor(knn, ds.background, sr=ds.sr).contact(ds.audio(i))

@@ -7,6 +7,7 @@ Examples
     poe-live --run runs/poem
     poe-live --run runs/poem --config configs/live.yaml display=headless output=live_frames duration_s=30
     poe-live --run runs/poem --replay data/hardware.h5      # recorded clips instead of the microphones
+    poe-live --run runs/poem --contact-run runs/contact     # with contact probability, location, force
 
 After a 1.0 s background recording, overlapping 0.25 s windows (every ``hop_s``, 1/30 s)
 go through the features and the model; the mesh is shown in an open3d window, or written
@@ -28,6 +29,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="poe-live", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
     p.add_argument("--run", required=True, help="run directory of a trained acoustic model (runs/<poem-run>)")
+    p.add_argument("--contact-run", default=None,
+                   help="run directory of a contact estimator (poe-train --config configs/contact.yaml): "
+                        "contact probability, location and force with every shape; drawn as a red sphere")
     p.add_argument("--config", default=None, help="YAML config (configs/live.yaml)")
     p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. audio.device=ReSpeaker display=headless")
     p.add_argument("--replay", default=None,
@@ -63,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     from ..hardware.config import LiveConfig
 
     try:
-        cfg = load_config(LiveConfig, args.config, [*args.overrides, f"run={args.run}"])
+        extra = [f"run={args.run}"] + ([f"contact_run={args.contact_run}"] if args.contact_run else [])
+        cfg = load_config(LiveConfig, args.config, [*args.overrides, *extra])
     except (OSError, ValueError) as exc:
         print(f"poe-live: {exc}", file=sys.stderr)
         return 2

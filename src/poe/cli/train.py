@@ -1,8 +1,9 @@
-"""``poe-train``: train one model of the paper from a YAML config.
+"""``poe-train``: train one model of the paper (or the contact estimator) from a YAML config.
 
 Examples
 --------
 poe-train --config configs/poem.yaml
+poe-train --config configs/contact.yaml method=svm name=contact_svm
 poe-train --config configs/deepsoro.yaml train.lr=3e-4 deepsoro.prototype_points=3000
 poe-train --config configs/poe_knn.yaml --data data/collected/session1.h5 --out runs/ --force
 
@@ -65,12 +66,51 @@ def _request_key(cfg, data_path: Path) -> dict:
             "dataset_mtime_ns": st.st_mtime_ns}
 
 
+def _config_kind(path) -> str | None:
+    """The ``model`` key of a YAML config (None when unreadable: the normal loader reports why)."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return None
+    return data.get("model") if isinstance(data, dict) else None
+
+
+def _train_contact(args) -> int:
+    """``model: contact``: a :class:`poe.models.ContactEstimator` on the training split."""
+    from ..config import load_config
+    from ..data import PoeDataset, validation_split
+    from ..models.contact import ContactConfig, ContactEstimator
+
+    try:
+        cfg = load_config(ContactConfig, args.config, args.overrides)
+        cfg.name = run_name(cfg, args.config, args.name)
+        data_path = Path(args.data) if args.data else default_dataset(args.sim_config)
+        if not data_path.exists():
+            raise FileNotFoundError(f"dataset not found: {data_path}")
+        with PoeDataset(data_path) as ds:
+            fit, val = validation_split(ds.split["train"], cfg.train.val_fraction, cfg.train.seed)
+            est = ContactEstimator(cfg, ds.finger)
+            info = est.fit(ds, fit, val)
+            run_dir = est.save(Path(args.out) / cfg.name)
+    except (OSError, ValueError, ImportError) as exc:
+        print(f"poe-train: error: {exc}", file=sys.stderr)
+        return 2
+    (Path(run_dir) / "summary.json").write_text(json.dumps({"name": cfg.name, "model": "contact",
+                                                            "method": cfg.method, **info}, indent=1, default=str))
+    print(run_dir)
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     setup_logging(args.verbose)
     from ..config import load_config
     from ..models import RunConfig
 
+    if _config_kind(args.config) == "contact":
+        return _train_contact(args)
     try:
         cfg = load_config(RunConfig, args.config, args.overrides)
         cfg.name = run_name(cfg, args.config, args.name)

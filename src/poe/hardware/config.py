@@ -343,10 +343,12 @@ class LiveConfig:
 
     Windows that are ready together (the loop fell behind, or audio arrived in a
     burst) are all processed up to ``max_backlog`` (newest last); older ones are
-    dropped and counted, so latency stays bounded.
+    dropped and counted, so latency stays bounded. ``contact_run``: a contact-estimator
+    run (``poe-train --config configs/contact.yaml``) whose estimate comes with every shape.
     """
 
     run: Optional[Path] = None
+    contact_run: Optional[Path] = None
     audio: AudioConfig = field(default_factory=AudioConfig)
     hop_s: float = 1.0 / 30.0
     max_backlog: int = 2

@@ -37,7 +37,9 @@ STAGES = ("audio", "features", "model", "output", "total")
 
 
 class FrameWriter:
-    """Write every ``every``-th frame to ``directory`` as ``frame_000123.npz`` (vertices, faces, t) or ``.ply``."""
+    """Write every ``every``-th frame to ``directory`` as ``frame_000123.npz`` (vertices, faces, t, and
+    with a contact estimator ``contact_probability``, ``contact_location`` (3,) mm, ``contact_depth``,
+    ``contact_force``) or ``.ply``."""
 
     def __init__(self, directory, faces=None, every: int = 1, fmt: str = "npz") -> None:
         self.directory = Path(directory)
@@ -46,7 +48,7 @@ class FrameWriter:
         self.count = 0
         self.written = 0
 
-    def __call__(self, vertices: np.ndarray, t: float) -> bool:
+    def __call__(self, vertices: np.ndarray, t: float, contact=None) -> bool:
         k, self.count = self.count, self.count + 1
         if k % self.every:
             return True
@@ -55,6 +57,11 @@ class FrameWriter:
             arrays = {"vertices": np.asarray(vertices, np.float32), "t": np.float64(t)}
             if self.faces is not None:
                 arrays["faces"] = np.asarray(self.faces, np.int32)
+            if contact is not None:
+                arrays.update(contact_probability=np.float64(contact.probability[0]),
+                              contact_location=np.asarray(contact.location[0], np.float32),
+                              contact_depth=np.float64(contact.depth[0]),
+                              contact_force=np.float64(np.nan if contact.force is None else contact.force[0]))
             np.savez(path, **arrays)
         else:
             import trimesh
@@ -84,8 +91,10 @@ class Open3DViewer:
             raise RuntimeError("open3d could not open a window (no display?)")
         self._geom = None
 
-    def __call__(self, vertices: np.ndarray, t: float) -> bool:
+    def __call__(self, vertices: np.ndarray, t: float, contact=None) -> bool:
         o3d = self._o3d
+        if contact is not None:
+            self._show_contact(contact)
         vec = o3d.utility.Vector3dVector(np.asarray(vertices, np.float64))
         if self._geom is None:
             if self.faces is not None:
@@ -104,6 +113,19 @@ class Open3DViewer:
         alive = self._vis.poll_events()
         self._vis.update_renderer()
         return bool(alive)
+
+    def _show_contact(self, contact) -> None:
+        """A red sphere at the estimated contact point while contact is detected (hidden otherwise)."""
+        o3d = self._o3d
+        if getattr(self, "_marker", None) is None:
+            self._marker = o3d.geometry.TriangleMesh.create_sphere(radius=3.0)
+            self._marker.paint_uniform_color([0.9, 0.1, 0.1])
+            self._marker_at = np.zeros(3)
+            self._vis.add_geometry(self._marker, reset_bounding_box=False)
+        target = np.asarray(contact.location[0], np.float64) if bool(contact.contact[0]) else np.array([0, 0, -1e4])
+        self._marker.translate(target - self._marker_at)
+        self._marker_at = target
+        self._vis.update_geometry(self._marker)
 
     def close(self) -> None:
         self._vis.destroy_window()
@@ -128,6 +150,9 @@ class LiveStats:
     mic_health : str
         The latest microphone health (:meth:`poe.audio.MicHealth.summary`), checked on the
         background and at every report.
+    contact : str
+        The latest contact estimate (with ``contact_run``), e.g. ``"contact p=0.91 at 80 mm, 45 deg,
+        2.1 mm deep"``.
     """
 
     frames: int = 0
@@ -136,6 +161,7 @@ class LiveStats:
     overflows: int = 0
     latency_ms: dict = field(default_factory=dict)
     mic_health: str = "not checked"
+    contact: str = ""
 
     @property
     def rate_hz(self) -> float:
@@ -146,7 +172,8 @@ class LiveStats:
                  f"{self.overflows} input overflows)"]
         for stage, (mean, p95) in self.latency_ms.items():
             parts.append(f"{stage} {mean:.1f}/{p95:.1f} ms")
-        return "; ".join(parts) + f" (mean/p95); microphones: {self.mic_health}"
+        contact = f"; {self.contact}" if self.contact else ""
+        return "; ".join(parts) + f" (mean/p95); microphones: {self.mic_health}{contact}"
 
 
 def _latency(samples: dict[str, list[float]]) -> dict:
@@ -186,6 +213,14 @@ def _background_health(proprioceptor) -> str:
     if not health.ok:
         logger.warning("live: background microphones: %s", health.summary())
     return health.summary()
+
+
+def _contact_line(contact) -> str:
+    if not bool(contact.contact[0]):
+        return f"no contact (p={contact.probability[0]:.2f})"
+    force = "" if contact.force is None else f", {contact.force[0]:.2f} N"
+    return (f"contact p={contact.probability[0]:.2f} at {contact.height[0]:.0f} mm, {contact.azimuth[0]:.0f} deg, "
+            f"{contact.depth[0]:.1f} mm deep{force}")
 
 
 def _keep_recent(recent, block, n: int):
@@ -270,7 +305,11 @@ class _LiveLoop:
         from ..models import Proprioceptor
 
         background = self.audio.background()
-        self.shapes = Proprioceptor(model, background, self.config.audio.sr).stream()
+        p = Proprioceptor(model, background, self.config.audio.sr, contact=self.config.contact_run)
+        if p.contact_estimator is not None and p._contact_extractor is not p.extractor:
+            raise ValueError(f"{self.config.contact_run}: the contact estimator uses other features than the shape "
+                             "model (features.mics?); poe-live needs both on the same feature vector")
+        self.shapes = p.stream()
         self.stats.mic_health = _background_health(self.shapes.proprioceptor)
         self.features = StreamingFeatureExtractor(self.shapes.proprioceptor.extractor, self.config.hop_s)
         logger.info("live: background recorded; windows of %d samples every %d samples (%.1f ms)",
@@ -297,8 +336,14 @@ class _LiveLoop:
         for k, feature in enumerate(keep):
             t2 = time.monotonic() if k else t2
             shape = self.shapes.shape(feature)
+            contact = self.shapes.proprioceptor.contact_from_features(feature)
             t3 = time.monotonic()
-            keep_going = True if self.sink is None else self.sink(shape, t3)
+            if contact is not None:
+                self.stats.contact = _contact_line(contact)
+            if self.sink is None:
+                keep_going = True
+            else:
+                keep_going = self.sink(shape, t3) if contact is None else self.sink(shape, t3, contact=contact)
             t4 = time.monotonic()
             for stage, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t1)):
                 if k == 0 or stage in ("model", "output"):

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .arap_layer import ARAPLayer
 from .base import MeshModel, ShapeModel, read_model_json
 from .config import (
     MODEL_KINDS,
@@ -29,6 +30,7 @@ from .config import (
     RunConfig,
     TrainConfig,
 )
+from .contact import ContactConfig, ContactEstimator, ContactPrediction
 from .deepsoro import POEDeepSoRo
 from .keypoint_mesher import KeypointMesher
 from .knn import POEKNN, NearestNeighborModel, PositionKNN
@@ -36,6 +38,10 @@ from .poem import POEM
 from .proprioceptor import Proprioceptor, ShapeStream
 
 __all__ = [
+    "ARAPLayer",
+    "ContactConfig",
+    "ContactEstimator",
+    "ContactPrediction",
     "MODEL_KINDS",
     "DeepSoRoConfig",
     "KNNConfig",
@@ -67,7 +73,10 @@ def model_class(kind: str) -> type[ShapeModel]:
     return _CLASSES[kind]
 
 
-def load(run_dir) -> ShapeModel:
-    """A ready predictor from a run directory (``runs/<name>/``) or a ``model.save`` folder."""
+def load(run_dir):
+    """A ready predictor from a run directory (``runs/<name>/``) or a ``model.save`` folder:
+    a :class:`ShapeModel`, or a :class:`ContactEstimator` for a contact run."""
     meta = read_model_json(Path(run_dir))
+    if meta["kind"] == "contact":
+        return ContactEstimator.load(run_dir)
     return model_class(meta["kind"]).load(run_dir)

@@ -39,6 +39,9 @@ class Proprioceptor:
     sr : int, optional
         Sample rate in Hz of ``background`` and the clips (must match the model's features);
         required with ``background``.
+    contact : ContactEstimator or path, optional
+        A fitted acoustic contact estimator (or its run directory): :meth:`contact` then says
+        whether, where and how hard the finger is touched, from the same clip.
 
     Examples
     --------
@@ -51,7 +54,7 @@ class Proprioceptor:
     >>> stream = p.stream()        # warm-started frames for live use; stream.reset() forgets them
     """
 
-    def __init__(self, model: ShapeModel, background=None, sr: int | None = None):
+    def __init__(self, model: ShapeModel, background=None, sr: int | None = None, *, contact=None):
         if not isinstance(model, ShapeModel):
             raise TypeError(f"model: expected a fitted poe ShapeModel, got {type(model).__name__}")
         if not model.fitted:
@@ -65,13 +68,43 @@ class Proprioceptor:
         self.extractor = model.input.extractor(background, sr)
         self._background = background
         self._health = None
+        self.contact_estimator, self._contact_extractor = self._setup_contact(contact, background, sr)
 
     @classmethod
-    def from_run(cls, run_dir, background=None, sr: int | None = None) -> "Proprioceptor":
-        """Load the model of ``run_dir`` (see :func:`poe.models.load`)."""
+    def from_run(cls, run_dir, background=None, sr: int | None = None, *, contact_run=None) -> "Proprioceptor":
+        """Load the model of ``run_dir`` (and the contact estimator of ``contact_run``), see :func:`poe.models.load`."""
         from . import load
 
-        return cls(load(run_dir), background, sr)
+        return cls(load(run_dir), background, sr, contact=contact_run)
+
+    def _setup_contact(self, contact, background, sr):
+        if contact is None:
+            return None, None
+        from .contact import ContactEstimator
+
+        est = contact if isinstance(contact, ContactEstimator) else ContactEstimator.load(contact)
+        if not est.fitted:
+            raise ValueError("contact: the contact estimator is not fitted")
+        if est.config.servo_inputs:
+            raise ValueError("contact: this estimator also takes servo positions; Proprioceptor has audio only")
+        same = est.input.config == self.model.input.config
+        return est, (self.extractor if same else est.input.extractor(background, sr))
+
+    def contact(self, clip):
+        """Contact estimate of one raw clip: a :class:`~poe.models.contact.ContactPrediction` of one
+        frame (probability, contact, location (1, 3) mm on the rest surface, height, azimuth, depth,
+        force or None). Needs ``contact=`` at construction."""
+        if self.contact_estimator is None:
+            raise ValueError("contact: no contact estimator; pass contact=<ContactEstimator or run dir>")
+        return self.contact_estimator.predict(self._contact_extractor.transform(clip)[None])
+
+    def contact_from_features(self, features):
+        """:meth:`contact` from this predictor's feature vector (dim,) (the live loop's path)."""
+        if self.contact_estimator is None:
+            return None
+        if self._contact_extractor is self.extractor:
+            return self.contact_estimator.predict(np.asarray(features)[None])
+        raise ValueError("contact: the contact estimator uses other features than the shape model; call contact(clip)")
 
     @property
     def predicts_meshes(self) -> bool:
