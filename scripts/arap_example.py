@@ -6,7 +6,7 @@ The same three steps work in a notebook::
 
     from poe.arap import SmoothedARAP
     solver = SmoothedARAP(V, F, handle_ids, lam=5e-4)     # weights + factorisation, once
-    result = solver.solve(handle_positions)               # warm-started on later calls
+    result = solver.solve(handle_positions)               # stateless; warm_start=True for streams
     result.vertices, result.energies, result.converged
 """
 
