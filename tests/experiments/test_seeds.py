@@ -84,3 +84,21 @@ def test_aggregate_counts_verdicts():
     assert res["claims"][0]["counts"] == {"holds": 2, "does not hold": 0, "inconclusive": 1}
     with pytest.raises(ValueError, match="at least one Table I run"):
         aggregate([])
+
+
+@pytest.mark.slow  # starting a local Ray takes 20-60 s on 2 cores
+def test_ray_backend_gives_the_serial_results(tiny, tmp_path):
+    ray = pytest.importorskip("ray")
+    serial, remote = tmp_path / "serial", tmp_path / "ray"
+    serial.mkdir()
+    remote.mkdir()
+    assert evaluate.main(["--config", str(_config(serial, tiny)), "--no-progress"]) == 0
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        assert evaluate.main(["--config", str(_config(remote, tiny, "ray", 2)), "--no-progress"]) == 0
+    finally:
+        ray.shutdown()
+    _check(remote, tiny)
+    for run in ("split0_train0", "split1_train3"):
+        a, b = (json.loads((d / "runs" / "table1_seeds" / run / "results.json").read_text()) for d in (serial, remote))
+        assert a["per_sample"] == b["per_sample"] and a["claims"] == b["claims"]

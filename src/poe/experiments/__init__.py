@@ -58,16 +58,16 @@ def run(cfg: EvalConfig, *, progress: bool = True):
     from pathlib import Path
 
     from ..config import save_config
-    from .cache import cached_results, experiment_key, store_key
+    from .cache import cached_results, key_parts, store_key
 
     out = Path(cfg.out_dir) / cfg.name
     path, ds = _open_dataset(cfg, progress)
     with ds:
         try:
-            key = experiment_key(cfg, path, out)
+            parts = key_parts(cfg, path, out)
         except (OSError, ValueError) as exc:  # e.g. a row's training config that does not load
             raise InputError(f"table1.rows: {exc}") from exc
-        hit = cached_results(out, key, OUTPUT_FILES[cfg.task])
+        hit = cached_results(out, parts, OUTPUT_FILES[cfg.task])
         if hit is not None:
             import logging
 
@@ -87,5 +87,7 @@ def run(cfg: EvalConfig, *, progress: bool = True):
             from .seeds import run_seeds
 
             results = run_seeds(cfg, path, out, progress=progress)
-        store_key(out, results, experiment_key(cfg, path, out))
+        if cfg.task == "table1":  # the model runs as they are now (trained by this run if they were not)
+            parts["rows"] = key_parts(cfg, path, out)["rows"]
+        store_key(out, results, parts)
     return results, out

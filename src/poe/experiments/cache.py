@@ -21,7 +21,7 @@ from pathlib import Path
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["file_sha256", "source_hash", "experiment_key", "cached_results"]
+__all__ = ["file_sha256", "source_hash", "key_parts", "experiment_key", "cached_results", "store_key"]
 
 _SKIPPED = ("hardware", "cli")
 
@@ -65,18 +65,25 @@ def _table1_parts(cfg, out: Path) -> dict:
     return parts
 
 
-def experiment_key(cfg, dataset_path, out: Path) -> str:
-    """The cache key of experiment ``cfg`` on ``dataset_path`` with outputs in ``out``."""
-    from ..config import config_to_dict
+def key_parts(cfg, dataset_path, out: Path) -> dict:
+    """What the cache key of experiment ``cfg`` hashes (config, dataset sha256, source, Table I rows)."""
+    from ..config import config_hash
 
-    blob = {"config": config_to_dict(cfg), "dataset_sha256": file_sha256(dataset_path), "source": source_hash()}
+    parts = {"config": config_hash(cfg, length=64), "dataset_sha256": file_sha256(dataset_path), "source": source_hash()}
     if cfg.task == "table1":
-        blob["rows"] = _table1_parts(cfg, out)
-    return hashlib.sha256(json.dumps(blob, sort_keys=True, default=str).encode()).hexdigest()
+        parts["rows"] = _table1_parts(cfg, out)
+    return parts
 
 
-def cached_results(out: Path, key: str, files) -> dict | None:
-    """The stored results of ``out`` when they carry ``key`` and all ``files`` exist, else None."""
+def experiment_key(cfg, dataset_path, out: Path, parts: dict | None = None) -> str:
+    """The cache key of experiment ``cfg`` on ``dataset_path`` with outputs in ``out``."""
+    parts = key_parts(cfg, dataset_path, out) if parts is None else parts
+    return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def cached_results(out: Path, parts: dict, files) -> dict | None:
+    """The stored results of ``out`` when their key equals that of ``parts`` and all ``files``
+    exist, else None (logging what changed)."""
     path = out / "results.json"
     if not path.is_file() or not all((out / f).is_file() for f in files):
         return None
@@ -84,12 +91,16 @@ def cached_results(out: Path, key: str, files) -> dict | None:
         results = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    if results.get("cache_key") != key:
+    if results.get("cache_key") != experiment_key(None, None, out, parts):
+        stored = results.get("cache_parts") or {}
+        changed = sorted(k for k in set(parts) | set(stored) if parts.get(k) != stored.get(k))
+        logger.info("%s: recomputing; changed since the stored run: %s", out, ", ".join(changed) or "unknown")
         return None
     return results
 
 
-def store_key(out: Path, results: dict, key: str) -> None:
-    """Write ``key`` into ``results`` and ``out/results.json``."""
-    results["cache_key"] = key
+def store_key(out: Path, results: dict, parts: dict) -> None:
+    """Write the key of ``parts`` (and the parts) into ``results`` and ``out/results.json``."""
+    results["cache_key"] = experiment_key(None, None, out, parts)
+    results["cache_parts"] = parts
     (out / "results.json").write_text(json.dumps(results, indent=1))
