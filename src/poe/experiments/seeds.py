@@ -40,7 +40,8 @@ def run_one(dataset_path: str, eval_cfg: dict, out_dir: str, split_seed: int, tr
 
     torch.set_num_threads(max(1, int(threads)))
     cfg = config_from_dict(EvalConfig, eval_cfg)
-    cfg.table1.train_overrides = [*cfg.table1.train_overrides, f"train.seed={int(train_seed)}"]
+    # no per-epoch bars from parallel workers (always off: train.progress is part of a run's config hash)
+    cfg.table1.train_overrides = [*cfg.table1.train_overrides, f"train.seed={int(train_seed)}", "train.progress=false"]
     out = Path(out_dir)
     with PoeDataset(dataset_path) as ds:
         ds.split = split_indices(len(ds), 0.2, int(split_seed))
