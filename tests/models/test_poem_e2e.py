@@ -38,7 +38,8 @@ def _config(supervision, **train):
     from poe.models.train import seed_everything
 
     seed_everything(0)  # the network's initialisation (over seeds 0-5 the losses below fell to 0.59-0.81x)
-    cfg = fast_config("poem", epochs=12, patience=12, batch_size=8, **train)
+    train = {"epochs": 12, "patience": 12, "batch_size": 8, **train}
+    cfg = fast_config("poem", **train)
     cfg.poem.supervision = supervision
     cfg.poem.layer_iters = 2
     cfg.poem.cloud_points = 400
@@ -156,3 +157,38 @@ def test_beyond_comparisons_and_verdicts():
     assert close["target"]["mean"] == "holds"
     same = _compare(ref + rng.normal(scale=0.3, size=200), ref, "at_least_as_good", "worst5_mean", 2000, 0)
     assert same["target"]["mean"] == "inconclusive"
+
+
+@pytest.mark.slow  # trains two models and scores them twice: ~25 s on the shared 2-core machine
+def test_run_beyond_scores_rows_like_table1_and_reuses_runs(learnable, tmp_path):
+    from poe.config import save_config
+    from poe.data import PoeDataset
+    from poe.eval import unidirectional_chamfer
+    from poe.experiments.beyond import BeyondConfig, BeyondRow, run_beyond
+    from poe.models import load
+
+    path, _ = learnable
+    for sup in ("markers", "markerless"):
+        cfg = _config(sup, epochs=4, patience=4)
+        cfg.poem.anchor_iters = 30
+        save_config(cfg, tmp_path / f"{sup}.yaml")
+    cfg = BeyondConfig(rows=[BeyondRow("ref", str(tmp_path / "markers.yaml")),
+                             BeyondRow("ml", str(tmp_path / "markerless.yaml"), target="within_15_percent")],
+                       n_points=500, bootstrap_resamples=200)
+    with PoeDataset(path) as ds:
+        res = run_beyond(ds, cfg, tmp_path / "out")
+        test = ds.split["test"]
+        assert (tmp_path / "out" / "results.json").is_file() and "| ml |" in (tmp_path / "out" / "table.md").read_text()
+        assert [r["label"] for r in res["rows"]] == ["ref", "ml"] and not any(r["reused"] for r in res["rows"])
+        model = load(res["rows"][1]["run_dir"])
+        assert model.config.poem.supervision == "markerless"
+        preds = model.predict_dataset(ds, test, n_points=500)
+        oracle = [unidirectional_chamfer(ds.cloud(int(i)), p) for i, p in zip(test, preds)]
+        np.testing.assert_allclose(res["per_sample"]["ml"], oracle, rtol=1e-9)
+        c = res["comparisons"]["ml"]
+        diff = np.mean(res["per_sample"]["ml"]) - np.mean(res["per_sample"]["ref"])
+        assert c["mean"]["difference"] == pytest.approx(diff) and c["target"]["mean"] in ("holds", "does not hold",
+                                                                                            "inconclusive")
+        again = run_beyond(ds, cfg, tmp_path / "out")
+        assert all(r["reused"] for r in again["rows"])
+        assert again["per_sample"] == res["per_sample"]
