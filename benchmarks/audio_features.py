@@ -130,7 +130,7 @@ def health_levels(path: str) -> None:
                     detected[row, m] += monitor.check(broken).status[m] == "dead"
     levels = np.array(levels)
     print(f"clip level re background (dB), per mic: min {np.round(levels.min(0), 1)}, max {np.round(levels.max(0), 1)}")
-    print(f"statuses of the clips as recorded: " + ", ".join(f"{s} {statuses.count(s)}" for s in sorted(set(statuses))))
+    print("statuses of the clips as recorded: " + ", ".join(f"{s} {statuses.count(s)}" for s in sorted(set(statuses))))
     print(f"mic zeroed -> 'dead' in {detected[0].tolist()} of {len(ds)} clips per mic; "
           f"scaled by 0.01 -> 'dead' in {detected[1].tolist()}")
 

@@ -30,7 +30,7 @@ from poe.sim.config import SimConfig  # noqa: E402
 from poe.sim.servo import mm_to_ticks  # noqa: E402
 from poe.sim.arm import ArmRunner  # noqa: E402
 from poe.sim.contact import probe_centre  # noqa: E402
-from poe.sim.trajectories import Step, sample_episode, _episode_steps  # noqa: E402
+from poe.sim.trajectories import sample_episode, _episode_steps  # noqa: E402
 from poe.sim.twin import FingerTwin, Probe  # noqa: E402
 
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from poe.data import PoeDataset, validation_split
+from poe.data import PoeDataset
 from poe.eval import unidirectional_chamfer
 from poe.models import POEM, load
 

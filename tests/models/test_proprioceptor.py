@@ -89,7 +89,6 @@ def test_mesher_is_the_arap_solve_with_keypoints_and_base_as_handles(fitted_poem
 
 
 def test_models_say_what_they_return_through_a_protocol(fitted_poem, learnable):
-    from poe.data import PoeDataset
 
     ds, model, _ = fitted_poem
     assert isinstance(model, MeshModel)

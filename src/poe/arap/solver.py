@@ -401,7 +401,7 @@ class SmoothedARAP:
             parts = [self.solve(hp[i:i + chunk], max_iters=max_iters, tol=tol, anderson=anderson,
                                 initial=None if P0 is None else P0[i:i + chunk]) for i in range(0, B, chunk)]
             return _concatenate(parts)
-        ops, n = self._ops, self.n
+        ops = self._ops
         LPh = self.L_fh @ T  # (n_free, 3B)
         chh = frame_dot(T, self.L_hh @ T)
         X = ops.new_buffer(B)  # positions (solver's vertex order, free first) and rotations

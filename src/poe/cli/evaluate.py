@@ -8,6 +8,8 @@ Examples
     poe-eval --config configs/arap_study.yaml arap_study.n_samples=20
     poe-eval --config configs/table1.yaml data.path=my_robot.h5 name=table1-robot
     poe-eval --config configs/table1_seeds.yaml seeds.backend=ray
+    poe-eval --config configs/contact_table.yaml          # contact detection / localisation (issue 17)
+    poe-eval --config configs/twin_sensitivity.yaml       # Table I over a grid of twin settings
 
 Bad input (a config or dataset that cannot be used: missing, empty, truncated, another format
 version) gives one line on stderr and exit status 2, before any run directory is created. A
@@ -42,8 +44,32 @@ def _error(exc: BaseException) -> int:
     return 2
 
 
+#: Experiments with their own config class and command (``python -m <module> --config ...``).
+DELEGATED_TASKS = {"contact_table": "poe.experiments.contact_table", "twin_sensitivity": "poe.experiments.sensitivity"}
+
+
+def _task(path) -> str | None:
+    """The ``task`` key of a YAML config (None when unreadable: the loader reports why)."""
+    from pathlib import Path
+
+    import yaml
+
+    try:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return None
+    return data.get("task") if isinstance(data, dict) else None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    task = _task(args.config)
+    if task in DELEGATED_TASKS:
+        import importlib
+
+        module = importlib.import_module(DELEGATED_TASKS[task])
+        return int(module.main(["--config", args.config, *args.overrides,
+                                *(["--no-progress"] if args.no_progress else [])]) or 0)
     setup_logging(args.verbose)
     from ..config import load_config
     from ..experiments import EvalConfig, InputError, run

@@ -59,10 +59,10 @@ def run_name(cfg, config_path, name: str | None = None) -> str:
 
 
 def _request_key(cfg, data_path: Path) -> dict:
-    from ..config import config_hash
+    from ..models.train import run_config_hash
 
     st = data_path.stat()
-    return {"config_hash": config_hash(cfg), "dataset": str(data_path.resolve()), "dataset_size": st.st_size,
+    return {"config_hash": run_config_hash(cfg), "dataset": str(data_path.resolve()), "dataset_size": st.st_size,
             "dataset_mtime_ns": st.st_mtime_ns}
 
 

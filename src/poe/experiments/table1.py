@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import config_hash, load_config
+from ..config import load_config
 from ..data import PoeDataset
 from ..eval import evaluate_predictions, summarize
 from ..eval.bootstrap import worst_fraction_mean
@@ -44,13 +44,13 @@ def train_or_reuse(row: TableRow, extra_overrides: list[str], ds: PoeDataset, ru
     """
     from ..models import load
     from ..models.config import RunConfig
-    from ..models.train import train_run
+    from ..models.train import run_config_hash, train_run
 
     cfg = load_config(RunConfig, row.config, [*row.overrides, *extra_overrides, f"name={run_dir.name}"])
     summary_path, split_path = run_dir / "summary.json", run_dir / "split.json"
     if summary_path.is_file() and split_path.is_file():
         summary = json.loads(summary_path.read_text())
-        if (summary.get("config_hash") == config_hash(cfg) and summary.get("dataset") == str(ds.path)
+        if (summary.get("config_hash") == run_config_hash(cfg) and summary.get("dataset") == str(ds.path)
                 and json.loads(split_path.read_text()).get("train_sha256") == _split_key(ds)):
             logger.info("%s: reusing finished run %s", row.label, run_dir)
             return load(run_dir), summary, True

@@ -30,7 +30,7 @@ from .config import RunConfig
 logger = logging.getLogger(__name__)
 
 __all__ = ["ShapeModel", "MeshModel", "read_model_json", "read_checkpoint", "write_checkpoint", "CHECKPOINT_FORMAT",
-           "OUTPUTS", "resample_cloud"]
+           "OUTPUTS"]
 
 #: What :meth:`ShapeModel.predict_dataset` can return: point clouds (every model) or meshes (:class:`MeshModel`).
 OUTPUTS = ("cloud", "mesh")
@@ -44,19 +44,6 @@ def _check_n_points(n_points) -> int | None:
     if n_points < 1:
         raise ValueError(f"n_points: expected an int >= 1, got {n_points}")
     return int(n_points)
-
-
-def resample_cloud(points, n_points: int, seed) -> np.ndarray:
-    """Exactly ``n_points`` rows of ``points`` (p, 3): a seeded subset without replacement when
-    ``p >= n_points``, else every point once plus a seeded draw of the rest (with replacement)."""
-    pts = np.asarray(points)
-    rng = np.random.default_rng(seed)
-    if len(pts) == 0:
-        raise ValueError("points: cannot resample an empty cloud")
-    if len(pts) >= n_points:
-        return pts[np.sort(rng.choice(len(pts), n_points, replace=False))]
-    extra = rng.choice(len(pts), n_points - len(pts), replace=True)
-    return np.concatenate([pts, pts[extra]])
 
 
 def _deprecated(old: str, new: str) -> None:

@@ -12,7 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import ShapeModel, _deprecated, resample_cloud
+from ..eval import resample_cloud
+from .base import ShapeModel, _deprecated
 from .inputs import AudioInput, ServoInput, Standardizer, check_indices
 
 logger = logging.getLogger(__name__)
@@ -130,7 +131,7 @@ class NearestNeighborModel(ShapeModel):
         pos = self.retrieve(x)
         if n_points is None:
             return [self.training_cloud(int(p)) for p in pos]
-        return [resample_cloud(self.training_cloud(int(p)), n_points, (0, int(p))) for p in pos]
+        return [resample_cloud(self.training_cloud(int(p)), n_points, seed=int(p)) for p in pos]
 
     # -- checkpoint ----------------------------------------------------------------------
     def _save_weights(self, directory: Path) -> None:

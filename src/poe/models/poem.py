@@ -25,7 +25,7 @@ from .base import ShapeModel, _deprecated, read_checkpoint, write_checkpoint
 from .inputs import AudioInput, check_indices, keypoint_targets
 from .keypoint_mesher import KeypointMesher
 from .keypoint_mlp import KeypointRegressor
-from .surface_samples import SurfaceSamples, envelope_outer_face_mask, truth_surface_points
+from .surface_samples import SurfaceSamples, envelope_outer_face_mask
 
 logger = logging.getLogger(__name__)
 
@@ -243,9 +243,13 @@ class POEM(ShapeModel):
         return self.predict_dataset(ds, indices, output="mesh")
 
     def render_points(self, ds, indices, n_points: int) -> list[np.ndarray]:
-        """The true outer surface of samples ``indices`` as ``n_points`` seeded area samples (what
-        :meth:`predict_dataset` renders with ``n_points``); needs ``ds.mesh_vertices`` (the twin)."""
-        return truth_surface_points(ds, indices, n_points)
+        """The true shape of samples ``indices`` rendered exactly as :meth:`predict_dataset` renders
+        its output with ``n_points``: the same envelope surface samples on the true mesh's envelope.
+        Needs ``ds.mesh_vertices`` (the twin)."""
+        if not getattr(ds, "has_mesh", False):
+            raise ValueError(f"{getattr(ds, 'path', 'dataset')}: has no ground-truth meshes (samples/mesh_vertices)")
+        samples, env = self.surface_samples_of(n_points), self.finger.envelope
+        return [samples.points(env.from_full(ds.mesh_vertices(int(i)))) for i in check_indices(ds, indices)]
 
     # -- anchors -----------------------------------------------------------------------------
     def _select_anchors(self, x) -> None:

@@ -24,7 +24,15 @@ from .config import RunConfig, TrainConfig
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["seed_everything", "resolve_device", "MetricsLog", "train_loop", "train_run", "validation_chamfer"]
+__all__ = ["run_config_hash", "seed_everything", "resolve_device", "MetricsLog", "train_loop", "train_run", "validation_chamfer"]
+
+
+def run_config_hash(config: RunConfig) -> str:
+    """:func:`poe.config.config_hash` of a run config without the settings that cannot change the
+    trained model (``train.progress``: a progress bar is not a reason to retrain)."""
+    cfg = copy.deepcopy(config)
+    cfg.train.progress = True
+    return config_hash(cfg)
 
 
 def seed_everything(seed: int) -> None:
@@ -188,7 +196,7 @@ def train_run(config: RunConfig, ds, out_dir=None) -> tuple:
     if cfg.train.threads:
         torch.set_num_threads(cfg.train.threads)
     try:
-        return _train_run(cfg, ds, out_dir, config_hash(config))
+        return _train_run(cfg, ds, out_dir, run_config_hash(config))
     finally:
         torch.set_num_threads(threads)
 
@@ -224,7 +232,7 @@ def _train_run(cfg: RunConfig, ds, out_dir, requested_hash: str) -> tuple:
     if out is not None:
         model.save(out)
         summary["config_hash"] = requested_hash  # of the config as requested (before sr/channels resolution)
-        summary["resolved_config_hash"] = config_hash(model.config)
+        summary["resolved_config_hash"] = run_config_hash(model.config)
         (out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=1))
         logger.info("wrote run %s", out)
     return model, summary
