@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .arap_layer import ARAPLayer
+from .arap_layer import ARAPLayer, polar_rotation
 from .base import MeshModel, ShapeModel, read_model_json
 from .config import (
     MODEL_KINDS,
@@ -30,6 +30,7 @@ from .config import (
     RunConfig,
     TrainConfig,
 )
+from .cloud_loss import SurfacePoints, cloud_loss, handle_positions
 from .contact import ContactConfig, ContactEstimator, ContactPrediction
 from .deepsoro import POEDeepSoRo
 from .keypoint_mesher import KeypointMesher
@@ -55,6 +56,10 @@ __all__ = [
     "POEMConfig",
     "PositionKNN",
     "Proprioceptor",
+    "SurfacePoints",
+    "cloud_loss",
+    "handle_positions",
+    "polar_rotation",
     "ShapeStream",
     "RunConfig",
     "ShapeModel",
