@@ -52,7 +52,7 @@ def _config(tmp_path: Path) -> Path:
     cfg = yaml.safe_load((REPO / "configs/twin_sensitivity.yaml").read_text())
     cfg["out_dir"] = str(tmp_path / "runs")
     cfg["data"] = {"sim_config": str(REPO / "configs/sim/tiny.yaml"), "workers": 1,
-                   "sim_overrides": ["n_samples=20", "trajectory.samples_per_trajectory=10", "camera.n_points=300",
+                   "sim_overrides": ["n_samples=16", "trajectory.samples_per_trajectory=8", "camera.n_points=300",
                                      "contact.episode_probability=1.0"]}
     cfg["sensitivity"].update(design="full", backend="process", workers=1,
                               factors=[{"key": "acoustics.nuisance_scale", "label": "nuisance", "levels": [0.0, 2.0]}])
@@ -61,6 +61,35 @@ def _config(tmp_path: Path) -> Path:
     path = tmp_path / "sens.yaml"
     path.write_text(yaml.safe_dump(cfg))
     return path
+
+
+def test_table_marginals_and_figure_of_an_l9_grid(tmp_path):
+    from poe.experiments.sensitivity import marginals, plot_verdicts, sensitivity_markdown
+
+    factors = [{"key": f"k{i}", "label": name, "levels": [0.5, 1.0, 2.0]} for i, name in enumerate("abc")]
+    words = ["holds", "does not hold", "inconclusive"]
+    points = [{"index": j, "levels": lv.tolist(), "settings": dict(zip("abc", (0.5 * 2.0**k for k in lv))),
+               "n_test": 70, "n_test_contact": 20,
+               "rows": {"Position-KNN": {"mean": 1.0 + j, "worst5_mean": 5.0 + j, "max": 9.0}},
+               "claims": [{"claim": "C one", "verdict": words[lv[0]]}, {"claim": "C two", "verdict": words[j % 3]}]}
+              for j, lv in enumerate(l9_design(3))]
+    res = {"design": "l9", "factors": factors, "points": points, "claims": ["C one", "C two"], "rows": ["Position-KNN"],
+           "base_sim_config": "x.yaml", "base_sim_overrides": []}
+    res["marginals"] = marginals(res)
+    for m in res["marginals"]:                    # recount from the points
+        i = "abc".index(m["factor"])
+        expected = Counter(p["claims"][m["claim"]]["verdict"] for p in points
+                           if p["settings"][m["factor"]] == m["level"])
+        assert m["counts"] == dict(expected) and sum(m["counts"].values()) == 3, (m, i)
+    by_a = [m for m in res["marginals"] if m["claim"] == 0 and m["factor"] == "a"]
+    assert [m["counts"] for m in by_a] == [{"holds": 3}, {"does not hold": 3}, {"inconclusive": 3}]
+    md = sensitivity_markdown(res).splitlines()
+    rows = [l for l in md if l[:4] in {f"| {j} " for j in range(9)}]
+    assert len(rows) == 9 and rows[4].startswith("| 4 | 1 | 1 | 1 | 70 (20) | 5.00 | 9.00 | n/a | n/a |")
+    # C1 follows factor a; pair balance spreads it evenly over every level of b and c
+    assert "| C1 | 3 / 0 / 0 | 0 / 3 / 0 | 0 / 0 / 3 |" + " 1 / 1 / 1 |" * 6 in md
+    plot_verdicts(res, tmp_path / "v.png")
+    assert (tmp_path / "v.png").stat().st_size > 1000
 
 
 @pytest.fixture(scope="module")
@@ -76,6 +105,7 @@ def grid(tmp_path_factory):
     return tmp
 
 
+@pytest.mark.slow  # two tiny twins: about 12 s of CPU, 50-60 s wall on the shared 2-core machine
 def test_two_point_grid_writes_table_figure_and_verdicts(grid):
     from poe.data import PoeDataset
 
@@ -89,7 +119,7 @@ def test_two_point_grid_writes_table_figure_and_verdicts(grid):
     for p in res["points"]:
         with PoeDataset(grid / p["dataset"]) as ds:                 # the point's twin has its setting
             assert ds.attrs["config"]["acoustics"]["nuisance_scale"] == p["settings"]["nuisance"]
-            assert len(ds) == 20
+            assert len(ds) == 16
         table = json.loads((out / p["dir"] / "results.json").read_text())
         for label, row in p["rows"].items():                        # the summary is the point's Table I
             per = np.asarray(table["per_sample"][label])
@@ -105,6 +135,7 @@ def test_two_point_grid_writes_table_figure_and_verdicts(grid):
     assert counts == [1] * len(counts)                              # each level: one point
 
 
+@pytest.mark.slow
 def test_rerun_reuses_finished_points(grid):
     out = grid / "runs" / "twin_sensitivity"
     before = json.loads((out / "results.json").read_text())

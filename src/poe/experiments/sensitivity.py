@@ -12,6 +12,9 @@ per point), ``verdicts.png`` (per claim, the verdict at each point) and ``point_
 point's Table I). A finished point whose config, dataset and poe source are unchanged is reused.
 
 Standalone: ``python -m poe.experiments.sensitivity --config configs/twin_sensitivity.yaml``.
+
+(Over 400 lines: the task's config, design, runner, table and figure are kept in one module so that
+it stays a single new file next to the Table I machinery it reuses.)
 """
 
 from __future__ import annotations
