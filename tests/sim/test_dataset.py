@@ -201,7 +201,7 @@ def test_sensitivity_knobs_are_plain_overrides():
                                         "acoustics.nuisance_scale=2.0"])
     assert cfg.contact.travel_scale == 0.5 and cfg.servo.channel_friction == 0.0
     assert cfg.acoustics.nuisance("room_noise") == pytest.approx(2 * cfg.acoustics.room_noise)
-    with pytest.raises(ValueError, match="travel_scale must be >= 0"):
+    with pytest.raises(ValueError, match="TwinContactConfig.travel_scale: expected a number >= 0, got -1"):
         load_config(SimConfig, None, ["contact.travel_scale=-1"])
 
 

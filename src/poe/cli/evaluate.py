@@ -10,6 +10,7 @@ Examples
     poe-eval --config configs/table1_seeds.yaml seeds.backend=ray
     poe-eval --config configs/contact_table.yaml          # contact detection / localisation (issue 17)
     poe-eval --config configs/twin_sensitivity.yaml       # Table I over a grid of twin settings
+    poe-eval --config configs/beyond.yaml                 # POE-M vs end-to-end vs marker-free POE-M
 
 Bad input (a config or dataset that cannot be used: missing, empty, truncated, another format
 version) gives one line on stderr and exit status 2, before any run directory is created. A
@@ -45,7 +46,8 @@ def _error(exc: BaseException) -> int:
 
 
 #: Experiments with their own config class and command (``python -m <module> --config ...``).
-DELEGATED_TASKS = {"contact_table": "poe.experiments.contact_table", "twin_sensitivity": "poe.experiments.sensitivity"}
+DELEGATED_TASKS = {"contact_table": "poe.experiments.contact_table", "twin_sensitivity": "poe.experiments.sensitivity",
+                   "beyond": "poe.experiments.beyond"}
 
 
 def _task(path) -> str | None:

@@ -186,14 +186,14 @@ def beyond_markdown(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def main(argv=None) -> None:
+def main(argv=None) -> int:
     """``python -m poe.experiments.beyond --config configs/beyond.yaml [--data FILE.h5] [--out DIR]``: the
     ``beyond:`` section of an experiment config on a dataset file (default: the config's twin)."""
     import argparse
 
     import yaml
 
-    from ..config import config_from_dict
+    from ..config import apply_overrides, config_from_dict
     from ..data import PoeDataset
     from .config import DataSource
     from .data_source import resolve_dataset
@@ -202,8 +202,10 @@ def main(argv=None) -> None:
     ap.add_argument("--config", default="configs/beyond.yaml")
     ap.add_argument("--data", default=None, help="dataset file (default: the config's data section)")
     ap.add_argument("--out", default=None, help="output folder (default: <out_dir>/<name> of the config)")
+    ap.add_argument("--no-progress", action="store_true", help="(accepted for poe-eval; training shows no bars)")
+    ap.add_argument("overrides", nargs="*", help="dotted overrides, e.g. beyond.train_overrides=[train.seed=1]")
     args = ap.parse_args(argv)
-    raw = yaml.safe_load(Path(args.config).read_text()) or {}
+    raw = apply_overrides(yaml.safe_load(Path(args.config).read_text()) or {}, args.overrides)
     cfg = config_from_dict(BeyondConfig, raw.get("beyond"))
     path = args.data or resolve_dataset(config_from_dict(DataSource, raw.get("data")))
     out = Path(args.out) if args.out else Path(raw.get("out_dir", "runs")) / raw.get("name", "beyond")
@@ -213,6 +215,7 @@ def main(argv=None) -> None:
         results = run_beyond(ds, cfg, out, seed=int(raw.get("seed", 0)))
     print(beyond_markdown(results))
     print(f"wall time {time.perf_counter() - t0:.0f} s; wrote {out}")
+    return 0
 
 
 if __name__ == "__main__":

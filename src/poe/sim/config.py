@@ -15,6 +15,7 @@ from typing import Literal
 
 from ..audio.audio_format import AudioFormat
 from ..finger import FingerConfig
+from ..validation import check_float, check_range
 
 __all__ = ["FemConfig", "TwinServoConfig", "TwinContactConfig", "TwinTrajectoryConfig", "AcousticsConfig",
            "TwinCameraConfig", "SimConfig"]
@@ -34,29 +35,21 @@ def __getattr__(name: str):
 
 def _check_positive(obj, *names: str) -> None:
     for name in names:
-        value = getattr(obj, name)
-        if not value > 0:
-            raise ValueError(f"{type(obj).__name__}.{name} must be > 0, got {value}")
+        check_float(f"{type(obj).__name__}.{name}", getattr(obj, name), minimum=0.0)
 
 
 def _check_nonnegative(obj, *names: str) -> None:
     for name in names:
-        value = getattr(obj, name)
-        if not value >= 0:
-            raise ValueError(f"{type(obj).__name__}.{name} must be >= 0, got {value}")
+        check_float(f"{type(obj).__name__}.{name}", getattr(obj, name), minimum=0.0, strict=False)
 
 
 def _check_range(obj, name: str) -> None:
-    lo, hi = getattr(obj, name)
-    if not lo <= hi:
-        raise ValueError(f"{type(obj).__name__}.{name}: expected (low, high) with low <= high, got {(lo, hi)}")
+    check_range(f"{type(obj).__name__}.{name}", getattr(obj, name))
 
 
 def _check_probability(obj, *names: str) -> None:
     for name in names:
-        value = getattr(obj, name)
-        if not 0 <= value <= 1:
-            raise ValueError(f"{type(obj).__name__}.{name} must be in [0, 1], got {value}")
+        check_float(f"{type(obj).__name__}.{name}", getattr(obj, name), minimum=0.0, strict=False, maximum=1.0)
 
 
 @dataclass

@@ -78,7 +78,7 @@ def total_energy(body: ElasticBody, x: np.ndarray, cables, targets, stiff, conta
 
 
 def solve_equilibrium(body: ElasticBody, x0: np.ndarray, free: np.ndarray, cables: list[Cable] = (),
-                      targets: np.ndarray | None = None, tensions0: np.ndarray | None = None,
+                      targets: np.ndarray | None = None,
                       cable_stiffness: np.ndarray | float = 40.0, contacts: list = (),
                       tol_force: float = 2e-3, tol_length: float = 2e-3, max_iter: int = 30,
                       max_step: float = 8.0) -> EquilibriumResult:
@@ -94,8 +94,6 @@ def solve_equilibrium(body: ElasticBody, x0: np.ndarray, free: np.ndarray, cable
     cables : list of Cable
     targets : (m,) float
         Commanded pull-in of each cable in mm (negative: let out).
-    tensions0 : (m,) float, optional
-        Unused (kept for API symmetry: the tensions follow from the state).
     cable_stiffness : float or (m,) float
         Series stiffness of each tendon (N/mm), finite and > 0.
     contacts : list
@@ -108,7 +106,6 @@ def solve_equilibrium(body: ElasticBody, x0: np.ndarray, free: np.ndarray, cable
     max_step : float
         Largest node displacement per Newton step (mm).
     """
-    del tensions0
     m = len(cables)
     targets = np.zeros(m) if targets is None else np.asarray(targets, dtype=float)
     if targets.shape != (m,):
