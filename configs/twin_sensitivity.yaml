@@ -29,9 +29,9 @@ table1:
   floors: true
   bootstrap_resamples: 10000
   train_overrides: []
-  rows:                            # POE-DeepSoRo and the -mic1 / -mic6 ablations dropped (docs/twin_sensitivity.md)
+  rows:                            # POE-DeepSoRo dropped: a 4-minute training budget per point (docs/twin_sensitivity.md)
     - {label: Position-KNN, input: servo positions, config: configs/position_knn.yaml, paper_mean: 5.67, paper_max: 20.21}
     - {label: POE-KNN, input: audio (all mics), config: configs/poe_knn.yaml, paper_mean: 5.93, paper_max: 17.02}
+    - {label: POE-M -mic1, input: audio (without mic1), config: configs/poem_no_mic1.yaml, paper_mean: 5.46, paper_max: 13.11}
+    - {label: POE-M -mic6, input: audio (without mic6), config: configs/poem_no_mic6.yaml, paper_mean: 5.05, paper_max: 11.79}
     - {label: POE-M, input: audio (all mics), config: configs/poem.yaml, paper_mean: 4.91, paper_max: 11.98}
-    # - {label: POE-M -mic1, input: audio (without mic1), config: configs/poem_no_mic1.yaml, paper_mean: 5.46, paper_max: 13.11}
-    # - {label: POE-M -mic6, input: audio (without mic6), config: configs/poem_no_mic6.yaml, paper_mean: 5.05, paper_max: 11.79}
