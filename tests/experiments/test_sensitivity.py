@@ -105,7 +105,7 @@ def grid(tmp_path_factory):
     return tmp
 
 
-@pytest.mark.slow  # two tiny twins: about 12 s of CPU, 50-60 s wall on the shared 2-core machine
+@pytest.mark.slow  # two tiny twins: about 12 s of CPU; 9-60 s wall on the shared 2-core machine, by load
 def test_two_point_grid_writes_table_figure_and_verdicts(grid):
     from poe.data import PoeDataset
 

@@ -274,7 +274,7 @@ def run_sensitivity(cfg, sens: SensitivityConfig | None = None, *, progress: boo
     out = Path(cfg.out_dir) / cfg.name
     out.mkdir(parents=True, exist_ok=True)
     save_config(cfg, out / "config.yaml")
-    (out / "sensitivity.yaml").write_text(json.dumps(dataclasses.asdict(sens), indent=1))
+    (out / "sensitivity.json").write_text(json.dumps(dataclasses.asdict(sens), indent=1))
     t_sim = time.perf_counter() - t_start
     workers = min(len(points), sens.workers or os.cpu_count() or 1)
     threads = max(1, (os.cpu_count() or 1) // workers)
