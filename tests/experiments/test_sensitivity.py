@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 import yaml
 
-from poe.experiments.sensitivity import SensitivityConfig, SensitivityFactor, design_points, l9_design, main
+from poe.experiments.sensitivity import (
+    SensitivityConfig,
+    SensitivityFactor,
+    design_points,
+    l9_design,
+    main,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 VERDICTS = {"holds", "does not hold", "inconclusive", "not measurable"}
@@ -64,7 +70,11 @@ def _config(tmp_path: Path) -> Path:
 
 
 def test_table_marginals_and_figure_of_an_l9_grid(tmp_path):
-    from poe.experiments.sensitivity import marginals, plot_verdicts, sensitivity_markdown
+    from poe.experiments.sensitivity import (
+        marginals,
+        plot_verdicts,
+        sensitivity_markdown,
+    )
 
     factors = [{"key": f"k{i}", "label": name, "levels": [0.5, 1.0, 2.0]} for i, name in enumerate("abc")]
     words = ["holds", "does not hold", "inconclusive"]

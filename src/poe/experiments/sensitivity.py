@@ -34,8 +34,17 @@ import numpy as np
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["SensitivityFactor", "SensitivityConfig", "l9_design", "design_points", "load_sensitivity_config",
-           "run_sensitivity", "sensitivity_markdown", "plot_verdicts", "main"]
+__all__ = [
+    "SensitivityConfig",
+    "SensitivityFactor",
+    "design_points",
+    "l9_design",
+    "load_sensitivity_config",
+    "main",
+    "plot_verdicts",
+    "run_sensitivity",
+    "sensitivity_markdown",
+]
 
 #: Output files of a finished sensitivity run.
 OUTPUT_FILES = ("results.json", "table.md", "verdicts.png")
