@@ -41,6 +41,7 @@ __all__ = [
     "l9_design",
     "load_sensitivity_config",
     "main",
+    "marginals",
     "plot_verdicts",
     "run_sensitivity",
     "sensitivity_markdown",
