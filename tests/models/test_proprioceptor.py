@@ -42,6 +42,8 @@ def test_stream_reset_restores_the_cold_result(prop):
     assert stream.frames == 3 and stream.previous is warm[-1]
     # a warm-started frame is a different solve (fewer iterations, another start)
     assert np.abs(stream.mesh(clips[0]) - cold).max() > 0
+    np.testing.assert_array_equal(p.mesh(clips[0]), cold)  # a stream's state never reaches single calls
+    assert stream.solver is not model.mesher.solver
     stream.reset()
     assert stream.previous is None and stream.frames == 0
     np.testing.assert_array_equal(stream.mesh(clips[0]), cold)

@@ -9,12 +9,13 @@
 model. Its calls are pure functions of the clip: the same clip gives the same answer whatever was
 asked before, with the settings evaluation uses (``poem.eval_start``, ``poem.max_iters``).
 Streaming is opt-in: :meth:`Proprioceptor.stream` returns a :class:`ShapeStream`, the one object
-that holds state (the previous frame's mesh, to warm-start the next with ``poem.stream_max_iters``
-iterations), with :meth:`ShapeStream.reset`. ``poe-live`` runs a :class:`ShapeStream`.
+that holds state (its own copy of the solver with the previous frame's solution, to warm-start the
+next with ``poem.stream_max_iters`` iterations), with :meth:`ShapeStream.reset`. ``poe-live`` runs a :class:`ShapeStream`.
 """
 
 from __future__ import annotations
 
+import copy
 import logging
 
 import numpy as np
@@ -183,26 +184,34 @@ class Proprioceptor:
 
 
 class ShapeStream:
-    """Consecutive frames of one stream: each POE-M frame starts from the previous frame's mesh.
+    """Consecutive frames of one stream: each POE-M frame is warm-started from the previous one.
 
     Frames of point-cloud models are independent (nothing is kept). For POE-M the first frame (and
     the first after :meth:`reset`) is solved like a single :meth:`Proprioceptor.mesh` call; later
-    frames start from the previous mesh and run ``poem.stream_max_iters`` iterations
-    (``poem.warm_start=False``: every frame like the first). On a still finger the frames converge
-    to the stateless answer.
+    frames continue from the previous frame's solution (its vertices and rotations, the rotations
+    extrapolated in time: :meth:`poe.arap.SmoothedARAP.solve` with ``warm_start=True``) for
+    ``poem.stream_max_iters`` iterations (``poem.warm_start=False``: every frame like the first). The
+    stream has its own copy of the model's factorised solver, so its state never leaks into single
+    calls or other streams. On a still finger the frames converge to the stateless answer.
 
     Attributes
     ----------
     previous : (n, 3) float64 or None
-        The last mesh (the state; None after :meth:`reset`).
+        The last mesh (None after :meth:`reset`).
     frames : int
         Frames since the start or the last :meth:`reset`.
+    solver : poe.arap.SmoothedARAP or None
+        The stream's solver (POE-M), holding the previous solution.
     """
 
     def __init__(self, proprioceptor: Proprioceptor):
         self.proprioceptor = proprioceptor
         self.previous: np.ndarray | None = None
         self.frames = 0
+        self.solver = None
+        if proprioceptor.predicts_meshes:
+            self.solver = copy.copy(proprioceptor.model.mesher.solver)  # shares the factorisation
+            self.solver.reset()
 
     @property
     def faces(self) -> np.ndarray | None:
@@ -212,6 +221,8 @@ class ShapeStream:
         """Forget the previous frame: the next frame is solved cold, as a single call would be."""
         self.previous = None
         self.frames = 0
+        if self.solver is not None:
+            self.solver.reset()
 
     def shape(self, features) -> np.ndarray:
         """The shape of the next frame from its feature vector (dim,): mesh (POE-M) or cloud."""
@@ -220,14 +231,21 @@ class ShapeStream:
         if not p.predicts_meshes:
             return p.shape(features)
         model = p.model
-        poem = model.config.poem
+        mesher, poem = model.mesher, model.config.poem
         kp = model.predict_keypoints(np.asarray(features)[None])[0]
+        handles = mesher.handle_positions(kp)
         if self.previous is None or not poem.warm_start:
-            mesh = model.mesher.mesh(kp, start=model._start(None))
+            start = model._start(None)
+            initial = None
+            if start == "anchor" and mesher.anchors is not None:
+                initial = mesher.anchor_meshes()[mesher.nearest_anchor(kp)]
+            self.solver.reset()
+            res = self.solver.solve(handles, max_iters=mesher.max_iters, tol=mesher.tol, initial=initial,
+                                    warm_start=False)
         else:
-            mesh = model.mesher.mesh(kp, initial=self.previous, max_iters=poem.stream_max_iters)
-        self.previous = mesh
-        return mesh
+            res = self.solver.solve(handles, max_iters=poem.stream_max_iters, tol=mesher.tol, warm_start=True)
+        self.previous = res.vertices
+        return res.vertices
 
     def mesh(self, clip) -> np.ndarray:
         """Mesh (n, 3) of the next frame from a raw clip (POE-M only)."""
