@@ -87,3 +87,14 @@ def test_apply_overrides_does_not_mutate_and_hash_is_stable():
     assert config_hash(Run()) == config_hash(Run())
     assert config_hash(Run()) != config_hash(Run(seed=1))
     assert config_from_dict(Run, {"train": {"lr": 2}}).train.lr == 2.0
+
+
+def test_peek_key_reads_one_top_level_key(tmp_path):
+    from poe.config import peek_key
+
+    path = tmp_path / "c.yaml"
+    path.write_text("task: contact_table\nname: x\n")
+    assert peek_key(path, "task") == "contact_table" and peek_key(path, "model") is None
+    assert peek_key(tmp_path / "missing.yaml", "task") is None
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    assert peek_key(tmp_path / "list.yaml", "task") is None

@@ -38,6 +38,7 @@ __all__ = [
     "parse_overrides",
     "apply_overrides",
     "config_hash",
+    "peek_key",
 ]
 
 
@@ -259,6 +260,16 @@ def load_config(cls: type[T], path: str | Path | None = None, overrides: list[st
             raise ValueError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
     data = apply_overrides(data, overrides)
     return config_from_dict(cls, data)
+
+
+def peek_key(path: str | Path, key: str) -> Any:
+    """The top-level ``key`` of a YAML config file, or None (missing key, unreadable file: the full
+    loader reports why). Lets a command choose which config class to load."""
+    try:
+        data = yaml.safe_load(Path(path).read_text()) or {}
+    except (OSError, yaml.YAMLError):
+        return None
+    return data.get(key) if isinstance(data, dict) else None
 
 
 def save_config(cfg: Any, path: str | Path) -> Path:

@@ -50,22 +50,11 @@ DELEGATED_TASKS = {"contact_table": "poe.experiments.contact_table", "twin_sensi
                    "beyond": "poe.experiments.beyond"}
 
 
-def _task(path) -> str | None:
-    """The ``task`` key of a YAML config (None when unreadable: the loader reports why)."""
-    from pathlib import Path
-
-    import yaml
-
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except (OSError, yaml.YAMLError):
-        return None
-    return data.get("task") if isinstance(data, dict) else None
-
-
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    task = _task(args.config)
+    from ..config import peek_key
+
+    task = peek_key(args.config, "task")
     if task in DELEGATED_TASKS:
         import importlib
 

@@ -66,17 +66,6 @@ def _request_key(cfg, data_path: Path) -> dict:
             "dataset_mtime_ns": st.st_mtime_ns}
 
 
-def _config_kind(path) -> str | None:
-    """The ``model`` key of a YAML config (None when unreadable: the normal loader reports why)."""
-    import yaml
-
-    try:
-        data = yaml.safe_load(Path(path).read_text()) or {}
-    except (OSError, yaml.YAMLError):
-        return None
-    return data.get("model") if isinstance(data, dict) else None
-
-
 def _train_contact(args) -> int:
     """``model: contact``: a :class:`poe.models.ContactEstimator` on the training split."""
     from ..config import load_config
@@ -109,7 +98,9 @@ def main(argv: list[str] | None = None) -> int:
     from ..config import load_config
     from ..models import RunConfig
 
-    if _config_kind(args.config) == "contact":
+    from ..config import peek_key
+
+    if peek_key(args.config, "model") == "contact":
         return _train_contact(args)
     try:
         cfg = load_config(RunConfig, args.config, args.overrides)
