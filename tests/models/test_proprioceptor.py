@@ -44,6 +44,9 @@ def test_stream_reset_restores_the_cold_result(prop):
     assert np.abs(stream.mesh(clips[0]) - cold).max() > 0
     np.testing.assert_array_equal(p.mesh(clips[0]), cold)  # a stream's state never reaches single calls
     assert stream.solver is not model.mesher.solver
+    stream.warm_up()  # the anchor meshes are solved; results do not change
+    assert model.mesher._anchor_meshes is not None
+    np.testing.assert_array_equal(p.mesh(clips[0]), cold)
     stream.reset()
     assert stream.previous is None and stream.frames == 0
     np.testing.assert_array_equal(stream.mesh(clips[0]), cold)

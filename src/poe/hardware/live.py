@@ -310,6 +310,7 @@ class _LiveLoop:
             raise ValueError(f"{self.config.contact_run}: the contact estimator uses other features than the shape "
                              "model (features.mics?); poe-live needs both on the same feature vector")
         self.shapes = p.stream()
+        self.shapes.warm_up()  # the anchor meshes, before the first window is due
         self.stats.mic_health = _background_health(self.shapes.proprioceptor)
         self.features = StreamingFeatureExtractor(self.shapes.proprioceptor.extractor, self.config.hop_s)
         logger.info("live: background recorded; windows of %d samples every %d samples (%.1f ms)",

@@ -224,6 +224,13 @@ class ShapeStream:
         if self.solver is not None:
             self.solver.reset()
 
+    def warm_up(self) -> None:
+        """Do the one-off work of the first frame now (POE-M: solve the anchor meshes), so that a live
+        loop does not fall behind on its first window. Changes no result."""
+        mesher = getattr(self.proprioceptor.model, "mesher", None) if self.proprioceptor.predicts_meshes else None
+        if mesher is not None and mesher.anchors is not None:
+            mesher.anchor_meshes()
+
     def shape(self, features) -> np.ndarray:
         """The shape of the next frame from its feature vector (dim,): mesh (POE-M) or cloud."""
         p = self.proprioceptor
