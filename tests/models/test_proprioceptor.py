@@ -124,7 +124,6 @@ def test_n_points_renders_every_method_with_the_same_count(fitted_poem):
     idx = ds.split["test"][:2]
     for n in (500, 1200):
         assert all(c.shape == (n, 3) for c in model.predict_dataset(ds, idx, n_points=n))
-        assert all(c.shape == (n, 3) for c in model.render_points(ds, idx, n))
     knn = POEKNN(fast_config("poe_knn"), ds.finger)
     knn.fit(ds, ds.split["train"])
     native = knn.predict_dataset(ds, idx)

@@ -55,39 +55,9 @@ def _native_points(model) -> int | None:
 
 
 def predict_points(model, ds, indices, n_points: int | None) -> list[np.ndarray]:
-    """Predicted clouds of samples ``indices``: list of (n_points, 3) float arrays (mm).
-
-    Uses ``model.predict_dataset(ds, indices, n_points=...)`` when the model has it; otherwise
-    renders the same representation from the model's older API (temporary, until the
-    inference-pipeline refactor lands everywhere).
-    """
-    idx = np.asarray(indices, np.int64)
-    if hasattr(model, "predict_dataset"):
-        return list(model.predict_dataset(ds, idx, n_points=n_points))
-    if n_points is None:
-        return list(model.predict_clouds(ds, idx))
-    rep = representation_of(model)
-    if rep == "envelope":
-        samples = _envelope_samples(model.finger, n_points, outer=model.config.poem.surface == "outer")
-        return [samples.points(v) for v in model.predict_dataset_meshes(ds, idx)]
-    if rep == "prototype":
-        return _decode_prototype(model, ds, idx, n_points)
-    return [resample_cloud(c, n_points, seed=int(i)) for i, c in zip(idx, model.predict_clouds(ds, idx))]
-
-
-def _decode_prototype(model, ds, idx, n_points: int) -> list[np.ndarray]:
-    import torch
-
-    from ..models.deepsoro import prototype_cloud
-
-    net = model.net
-    saved = net.prototype
-    proto = (prototype_cloud(model.finger, n_points) - model.center) / model.scale
-    net.prototype = torch.as_tensor(proto, dtype=torch.float32)
-    try:
-        return list(model.predict_clouds(ds, idx))
-    finally:
-        net.prototype = saved
+    """Predicted clouds of samples ``indices``: list of (n_points, 3) float arrays (mm), each model
+    rendering its own output (``model.predict_dataset(ds, indices, n_points=...)``)."""
+    return list(model.predict_dataset(ds, np.asarray(indices, np.int64), n_points=n_points))
 
 
 def _envelope_samples(finger, n: int, *, outer: bool = True):
@@ -132,16 +102,14 @@ class GroundTruthRenderer:
         """The twin's :class:`poe.sim.camera.VirtualCamera` from the dataset's stored sim config."""
         if self._camera is None:
             from ..config import config_from_dict
-            from ..sim import config as sim_config
             from ..sim.camera import VirtualCamera
-
-            camera_cls = getattr(sim_config, "TwinCameraConfig", None) or sim_config.CameraConfig
+            from ..sim.config import TwinCameraConfig
 
             sim = self.ds.attrs.get("config")
             if not isinstance(sim, dict) or "camera" not in sim:
                 raise ValueError(f"{getattr(self.ds, 'path', 'dataset')}: no twin camera config in the dataset's "
                                  "attrs ('config' -> 'camera'); camera floors need one")
-            self._camera = VirtualCamera(config_from_dict(camera_cls, sim["camera"]), self.finger.faces)
+            self._camera = VirtualCamera(config_from_dict(TwinCameraConfig, sim["camera"]), self.finger.faces)
         return self._camera
 
     def render(self, rep: str, i: int, n_points: int | None, *, outer: bool = True) -> np.ndarray:

@@ -117,8 +117,9 @@ class ShapeModel(ABC):
     - :meth:`predict_dataset` ``(ds, indices) -> k clouds`` (or meshes, ``output="mesh"``, for a
       :class:`MeshModel`) for dataset samples.
 
-    ``n_points=N`` renders every method's output as exactly N points (see :meth:`render_points`),
-    so that methods can be scored on equal footing.
+    ``n_points=N`` renders every method's output as exactly N points, so that methods can be scored
+    on equal footing (the ground truth rendered the same way, the floors:
+    :class:`poe.experiments.representation.GroundTruthRenderer`).
 
     Subclasses set ``self.input`` (an input builder such as :class:`~poe.models.inputs.AudioInput`)
     and implement :meth:`fit`, :meth:`_predict`, and the checkpoint hooks
@@ -176,8 +177,7 @@ class ShapeModel(ABC):
         x : (k, input_dim) or (input_dim,) float
             Model inputs (:meth:`inputs` of dataset samples, or features of live clips).
         n_points : int, optional
-            Render each cloud as exactly this many points (:meth:`render_points`); default: the
-            method's native output.
+            Render each cloud as exactly this many points; default: the method's native output.
 
         Returns
         -------
@@ -198,7 +198,7 @@ class ShapeModel(ABC):
             ``poe.eval.unidirectional_chamfer(observed, predicted)``; ``"mesh"``: mesh vertices
             (n, 3), triangles ``model.faces`` (:class:`MeshModel` only).
         n_points : int, optional
-            Clouds only: exactly this many points per cloud (see :meth:`render_points`).
+            Clouds only: exactly this many points per cloud.
 
         Returns
         -------
@@ -220,15 +220,6 @@ class ShapeModel(ABC):
         """Dataset predictions (``idx`` checked); the default predicts from :meth:`inputs`."""
         x = self.inputs(ds, idx)
         return self.predict_meshes(x) if output == "mesh" else self._predict(self.check_inputs(x), n_points)
-
-    def render_points(self, ds, indices, n_points: int) -> list[np.ndarray]:
-        """The ground truth of samples ``indices`` rendered as this method renders its output.
-
-        The score of these clouds against the observed ones is the method's *floor*: what a
-        perfect prediction would score in this method's output representation. Implemented by
-        models whose representation can be rendered from a dataset's ground truth.
-        """
-        raise NotImplementedError(f"{type(self).__name__} does not define how to render the ground truth")
 
     # -- deprecated names (poe <= 0.1) -------------------------------------------------------
     def predict_inputs(self, x) -> list[np.ndarray]:

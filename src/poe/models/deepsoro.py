@@ -25,7 +25,7 @@ import numpy as np
 from .base import ShapeModel, read_checkpoint, write_checkpoint
 from .inputs import AudioInput, Standardizer, check_indices
 from .keypoint_mlp import build_mlp
-from .surface_samples import SurfaceSamples, truth_surface_points
+from .surface_samples import SurfaceSamples
 
 logger = logging.getLogger(__name__)
 
@@ -190,11 +190,6 @@ class POEDeepSoRo(ShapeModel):
                 pred = self.net(torch.as_tensor(z[s: s + batch_size]), proto).numpy().astype(np.float64)
                 out.extend(p * self.scale + self.center for p in pred)
         return out
-
-    def render_points(self, ds, indices, n_points: int) -> list[np.ndarray]:
-        """The true outer surface of samples ``indices`` as ``n_points`` seeded area samples (its
-        prototype's sampling); needs ``ds.mesh_vertices`` (the twin)."""
-        return truth_surface_points(ds, indices, n_points)
 
     # -- checkpoint --------------------------------------------------------------------------
     def _save_weights(self, directory: Path) -> None:

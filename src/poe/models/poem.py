@@ -242,15 +242,6 @@ class POEM(ShapeModel):
         _deprecated("POEM.predict_dataset_meshes(ds, indices)", 'predict_dataset(ds, indices, output="mesh")')
         return self.predict_dataset(ds, indices, output="mesh")
 
-    def render_points(self, ds, indices, n_points: int) -> list[np.ndarray]:
-        """The true shape of samples ``indices`` rendered exactly as :meth:`predict_dataset` renders
-        its output with ``n_points``: the same envelope surface samples on the true mesh's envelope.
-        Needs ``ds.mesh_vertices`` (the twin)."""
-        if not getattr(ds, "has_mesh", False):
-            raise ValueError(f"{getattr(ds, 'path', 'dataset')}: has no ground-truth meshes (samples/mesh_vertices)")
-        samples, env = self.surface_samples_of(n_points), self.finger.envelope
-        return [samples.points(env.from_full(ds.mesh_vertices(int(i)))) for i in check_indices(ds, indices)]
-
     # -- anchors -----------------------------------------------------------------------------
     def _select_anchors(self, x) -> None:
         """Farthest-point sample ``poem.eval_anchors`` poses among the predicted key points of ``x``."""

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..finger.sampling import apply_surface_samples, surface_sample_coords
 
-__all__ = ["SurfaceSamples", "envelope_outer_face_mask", "truth_surface_points"]
+__all__ = ["SurfaceSamples", "envelope_outer_face_mask"]
 
 
 def envelope_outer_face_mask(envelope) -> np.ndarray:
@@ -65,22 +65,3 @@ class SurfaceSamples:
             raise ValueError(f"vertices: expected shape ({self.n_vertices}, 3), got {V.shape}")
         return apply_surface_samples(V, self._faces, self.face_ids, self.barycentric)
 
-
-def truth_surface_points(ds, indices, n_points: int, *, seed: int = 0) -> list[np.ndarray]:
-    """The true deformed outer surface of samples ``indices`` as ``n_points`` area samples each.
-
-    The samples are drawn once (seeded) on the rest finger's outer wall and tip
-    (``finger.outer_face_mask()``) and mapped through each sample's ground-truth mesh
-    ``ds.mesh_vertices(i)`` (simulated datasets only): the ground truth rendered the way POE-M and
-    POE-DeepSoRo render their outputs with ``n_points``.
-
-    Returns
-    -------
-    list of k (n_points, 3) float64 arrays, mm.
-    """
-    finger = ds.finger
-    if not getattr(ds, "has_mesh", False):
-        raise ValueError(f"{getattr(ds, 'path', 'dataset')}: has no ground-truth meshes (samples/mesh_vertices); "
-                         "the floor of a surface representation needs a simulated dataset")
-    samples = SurfaceSamples(finger.vertices, finger.faces, int(n_points), seed=seed, face_mask=finger.outer_face_mask())
-    return [samples.points(ds.mesh_vertices(int(i))) for i in np.asarray(indices).reshape(-1)]
