@@ -82,19 +82,29 @@ def no_keypoints(tmp_path_factory):
     return path
 
 
-@pytest.fixture(scope="session")
-def fitted_poem(learnable):
-    """(dataset, POE-M, fit info): POE-M trained once per session on the learnable dataset."""
-    from poe.data import PoeDataset, validation_split
+def train_poem(ds, *, epochs: int, eval_anchors: int, **poem):
+    """POE-M trained on the training split of ``ds`` (80:20 fit/validation); ``poem`` sets config fields."""
+    from poe.data import validation_split
     from poe.models import POEM
 
-    path, _ = learnable
-    ds = PoeDataset(path)
-    cfg = fast_config("poem", epochs=120, patience=120, batch_size=16)
-    cfg.poem.eval_anchors = 6
+    cfg = fast_config("poem", epochs=epochs, patience=epochs, batch_size=16)
+    cfg.poem.eval_anchors = eval_anchors
+    for key, value in poem.items():
+        setattr(cfg.poem, key, value)
     model = POEM(cfg, ds.finger)
     fit, val = validation_split(ds.split["train"], 0.2)
     info = model.fit(ds, fit, val)
+    return model, info
+
+
+@pytest.fixture(scope="session")
+def fitted_poem(learnable):
+    """(dataset, POE-M, fit info): POE-M trained once per session on the learnable dataset."""
+    from poe.data import PoeDataset
+
+    path, _ = learnable
+    ds = PoeDataset(path)
+    model, info = train_poem(ds, epochs=120, eval_anchors=6)
     yield ds, model, info
     ds.close()
 

@@ -5,23 +5,18 @@ import logging
 import numpy as np
 import pytest
 
-from poe.data import PoeDataset, validation_split
+from poe.data import PoeDataset
 from poe.eval import unidirectional_chamfer
 from poe.models import POEM, Proprioceptor
 
-from .conftest import fast_config, make_learnable_dataset
+from .conftest import fast_config, make_learnable_dataset, train_poem
 
 
 @pytest.fixture(scope="module")
 def dropout_poem(learnable):
     path, _ = learnable
     ds = PoeDataset(path)
-    cfg = fast_config("poem", epochs=150, patience=150, batch_size=16)
-    cfg.poem.eval_anchors = 4
-    cfg.poem.mic_dropout = 0.5
-    model = POEM(cfg, ds.finger)
-    fit, val = validation_split(ds.split["train"], 0.2)
-    model.fit(ds, fit, val)
+    model, _ = train_poem(ds, epochs=150, eval_anchors=4, mic_dropout=0.5)
     yield ds, model
     ds.close()
 
