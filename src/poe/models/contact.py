@@ -36,7 +36,7 @@ from ..config import config_from_dict, config_to_dict, save_config
 from ..finger import Finger
 from .base import CHECKPOINT_FORMAT, read_checkpoint, read_model_json, write_checkpoint
 from .config import TrainConfig
-from .contact_backends import REGRESSION_OUTPUTS, MLPBackend, SVMBackend
+from .contact_backends import REGRESSION_OUTPUTS, MLPBackend, ServoReference, SVMBackend
 from .contact_surface import contact_targets, height_azimuth, rest_projector
 from .inputs import AudioInput, Standardizer, check_indices, servo_inputs
 
@@ -46,6 +46,7 @@ __all__ = ["ContactMLPConfig", "ContactSVMConfig", "ContactConfig", "ContactPred
            "best_f1_threshold"]
 
 KIND = "contact"
+N_SERVO = 2  # servo encoder positions per sample (poe.models.inputs.servo_inputs)
 
 
 @dataclass
@@ -110,9 +111,18 @@ class ContactConfig:
     method : {"mlp", "svm"}
     features : FeatureConfig
         The acoustic features (``features.mics`` drops microphones).
+    servo : {"none", "append", "residual"}
+        Servo conditioning (the encoder positions of the two servos, ``poe.models.inputs.servo_inputs``):
+        ``"none"`` acoustic features only; ``"append"`` the standardised positions appended;
+        ``"residual"`` the acoustic features minus the mean features of the ``servo_k`` nearest
+        contact-free training samples in servo space (:class:`~poe.models.contact_backends.ServoReference`),
+        with the positions appended: the part of the audio the tendon state does not explain.
+        With servo, :meth:`ContactEstimator.features` returns the audio features then the two positions.
+    servo_k : int
+        Neighbours of the ``"residual"`` reference.
     servo_inputs : bool
-        Append the two servo encoder positions to the features (an audio-plus-proprioception
-        variant; the acoustic-only estimator is the default).
+        Whether the estimator takes servo positions (set from ``servo``; ``servo_inputs: true`` in an
+        old file with ``servo: none`` means ``servo: append``).
     location_target : {"auto", "material", "nearest"}
         How ``contact_point`` becomes a rest-surface target (:func:`~poe.models.contact_surface.contact_targets`).
     mlp : ContactMLPConfig
@@ -126,6 +136,8 @@ class ContactConfig:
     model: Literal["contact"] = "contact"
     method: Literal["mlp", "svm"] = "mlp"
     features: FeatureConfig = field(default_factory=FeatureConfig)
+    servo: Literal["none", "append", "residual"] = "none"
+    servo_k: int = 10
     servo_inputs: bool = False
     location_target: Literal["auto", "material", "nearest"] = "auto"
     mlp: ContactMLPConfig = field(default_factory=ContactMLPConfig)
@@ -140,6 +152,13 @@ class ContactConfig:
             raise ValueError(f"method: expected 'mlp' or 'svm', got {self.method!r}")
         if self.location_target not in ("auto", "material", "nearest"):
             raise ValueError(f"location_target: expected 'auto', 'material' or 'nearest', got {self.location_target!r}")
+        if self.servo not in ("none", "append", "residual"):
+            raise ValueError(f"servo: expected 'none', 'append' or 'residual', got {self.servo!r}")
+        if isinstance(self.servo_k, bool) or not isinstance(self.servo_k, int) or self.servo_k < 1:
+            raise ValueError(f"servo_k: expected an int >= 1, got {self.servo_k!r}")
+        if self.servo_inputs and self.servo == "none":
+            self.servo = "append"
+        self.servo_inputs = self.servo != "none"
         if any(c in self.name for c in "/\\") or self.name in (".", ".."):
             raise ValueError(f"name: expected a plain folder name, got {self.name!r}")
 
@@ -221,13 +240,23 @@ class ContactEstimator:
         self.has_force = False
         self.threshold = 0.5
         self.fitted = False
+        self.servo_ref: ServoReference | None = None
 
     @property
     def input_dim(self) -> int:
         key = (id(self.input.config), self.config.servo_inputs)
         if getattr(self, "_dim_key", None) != key:  # FeatureConfig.dim costs ~0.1 ms; cached per config
-            self._dim_key, self._dim = key, self.input.dim + (2 if self.config.servo_inputs else 0)
+            self._dim_key, self._dim = key, self.input.dim + (N_SERVO if self.config.servo_inputs else 0)
         return self._dim
+
+    def _model_input(self, x, exclude=None) -> np.ndarray:
+        """What the learner sees of features ``x`` (k, input_dim): ``x`` itself, or with
+        ``servo: residual`` the audio part minus its servo reference (``exclude``: see
+        :meth:`ServoReference.reference`), then the positions."""
+        if self.config.servo != "residual":
+            return x
+        audio, servo = x[:, :-N_SERVO], x[:, -N_SERVO:]
+        return np.concatenate([self.servo_ref.residual(audio, servo, exclude), servo], axis=1)
 
     def _make_backend(self):
         cls = MLPBackend if self.config.method == "mlp" else SVMBackend
@@ -240,7 +269,7 @@ class ContactEstimator:
             raise ValueError(f"{getattr(ds, 'path', 'dataset')}: finger geometry differs from the estimator's")
         idx = check_indices(ds, indices)
         x = self.input(ds, idx)
-        return np.concatenate([x, servo_inputs(ds, idx)], axis=1) if self.config.servo_inputs else x
+        return np.concatenate([x, servo_inputs(ds, idx)], axis=1) if self.config.servo != "none" else x
 
     def _targets(self, ds, idx):
         t = contact_targets(ds, idx, location=self.config.location_target, finger=self.finger)
@@ -276,9 +305,10 @@ class ContactEstimator:
             if features.shape != (len(ds), self.input_dim):
                 raise ValueError(f"features: expected shape ({len(ds)}, {self.input_dim}), got {features.shape}")
             x, xv = features[fit_idx], features[val_idx]
-        self.x_norm = Standardizer.fit(x)
+        xm, xvm = self._fit_reference(x, t.contact), self._model_input(xv)
+        self.x_norm = Standardizer.fit(xm)
         self.y_norm = Standardizer.fit(y, mask=mask > 0)
-        z, zv = self.x_norm.transform(x), self.x_norm.transform(xv)
+        z, zv = self.x_norm.transform(xm), self.x_norm.transform(xvm)
         yz = self.y_norm.transform(y.astype(np.float32)) * (mask > 0)
         yvz = self.y_norm.transform(yv.astype(np.float32)) * (mv > 0)
         torch.manual_seed(self.config.train.seed)  # the MLP's initial weights
@@ -301,6 +331,17 @@ class ContactEstimator:
                     len(fit_idx), t.contact.sum(), self.threshold)
         return info
 
+    def _fit_reference(self, x, contact) -> np.ndarray:
+        """With ``servo: residual``: the reference bank from the contact-free rows of the training
+        features ``x`` (n, input_dim), and their model inputs (each bank row leaves itself out)."""
+        if self.config.servo != "residual":
+            return x
+        bank = np.flatnonzero(~np.asarray(contact, bool))
+        self.servo_ref = ServoReference(self.config.servo_k).fit(x[bank, :-N_SERVO], x[bank, -N_SERVO:])
+        exclude = np.full(len(x), -1, np.int64)
+        exclude[bank] = np.arange(len(bank))
+        return self._model_input(x, exclude)
+
     # -- inference -------------------------------------------------------------------------
     def predict(self, features) -> ContactPrediction:
         """Estimates for feature vectors ``features`` (k, input_dim) (or one (input_dim,))."""
@@ -311,7 +352,7 @@ class ContactEstimator:
             x = x[None]
         if x.ndim != 2 or x.shape[1] != self.input_dim:
             raise ValueError(f"features: expected shape (k, {self.input_dim}), got {np.shape(features)}")
-        p, out = self.backend.predict(self.x_norm.transform(x))
+        p, out = self.backend.predict(self.x_norm.transform(self._model_input(x)))
         y = out * self.y_norm.std + self.y_norm.mean
         if getattr(self, "_projector", None) is None:
             self._projector = rest_projector(self.finger)
@@ -336,7 +377,8 @@ class ContactEstimator:
         directory.mkdir(parents=True, exist_ok=True)
         save_config(self.config, directory / "config.yaml")
         common = {"input.mean": self.x_norm.mean, "input.std": self.x_norm.std, "target.mean": self.y_norm.mean,
-                  "target.std": self.y_norm.std, **{f"audio.{k}": v for k, v in self.input.state().items()}}
+                  "target.std": self.y_norm.std, **{f"audio.{k}": v for k, v in self.input.state().items()},
+                  **(self.servo_ref.state() if self.servo_ref is not None else {})}
         if self.config.method == "mlp":
             write_checkpoint(directory, {**self.backend.state(),
                                          **{k: torch.as_tensor(np.asarray(v)) for k, v in common.items()}})
@@ -370,10 +412,13 @@ class ContactEstimator:
         if est.input_dim != meta["input_dim"]:  # noqa: SIM102
             raise ValueError(f"{directory}: features have {est.input_dim} values, model.json says {meta['input_dim']}")
         est.x_norm = Standardizer(arrays["input.mean"], arrays["input.std"])
+        if config.servo == "residual":
+            est.servo_ref = ServoReference(config.servo_k).load_state(arrays)
         est.y_norm = Standardizer(arrays["target.mean"], arrays["target.std"])
         est.backend = est._make_backend()
         est.backend.load_state(sd if config.method == "mlp" else
-                               {k: v for k, v in arrays.items() if not k.split(".")[0] in ("input", "target", "audio")})
+                               {k: v for k, v in arrays.items()
+                                if not k.split(".")[0] in ("input", "target", "audio", "servo_ref")})
         est.has_force, est.threshold, est.fitted = bool(meta["has_force"]), float(meta["threshold"]), True
         return est
 

@@ -23,7 +23,7 @@ import numpy as np
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["MLPBackend", "SVMBackend", "sklearn_available", "REGRESSION_OUTPUTS"]
+__all__ = ["MLPBackend", "SVMBackend", "ServoReference", "sklearn_available", "REGRESSION_OUTPUTS"]
 
 #: Regression outputs, in head order after the logit.
 REGRESSION_OUTPUTS = ("x", "y", "z", "depth", "force")
@@ -242,3 +242,73 @@ class SVMBackend:
         if "svc.sv" not in arrays or arrays["svc.sv"].shape[1:] != (self.input_dim,):
             raise ValueError(f"SVM weights do not match input size {self.input_dim}")
         self.arrays = {k: np.asarray(v) for k, v in arrays.items()}
+
+
+class ServoReference:
+    """The contact-free audio expected at a servo state: the mean features of the ``k`` nearest
+    contact-free training samples in servo space (encoder positions standardised by the bank's
+    mean and std, Euclidean).
+
+    Audio depends on the finger's shape and the shape on the tendons and the contact; subtracting
+    what the tendon state alone predicts leaves the part of the audio the servos do not explain
+    (``ContactConfig.servo = "residual"``).
+
+    Parameters
+    ----------
+    k : int
+        Neighbours averaged (>= 1).
+    """
+
+    def __init__(self, k: int):
+        if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+            raise ValueError(f"k: expected an int >= 1, got {k!r}")
+        self.k = int(k)
+        self.audio: np.ndarray | None = None
+        self.servo: np.ndarray | None = None
+        self.mean = self.std = None
+
+    def fit(self, audio, servo) -> "ServoReference":
+        """Store the bank: ``audio`` (b, d) features and ``servo`` (b, 2) positions of contact-free samples."""
+        a, s = np.asarray(audio, np.float32), np.asarray(servo, np.float64)
+        if a.ndim != 2 or s.ndim != 2 or len(a) != len(s):
+            raise ValueError(f"servo: expected shape ({len(a)}, n_servos) like audio {a.shape}, got {s.shape}")
+        if len(a) < self.k + 1:
+            raise ValueError(f"audio: {len(a)} contact-free samples; the servo reference with k={self.k} "
+                             f"needs at least {self.k + 1}")
+        self.audio, self.servo = a, s
+        self.mean, sd = s.mean(0), s.std(0)
+        self.std = np.where(sd > 1e-9, sd, 1.0)
+        return self
+
+    def reference(self, servo, exclude=None) -> np.ndarray:
+        """(q, d) mean bank features of the ``k`` nearest bank samples of each servo state (q, 2).
+
+        ``exclude`` (q,) int: a bank row to leave out per query (the query itself when it is in
+        the bank; -1 for none).
+        """
+        if self.audio is None:
+            raise ValueError("ServoReference: not fitted")
+        s = np.asarray(servo, np.float64)
+        if s.ndim != 2 or s.shape[1] != self.servo.shape[1]:
+            raise ValueError(f"servo: expected shape (q, {self.servo.shape[1]}), got {s.shape}")
+        b = (self.servo - self.mean) / self.std
+        d2 = (((s - self.mean) / self.std)[:, None, :] - b[None]) ** 2
+        d2 = d2.sum(2)
+        if exclude is not None:
+            ex = np.asarray(exclude, np.int64)
+            rows = np.flatnonzero(ex >= 0)
+            d2[rows, ex[rows]] = np.inf
+        near = np.argpartition(d2, self.k - 1, axis=1)[:, :self.k]
+        return self.audio[near].mean(1)
+
+    def residual(self, audio, servo, exclude=None) -> np.ndarray:
+        """``audio`` (q, d) minus :meth:`reference` of ``servo`` (q, 2), float32."""
+        return (np.asarray(audio, np.float32) - self.reference(servo, exclude)).astype(np.float32)
+
+    def state(self) -> dict:
+        return {"servo_ref.audio": self.audio, "servo_ref.servo": self.servo, "servo_ref.k": np.array(self.k)}
+
+    def load_state(self, arrays: dict) -> "ServoReference":
+        if int(arrays["servo_ref.k"]) != self.k:
+            raise ValueError(f"servo reference: checkpoint has k={int(arrays['servo_ref.k'])}, config k={self.k}")
+        return self.fit(arrays["servo_ref.audio"], arrays["servo_ref.servo"])
