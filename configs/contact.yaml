@@ -6,6 +6,10 @@ model: contact
 method: mlp               # mlp | svm
 features:
   mics: null              # all six microphones
+servo: none               # none | append | residual (audio minus the mean audio of the servo_k nearest
+                          # contact-free training samples in servo space; needs servo positions, so
+                          # Proprioceptor / poe-live, which feed audio only, refuse it; docs/contact.md)
+servo_k: 10
 location_target: auto     # auto | material (twin meshes) | nearest (rest-surface projection)
 mlp:
   hidden: [256, 256]

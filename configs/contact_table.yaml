@@ -13,8 +13,11 @@ contact_table:
   rows:
     - {label: "SVM (baseline)", config: configs/contact.yaml, overrides: [method=svm]}
     - {label: "MLP (poe)", config: configs/contact.yaml, overrides: [method=mlp]}
-  ablation: ["SVM (baseline)", "MLP (poe)"]   # each retrained with one microphone's features removed
+    - {label: "SVM + servo residual", config: configs/contact.yaml, overrides: [method=svm, servo=residual]}
+    - {label: "MLP + servo residual", config: configs/contact.yaml, overrides: [method=mlp, servo=residual]}
+  ablation: ["SVM + servo residual", "MLP + servo residual"]   # each retrained with one microphone's features removed
   n_bootstrap: 10000
   bootstrap_unit: trajectory  # trajectory | sample
   confidence: 0.95
   figure: true
+  contrast: true              # what the audio carries about contact at a fixed servo state (no learner)

@@ -101,13 +101,14 @@ def test_config_loads_and_validates():
     from poe.config import load_config
 
     cfg = load_config(ContactTableConfig, "configs/contact_table.yaml", ["contact_table.n_bootstrap=5"])
-    assert cfg.contact_table.n_bootstrap == 5 and [r.label for r in cfg.contact_table.rows] == ["SVM (baseline)",
-                                                                                                 "MLP (poe)"]
+    assert cfg.contact_table.n_bootstrap == 5 and [r.label for r in cfg.contact_table.rows] == [
+        "SVM (baseline)", "MLP (poe)", "SVM + servo residual", "MLP + servo residual"]
+    assert cfg.contact_table.rows[3].overrides == ["method=mlp", "servo=residual"] and cfg.contact_table.contrast
     with pytest.raises(ValueError, match="not row labels"):
         ContactTableSection(ablation=["KNN"])
 
 
-@pytest.mark.slow  # about 30 s on the shared 2-core machine (seven small trainings)
+@pytest.mark.slow  # about 40 s on the shared 2-core machine (ten small trainings)
 def test_small_table_end_to_end(tmp_path):
     from poe.config import load_config
     from poe.models.contact_backends import sklearn_available
@@ -130,6 +131,7 @@ def test_small_table_end_to_end(tmp_path):
     assert json.loads((out / "results.json").read_text())["n_test"] == results["n_test"]
     assert (out / "localisation_error.png").stat().st_size > 10_000
     assert (out / "models" / "mlp_poe" / "model.json").is_file()
+    assert results["rows"]["MLP + servo residual"]["fit"]["fit_samples"] > 0 and "contact-free floor" in table
     from poe.experiments.contact_table import inference_cost
 
     cost = inference_cost(out / "models" / "mlp_poe", path, frames=5, repeats=1)

@@ -1,0 +1,62 @@
+"""contact_table.acoustic_contrast (what the audio carries about contact) on a case worked by hand."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from poe.experiments.contact_table import acoustic_contrast, render_table
+
+
+def hand_case():
+    """Two microphones, two bins each; trajectory 0: free, contact, contact, free; trajectory 1:
+    free, contact, free. Both episodes begin at the servo state of the free sample before them."""
+    mics = np.array([[0.0, 0, 0], [100.0, 0, 0]])
+    traj = np.array([0, 0, 0, 0, 1, 1, 1])
+    contact = np.array([0, 1, 1, 0, 0, 1, 0], bool)
+    servo = np.array([[100, 100], [100, 100], [100, 100], [500, 500], [100, 100], [100, 100], [520, 520]], float)
+    x = np.zeros((7, 4))
+    x[0] = 1.0
+    x[1] = x[0] + [-2, -2, 1, 1]      # 5 mm from mic 0: -2 dB there, +1 dB at mic 1
+    x[2] = x[0] + [-4, -4, 0, 0]      # paired with sample 0 too (sample 1 is a contact)
+    x[3] = 2.0
+    x[4] = 0.0
+    x[5] = [0, 0, -3, -3]             # 15 mm from mic 1
+    x[6] = 3.0
+    loc = np.full((7, 3), np.nan)
+    loc[1], loc[2], loc[5] = [5, 0, 0], [0, 5, 0], [100, 15, 0]
+    return x, servo, contact, traj, loc, mics
+
+
+def test_acoustic_contrast_by_hand():
+    c = acoustic_contrast(*hand_case(), k=1)
+    assert c["pairs"] == 3
+    near = c["effect"]["0-12 mm"]
+    assert near["n"] == 2
+    assert near["nearest_mic_db"] == pytest.approx(-3.0)          # median of -2 and -4
+    assert near["other_mics_abs_db"] == pytest.approx(0.5)        # median of |+1| and |0|
+    assert near["per_bin_rms_db"] == pytest.approx((np.sqrt(2.5) + np.sqrt(8.0)) / 2)
+    mid = c["effect"]["12-24 mm"]
+    assert (mid["n"], mid["nearest_mic_db"], mid["other_mics_abs_db"]) == (1, pytest.approx(-3.0), pytest.approx(0.0))
+    assert c["effect"][">= 24 mm"]["n"] == 0
+    # floor, k = 1, other trajectories only: 0 -> 4 (+1), 3 -> 6 (-1), 4 -> 0 (-1), 6 -> 3 (+1)
+    f = c["floor"]
+    assert f["n"] == 4 and f["mic_abs_db"] == pytest.approx(1.0) and f["per_bin_rms_db"] == pytest.approx(1.0)
+    assert f["spread_per_bin_db"] == pytest.approx(np.std([1, 2, 0, 3]))
+
+
+def test_acoustic_contrast_pairs_only_at_the_same_servo_state():
+    x, servo, contact, traj, loc, mics = hand_case()
+    servo[5] += 20  # the second episode no longer starts at the free sample's servo state
+    c = acoustic_contrast(x, servo, contact, traj, loc, mics, k=1, max_servo_ticks=8)
+    assert c["pairs"] == 2 and c["effect"]["12-24 mm"]["n"] == 0
+
+
+def test_contrast_section_renders():
+    c = acoustic_contrast(*hand_case(), k=1)
+    results = {"n_test": 7, "n_test_contacts": 3, "confidence": 0.95, "bootstrap_unit": "trajectory",
+               "n_bootstrap": 0, "location_target": "material", "rows": {}, "ablation": {},
+               "reference": {"loc_median_mm": 1.0, "loc_p90_mm": 2.0, "depth_mae_mm": 0.5, "force_mae_n": None},
+               "contrast": c}
+    md = render_table(results)
+    assert "| 0-12 mm | 2 | -3.00 | 0.50 |" in md and "contact-free floor" in md
