@@ -10,6 +10,7 @@ servo: none               # none | append | residual (audio minus the mean audio
                           # contact-free training samples in servo space; needs servo positions, so
                           # Proprioceptor / poe-live, which feed audio only, refuse it; docs/contact.md)
 servo_k: 10
+pool_bins: 1              # average this many adjacent bins per microphone before the learner (divides 84)
 location_target: auto     # auto | material (twin meshes) | nearest (rest-surface projection)
 mlp:
   hidden: [256, 256]

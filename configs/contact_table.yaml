@@ -15,7 +15,9 @@ contact_table:
     - {label: "MLP (poe)", config: configs/contact.yaml, overrides: [method=mlp]}
     - {label: "SVM + servo residual", config: configs/contact.yaml, overrides: [method=svm, servo=residual]}
     - {label: "MLP + servo residual", config: configs/contact.yaml, overrides: [method=mlp, servo=residual]}
-  ablation: ["SVM + servo residual", "MLP + servo residual"]   # each retrained with one microphone's features removed
+    - {label: "SVM + residual, 12-bin bands", config: configs/contact.yaml, overrides: [method=svm, servo=residual, pool_bins=12]}
+    - {label: "MLP + residual, 12-bin bands", config: configs/contact.yaml, overrides: [method=mlp, servo=residual, pool_bins=12]}
+  ablation: ["SVM + residual, 12-bin bands", "MLP + residual, 12-bin bands"]   # each retrained with one microphone's features removed
   n_bootstrap: 10000
   bootstrap_unit: trajectory  # trajectory | sample
   confidence: 0.95

@@ -1,5 +1,5 @@
-"""ContactConfig.servo: the servo reference (kNN oracle), a file where contact is visible only
-relative to the servo state, shuffled labels, save/load, config mapping."""
+"""ContactConfig.servo and .pool_bins: the servo reference (kNN oracle), bin pooling (loop oracle),
+a file where contact is visible only relative to the servo state, shuffled labels, save/load."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from poe.finger import default_finger
-from poe.models.contact import ContactConfig, ContactEstimator
+from poe.models.contact import ContactConfig, ContactEstimator, pool_bins
 from poe.models.contact_backends import ServoReference
 
 SR, N_CLIP = 16000, 4000
@@ -110,6 +110,19 @@ def test_servo_reference_errors():
         ContactConfig(servo="knn")
 
 
+def test_pool_bins_matches_a_loop():
+    rng = np.random.default_rng(1)
+    a = rng.normal(size=(3, 2 * 6))  # two microphones, six bins each
+    got = pool_bins(a, 2, 3)
+    want = [[a[r, m * 6 + 3 * b:m * 6 + 3 * b + 3].mean() for m in range(2) for b in range(2)] for r in range(3)]
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    np.testing.assert_array_equal(pool_bins(a, 2, 1), a.astype(np.float32))
+    with pytest.raises(ValueError, match="expected a divisor of the 6 bins per microphone"):
+        pool_bins(a, 2, 4)
+    with pytest.raises(ValueError, match="pool_bins: expected an int >= 1"):
+        ContactConfig(pool_bins=0)
+
+
 def test_old_servo_inputs_flag_means_append():
     assert ContactConfig(servo_inputs=True).servo == "append"
     assert ContactConfig(servo="residual").servo_inputs is True  # Proprioceptor refuses servo estimators by it
@@ -147,8 +160,8 @@ def test_shuffled_labels_give_chance_auroc_with_the_residual(servo_files):
     assert abs(auc - 0.5) < 0.2, auc  # 80 test samples, ~25 contacts: the null's sd is about 0.07
 
 
-@pytest.mark.parametrize("method", ["mlp", "svm"])
-def test_residual_estimator_saves_and_loads(servo_files, tmp_path, method):
+@pytest.mark.parametrize("method,pool", [("mlp", 1), ("svm", 1), ("mlp", 12)])
+def test_residual_estimator_saves_and_loads(servo_files, tmp_path, method, pool):
     from poe.data import open_dataset
     from poe.models.contact_backends import sklearn_available
 
@@ -156,13 +169,14 @@ def test_residual_estimator_saves_and_loads(servo_files, tmp_path, method):
         pytest.skip("scikit-learn is not installed")
     fit, val, test = split()
     with open_dataset(servo_files["plain"]) as ds:
-        est = ContactEstimator(fast("residual", method), ds.finger)
+        est = ContactEstimator(fast("residual", method, pool_bins=pool), ds.finger)
         est.fit(ds, fit, val)
         x = est.features(ds, test)
+        assert est.x_norm.dim == est.input.dim // pool + 2  # what the learner sees
         n_free = int((~ds.contact[fit]).sum())
     assert x.shape == (len(test), est.input.dim + 2)
     a = est.predict(x)
-    back = ContactEstimator.load(est.save(tmp_path / method))
+    back = ContactEstimator.load(est.save(tmp_path / f"{method}{pool}"))
     assert back.config.servo == "residual" and len(back.servo_ref.audio) == n_free
     b = back.predict(x)
     for name in ("probability", "location", "depth"):

@@ -43,7 +43,7 @@ from .inputs import AudioInput, Standardizer, check_indices, servo_inputs
 logger = logging.getLogger(__name__)
 
 __all__ = ["ContactMLPConfig", "ContactSVMConfig", "ContactConfig", "ContactPrediction", "ContactEstimator",
-           "best_f1_threshold"]
+           "best_f1_threshold", "pool_bins"]
 
 KIND = "contact"
 N_SERVO = 2  # servo encoder positions per sample (poe.models.inputs.servo_inputs)
@@ -120,6 +120,10 @@ class ContactConfig:
         With servo, :meth:`ContactEstimator.features` returns the audio features then the two positions.
     servo_k : int
         Neighbours of the ``"residual"`` reference.
+    pool_bins : int
+        Average this many adjacent frequency bins of each microphone (dB) before the learner (1: none;
+        must divide the bins per microphone, 84 by default): the contact's effect is smooth in
+        frequency, the bins' noise (~1 dB each) is not.
     servo_inputs : bool
         Whether the estimator takes servo positions (set from ``servo``; ``servo_inputs: true`` in an
         old file with ``servo: none`` means ``servo: append``).
@@ -138,6 +142,7 @@ class ContactConfig:
     features: FeatureConfig = field(default_factory=FeatureConfig)
     servo: Literal["none", "append", "residual"] = "none"
     servo_k: int = 10
+    pool_bins: int = 1
     servo_inputs: bool = False
     location_target: Literal["auto", "material", "nearest"] = "auto"
     mlp: ContactMLPConfig = field(default_factory=ContactMLPConfig)
@@ -156,6 +161,8 @@ class ContactConfig:
             raise ValueError(f"servo: expected 'none', 'append' or 'residual', got {self.servo!r}")
         if isinstance(self.servo_k, bool) or not isinstance(self.servo_k, int) or self.servo_k < 1:
             raise ValueError(f"servo_k: expected an int >= 1, got {self.servo_k!r}")
+        if isinstance(self.pool_bins, bool) or not isinstance(self.pool_bins, int) or self.pool_bins < 1:
+            raise ValueError(f"pool_bins: expected an int >= 1, got {self.pool_bins!r}")
         if self.servo_inputs and self.servo == "none":
             self.servo = "append"
         self.servo_inputs = self.servo != "none"
@@ -217,6 +224,17 @@ def best_f1_threshold(probability, contact) -> float:
     return float(cands[int(np.argmax(f1))])
 
 
+def pool_bins(audio, n_mics: int, pool: int) -> np.ndarray:
+    """Means of ``pool`` adjacent bins within each microphone's block of ``audio`` (k, n_mics * f)
+    -> (k, n_mics * f / pool) float32; ``pool`` must divide ``f``."""
+    a = np.asarray(audio, np.float32)
+    f = a.shape[1] // n_mics
+    if f * n_mics != a.shape[1] or f % pool:
+        raise ValueError(f"pool_bins: expected a divisor of the {f} bins per microphone "
+                         f"({a.shape[1]} features, {n_mics} microphones), got {pool}")
+    return a.reshape(len(a), n_mics, f // pool, pool).mean(3).reshape(len(a), -1)
+
+
 class ContactEstimator:
     """Contact probability, rest-surface location, depth and force from acoustic features.
 
@@ -250,17 +268,25 @@ class ContactEstimator:
         return self._dim
 
     def _model_input(self, x, exclude=None) -> np.ndarray:
-        """What the learner sees of features ``x`` (k, input_dim): ``x`` itself, or with
-        ``servo: residual`` the audio part minus its servo reference (``exclude``: see
-        :meth:`ServoReference.reference`), then the positions."""
-        if self.config.servo != "residual":
-            return x
-        audio, servo = x[:, :-N_SERVO], x[:, -N_SERVO:]
-        return np.concatenate([self.servo_ref.residual(audio, servo, exclude), servo], axis=1)
+        """What the learner sees of features ``x`` (k, input_dim): the audio part (with ``servo:
+        residual`` minus its servo reference, ``exclude``: see :meth:`ServoReference.reference`),
+        averaged over ``pool_bins`` adjacent bins per microphone, then the positions if any."""
+        cfg = self.config
+        if cfg.servo == "residual" or cfg.pool_bins > 1:
+            n_s = N_SERVO if cfg.servo_inputs else 0
+            audio, servo = x[:, :x.shape[1] - n_s], x[:, x.shape[1] - n_s:]
+            if cfg.servo == "residual":
+                audio = self.servo_ref.residual(audio, servo, exclude)
+            if cfg.pool_bins > 1:
+                audio = pool_bins(audio, len(cfg.features.mics or range(cfg.features.n_channels)), cfg.pool_bins)
+            x = np.concatenate([audio, servo], axis=1)
+        return x
 
     def _make_backend(self):
         cls = MLPBackend if self.config.method == "mlp" else SVMBackend
-        return cls(self.input_dim, self.config.mlp if self.config.method == "mlp" else self.config.svm)
+        n_s = N_SERVO if self.config.servo_inputs else 0
+        model_dim = (self.input_dim - n_s) // self.config.pool_bins + n_s  # what _model_input gives
+        return cls(model_dim, self.config.mlp if self.config.method == "mlp" else self.config.svm)
 
     # -- data ------------------------------------------------------------------------------
     def features(self, ds, indices=None) -> np.ndarray:
