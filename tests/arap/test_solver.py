@@ -285,3 +285,17 @@ def test_every_vertex_a_handle(icosphere):
     res = SmoothedARAP(V, F, np.arange(len(V))).solve(targets, max_iters=5)
     assert np.array_equal(res.vertices, targets)
     assert np.all(np.isfinite(res.energies))
+
+
+@pytest.mark.parametrize("columns", [1, 9, 10, 23])
+def test_splu_solve_in_column_blocks_equals_a_dense_solve(capsule, bend, columns):
+    """SuperLU solves many right-hand sides in blocks of nine columns (see poe.arap.linalg)."""
+    V, F = capsule
+    ids, _ = bend(V)
+    solver = SmoothedARAP(V, F, ids, factorization="splu")
+    nf = solver.operators.nf
+    L_ff = solver.operators.laplacian_blocks(solver.weights)[0].toarray()
+    b = np.random.default_rng(columns).normal(size=(nf, columns))
+    x = solver.solve_free(b)
+    assert x.shape == (nf, columns)
+    assert np.abs(x - np.linalg.solve(L_ff, b)).max() < 1e-9 * np.abs(x).max()

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .linalg import AndersonAccelerator
 from .polar import quaternions_to_rotations, rotations_to_quaternions
 
 __all__ = ["frame_columns", "frame_dot", "solve_default", "solve_open3d"]
@@ -70,7 +69,7 @@ def solve_default(s, X, q, LPh, chh, max_iters: int, tol: float, anderson: int, 
     B0 = X.shape[1] // 3
     full = X
     act = _Batch(X, LPh, chh)
-    accel = AndersonAccelerator(anderson, B0, 4 * n) if anderson > 0 else None
+    accel = s._accelerator(anderson, B0) if anderson > 0 else None
     if accel is not None and q is None:
         q = rotations_to_quaternions(s._flat_rotations(X))
     history: list[tuple[np.ndarray, np.ndarray]] = []
@@ -105,8 +104,10 @@ def solve_default(s, X, q, LPh, chh, max_iters: int, tol: float, anderson: int, 
             break
         if done is not None:
             if done.any():
-                full[:, frame_columns(act.frames[done])] = act.X[:, frame_columns(np.flatnonzero(done))]
                 keep = ~done
+                if not keep.any() and act.X is full:  # every frame done, none dropped before
+                    break
+                full[:, frame_columns(act.frames[done])] = act.X[:, frame_columns(np.flatnonzero(done))]
                 if not keep.any():
                     act.X = None
                     break
@@ -117,7 +118,7 @@ def solve_default(s, X, q, LPh, chh, max_iters: int, tol: float, anderson: int, 
                     q = _per_cell(_per_frame(q, len(keep))[keep], act.B)
         prev = E
         R_default, q_default, q, is_cand = _local_step(s, act, Mo, q, accel)
-    if act.X is not None:
+    if act.X is not None and act.X is not full:
         full[:, frame_columns(act.frames)] = act.X
     energies = np.full((B0, len(history)), np.nan)
     for i, (frames, E) in enumerate(history):

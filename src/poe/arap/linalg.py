@@ -178,7 +178,28 @@ def factorize(A: sp.spmatrix, kind: str = "auto"):
                        options={"SymmetricMode": True})
     except RuntimeError as exc:  # exactly singular
         raise ValueError(f"the free-vertex Laplacian is singular ({exc}); every part of the mesh needs a handle") from exc
-    return lu.solve, "splu"
+    return _chunked(lu.solve), "splu"
+
+
+# SuperLU solves more than about ten right-hand sides at once with level-3 BLAS, which calls
+# OpenBLAS's threads: measured here (2026-12-16, 2 shared cores, the 2k finger envelope) 1,283 us per
+# column for 12 columns against 56 us for 9 (50 us with one BLAS thread). Blocks of 9 columns keep
+# to the single-threaded path whatever the thread settings.
+_SOLVE_COLUMNS = 9
+
+
+def _chunked(solve):
+    """``solve(b)`` for ``b (m, k)``, in blocks of at most ``_SOLVE_COLUMNS`` columns."""
+
+    def solve_blocks(b):
+        if b.ndim == 1 or b.shape[1] <= _SOLVE_COLUMNS:
+            return solve(b)
+        out = np.empty(b.shape)
+        for j in range(0, b.shape[1], _SOLVE_COLUMNS):
+            out[:, j:j + _SOLVE_COLUMNS] = solve(b[:, j:j + _SOLVE_COLUMNS])
+        return out
+
+    return solve_blocks
 
 
 def _banded_cholesky(coo: sp.coo_matrix, m: int, bandwidth: int):

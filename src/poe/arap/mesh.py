@@ -200,6 +200,10 @@ def connected_parts(n: int, edges: np.ndarray, connects: np.ndarray | None = Non
     those where ``connects (e,) bool`` is true, when given); returns ``(count, labels (n,))``.
     A vertex on no such edge is a part of its own."""
     e = edges if connects is None else edges[connects]
-    g = sp.csr_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    # one direction of each edge is enough (directed=False); csr straight from the rows' order
+    order = np.argsort(e[:, 0], kind="stable")
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(e[:, 0], minlength=n), out=indptr[1:])
+    g = sp.csr_matrix((np.ones(len(e)), e[order, 1], indptr), shape=(n, n))
     count, labels = csgraph.connected_components(g, directed=False)
     return int(count), labels

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["ARAPOperators"]
+__all__ = ["ARAPOperators", "OperatorPattern"]
 
 
 class ARAPOperators:
@@ -62,6 +62,8 @@ class ARAPOperators:
         ``[K | I_3 (x) Q]`` with ``Q = 2 lam A (C + diag(C 1))``, ``C_kl = c_kl``.
     adjacency : (n, n) csr
         Unweighted neighbour matrix (new order).
+    pattern : :class:`OperatorPattern`
+        The sparsity structure they share.
     """
 
     def __init__(self, V, edges, weights, free_ids, handle_ids, coupling, lamA):
@@ -76,39 +78,55 @@ class ARAPOperators:
         src = np.concatenate([ep[:, 0], ep[:, 1]])
         dst = np.concatenate([ep[:, 1], ep[:, 0]])
         wd = np.concatenate([weights, weights])
+        # every operator has the pattern of "neighbours and the vertex itself" (per vertex row)
+        pat = OperatorPattern(n, src, dst)
+        self.pattern = pat
         e = self.rest[src] - self.rest[dst]  # rest edge of cell src towards dst
-        self.adjacency = sp.csr_matrix((np.ones(len(src)), (src, dst)), shape=(n, n))
-        # K: (K @ P)[b * n + k, a] = sum_j w_kj (p_k - p_j)[a] e_kj[b]
-        k_rows = np.concatenate([b * n + np.concatenate([src, src]) for b in range(3)])
-        k_cols = np.tile(np.concatenate([src, dst]), 3)
         we = wd[:, None] * e
-        k_vals = np.concatenate([np.concatenate([we[:, b], -we[:, b]]) for b in range(3)])
-        self.K = sp.csr_matrix((k_vals, (k_rows, k_cols)), shape=(3 * n, n))
+        # K: (K @ P)[b * n + k, a] = sum_j w_kj (p_k - p_j)[a] e_kj[b]; block b has the pattern's
+        # structure: off-diagonal -w_kj e_kj[b], diagonal sum_j w_kj e_kj[b]
+        k_blocks = [pat.values(-we[:, b], np.bincount(src, weights=we[:, b], minlength=n)) for b in range(3)]
+        self.K = pat.stacked(k_blocks)
+        self._k_blocks = k_blocks
         # B: (B @ Rmat)[k, a] = sum_c sum_j (w_kj / 2)(R_k + R_j)[a, c] e_kj[c], which is K^T / 2
-        self.B = (0.5 * self.K.T).tocsr()
+        self.B = pat.transposed_side_by_side([0.5 * v for v in k_blocks])
         self.coupling_sum = 0.0
-        # G = [K | I_3 (x) Q], assembled in one go
+        # G = [K | I_3 (x) Q], Q = 2 lam A (C + diag(C 1)), C_kl = c_kl (the pattern again)
         if coupling is None or lamA == 0:
-            self.G = sp.csr_matrix((k_vals, (k_rows, k_cols)), shape=(3 * n, 4 * n))
+            self.G = sp.csr_matrix((self.K.data, self.K.indices, self.K.indptr), shape=(3 * n, 4 * n))
         else:
             d = np.bincount(src, weights=coupling, minlength=n)
             self.coupling_sum = float(d.sum())
-            # Q = 2 lam A (C + diag(C 1)), C_kl = c_kl, repeated on the three diagonal blocks
-            q_rows = np.concatenate([src, np.arange(n)])
-            q_cols = np.concatenate([dst, np.arange(n)])
-            q_vals = 2.0 * lamA * np.concatenate([coupling, d])
-            rows = np.concatenate([k_rows] + [b * n + q_rows for b in range(3)])
-            cols = np.concatenate([k_cols] + [(b + 1) * n + q_cols for b in range(3)])
-            vals = np.concatenate([k_vals, q_vals, q_vals, q_vals])
-            self.G = sp.csr_matrix((vals, (rows, cols)), shape=(3 * n, 4 * n))
+            q_vals = pat.values(2.0 * lamA * coupling, 2.0 * lamA * d)
+            self.G = pat.with_coupling(k_blocks, q_vals)
+        self._adjacency = None
+
+    @property
+    def adjacency(self) -> sp.csr_matrix:
+        """``(n, n)`` csr unweighted neighbour matrix (new order; built on first use)."""
+        if self._adjacency is None:
+            self._adjacency = self.pattern.matrix(np.where(self.pattern.rows == self.pattern.cols, 0.0, 1.0))
+            self._adjacency.eliminate_zeros()
+        return self._adjacency
+
+    def laplacian_blocks(self, weights: np.ndarray) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:
+        """Blocks ``L_ff, L_fh, L_hh`` (csr) of the Laplacian of the undirected edge ``weights``
+        (the edges given to the constructor) in the new vertex order: free x free, free x
+        constrained, constrained x constrained."""
+        pat, nf = self.pattern, self.nf
+        wd = np.concatenate([weights, weights])
+        vals = pat.values(-wd, np.bincount(pat.src, weights=wd, minlength=self.n))
+        return (pat.block(vals, 0, nf, 0, nf), pat.block(vals, 0, nf, nf, self.n),
+                pat.block(vals, nf, self.n, nf, self.n))
 
     def compat_G(self, lamA: float, valence: np.ndarray) -> sp.csr_matrix:
         """Open3D's local-step operator ``[2 K | I_3 (x) Qc]``, ``Qc = diag(4 lam A / |N(k)|) A``
         (``valence`` in the original order; a vertex on no edge gets no coupling)."""
         val = valence[self.perm]
         scale = np.divide(4.0 * lamA, val, out=np.zeros(self.n), where=val > 0)
-        Qc = (sp.diags(scale) @ self.adjacency).tocsr()
-        return sp.hstack([2.0 * self.K, sp.block_diag([Qc, Qc, Qc])], format="csr")
+        pat = self.pattern
+        qc = np.where(pat.rows == pat.cols, 0.0, scale[pat.rows])
+        return pat.with_coupling([2.0 * v for v in self._k_blocks], qc)
 
     def new_buffer(self, B: int = 1) -> np.ndarray:
         """Work array ``X (4n, 3B)``: positions (new order), then the rotations (``Rmat``), zero;
@@ -126,3 +144,86 @@ class ARAPOperators:
         B = Mo.shape[1] // 3
         v = Mo.reshape(3, self.n, B, 3).transpose(3, 0, 2, 1)
         return v[:, :, 0] if B == 1 else v
+
+
+class OperatorPattern:
+    """CSR structure of "every vertex and its neighbours" (columns sorted in each row), which every
+    operator here has: assembling them from it needs no COO conversion and no duplicate summing.
+
+    Parameters
+    ----------
+    n : int
+    src, dst : (2e,) int64
+        Ordered edges (each undirected edge in both directions, no repeats, no self-loops).
+
+    Attributes
+    ----------
+    rows, cols : (2e + n,) int64
+        Entry ``t`` of the structure (row-major, sorted).
+    indptr : (n + 1,) int64
+    order : (2e + n,) int64
+        Entry ``t`` holds item ``order[t]`` of ``[ordered edges..., diagonal 0..n-1]``.
+    transpose : (2e + n,) int64
+        Index of the entry ``(cols[t], rows[t])``.
+    """
+
+    def __init__(self, n: int, src: np.ndarray, dst: np.ndarray):
+        self.n, self.src = n, src
+        rows = np.concatenate([src, np.arange(n)])
+        cols = np.concatenate([dst, np.arange(n)])
+        key = rows * n + cols
+        self.order = np.argsort(key, kind="stable")
+        key = key[self.order]
+        self.rows, self.cols = rows[self.order], cols[self.order]
+        self.nnz = len(key)
+        self.indptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(self.rows, minlength=n), out=self.indptr[1:])
+        self.transpose = np.searchsorted(key, self.cols * n + self.rows)
+
+    def values(self, off: np.ndarray, diag: np.ndarray) -> np.ndarray:
+        """Entry values ``(nnz,)`` from per-ordered-edge values ``off (2e,)`` and ``diag (n,)``."""
+        return np.concatenate([off, diag])[self.order]
+
+    def matrix(self, vals: np.ndarray) -> sp.csr_matrix:
+        """``(n, n)`` csr with this structure and the entry values ``vals``."""
+        return sp.csr_matrix((vals, self.cols, self.indptr), shape=(self.n, self.n))
+
+    def block(self, vals: np.ndarray, r0: int, r1: int, c0: int, c1: int) -> sp.csr_matrix:
+        """The ``[r0, r1) x [c0, c1)`` block of :meth:`matrix` ``(vals)`` as csr."""
+        r, c = self.rows, self.cols
+        sel = (r >= r0) & (r < r1) & (c >= c0) & (c < c1)
+        indptr = np.zeros(r1 - r0 + 1, dtype=np.int64)
+        np.cumsum(np.bincount(r[sel] - r0, minlength=r1 - r0), out=indptr[1:])
+        return sp.csr_matrix((vals[sel], c[sel] - c0, indptr), shape=(r1 - r0, c1 - c0))
+
+    def stacked(self, blocks: list) -> sp.csr_matrix:
+        """``(3n, n)`` csr: the three blocks (entry values each) one above the other."""
+        n, nnz = self.n, self.nnz
+        indptr = np.concatenate([self.indptr[:-1] + b * nnz for b in range(3)] + [[3 * nnz]])
+        return sp.csr_matrix((np.concatenate(blocks), np.tile(self.cols, 3), indptr), shape=(3 * n, n))
+
+    def transposed_side_by_side(self, blocks: list) -> sp.csr_matrix:
+        """``(n, 3n)`` csr ``[A_0^T | A_1^T | A_2^T]`` of the three blocks (entry values each)."""
+        n, nnz = self.n, self.nnz
+        r = self.rows
+        rowlen = np.diff(self.indptr)[r]
+        within = np.arange(nnz) - self.indptr[r]
+        data, indices = np.empty(3 * nnz), np.empty(3 * nnz, dtype=np.int64)
+        for b, vals in enumerate(blocks):
+            pos = 3 * self.indptr[r] + b * rowlen + within
+            data[pos] = vals[self.transpose]
+            indices[pos] = b * n + self.cols
+        return sp.csr_matrix((data, indices, 3 * self.indptr), shape=(n, 3 * n))
+
+    def with_coupling(self, k_blocks: list, q_vals: np.ndarray) -> sp.csr_matrix:
+        """``(3n, 4n)`` csr ``[K | I_3 (x) Q]`` from the three blocks of ``K`` and ``Q``'s values."""
+        n, nnz = self.n, self.nnz
+        t = np.arange(nnz)
+        pos_k, pos_q = self.indptr[self.rows] + t, self.indptr[self.rows + 1] + t
+        data, indices = np.empty(6 * nnz), np.empty(6 * nnz, dtype=np.int64)
+        for b, vals in enumerate(k_blocks):
+            off = 2 * b * nnz
+            data[off + pos_k], indices[off + pos_k] = vals, self.cols
+            data[off + pos_q], indices[off + pos_q] = q_vals, (b + 1) * n + self.cols
+        indptr = np.concatenate([2 * self.indptr[:-1] + 2 * b * nnz for b in range(3)] + [[6 * nnz]])
+        return sp.csr_matrix((data, indices, indptr), shape=(3 * n, 4 * n))

@@ -46,7 +46,7 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
 from .iteration import frame_dot, solve_default, solve_open3d
-from .linalg import FACTORIZATIONS, factorize
+from .linalg import FACTORIZATIONS, AndersonAccelerator, factorize
 from .mesh import connected_parts, mesh_edges, prepare_mesh, validate_handles, validate_positions
 from .operators import ARAPOperators
 from .polar import RotationFitter, quaternions_to_rotations
@@ -241,18 +241,18 @@ class SmoothedARAP:
         local[free] = np.arange(len(free))
         le = local[edges]
         le = le[(le >= 0).all(axis=1)]
-        graph = sp.csr_matrix((np.ones(2 * len(le)), (le.T.ravel(), le[:, ::-1].T.ravel())),
-                              shape=(len(free), len(free)))  # symmetric structure
+        graph = _symmetric_graph(len(free), le)
         order = csgraph.reverse_cuthill_mckee(graph, symmetric_mode=True) if len(free) else free
         ops = ARAPOperators(V, edges, w, free[order], constrained, cw if lam > 0 else None, lamA)
         self._ops = self.operators = ops
         nf = ops.nf
-        Lp = cotangent_laplacian(n, ops.iperm[edges], w)  # in the solver's vertex order
-        self.L_fh, self.L_hh = Lp[:nf, nf:].tocsr(), Lp[nf:, nf:].tocsr()
-        self._factor_solve, self.factorization = factorize(Lp[:nf, :nf].tocsc(), factorization)
+        L_ff, self.L_fh, self.L_hh = ops.laplacian_blocks(w)  # in the solver's vertex order
+        # L_ff is symmetric: its csr arrays are also its csc arrays
+        self._factor_solve, self.factorization = factorize(L_ff.T, factorization)
         self.solve_free = self._factor_solve
         self._G = self.local_operator = ops.compat_G(lamA, self.valence) if self.compat == "open3d" else ops.G
         self._fitters: dict[int, RotationFitter] = {1: RotationFitter(n)}  # reused work arrays, per batch size
+        self._single_accelerator: AndersonAccelerator | None = None  # reused by single-frame solves
         d = V[edges[:, 0]] - V[edges[:, 1]]
         self._rest_term = 2.0 * float(np.einsum("e,ei,ei->", w, d, d))  # 2 <V, L V>
         self._energy_scale = max(self._rest_term, np.finfo(float).tiny)
@@ -275,6 +275,26 @@ class SmoothedARAP:
                     del self._fitters[key]
             self._fitters[B] = RotationFitter(B * self.n)
         return self._fitters[B]
+
+    def __copy__(self) -> "SmoothedARAP":
+        """A copy sharing the mesh, operators and factorisation, with its own work arrays and its
+        own warm-start state (starting from this one's), e.g. one per stream or thread."""
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__dict__)
+        new._fitters = {1: RotationFitter(self.n)}
+        new._single_accelerator = None
+        return new
+
+    def _accelerator(self, m: int, B: int) -> AndersonAccelerator:
+        """An Anderson accelerator with no history for ``B`` frames (single frames: the work
+        arrays of the previous solve, reset)."""
+        if B != 1:
+            return AndersonAccelerator(m, B, 4 * self.n)
+        acc = self._single_accelerator
+        if acc is None or acc.m != m or acc.B != 1:
+            acc = self._single_accelerator = AndersonAccelerator(m, 1, 4 * self.n)
+        acc.reset()
+        return acc
 
     def _fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Best-fit rotations of ``M (3, 3, n)`` or, for a batch, ``(3, 3, B, n)``."""
@@ -483,19 +503,31 @@ class SmoothedARAP:
     def _result(self, X, energies, converged, rejected, batched) -> ARAPResult:
         ops, n = self._ops, self.n
         B = X.shape[1] // 3
-        V = X[:n].reshape(n, B, 3)[ops.iperm].transpose(1, 0, 2)
-        R = X[n:].reshape(3, n, B, 3)[:, ops.iperm].transpose(2, 1, 3, 0)  # (B, n, a, b)
-        if not (np.isfinite(V).all() and np.isfinite(R).all()):
+        if not np.isfinite(X).all():
             raise FloatingPointError("ARAP produced non-finite values; check the mesh and handle positions")
+        V = X[:n].reshape(n, B, 3)[ops.iperm].transpose(1, 0, 2)
+        # (B, n, a, b): one contiguous transpose, then the gather (a copy) in the original order
+        R = np.ascontiguousarray(X[n:].reshape(3, n, B, 3).transpose(2, 1, 3, 0))[:, ops.iperm]
         iterations = np.isfinite(energies).sum(axis=1)
         extra = {} if rejected is None else {"anderson_rejected": rejected if batched else int(rejected[0])}
         if batched:
-            return ARAPResult(vertices=np.ascontiguousarray(V), rotations=np.ascontiguousarray(R), energies=energies,
+            return ARAPResult(vertices=np.ascontiguousarray(V), rotations=R, energies=energies,
                               iterations=iterations, converged=converged, unconstrained_ids=self.unconstrained_ids,
                               extra=extra)
-        return ARAPResult(vertices=np.ascontiguousarray(V[0]), rotations=np.ascontiguousarray(R[0]),
+        return ARAPResult(vertices=np.ascontiguousarray(V[0]), rotations=R[0],
                           energies=energies[0].copy(), iterations=int(iterations[0]), converged=bool(converged[0]),
                           unconstrained_ids=self.unconstrained_ids, extra=extra)
+
+
+def _symmetric_graph(m: int, edges: np.ndarray) -> sp.csr_matrix:
+    """``(m, m)`` csr with a one at both ``(i, j)`` and ``(j, i)`` of each of the distinct
+    ``edges (e, 2)`` (assembled from the rows' order, no duplicate summing)."""
+    rows = np.concatenate([edges[:, 0], edges[:, 1]])
+    cols = np.concatenate([edges[:, 1], edges[:, 0]])
+    order = np.argsort(rows, kind="stable")
+    indptr = np.zeros(m + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=m), out=indptr[1:])
+    return sp.csr_matrix((np.ones(len(rows)), cols[order], indptr), shape=(m, m))
 
 
 def _concatenate(parts: list[ARAPResult]) -> ARAPResult:
