@@ -154,13 +154,34 @@ class RotationFitter:
         ``M`` (and ``out``) may also be ``(3, 3, B, n / B)``: the ``B`` frames of a batch, fitted
         in one go (the result then has that shape too).
         """
-        n, tol = self.n, self.newton_tol
+        n = self.n
         flat = M.ndim == 3
         if M.shape[:2] != (3, 3) or M.ndim < 3 or (M.shape[2] if flat else int(np.prod(M.shape[2:]))) != n:
             raise ValueError(f"M: expected shape (3, 3, {n}), got {M.shape}")
-        m, lam = self._m, self._lam
-        cof, tmp, mmt, num = self._w9
-        s2, det, cof2, c1, c0, b, dp, p, t = self._w1
+        zero = self._normalise_and_cofactors(M, flat)
+        converged = self._largest_root()
+        R, bad = self._polar_factor(out if flat else None, converged, zero)
+        if bad is not None:
+            m = self._m
+            svd = bad & ~zero if zero is not None else bad
+            if svd.any():  # the normalised copy has the same polar factor
+                idx = np.flatnonzero(svd)
+                R[:, :, idx] = fit_rotations_svd(m[:, :, idx].transpose(2, 0, 1)).transpose(1, 2, 0)
+            if zero is not None:
+                R[:, :, zero] = np.eye(3)[:, :, None]
+        if flat:
+            return R
+        if out is None:
+            return R.reshape(M.shape)
+        out[...] = R.reshape(M.shape)
+        return out
+
+    def _normalise_and_cofactors(self, M: np.ndarray, flat: bool) -> np.ndarray | None:
+        """Copy ``M`` into the work array scaled to ``|m|_F = 1``; cofactors ``cof``, ``det`` and
+        ``cof2 = |cof|_F^2`` of the copy. Returns the mask of zero matrices (None if there is none)."""
+        n, m = self.n, self._m
+        cof, tmp = self._w9[0], self._w9[1]
+        s2, det, cof2, t = self._w1[0], self._w1[1], self._w1[2], self._w1[8]
         if flat:
             m[...] = M  # contiguous copy (M is often a strided view)
         else:
@@ -182,6 +203,14 @@ class RotationFitter:
         cof -= tmp
         np.einsum("an,an->n", m[0], cof[0], out=det)
         np.einsum("an,an->n", cf, cf, out=cof2)  # ab^2 + ac^2 + bc^2 (singular values a, b, c)
+        return zero if has_zero else None
+
+    def _largest_root(self) -> bool:
+        """``lam``: the largest root of Horn's quartic ``l^4 - 2 l^2 - 8 det l + (1 - 4 cof2)``
+        (``|m|_F = 1``) by Newton's method from an upper bound; True when every matrix converged
+        (else the last step ``p`` tells which did not)."""
+        lam, tol = self._lam, self.newton_tol
+        det, cof2, c1, c0, b, dp, p = (self._w1[i] for i in (1, 2, 3, 4, 5, 6, 7))
         np.multiply(det, -8.0, out=c1)
         np.multiply(cof2, -4.0, out=c0)
         c0 += 1.0
@@ -191,7 +220,6 @@ class RotationFitter:
         lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * w, 0.0)))
         lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * np.minimum(w, lam), 0.0)))
         # Newton on p(l) = l^4 - 2 l^2 + c1 l + c0 from above: monotone
-        converged = False
         for _ in range(self.max_newton):
             np.multiply(lam, lam, out=b)
             b -= 2.0
@@ -203,16 +231,21 @@ class RotationFitter:
             p *= lam
             p += c0
             # a (nearly) repeated root makes p' ~ 0: such steps are damped, never overshoot, and
-            # the matrices concerned go to the SVD fallback below
+            # the matrices concerned go to the SVD fallback in fit
             np.maximum(dp, 1e-6, out=dp)
             p /= dp
             lam -= p
             if p.max() <= tol:
-                converged = True
-                break
-        # R = ((M M^T + (e2 - lam^2) I) M - lam cof) / denom, e2 = ab + ac + bc,
-        # denom = det - lam e2 = -(a + b)(a + c)(b + c)
-        l2, e2, inv = b, dp, t
+                return True
+        return False
+
+    def _polar_factor(self, out, converged: bool, zero):
+        """``R = ((M M^T + (e2 - lam^2) I) M - lam cof) / denom`` with ``e2 = ab + ac + bc`` and
+        ``denom = det - lam e2 = -(a + b)(a + c)(b + c)``; returns ``(R (3, 3, n), bad)`` with
+        ``bad`` the mask of matrices for the SVD fallback (None if there is none)."""
+        m, lam = self._m, self._lam
+        cof, _, mmt, num = self._w9
+        det, p, l2, e2, inv = self._w1[1], self._w1[7], self._w1[5], self._w1[6], self._w1[8]
         np.multiply(lam, lam, out=l2)
         np.subtract(l2, 1.0, out=e2)
         e2 *= 0.5
@@ -220,8 +253,8 @@ class RotationFitter:
         np.subtract(det, inv, out=inv)  # denom
         bad = ~(np.abs(inv) >= _DENOM_MIN)  # also NaN
         if not converged:
-            bad |= ~(p <= tol)
-        if has_zero:
+            bad |= ~(p <= self.newton_tol)
+        if zero is not None:
             bad |= zero
         has_bad = bool(bad.any())
         if has_bad:
@@ -235,20 +268,7 @@ class RotationFitter:
         np.einsum("ijn,jbn->ibn", mmt, m, out=num)
         inv *= lam
         cof *= inv
-        R = np.subtract(num, cof, out=out if flat else None)
-        if has_bad:
-            svd = bad & ~zero
-            if svd.any():  # the normalised copy has the same polar factor
-                idx = np.flatnonzero(svd)
-                R[:, :, idx] = fit_rotations_svd(m[:, :, idx].transpose(2, 0, 1)).transpose(1, 2, 0)
-            if has_zero:
-                R[:, :, zero] = np.eye(3)[:, :, None]
-        if flat:
-            return R
-        if out is None:
-            return R.reshape(M.shape)
-        out[...] = R.reshape(M.shape)
-        return out
+        return np.subtract(num, cof, out=out), (bad if has_bad else None)
 
 
 def quaternions_to_rotations(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
