@@ -94,6 +94,25 @@ def _set_equal_limits(axes, clouds: list[np.ndarray]) -> None:
         ax.set_box_aspect((1, 1, 1))
 
 
+def _checked_panels(observed, predicted, indices, titles, layout) -> list[int]:
+    """The sample indices to draw (validated with the other arguments of plot_clouds_side_by_side)."""
+    if layout not in ("overlay", "pair"):
+        raise ValueError(f"layout: expected 'overlay' or 'pair', got {layout!r}")
+    if len(observed) != len(predicted):
+        raise ValueError(f"observed and predicted: expected the same number of samples, got {len(observed)} and {len(predicted)}")
+    if indices is None:
+        indices = list(range(len(observed) if titles is not None else min(8, len(observed))))
+    indices = [int(i) for i in indices]
+    if not indices:
+        raise ValueError("indices: expected at least one sample to draw")
+    for i in indices:
+        if not 0 <= i < len(observed):
+            raise ValueError(f"indices: expected values in [0, {len(observed) - 1}], got {i}")
+    if titles is not None and len(titles) != len(indices):
+        raise ValueError(f"titles: expected {len(indices)} titles, got {len(titles)}")
+    return indices
+
+
 def plot_clouds_side_by_side(
     observed: Sequence,
     predicted: Sequence,
@@ -130,20 +149,7 @@ def plot_clouds_side_by_side(
     -------
     fig : matplotlib Figure
     """
-    if layout not in ("overlay", "pair"):
-        raise ValueError(f"layout: expected 'overlay' or 'pair', got {layout!r}")
-    if len(observed) != len(predicted):
-        raise ValueError(f"observed and predicted: expected the same number of samples, got {len(observed)} and {len(predicted)}")
-    if indices is None:
-        indices = list(range(len(observed) if titles is not None else min(8, len(observed))))
-    indices = [int(i) for i in indices]
-    if not indices:
-        raise ValueError("indices: expected at least one sample to draw")
-    for i in indices:
-        if not 0 <= i < len(observed):
-            raise ValueError(f"indices: expected values in [0, {len(observed) - 1}], got {i}")
-    if titles is not None and len(titles) != len(indices):
-        raise ValueError(f"titles: expected {len(indices)} titles, got {len(titles)}")
+    indices = _checked_panels(observed, predicted, indices, titles, layout)
     rng = np.random.default_rng(seed)
     cols, rows = len(indices), (1 if layout == "overlay" else 2)
     if fig is None:

@@ -77,6 +77,57 @@ def total_energy(body: ElasticBody, x: np.ndarray, cables, targets, stiff, conta
     return e
 
 
+def _gradient_hessian(body, x, cables, targets, stiff, contacts, project):
+    """Gradient ``(3p,)`` and sparse Hessian of ``Pi`` at ``x`` without the taut cables' rank-one
+    terms (kept apart for the Woodbury update); returns ``(g, A, taut (t,) int, grads)`` with
+    ``grads[c]`` the length gradient of each taut cable ``c``."""
+    m = len(cables)
+    g, A = body.gradient_hessian(x, hessian=True, project=project)
+    T = np.maximum(_stretch(cables, x, targets), 0.0) * stiff if m else np.zeros(0)
+    taut = np.flatnonzero(T > 0)
+    grads = {}
+    for c in range(m):
+        if T[c] > 0:
+            gl, Hl = cables[c].gradient_hessian(x)
+            A = A + T[c] * Hl
+            g = g + T[c] * gl
+            grads[c] = gl
+    for contact in contacts:
+        gc, Hc = contact.gradient_hessian(x)
+        g = g + gc
+        A = A + Hc
+    return g, A, taut, grads
+
+
+def _newton_step(A, gf, free_idx, cable_grads, cable_stiff) -> np.ndarray:
+    """Solve ``(A_ff + sum_c k_c dl_c dl_c^T) y = gf`` on the free dofs (SuperLU for ``A_ff``,
+    Woodbury for the cables' rank-one terms)."""
+    K = A[free_idx][:, free_idx].tocsc()
+    lu = spla.splu(K + sp.identity(K.shape[0], format="csc") * 1e-10, permc_spec="MMD_AT_PLUS_A")
+    y = lu.solve(gf)
+    if cable_grads:  # Woodbury for the rank-one terms k_c dl_c dl_c^T
+        G = np.stack([gl[free_idx] for gl in cable_grads], axis=1)
+        Z = lu.solve(G)
+        S = np.diag(1.0 / cable_stiff) + G.T @ Z
+        y = y - Z @ np.linalg.solve(S, G.T @ y)
+    return y
+
+
+def _line_search(energy_of, body, x, dx, energy, slope, alpha):
+    """Backtracking (12 halvings at most) from ``alpha`` with the Armijo test and a valid mesh
+    (``min_jacobian > 0.02``); returns ``(accepted, x_new, energy_new, alpha)``."""
+    xn, en = x, energy
+    for _ in range(12):
+        xn = x + alpha * dx
+        if body.min_jacobian(xn) > 0.02:
+            en = energy_of(xn)
+            # Armijo, with a round-off allowance once the decrease is below float resolution.
+            if en <= energy + 1e-4 * alpha * slope or abs(en - energy) <= 1e-11 * max(1.0, abs(energy)):
+                return True, xn, en, alpha
+        alpha *= 0.5
+    return False, xn, en, alpha
+
+
 def solve_equilibrium(body: ElasticBody, x0: np.ndarray, free: np.ndarray, cables: list[Cable] = (),
                       targets: np.ndarray | None = None,
                       cable_stiffness: np.ndarray | float = 40.0, contacts: list = (),
@@ -122,37 +173,20 @@ def solve_equilibrium(body: ElasticBody, x0: np.ndarray, free: np.ndarray, cable
     it = 0
     project = False
     energy = total_energy(body, x, cables, targets, stiff, contacts)
+
+    def energy_of(y):
+        return total_energy(body, y, cables, targets, stiff, contacts)
+
     for it in range(1, max_iter + 1):
-        g, A = body.gradient_hessian(x, hessian=True, project=project)
-        T = np.maximum(_stretch(cables, x, targets), 0.0) * stiff if m else np.zeros(0)
-        taut = np.flatnonzero(T > 0)
-        grads = {}
-        for c in range(m):
-            if T[c] > 0:
-                gl, Hl = cables[c].gradient_hessian(x)
-                A = A + T[c] * Hl
-                g = g + T[c] * gl
-                grads[c] = gl
-        for contact in contacts:
-            gc, Hc = contact.gradient_hessian(x)
-            g = g + gc
-            A = A + Hc
+        g, A, taut, grads = _gradient_hessian(body, x, cables, targets, stiff, contacts, project)
         gf = g[free_idx]
         res = float(np.abs(gf).max()) if gf.size else 0.0
         history.append(res)
         if res < tol_force:
             converged = True
             break
-        K = A[free_idx][:, free_idx].tocsc()
-        lu = spla.splu(K + sp.identity(K.shape[0], format="csc") * 1e-10, permc_spec="MMD_AT_PLUS_A")
-        y = lu.solve(gf)
-        if taut.size:  # Woodbury for the rank-one terms k_c dl_c dl_c^T
-            G = np.stack([grads[c][free_idx] for c in taut], axis=1)
-            Z = lu.solve(G)
-            S = np.diag(1.0 / stiff[taut]) + G.T @ Z
-            y = y - Z @ np.linalg.solve(S, G.T @ y)
         dx = np.zeros(x.size)
-        dx[free_idx] = -y
+        dx[free_idx] = -_newton_step(A, gf, free_idx, [grads[c] for c in taut], stiff[taut])
         slope = float(np.dot(g, dx))
         if not slope < 0:
             if project:
@@ -163,16 +197,7 @@ def solve_equilibrium(body: ElasticBody, x0: np.ndarray, free: np.ndarray, cable
         dx = dx.reshape(-1, 3)
         biggest = float(np.linalg.norm(dx, axis=1).max())
         alpha = min(1.0, max_step / biggest) if biggest > 0 else 1.0
-        accepted = False
-        for _ in range(12):
-            xn = x + alpha * dx
-            if body.min_jacobian(xn) > 0.02:
-                en = total_energy(body, xn, cables, targets, stiff, contacts)
-                # Armijo, with a round-off allowance once the decrease is below float resolution.
-                if en <= energy + 1e-4 * alpha * slope or abs(en - energy) <= 1e-11 * max(1.0, abs(energy)):
-                    accepted = True
-                    break
-            alpha *= 0.5
+        accepted, xn, en, alpha = _line_search(energy_of, body, x, dx, energy, slope, alpha)
         if not accepted:
             if project:
                 logger.debug("line search failed at iteration %d", it)

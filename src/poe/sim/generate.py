@@ -140,6 +140,39 @@ def _run_shards(cfg_json: str, todo: list[int], workers: int, backend: str):
                 yield futures.pop(fut), fut.result()
 
 
+def _dataset_attrs(cfg: SimConfig, h: str) -> dict:
+    """File attributes of a twin dataset (config, its hash, tendon constants, units)."""
+    return {"config": config_to_dict(cfg), "config_hash": h, "generator": "poe.sim",
+            "tendon_preload_mm": [float(v) for v in tendon_preload(cfg)],
+            "tendon_stiffness_n_per_mm": float(cfg.servo.tendon_stiffness),
+            "audio_scale": 1.0 / 32768 if cfg.acoustics.dtype == "int16" else 1.0,
+            "units": {"length": "mm", "time": "s", "servo_positions": "XC330 ticks (4096/rev)"}}
+
+
+def _pending_shards(shard_dir: Path, first: int, count: int) -> tuple[list[int], dict]:
+    """Shards ``first .. count - 1`` still to simulate, and those already saved (loaded)."""
+    todo, ready = [], {}
+    for s in range(first, count):
+        cached = _load_shard(shard_dir / f"shard_{s:05d}.npz")
+        if cached is not None:
+            ready[s] = cached
+        else:
+            todo.append(s)
+    return todo, ready
+
+
+def _log_stats(stats: dict, cfg: SimConfig) -> None:
+    """Log the contact and FEM statistics of the shards simulated in this call."""
+    force = np.concatenate(stats["contact_force"])
+    logger.info("contact: %.1f%% of the simulated samples, force median %.2f N, max %.2f N "
+                "(limit %.2f N)", 100 * np.mean(force > 0), np.median(force[force > 0]) if np.any(force > 0)
+                else 0.0, force.max(), cfg.contact.force_limit)
+    it = np.concatenate(stats["iterations"])
+    logger.info("FEM: %.1f Newton iterations per sample on average (max %d), %.1f%% converged; "
+                "%.3f s compute per sample", it.mean(), it.max(),
+                100 * np.concatenate(stats["converged"]).mean(), np.concatenate(stats["seconds"]).mean())
+
+
 def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int | None = None,
              progress: bool = True, backend: str = "process") -> Path:
     """Generate (or reuse) the twin dataset of ``config``; returns the format-v1 file path.
@@ -184,11 +217,7 @@ def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int
         logger.warning("discarding %s: it was written for another config", partial)
         partial.unlink()
     shard_dir.mkdir(parents=True, exist_ok=True)
-    attrs = {"config": config_to_dict(cfg), "config_hash": h, "generator": "poe.sim",
-             "tendon_preload_mm": [float(v) for v in tendon_preload(cfg)],
-             "tendon_stiffness_n_per_mm": float(cfg.servo.tendon_stiffness),
-             "audio_scale": 1.0 / 32768 if cfg.acoustics.dtype == "int16" else 1.0,
-             "units": {"length": "mm", "time": "s", "servo_positions": "XC330 ticks (4096/rev)"}}
+    attrs = _dataset_attrs(cfg, h)
     tic = time.perf_counter()
     background = background_recording(cfg_json)
     fmt = cfg.acoustics.audio_format(finger.n_mics)
@@ -198,13 +227,7 @@ def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int
     try:
         done = len(writer)
         next_shard = int(np.searchsorted(shard_start, done, side="right") - 1)
-        todo, ready = [], {}
-        for s in range(next_shard, len(shards)):
-            cached = _load_shard(shard_dir / f"shard_{s:05d}.npz")
-            if cached is not None:
-                ready[s] = cached
-            else:
-                todo.append(s)
+        todo, ready = _pending_shards(shard_dir, next_shard, len(shards))
         if progress:
             from tqdm.auto import tqdm
 
@@ -234,14 +257,7 @@ def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int
             ready[s] = arrays
             flush()
         if stats["iterations"]:
-            force = np.concatenate(stats["contact_force"])
-            logger.info("contact: %.1f%% of the simulated samples, force median %.2f N, max %.2f N "
-                        "(limit %.2f N)", 100 * np.mean(force > 0), np.median(force[force > 0]) if np.any(force > 0)
-                        else 0.0, force.max(), cfg.contact.force_limit)
-            it = np.concatenate(stats["iterations"])
-            logger.info("FEM: %.1f Newton iterations per sample on average (max %d), %.1f%% converged; "
-                        "%.3f s compute per sample", it.mean(), it.max(),
-                        100 * np.concatenate(stats["converged"]).mean(), np.concatenate(stats["seconds"]).mean())
+            _log_stats(stats, cfg)
         flush()
         n_written = len(writer)
     finally:
