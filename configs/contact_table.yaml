@@ -13,6 +13,8 @@ contact_table:
   rows:
     - {label: "SVM (baseline)", config: configs/contact.yaml, overrides: [method=svm]}
     - {label: "MLP (poe)", config: configs/contact.yaml, overrides: [method=mlp]}
+    - {label: "SVM, 12-bin bands", config: configs/contact.yaml, overrides: [method=svm, pool_bins=12]}
+    - {label: "MLP, 12-bin bands", config: configs/contact.yaml, overrides: [method=mlp, pool_bins=12]}
     - {label: "SVM + servo residual", config: configs/contact.yaml, overrides: [method=svm, servo=residual]}
     - {label: "MLP + servo residual", config: configs/contact.yaml, overrides: [method=mlp, servo=residual]}
     - {label: "SVM + residual, 12-bin bands", config: configs/contact.yaml, overrides: [method=svm, servo=residual, pool_bins=12]}

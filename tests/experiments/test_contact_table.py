@@ -102,9 +102,10 @@ def test_config_loads_and_validates():
 
     cfg = load_config(ContactTableConfig, "configs/contact_table.yaml", ["contact_table.n_bootstrap=5"])
     assert cfg.contact_table.n_bootstrap == 5 and [r.label for r in cfg.contact_table.rows] == [
-        "SVM (baseline)", "MLP (poe)", "SVM + servo residual", "MLP + servo residual",
+        "SVM (baseline)", "MLP (poe)", "SVM, 12-bin bands", "MLP, 12-bin bands", "SVM + servo residual",
+        "MLP + servo residual",
         "SVM + residual, 12-bin bands", "MLP + residual, 12-bin bands"]
-    assert cfg.contact_table.rows[3].overrides == ["method=mlp", "servo=residual"] and cfg.contact_table.contrast
+    assert cfg.contact_table.rows[5].overrides == ["method=mlp", "servo=residual"] and cfg.contact_table.contrast
     with pytest.raises(ValueError, match="not row labels"):
         ContactTableSection(ablation=["KNN"])
 

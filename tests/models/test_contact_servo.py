@@ -160,8 +160,9 @@ def test_shuffled_labels_give_chance_auroc_with_the_residual(servo_files):
     assert abs(auc - 0.5) < 0.2, auc  # 80 test samples, ~25 contacts: the null's sd is about 0.07
 
 
-@pytest.mark.parametrize("method,pool", [("mlp", 1), ("svm", 1), ("mlp", 12)])
-def test_residual_estimator_saves_and_loads(servo_files, tmp_path, method, pool):
+@pytest.mark.parametrize("method,pool,servo", [("mlp", 1, "residual"), ("svm", 1, "residual"),
+                                              ("mlp", 12, "residual"), ("svm", 12, "none")])
+def test_servo_and_pooled_estimators_save_and_load(servo_files, tmp_path, method, pool, servo):
     from poe.data import open_dataset
     from poe.models.contact_backends import sklearn_available
 
@@ -169,15 +170,17 @@ def test_residual_estimator_saves_and_loads(servo_files, tmp_path, method, pool)
         pytest.skip("scikit-learn is not installed")
     fit, val, test = split()
     with open_dataset(servo_files["plain"]) as ds:
-        est = ContactEstimator(fast("residual", method, pool_bins=pool), ds.finger)
+        est = ContactEstimator(fast(servo, method, pool_bins=pool), ds.finger)
         est.fit(ds, fit, val)
         x = est.features(ds, test)
-        assert est.x_norm.dim == est.input.dim // pool + 2  # what the learner sees
+        n_s = 2 if servo != "none" else 0
+        assert est.x_norm.dim == est.input.dim // pool + n_s  # what the learner sees
         n_free = int((~ds.contact[fit]).sum())
-    assert x.shape == (len(test), est.input.dim + 2)
+    assert x.shape == (len(test), est.input.dim + n_s)
     a = est.predict(x)
     back = ContactEstimator.load(est.save(tmp_path / f"{method}{pool}"))
-    assert back.config.servo == "residual" and len(back.servo_ref.audio) == n_free
+    assert back.config.servo == servo and back.config.pool_bins == pool
+    assert back.servo_ref is None if servo == "none" else len(back.servo_ref.audio) == n_free
     b = back.predict(x)
     for name in ("probability", "location", "depth"):
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=1e-5)

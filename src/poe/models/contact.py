@@ -361,7 +361,7 @@ class ContactEstimator:
         """With ``servo: residual``: the reference bank from the contact-free rows of the training
         features ``x`` (n, input_dim), and their model inputs (each bank row leaves itself out)."""
         if self.config.servo != "residual":
-            return x
+            return self._model_input(x)
         bank = np.flatnonzero(~np.asarray(contact, bool))
         self.servo_ref = ServoReference(self.config.servo_k).fit(x[bank, :-N_SERVO], x[bank, -N_SERVO:])
         exclude = np.full(len(x), -1, np.int64)
