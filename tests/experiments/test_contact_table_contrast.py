@@ -60,3 +60,23 @@ def test_contrast_section_renders():
                "contrast": c}
     md = render_table(results)
     assert "| 0-12 mm | 2 | -3.00 | 0.50 |" in md and "contact-free floor" in md
+
+
+def test_paired_differences_against_direct_computation_and_pairing():
+    from poe.experiments.contact_table import auroc, paired_differences
+
+    rng = np.random.default_rng(0)
+    y = rng.random(120) < 0.4
+    groups = np.arange(120) // 4
+    prob = {"ref": rng.random(120), "same": None, "better": y + 0.3 * rng.random(120)}
+    prob["same"] = prob["ref"].copy()
+    err = {"ref": rng.uniform(0, 20, 120), "same": None, "better": rng.uniform(0, 10, 120)}
+    err["same"] = err["ref"].copy()
+    out = paired_differences(prob, err, y, groups, "ref", 200, 0.95, 0)
+    assert set(out) == {"same", "better"}
+    b = out["better"]
+    assert b["d_auroc"] == pytest.approx(auroc(prob["better"], y) - auroc(prob["ref"], y))
+    assert b["d_loc_median_mm"] == pytest.approx(np.median(err["better"][y]) - np.median(err["ref"][y]))
+    assert b["ci"]["d_auroc"][0] <= b["d_auroc"] <= b["ci"]["d_auroc"][1]
+    # paired: a row equal to the reference differs by exactly 0 in every resample
+    assert out["same"]["ci"]["d_auroc"] == [0.0, 0.0] and out["same"]["ci"]["d_loc_median_mm"] == [0.0, 0.0]

@@ -42,7 +42,7 @@ from .config import DataSource
 logger = logging.getLogger(__name__)
 
 __all__ = ["ContactRow", "ContactTableSection", "ContactTableConfig", "auroc", "contact_metrics",
-           "bootstrap_metrics", "mic_columns", "acoustic_contrast", "run_contact_table", "inference_cost", "main"]
+           "bootstrap_metrics", "mic_columns", "acoustic_contrast", "paired_differences", "run_contact_table", "inference_cost", "main"]
 
 METRICS = ("auroc", "f1", "loc_median_mm", "loc_p90_mm", "depth_mae_mm", "force_mae_n")
 
@@ -190,6 +190,38 @@ def bootstrap_metrics(arrays: dict, groups, n: int, confidence: float, seed: int
         out[k] = None if np.all(np.isnan(v)) else [float(np.nanpercentile(v, 100 * a)),
                                                     float(np.nanpercentile(v, 100 * (1 - a)))]
     return out
+
+
+def paired_differences(probability: dict, loc_error: dict, label, groups, reference: str, n: int,
+                       confidence: float, seed: int) -> dict:
+    """AUROC and localisation-median differences of every row minus row ``reference``, with paired
+    percentile-bootstrap intervals (every row scored on the same resamples of ``groups``).
+
+    ``probability``, ``loc_error``: ``{row: (n_samples,) array}`` (errors count where ``label``).
+    Returns ``{row: {"d_auroc": float, "d_loc_median_mm": float, "ci": {...}}}`` without ``reference``.
+    """
+    y = np.asarray(label, bool)
+
+    def stats(pick):
+        out = {}
+        for r in probability:
+            e = np.asarray(loc_error[r])[pick][y[pick]]
+            out[r] = (auroc(np.asarray(probability[r])[pick], y[pick]), float(np.median(e)) if len(e) else np.nan)
+        return {r: (a - out[reference][0], m - out[reference][1]) for r, (a, m) in out.items() if r != reference}
+
+    full = stats(np.arange(len(y)))
+    units, inverse = np.unique(np.asarray(groups), return_inverse=True)
+    members = [np.flatnonzero(inverse == u) for u in range(len(units))]
+    rng = np.random.default_rng(seed)
+    draws = [stats(np.concatenate([members[u] for u in rng.integers(0, len(units), len(units))])) for _ in range(n)]
+    a = 100 * (1 - confidence) / 2
+    res = {}
+    for r, (da, dm) in full.items():
+        d = np.array([[x[r][0], x[r][1]] for x in draws]).reshape(-1, 2)
+        ci = {k: [float(np.nanpercentile(d[:, j], a)), float(np.nanpercentile(d[:, j], 100 - a))]
+              for j, k in enumerate(("d_auroc", "d_loc_median_mm"))} if n else {}
+        res[r] = {"d_auroc": float(da), "d_loc_median_mm": float(dm), "ci": ci}
+    return res
 
 
 # -- one estimator ----------------------------------------------------------------------
@@ -449,6 +481,14 @@ def render_table(results: dict) -> str:
             for mic, m in per_mic.items():
                 lines.append(f"| {label} | {mic} | {_cell(m, 'auroc', '.3f')} | {_cell(m, 'loc_median_mm', '.1f')} | "
                              f"{_cell(m, 'depth_mae_mm', '.2f')} |")
+    if results.get("paired"):
+        ref = results["paired"]["reference"]
+        lines += ["", f"Paired differences against {ref} (every row on the same bootstrap resamples):", "",
+                  f"| estimator | AUROC minus {ref}'s | loc. median minus {ref}'s (mm) |", "|---|---:|---:|"]
+        for label, m in results["paired"]["rows"].items():
+            m2 = {"a": m["d_auroc"], "l": m["d_loc_median_mm"],
+                  "ci": {"a": m["ci"].get("d_auroc"), "l": m["ci"].get("d_loc_median_mm")}}
+            lines.append(f"| {label} | {_cell(m2, 'a', '+.3f')} | {_cell(m2, 'l', '+.1f')} |")
     if results.get("contrast"):
         lines += _contrast_lines(results["contrast"])
     return "\n".join(lines) + "\n"
@@ -484,7 +524,7 @@ def run_contact_table(config: ContactTableConfig, *, progress: bool = True) -> t
                    "n_bootstrap": sec.n_bootstrap, "bootstrap_unit": sec.bootstrap_unit,
                    "confidence": sec.confidence, "split": config.split, "rows": {}, "ablation": {},
                    "reference": _reference(ds, train, test, truth, first.location_target)}
-        panels, cache = [], {}
+        panels, cache, paired = [], {}, {}
         for k, row in enumerate(sec.rows):
             cfg = _row_config(row, sec)
             reason = _skip_reason(cfg)
@@ -505,8 +545,15 @@ def run_contact_table(config: ContactTableConfig, *, progress: bool = True) -> t
             logger.info("%s: AUROC %.3f, localisation median %.1f mm", row.label, metrics["auroc"],
                         metrics["loc_median_mm"])
             panels.append((row.label, truth.location[truth.contact], loc_err[truth.contact]))
+            paired[row.label] = (est.predict(x_all[test]).probability, loc_err)
             if row.label in sec.ablation:
                 results["ablation"][row.label] = _ablation(row, sec, ds, train, test, truth, config.seed + k, x_all)
+        if len(paired) > 1:
+            ref = next(iter(paired))
+            groups = ds.trajectory[test] if sec.bootstrap_unit == "trajectory" else np.arange(len(test))
+            results["paired"] = {"reference": ref, "rows": paired_differences(
+                {r: v[0] for r, v in paired.items()}, {r: v[1] for r, v in paired.items()}, truth.contact, groups,
+                ref, sec.n_bootstrap, sec.confidence, config.seed)}
         if sec.contrast:
             results["contrast"] = _contrast(ds, first)
         if sec.figure and panels and truth.contact.any():
