@@ -93,6 +93,23 @@ def test_mesher_is_the_arap_solve_with_keypoints_and_base_as_handles(fitted_poem
         mesher.mesh(kp, start="previous")
 
 
+def test_anchor_meshes_are_the_separate_converged_solves(fitted_poem):
+    """The anchors are solved as one batch; each equals its own solve (same start, iterations, tol)."""
+    ds, model, _ = fitted_poem
+    env = ds.finger.envelope
+    used = model.keypoints_used
+    anchors = model.anchor_keypoints[:3]
+    mesher = KeypointMesher(ds.finger, used, lam=5e-4, anchors=anchors, anchor_iters=30)
+    got = mesher.anchor_meshes()
+    assert got.shape == (3,) + env.vertices.shape
+    handles = np.concatenate([env.keypoint_ids[used], env.base_ids])
+    solver = SmoothedARAP(env.vertices, env.faces, handles, lam=5e-4)
+    for a, mesh in zip(anchors, got):
+        ref = solver.solve(np.concatenate([a.reshape(-1, 3), env.vertices[env.base_ids]]), max_iters=30, tol=1e-9)
+        np.testing.assert_allclose(mesh, ref.vertices, atol=1e-8)
+    assert mesher.anchor_meshes() is got  # solved once
+
+
 def test_models_say_what_they_return_through_a_protocol(fitted_poem, learnable):
 
     ds, model, _ = fitted_poem

@@ -103,9 +103,10 @@ class KeypointMesher:
         if self.anchors is None:
             raise ValueError("KeypointMesher: no anchors were given; use start='rest'")
         if self._anchor_meshes is None:
-            meshes = [self.solver.solve(np.concatenate([a.reshape(-1, 3), self._base]), max_iters=self.anchor_iters,
-                                        tol=1e-9, warm_start=False).vertices for a in self.anchors]
-            self._anchor_meshes = np.asarray(meshes)
+            base = np.broadcast_to(self._base, (len(self.anchors),) + self._base.shape)
+            handles = np.concatenate([self.anchors.reshape(len(self.anchors), -1, 3), base], axis=1)
+            # one batch solve: each anchor as its own solve gives it, to rounding (each stops on its own)
+            self._anchor_meshes = self.solver.solve(handles, max_iters=self.anchor_iters, tol=1e-9).vertices
         return self._anchor_meshes
 
     def nearest_anchor(self, keypoints) -> int:
