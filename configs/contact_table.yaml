@@ -1,14 +1,16 @@
 # Contact table (issue 17): detection, localisation, depth (and force) from the six microphones,
-# SVM baseline vs poe's multi-task MLP, with bootstrap intervals and a microphone ablation.
+# SVM baseline vs poe's multi-task MLP, each plain, with 12-bin bands, with the servo residual and with both,
+# with bootstrap intervals, paired differences, a microphone ablation and the acoustic contrast (docs/contact.md).
 # python -m poe.experiments.contact_table --config configs/contact_table.yaml
 task: contact_table
 name: contact_table
 out_dir: runs
 seed: 0
-split: stored                 # stored (the file's 80:20 split) | trajectory (whole trajectories held out)
+split: trajectory             # trajectory (whole trajectories held out) | stored (the file's 80:20 split, which puts
+                              # the samples of one contact episode on both sides: 98 % of test contacts have a sibling in training)
 data:
   path: null                  # an existing format-v1 file; otherwise the twin config below
-  sim_config: configs/sim/default.yaml
+  sim_config: configs/sim/contact.yaml   # the default twin's physics, 3,000 samples, more contact episodes
 contact_table:
   rows:
     - {label: "SVM (baseline)", config: configs/contact.yaml, overrides: [method=svm]}
