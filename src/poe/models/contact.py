@@ -11,7 +11,13 @@ to
 Two learners (``ContactConfig.method``): ``"svm"``, the established baseline (RBF support vector
 classifier and regressors, Zöller et al., IJRR 2023; fitting needs scikit-learn), and ``"mlp"``,
 poe's multi-task MLP. Both see standardised features; regression targets are standardised on the
-training contacts and fitted on contact samples only.
+training contacts and fitted on contact samples only. Two options shape what they see:
+``servo`` (servo conditioning: the positions appended, or the audio minus the mean audio of the
+nearest contact-free training samples in servo space, :class:`~poe.models.contact_backends.ServoReference`)
+and ``pool_bins`` (means of adjacent frequency bins per microphone).
+
+(Over 400 lines: the configs, the prediction record and the estimator with its training,
+inference and checkpoints are one unit.)
 
 A saved estimator is a directory with ``config.yaml`` (the :class:`ContactConfig`), ``model.json``
 and ``checkpoint.pt`` (a flat tensor dict read with ``torch.load(weights_only=True)``) for the MLP

@@ -12,6 +12,9 @@ and force of a contact.
   support vector regressor per output, fitted with
   scikit-learn (optional dependency) and evaluated from the stored support vectors in numpy, so a
   saved SVM loads and predicts without scikit-learn and without pickles.
+
+:class:`ServoReference` is the contact-free reference of ``ContactConfig.servo = "residual"``:
+the mean features of the nearest contact-free training samples in servo space.
 """
 
 from __future__ import annotations
