@@ -348,8 +348,8 @@ def acoustic_contrast(audio, servo, contact, trajectory, location, mic_positions
     y, traj = np.asarray(contact, bool), np.asarray(trajectory)
     mics = np.asarray(mic_positions, np.float64)
     m = len(mics)
-    mic_mean = lambda a: a.reshape(len(a), m, -1).mean(2)  # noqa: E731
-    rms = lambda a: np.sqrt((a ** 2).mean(1))  # noqa: E731
+    mic_mean = lambda a: a.reshape(len(a), m, -1).mean(2)
+    rms = lambda a: np.sqrt((a ** 2).mean(1))
     pairs = []
     for i in np.flatnonzero(y):
         j = i - 1
@@ -379,19 +379,19 @@ def acoustic_contrast(audio, servo, contact, trajectory, location, mic_positions
         near_k = c[np.argsort(((z[c] - z[i]) ** 2).sum(1))[:k]]
         res.append(x[i] - x[near_k].mean(0))
     res = np.asarray(res)
-    floor = {"n": int(len(free)), "mic_abs_db": float(np.median(np.abs(mic_mean(res)))),
+    floor = {"n": len(free), "mic_abs_db": float(np.median(np.abs(mic_mean(res)))),
              "per_bin_rms_db": float(np.median(rms(res))),
              "spread_per_bin_db": float(np.sqrt((x[free].std(0) ** 2).mean())),
              "spread_mic_mean_db": float(np.sqrt((mic_mean(x[free]).std(0) ** 2).mean()))}
-    return {"pairs": int(len(pairs)), "k": int(k), "effect": effect, "floor": floor}
+    return {"pairs": len(pairs), "k": int(k), "effect": effect, "floor": floor}
 
 
 def _contrast_lines(c: dict) -> list[str]:
     f = c["floor"]
-    lines = ["", f"What the audio carries about contact (all {c['pairs']} contacts paired with the contact-free "
-             "sample their episode began from, same servo state; no learner): per-microphone mean dB change",
-             "", "| nearest mic | n | change at the nearest mic (dB) | |change| at the other mics (dB) | "
-             "per-bin RMS change (dB) |", "|---|---:|---:|---:|---:|"]
+    lines = ["", (f"What the audio carries about contact (all {c['pairs']} contacts paired with the contact-free "
+                  "sample their episode began from, same servo state; no learner): per-microphone mean dB change"),
+             "", ("| nearest mic | n | change at the nearest mic (dB) | |change| at the other mics (dB) | "
+                  "per-bin RMS change (dB) |"), "|---|---:|---:|---:|---:|"]
     for name, e in c["effect"].items():
         if e["n"]:
             lines.append(f"| {name} | {e['n']} | {e['nearest_mic_db']:+.2f} | {e['other_mics_abs_db']:.2f} | "

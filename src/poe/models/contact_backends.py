@@ -270,7 +270,7 @@ class ServoReference:
         self.servo: np.ndarray | None = None
         self.mean = self.std = None
 
-    def fit(self, audio, servo) -> "ServoReference":
+    def fit(self, audio, servo) -> ServoReference:
         """Store the bank: ``audio`` (b, d) features and ``servo`` (b, 2) positions of contact-free samples."""
         a, s = np.asarray(audio, np.float32), np.asarray(servo, np.float64)
         if a.ndim != 2 or s.ndim != 2 or len(a) != len(s):
@@ -311,7 +311,7 @@ class ServoReference:
     def state(self) -> dict:
         return {"servo_ref.audio": self.audio, "servo_ref.servo": self.servo, "servo_ref.k": np.array(self.k)}
 
-    def load_state(self, arrays: dict) -> "ServoReference":
+    def load_state(self, arrays: dict) -> ServoReference:
         if int(arrays["servo_ref.k"]) != self.k:
             raise ValueError(f"servo reference: checkpoint has k={int(arrays['servo_ref.k'])}, config k={self.k}")
         return self.fit(arrays["servo_ref.audio"], arrays["servo_ref.servo"])
