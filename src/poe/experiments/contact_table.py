@@ -416,7 +416,8 @@ def _figure(path: Path, panels: list[tuple[str, np.ndarray, np.ndarray]], finger
 
     cols = min(4, len(panels))  # at most four panels a row
     rows = -(-len(panels) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.6 * rows), squeeze=False, sharey=True)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 4.6 * rows), squeeze=False, sharey=True,
+                             layout="constrained")
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
     vmax = max(float(np.nanpercentile(e, 95)) for _, _, e in panels if np.isfinite(e).any())
