@@ -98,3 +98,17 @@ def test_copy_has_its_own_work_arrays_and_state(icosphere, bend):
     assert np.abs(again.vertices - first.vertices).max() < 1e-6
     twin.reset()
     assert twin._last is None and solver._last is not None
+
+
+def test_free_graph_is_the_coo_built_csr(capsule):
+    """The graph reverse Cuthill-McKee orders (its tie-breaks, hence the fill of the factorisation,
+    depend on the order of the columns) equals scipy's canonical csr of the same edges."""
+    from poe.arap.mesh import mesh_edges
+    from poe.arap.solver import _symmetric_graph
+
+    V, F = capsule
+    edges = mesh_edges(F, len(V)).edges[::-1]  # any order of the edges
+    got = _symmetric_graph(len(V), edges)
+    rows, cols = np.concatenate([edges[:, 0], edges[:, 1]]), np.concatenate([edges[:, 1], edges[:, 0]])
+    ref = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(V), len(V)))
+    assert np.array_equal(got.indptr, ref.indptr) and np.array_equal(got.indices, ref.indices)

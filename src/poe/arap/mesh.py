@@ -201,7 +201,7 @@ def connected_parts(n: int, edges: np.ndarray, connects: np.ndarray | None = Non
     A vertex on no such edge is a part of its own."""
     e = edges if connects is None else edges[connects]
     # one direction of each edge is enough (directed=False); csr straight from the rows' order
-    order = np.argsort(e[:, 0], kind="stable")
+    order = np.argsort(e[:, 0] * n + e[:, 1])
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(e[:, 0], minlength=n), out=indptr[1:])
     g = sp.csr_matrix((np.ones(len(e)), e[order, 1], indptr), shape=(n, n))

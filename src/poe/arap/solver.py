@@ -521,10 +521,11 @@ class SmoothedARAP:
 
 def _symmetric_graph(m: int, edges: np.ndarray) -> sp.csr_matrix:
     """``(m, m)`` csr with a one at both ``(i, j)`` and ``(j, i)`` of each of the distinct
-    ``edges (e, 2)`` (assembled from the rows' order, no duplicate summing)."""
+    ``edges (e, 2)``, columns sorted in each row (assembled directly, no duplicate summing; the
+    order matters: reverse Cuthill-McKee breaks ties by it, and its order sets SuperLU's fill)."""
     rows = np.concatenate([edges[:, 0], edges[:, 1]])
     cols = np.concatenate([edges[:, 1], edges[:, 0]])
-    order = np.argsort(rows, kind="stable")
+    order = np.argsort(rows * m + cols)
     indptr = np.zeros(m + 1, dtype=np.int64)
     np.cumsum(np.bincount(rows, minlength=m), out=indptr[1:])
     return sp.csr_matrix((np.ones(len(rows)), cols[order], indptr), shape=(m, m))
