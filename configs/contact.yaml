@@ -7,8 +7,8 @@ method: mlp               # mlp | svm
 features:
   mics: null              # all six microphones
 servo: none               # none | append | residual (audio minus the mean audio of the servo_k nearest
-                          # contact-free training samples in servo space; needs servo positions, so
-                          # Proprioceptor / poe-live, which feed audio only, refuse it; docs/contact.md)
+                          # contact-free training samples in servo space; needs the servo positions:
+                          # Proprioceptor.contact(clip, servo_positions=...); poe-live refuses it; docs/contact.md)
 servo_k: 10
 pool_bins: 1              # average this many adjacent bins per microphone before the learner (divides 84)
 location_target: auto     # auto | material (twin meshes) | nearest (rest-surface projection)

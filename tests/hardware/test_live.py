@@ -142,3 +142,26 @@ def test_live_reports_contact_with_every_shape(tmp_path, poem, monkeypatch):
     frame = np.load(sorted((tmp_path / "frames").glob("frame_*.npz"))[0])
     np.testing.assert_allclose(frame["contact_location"], got[0].location[0], atol=1e-4)
     assert 0.0 <= float(frame["contact_probability"]) <= 1.0
+
+
+def test_live_refuses_a_contact_run_that_needs_servo_positions(tmp_path, poem):
+    """poe-live reads no servo encoders: a servo-conditioned contact run is refused up front."""
+    from poe.data import PoeDataset
+    from poe.models import ContactConfig, ContactEstimator
+
+    from ..conftest import make_synthetic_dataset
+
+    path = tmp_path / "contact.h5"
+    make_synthetic_dataset(path, poem.finger, n=16)
+    cfg_c = ContactConfig(servo="append", train=TrainConfig(epochs=2, progress=False, device="cpu", val_chamfer=False))
+    with PoeDataset(path) as ds:
+        est = ContactEstimator(cfg_c, ds.finger)
+        est.fit(ds, ds.split["train"][:8], ds.split["train"][8:])
+    est.save(tmp_path / "contact_run")
+    rec = recording(2.0)
+    cfg = LiveConfig(audio=AudioConfig(sr=16000, settle_s=0.0), duration_s=1.0, display="headless",
+                     contact_run=tmp_path / "contact_run")
+    factory = lambda **kw: ReplayStream(rec, kw["samplerate"], 256, kw["callback"], realtime=True)
+    audio = DuplexAudio(cfg.audio, stream_factory=factory)
+    with pytest.raises(ValueError, match="also takes the servo encoder positions .* which poe-live does not read"):
+        run_live(cfg, poem, audio=audio, sink=lambda v, t, contact=None: None)

@@ -125,7 +125,7 @@ def test_pool_bins_matches_a_loop():
 
 def test_old_servo_inputs_flag_means_append():
     assert ContactConfig(servo_inputs=True).servo == "append"
-    assert ContactConfig(servo="residual").servo_inputs is True  # Proprioceptor refuses servo estimators by it
+    assert ContactConfig(servo="residual").servo_inputs is True  # Proprioceptor asks for servo positions by it
     assert ContactConfig().servo_inputs is False
 
 
@@ -184,3 +184,41 @@ def test_servo_and_pooled_estimators_save_and_load(servo_files, tmp_path, method
     b = back.predict(x)
     for name in ("probability", "location", "depth"):
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=1e-5)
+
+
+def test_proprioceptor_passes_the_servo_positions(servo_files):
+    """A servo-conditioned estimator in Proprioceptor: the clip and the encoder positions give the
+    dataset-level prediction; the positions are required (and refused for an audio-only one)."""
+    from poe.data import open_dataset
+    from poe.models import POEKNN, Proprioceptor
+
+    from .conftest import fast_config
+
+    fit, val, test = split()
+    with open_dataset(servo_files["plain"]) as ds:
+        est = ContactEstimator(fast("residual", "mlp"), ds.finger)
+        est.fit(ds, fit, val)
+        knn = POEKNN(fast_config("poe_knn"), ds.finger)
+        knn.fit(ds, fit)
+        p = Proprioceptor(knn, ds.background, sr=ds.sr, contact=est)
+        assert p.contact_needs_servo
+        i = int(test[0])
+        servo = np.asarray(ds.servo_positions[i])
+        got = p.contact(ds.audio(i), servo_positions=servo)
+        ref = est.predict_dataset(ds, [i])
+        np.testing.assert_allclose(got.probability, ref.probability, rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(got.location, ref.location, atol=1e-3)
+        moved = p.contact(ds.audio(i), servo_positions=servo + np.array([1500, -1500]))
+        assert abs(float(moved.probability[0]) - float(got.probability[0])) > 1e-3  # the positions are used
+        with pytest.raises(ValueError, match=r"servo_positions: this contact estimator also takes the servo "
+                                             r"encoder positions, expected shape \(2,\)"):
+            p.contact(ds.audio(i))
+        with pytest.raises(ValueError, match=r"servo_positions: expected 2 finite encoder positions \(ticks\), "
+                                             r"shape \(2,\), got \[1.0, nan\]"):
+            p.contact(ds.audio(i), servo_positions=[1.0, np.nan])
+        audio_only = ContactEstimator(fast("none", "mlp"), ds.finger)
+        audio_only.fit(ds, fit, val)
+        q = Proprioceptor(knn, ds.background, sr=ds.sr, contact=audio_only)
+        assert not q.contact_needs_servo
+        with pytest.raises(ValueError, match="servo_positions: this contact estimator takes audio features only"):
+            q.contact(ds.audio(i), servo_positions=servo)

@@ -306,6 +306,9 @@ class _LiveLoop:
 
         background = self.audio.background()
         p = Proprioceptor(model, background, self.config.audio.sr, contact=self.config.contact_run)
+        if p.contact_needs_servo:
+            raise ValueError(f"{self.config.contact_run}: the contact estimator also takes the servo encoder positions "
+                             "(servo: append/residual), which poe-live does not read; train one with servo: none")
         if p.contact_estimator is not None and p._contact_extractor is not p.extractor:
             raise ValueError(f"{self.config.contact_run}: the contact estimator uses other features than the shape "
                              "model (features.mics?); poe-live needs both on the same feature vector")

@@ -86,25 +86,46 @@ class Proprioceptor:
         est = contact if isinstance(contact, ContactEstimator) else ContactEstimator.load(contact)
         if not est.fitted:
             raise ValueError("contact: the contact estimator is not fitted")
-        if est.config.servo_inputs:
-            raise ValueError("contact: this estimator also takes servo positions; Proprioceptor has audio only")
         same = est.input.config == self.model.input.config
         return est, (self.extractor if same else est.input.extractor(background, sr))
 
-    def contact(self, clip):
+    @property
+    def contact_needs_servo(self) -> bool:
+        """Whether the contact estimator also takes the servo encoder positions (``servo`` option)."""
+        return self.contact_estimator is not None and bool(self.contact_estimator.config.servo_inputs)
+
+    def contact(self, clip, servo_positions=None):
         """Contact estimate of one raw clip: a :class:`~poe.models.contact.ContactPrediction` of one
         frame (probability, contact, location (1, 3) mm on the rest surface, height, azimuth, depth,
-        force or None). Needs ``contact=`` at construction."""
+        force or None). Needs ``contact=`` at construction.
+
+        ``servo_positions`` (2,) float, XC330 ticks: the two servos' encoder positions at the clip,
+        required when the estimator takes them (:attr:`contact_needs_servo`), else not allowed."""
         if self.contact_estimator is None:
             raise ValueError("contact: no contact estimator; pass contact=<ContactEstimator or run dir>")
-        return self.contact_estimator.predict(self._contact_extractor.transform(clip)[None])
+        return self._predict_contact(self._contact_extractor.transform(clip), servo_positions)
 
-    def contact_from_features(self, features):
+    def _predict_contact(self, features, servo_positions):
+        x = np.asarray(features).reshape(1, -1)
+        if self.contact_needs_servo:
+            if servo_positions is None:
+                raise ValueError("servo_positions: this contact estimator also takes the servo encoder positions, "
+                                 "expected shape (2,)")
+            sp = np.asarray(servo_positions, dtype=np.float64)
+            if sp.shape != (2,) or not np.all(np.isfinite(sp)):
+                raise ValueError(f"servo_positions: expected 2 finite encoder positions (ticks), shape (2,), got "
+                                 f"{sp.tolist() if sp.size <= 4 else sp.shape}")
+            x = np.concatenate([x, sp.astype(x.dtype)[None]], axis=1)
+        elif servo_positions is not None:
+            raise ValueError("servo_positions: this contact estimator takes audio features only")
+        return self.contact_estimator.predict(x)
+
+    def contact_from_features(self, features, servo_positions=None):
         """:meth:`contact` from this predictor's feature vector (dim,) (the live loop's path)."""
         if self.contact_estimator is None:
             return None
         if self._contact_extractor is self.extractor:
-            return self.contact_estimator.predict(np.asarray(features)[None])
+            return self._predict_contact(features, servo_positions)
         raise ValueError("contact: the contact estimator uses other features than the shape model; call contact(clip)")
 
     @property
