@@ -91,6 +91,9 @@ def train_poem(ds, *, epochs: int, eval_anchors: int, **poem):
     cfg.poem.eval_anchors = eval_anchors
     for key, value in poem.items():
         setattr(cfg.poem, key, value)
+    from poe.models.train import seed_everything
+
+    seed_everything(cfg.train.seed)  # as train_run does: the network's initialisation, whatever ran before
     model = POEM(cfg, ds.finger)
     fit, val = validation_split(ds.split["train"], 0.2)
     info = model.fit(ds, fit, val)
