@@ -120,6 +120,8 @@ def solve_default(s, X, q, LPh, chh, max_iters: int, tol: float, anderson: int, 
         R_default, q_default, q, is_cand = _local_step(s, act, Mo, q, accel)
     if act.X is not None and act.X is not full:
         full[:, frame_columns(act.frames)] = act.X
+    if accel is not None:
+        s._release_accelerator(accel)
     energies = np.full((B0, len(history)), np.nan)
     for i, (frames, E) in enumerate(history):
         energies[frames, i] = E

@@ -287,14 +287,19 @@ class SmoothedARAP:
 
     def _accelerator(self, m: int, B: int) -> AndersonAccelerator:
         """An Anderson accelerator with no history for ``B`` frames (single frames: the work
-        arrays of the previous solve, reset)."""
+        arrays of an earlier solve, reset, taken out until :meth:`_release_accelerator` gives them
+        back, so that a solve started from a callback gets its own)."""
         if B != 1:
             return AndersonAccelerator(m, B, 4 * self.n)
-        acc = self._single_accelerator
+        acc, self._single_accelerator = self._single_accelerator, None
         if acc is None or acc.m != m or acc.B != 1:
-            acc = self._single_accelerator = AndersonAccelerator(m, 1, 4 * self.n)
+            return AndersonAccelerator(m, 1, 4 * self.n)
         acc.reset()
         return acc
+
+    def _release_accelerator(self, acc: AndersonAccelerator) -> None:
+        if acc.B == 1:
+            self._single_accelerator = acc
 
     def _fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Best-fit rotations of ``M (3, 3, n)`` or, for a batch, ``(3, 3, B, n)``."""
