@@ -77,6 +77,17 @@ def total_energy(body: ElasticBody, x: np.ndarray, cables, targets, stiff, conta
     return e
 
 
+def _cable_arguments(m: int, targets, cable_stiffness) -> tuple[np.ndarray, np.ndarray]:
+    """``targets (m,)`` (zeros when None) and ``stiffness (m,)``, checked."""
+    targets = np.zeros(m) if targets is None else np.asarray(targets, dtype=float)
+    if targets.shape != (m,):
+        raise ValueError(f"targets: expected shape ({m},), got {targets.shape}")
+    stiff = np.broadcast_to(np.asarray(cable_stiffness, dtype=float), (m,)).copy()
+    if m and not (np.all(np.isfinite(stiff)) and np.all(stiff > 0)):
+        raise ValueError(f"cable_stiffness: expected finite values > 0, got {stiff}")
+    return targets, stiff
+
+
 def _gradient_hessian(body, x, cables, targets, stiff, contacts, project):
     """Gradient ``(3p,)`` and sparse Hessian of ``Pi`` at ``x`` without the taut cables' rank-one
     terms (kept apart for the Woodbury update); returns ``(g, A, taut (t,) int, grads)`` with
@@ -158,12 +169,7 @@ def solve_equilibrium(body: ElasticBody, x0: np.ndarray, free: np.ndarray, cable
         Largest node displacement per Newton step (mm).
     """
     m = len(cables)
-    targets = np.zeros(m) if targets is None else np.asarray(targets, dtype=float)
-    if targets.shape != (m,):
-        raise ValueError(f"targets: expected shape ({m},), got {targets.shape}")
-    stiff = np.broadcast_to(np.asarray(cable_stiffness, dtype=float), (m,)).copy()
-    if m and not (np.all(np.isfinite(stiff)) and np.all(stiff > 0)):
-        raise ValueError(f"cable_stiffness: expected finite values > 0, got {stiff}")
+    targets, stiff = _cable_arguments(m, targets, cable_stiffness)
     free = np.asarray(free, dtype=bool)
     free_idx = np.flatnonzero(free)
     x = np.array(x0, dtype=np.float64, copy=True)

@@ -149,6 +149,41 @@ def _dataset_attrs(cfg: SimConfig, h: str) -> dict:
             "units": {"length": "mm", "time": "s", "servo_positions": "XC330 ticks (4096/rev)"}}
 
 
+def _open_writer(cfg: SimConfig, partial: Path, h: str, finger, cfg_json: str) -> DatasetWriter:
+    """The writer of the partial file: resumed when it was written for this config, else new."""
+    if partial.exists() and not _same_config(partial, h):
+        logger.warning("discarding %s: it was written for another config", partial)
+        partial.unlink()
+    background = background_recording(cfg_json)
+    fmt = cfg.acoustics.audio_format(finger.n_mics)
+    return DatasetWriter(partial, finger=finger, sr=fmt.sr, background=background, source="sim",
+                         attrs=_dataset_attrs(cfg, h), resume=partial.exists(), overwrite=not partial.exists(),
+                         split_seed=cfg.seed)
+
+
+class _ShardFlusher:
+    """Appends finished shards to the writer in shard order (a shard waits for those before it;
+    the samples of a half-written shard are skipped) and deletes each shard's file once written."""
+
+    def __init__(self, writer: DatasetWriter, shard_start: np.ndarray, shard_dir: Path, store_mesh: bool):
+        self.writer, self.shard_start, self.shard_dir, self.store_mesh = writer, shard_start, shard_dir, store_mesh
+        self.next = int(np.searchsorted(shard_start, len(writer), side="right") - 1)
+        self.ready: dict = {}
+        self.bar = None
+
+    def flush(self) -> None:
+        while self.next in self.ready:
+            arrays = self.ready.pop(self.next)
+            skip = len(self.writer) - int(self.shard_start[self.next])  # samples of a half-written shard
+            for k, sample in enumerate(_samples(arrays, self.store_mesh)):
+                if k >= skip:
+                    self.writer.append(sample)
+                    if self.bar is not None:
+                        self.bar.update(1)
+            (self.shard_dir / f"shard_{self.next:05d}.npz").unlink(missing_ok=True)
+            self.next += 1
+
+
 def _pending_shards(shard_dir: Path, first: int, count: int) -> tuple[list[int], dict]:
     """Shards ``first .. count - 1`` still to simulate, and those already saved (loaded)."""
     todo, ready = [], {}
@@ -213,56 +248,34 @@ def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int
     finger = finger_from_config(cfg.finger)
     partial = out.with_name(out.stem + ".partial.h5")
     shard_dir = out.with_name(out.stem + f".shards-{h}")
-    if partial.exists() and not _same_config(partial, h):
-        logger.warning("discarding %s: it was written for another config", partial)
-        partial.unlink()
     shard_dir.mkdir(parents=True, exist_ok=True)
-    attrs = _dataset_attrs(cfg, h)
     tic = time.perf_counter()
-    background = background_recording(cfg_json)
-    fmt = cfg.acoustics.audio_format(finger.n_mics)
-    writer = DatasetWriter(partial, finger=finger, sr=fmt.sr, background=background, source="sim", attrs=attrs,
-                           resume=partial.exists(), overwrite=not partial.exists(), split_seed=cfg.seed)
-    bar = None
+    writer = _open_writer(cfg, partial, h, finger, cfg_json)
+    flusher = _ShardFlusher(writer, shard_start, shard_dir, cfg.store_mesh)
     try:
         done = len(writer)
-        next_shard = int(np.searchsorted(shard_start, done, side="right") - 1)
-        todo, ready = _pending_shards(shard_dir, next_shard, len(shards))
+        todo, flusher.ready = _pending_shards(shard_dir, flusher.next, len(shards))
         if progress:
             from tqdm.auto import tqdm
 
-            bar = tqdm(total=cfg.n_samples, initial=done, unit="sample", desc=f"poe-simulate {cfg.name}")
+            flusher.bar = tqdm(total=cfg.n_samples, initial=done, unit="sample", desc=f"poe-simulate {cfg.name}")
         logger.info("%d of %d samples done; simulating %d shards on %d %s worker(s)", done, cfg.n_samples,
                     len(todo), workers, backend)
-
-        def flush():
-            nonlocal next_shard
-            while next_shard in ready:
-                arrays = ready.pop(next_shard)
-                skip = len(writer) - int(shard_start[next_shard])  # samples of a half-written shard
-                for k, sample in enumerate(_samples(arrays, cfg.store_mesh)):
-                    if k >= skip:
-                        writer.append(sample)
-                        if bar is not None:
-                            bar.update(1)
-                (shard_dir / f"shard_{next_shard:05d}.npz").unlink(missing_ok=True)
-                next_shard += 1
-
-        flush()
+        flusher.flush()
         stats = {"iterations": [], "converged": [], "seconds": [], "contact_force": []}
         for s, arrays in _run_shards(cfg_json, todo, workers, backend):
             _save_shard(shard_dir / f"shard_{s:05d}.npz", arrays)
             for key in stats:
                 stats[key].append(arrays[key])
-            ready[s] = arrays
-            flush()
+            flusher.ready[s] = arrays
+            flusher.flush()
         if stats["iterations"]:
             _log_stats(stats, cfg)
-        flush()
+        flusher.flush()
         n_written = len(writer)
     finally:
-        if bar is not None:
-            bar.close()
+        if flusher.bar is not None:
+            flusher.bar.close()
         writer.close()
     if n_written != cfg.n_samples:
         raise RuntimeError(f"twin dataset incomplete: {n_written} of {cfg.n_samples} samples written")
