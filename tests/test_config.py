@@ -98,3 +98,36 @@ def test_peek_key_reads_one_top_level_key(tmp_path):
     assert peek_key(tmp_path / "missing.yaml", "task") is None
     (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
     assert peek_key(tmp_path / "list.yaml", "task") is None
+
+
+def test_renamed_module_attributes_warn_and_resolve():
+    """poe.config.renamed_attribute behind the four modules' __getattr__: the new class, a
+    DeprecationWarning naming both (attributed to the caller), AttributeError for other names."""
+    import warnings
+
+    import poe.hardware
+    import poe.hardware.config as hc
+    import poe.sim
+    import poe.sim.config as sc
+    from poe.config import renamed_attribute
+
+    cases = [(poe.sim, "ServoConfig", sc.TwinServoConfig,
+              "poe.sim.ServoConfig is deprecated; use poe.sim.TwinServoConfig (the twin's class, not the hardware's)"),
+             (sc, "ContactConfig", sc.TwinContactConfig,
+              "poe.sim.config.ContactConfig is deprecated; use TwinContactConfig (the twin's class, not the hardware's)"),
+             (poe.hardware, "CameraConfig", hc.RGBDCameraConfig,
+              "poe.hardware.CameraConfig is deprecated (poe.sim has its own CameraConfig); use "
+              "poe.hardware.RGBDCameraConfig"),
+             (hc, "TrajectoryConfig", hc.CollectTrajectoryConfig,
+              "poe.hardware.config.TrajectoryConfig is deprecated (poe.sim has its own TrajectoryConfig); use "
+              "CollectTrajectoryConfig")]
+    for module, old, cls, message in cases:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            assert getattr(module, old) is cls
+        assert [str(w.message) for w in caught] == [message]
+        assert caught[0].category is DeprecationWarning and caught[0].filename == __file__
+        with pytest.raises(AttributeError, match=f"module '{module.__name__}' has no attribute 'Nope'"):
+            getattr(module, "Nope")
+    with pytest.raises(AttributeError, match="module 'm' has no attribute 'b'"):
+        renamed_attribute("m", "b", {"a": "A"}, lambda new: new, "{module}.{name} -> {new}")

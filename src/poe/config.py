@@ -175,6 +175,17 @@ def _rename_deprecated_keys(cls, data: dict, prefix: str) -> dict:
     return data
 
 
+def renamed_attribute(module: str, name: str, renamed: dict[str, str], resolve, message: str) -> Any:
+    """For a module's ``__getattr__``: the object now called ``renamed[name]`` (``resolve(new)``),
+    with a ``DeprecationWarning`` ``message.format(module=module, name=name, new=new)``; an
+    ``AttributeError`` for a name that was not renamed."""
+    if name not in renamed:
+        raise AttributeError(f"module {module!r} has no attribute {name!r}")
+    new = renamed[name]
+    warnings.warn(message.format(module=module, name=name, new=new), DeprecationWarning, stacklevel=3)
+    return resolve(new)
+
+
 def config_to_dict(cfg: Any) -> Any:
     """Turn a dataclass config (recursively) into plain YAML-safe Python objects."""
     if dataclasses.is_dataclass(cfg) and not isinstance(cfg, type):

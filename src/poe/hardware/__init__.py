@@ -54,19 +54,12 @@ _EXPORTS = {
 __all__ = sorted(_EXPORTS)
 
 
-#: renamed (poe.sim has classes of the same names with other fields): old name -> new name
-_DEPRECATED = {"ServoConfig": "ServoBusConfig", "TrajectoryConfig": "CollectTrajectoryConfig",
-               "CameraConfig": "RGBDCameraConfig"}
-
-
 def __getattr__(name):
-    if name in _DEPRECATED:
-        import warnings
-
-        new = _DEPRECATED[name]
-        warnings.warn(f"poe.hardware.{name} is deprecated (poe.sim has its own {name}); use poe.hardware.{new}",
-                      DeprecationWarning, stacklevel=2)
-        return getattr(importlib.import_module(".config", __name__), new)
     if name in _EXPORTS:
         return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    # renamed classes (poe.sim has classes of the same names): config.DEPRECATED_NAMES
+    from ..config import renamed_attribute
+    from . import config
+
+    return renamed_attribute(__name__, name, config.DEPRECATED_NAMES, lambda new: getattr(config, new),
+                             "{module}.{name} is deprecated (poe.sim has its own {name}); use {module}.{new}")

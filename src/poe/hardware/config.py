@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import ClassVar, Literal, Optional, Union
 
 from ..audio.audio_format import AudioFormat
+from ..config import renamed_attribute
 from ..validation import check_choice, check_float, check_int
 
 __all__ = [
@@ -368,9 +369,5 @@ class LiveConfig:
 
 
 def __getattr__(name):
-    if name in DEPRECATED_NAMES:
-        new = DEPRECATED_NAMES[name]
-        warnings.warn(f"poe.hardware.config.{name} is deprecated (poe.sim has its own {name}); use {new}",
-                      DeprecationWarning, stacklevel=2)
-        return globals()[new]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return renamed_attribute(__name__, name, DEPRECATED_NAMES, globals().__getitem__,
+                             "{module}.{name} is deprecated (poe.sim has its own {name}); use {new}")

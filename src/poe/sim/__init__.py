@@ -12,23 +12,15 @@ segmentation errors.  Entry points: :func:`simulate` and the ``poe-simulate`` co
 10
 """
 
-import warnings
-
-from .config import (AcousticsConfig, FemConfig, SimConfig, TwinCameraConfig, TwinContactConfig, TwinServoConfig,
-                     TwinTrajectoryConfig)
+from ..config import renamed_attribute
+from .config import (_DEPRECATED, AcousticsConfig, FemConfig, SimConfig, TwinCameraConfig, TwinContactConfig,
+                     TwinServoConfig, TwinTrajectoryConfig)
 from .generate import default_output_path, simulate
 
 __all__ = ["AcousticsConfig", "FemConfig", "SimConfig", "TwinCameraConfig", "TwinContactConfig", "TwinServoConfig",
            "TwinTrajectoryConfig", "default_output_path", "simulate"]
 
-_DEPRECATED = {"ServoConfig": TwinServoConfig, "TrajectoryConfig": TwinTrajectoryConfig,
-               "CameraConfig": TwinCameraConfig, "ContactConfig": TwinContactConfig}
-
 
 def __getattr__(name: str):
-    if name in _DEPRECATED:
-        new = _DEPRECATED[name]
-        warnings.warn(f"poe.sim.{name} is deprecated; use poe.sim.{new.__name__} (the twin's class, not the "
-                      f"hardware's)", DeprecationWarning, stacklevel=2)
-        return new
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return renamed_attribute(__name__, name, _DEPRECATED, globals().__getitem__,
+                             "{module}.{name} is deprecated; use {module}.{new} (the twin's class, not the hardware's)")

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from ..audio.audio_format import AudioFormat
+from ..config import renamed_attribute
 from ..finger import FingerConfig
 from ..validation import check_float, check_range
 
@@ -25,12 +26,8 @@ _DEPRECATED = {"ServoConfig": "TwinServoConfig", "TrajectoryConfig": "TwinTrajec
 
 
 def __getattr__(name: str):
-    if name in _DEPRECATED:
-        new = _DEPRECATED[name]
-        warnings.warn(f"poe.sim.config.{name} is deprecated; use {new} (the twin's class, not the hardware's)",
-                      DeprecationWarning, stacklevel=2)
-        return globals()[new]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return renamed_attribute(__name__, name, _DEPRECATED, globals().__getitem__,
+                             "{module}.{name} is deprecated; use {new} (the twin's class, not the hardware's)")
 
 
 def _check_positive(obj, *names: str) -> None:
