@@ -115,20 +115,26 @@ def test_auto_display_without_display_or_output_warns(monkeypatch, caplog):
     assert "neither shown nor saved" in caplog.text
 
 
-def test_live_reports_contact_with_every_shape(tmp_path, poem, monkeypatch):
-    """With a contact run, every frame carries the contact estimate of its own feature vector."""
+def _contact_run(tmp_path, finger, **config) -> None:
+    """A contact estimator (``ContactConfig(**config)``, 2 epochs) trained on a small synthetic file,
+    saved as ``tmp_path / "contact_run"``."""
     from poe.data import PoeDataset
     from poe.models import ContactConfig, ContactEstimator
 
     from ..conftest import make_synthetic_dataset
 
     path = tmp_path / "contact.h5"
-    make_synthetic_dataset(path, poem.finger, n=16)
-    cfg_c = ContactConfig(train=TrainConfig(epochs=2, progress=False, device="cpu", val_chamfer=False))
+    make_synthetic_dataset(path, finger, n=16)
+    cfg_c = ContactConfig(train=TrainConfig(epochs=2, progress=False, device="cpu", val_chamfer=False), **config)
     with PoeDataset(path) as ds:
         est = ContactEstimator(cfg_c, ds.finger)
         est.fit(ds, ds.split["train"][:8], ds.split["train"][8:])
     est.save(tmp_path / "contact_run")
+
+
+def test_live_reports_contact_with_every_shape(tmp_path, poem, monkeypatch):
+    """With a contact run, every frame carries the contact estimate of its own feature vector."""
+    _contact_run(tmp_path, poem.finger)
     rec = recording(2.0)
     cfg = LiveConfig(audio=AudioConfig(sr=16000, settle_s=0.0), duration_s=1.0, display="headless",
                      contact_run=tmp_path / "contact_run", output=tmp_path / "frames")
@@ -146,18 +152,7 @@ def test_live_reports_contact_with_every_shape(tmp_path, poem, monkeypatch):
 
 def test_live_refuses_a_contact_run_that_needs_servo_positions(tmp_path, poem):
     """poe-live reads no servo encoders: a servo-conditioned contact run is refused up front."""
-    from poe.data import PoeDataset
-    from poe.models import ContactConfig, ContactEstimator
-
-    from ..conftest import make_synthetic_dataset
-
-    path = tmp_path / "contact.h5"
-    make_synthetic_dataset(path, poem.finger, n=16)
-    cfg_c = ContactConfig(servo="append", train=TrainConfig(epochs=2, progress=False, device="cpu", val_chamfer=False))
-    with PoeDataset(path) as ds:
-        est = ContactEstimator(cfg_c, ds.finger)
-        est.fit(ds, ds.split["train"][:8], ds.split["train"][8:])
-    est.save(tmp_path / "contact_run")
+    _contact_run(tmp_path, poem.finger, servo="append")
     rec = recording(2.0)
     cfg = LiveConfig(audio=AudioConfig(sr=16000, settle_s=0.0), duration_s=1.0, display="headless",
                      contact_run=tmp_path / "contact_run")
