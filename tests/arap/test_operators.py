@@ -36,7 +36,7 @@ def test_pattern_operators_equal_coo_references(open_cylinder, bend):
     V, F = open_cylinder
     ids, _ = bend(V)
     solver = SmoothedARAP(V, F, ids, lam=1e-2)
-    ops, nf, n = solver.operators, solver.operators.nf, solver.n
+    ops, nf = solver.operators, solver.operators.nf
     G, L, A = _coo_reference(solver)
     assert np.abs(_dense(ops.G) - G).max() < 1e-12 * np.abs(G).max()
     assert np.abs(_dense(ops.B) - 0.5 * _dense(ops.K).T).max() == 0.0
@@ -56,7 +56,7 @@ def test_compat_operator_equals_its_definition(icosphere, bend):
     V, F = icosphere
     ids, _ = bend(V)
     solver = SmoothedARAP(V, F, ids, lam=1e-2, compat="open3d")
-    ops, n = solver.operators, solver.n
+    ops = solver.operators
     _, _, A = _coo_reference(solver)
     val = solver.valence[ops.perm]
     Qc = np.diag(4.0 * solver.lam * solver.area / val) @ A
@@ -103,12 +103,11 @@ def test_copy_has_its_own_work_arrays_and_state(icosphere, bend):
 def test_free_graph_is_the_coo_built_csr(capsule):
     """The graph reverse Cuthill-McKee orders (its tie-breaks, hence the fill of the factorisation,
     depend on the order of the columns) equals scipy's canonical csr of the same edges."""
-    from poe.arap.mesh import mesh_edges
-    from poe.arap.solver import _symmetric_graph
+    from poe.arap.mesh import edge_graph, mesh_edges
 
     V, F = capsule
     edges = mesh_edges(F, len(V)).edges[::-1]  # any order of the edges
-    got = _symmetric_graph(len(V), edges)
+    got = edge_graph(len(V), edges)
     rows, cols = np.concatenate([edges[:, 0], edges[:, 1]]), np.concatenate([edges[:, 1], edges[:, 0]])
     ref = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(V), len(V)))
     assert np.array_equal(got.indptr, ref.indptr) and np.array_equal(got.indices, ref.indices)

@@ -28,6 +28,7 @@ __all__ = [
     "usable_faces",
     "mesh_edges",
     "connected_parts",
+    "edge_graph",
 ]
 
 
@@ -200,10 +201,18 @@ def connected_parts(n: int, edges: np.ndarray, connects: np.ndarray | None = Non
     those where ``connects (e,) bool`` is true, when given); returns ``(count, labels (n,))``.
     A vertex on no such edge is a part of its own."""
     e = edges if connects is None else edges[connects]
-    # one direction of each edge is enough (directed=False); csr straight from the rows' order
-    order = np.argsort(e[:, 0] * n + e[:, 1])
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(e[:, 0], minlength=n), out=indptr[1:])
-    g = sp.csr_matrix((np.ones(len(e)), e[order, 1], indptr), shape=(n, n))
-    count, labels = csgraph.connected_components(g, directed=False)
+    count, labels = csgraph.connected_components(edge_graph(n, e), directed=False)
     return int(count), labels
+
+
+def edge_graph(n: int, edges: np.ndarray) -> sp.csr_matrix:
+    """``(n, n)`` csr with a one at both ``(i, j)`` and ``(j, i)`` of each of the distinct
+    ``edges (e, 2)``, columns sorted in each row: scipy's canonical csr of those entries, assembled
+    directly (no COO conversion, no duplicate summing). The order matters where it is used for
+    reverse Cuthill-McKee, whose ties it breaks (and so the fill of the factorisation)."""
+    rows = np.concatenate([edges[:, 0], edges[:, 1]])
+    cols = np.concatenate([edges[:, 1], edges[:, 0]])
+    order = np.argsort(rows * n + cols)
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    return sp.csr_matrix((np.ones(len(rows)), cols[order], indptr), shape=(n, n))

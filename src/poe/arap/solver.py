@@ -42,12 +42,11 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 
 from .iteration import frame_dot, solve_default, solve_open3d
 from .linalg import FACTORIZATIONS, AndersonAccelerator, factorize
-from .mesh import connected_parts, mesh_edges, prepare_mesh, validate_handles, validate_positions
+from .mesh import connected_parts, edge_graph, mesh_edges, prepare_mesh, validate_handles, validate_positions
 from .operators import ARAPOperators
 from .polar import RotationFitter, quaternions_to_rotations
 from .weights import cotangent_laplacian, cotangent_weights
@@ -241,7 +240,7 @@ class SmoothedARAP:
         local[free] = np.arange(len(free))
         le = local[edges]
         le = le[(le >= 0).all(axis=1)]
-        graph = _symmetric_graph(len(free), le)
+        graph = edge_graph(len(free), le)  # sorted columns: RCM's tie-breaks
         order = csgraph.reverse_cuthill_mckee(graph, symmetric_mode=True) if len(free) else free
         ops = ARAPOperators(V, edges, w, free[order], constrained, cw if lam > 0 else None, lamA)
         self._ops = self.operators = ops
@@ -522,18 +521,6 @@ class SmoothedARAP:
         return ARAPResult(vertices=np.ascontiguousarray(V[0]), rotations=R[0],
                           energies=energies[0].copy(), iterations=int(iterations[0]), converged=bool(converged[0]),
                           unconstrained_ids=self.unconstrained_ids, extra=extra)
-
-
-def _symmetric_graph(m: int, edges: np.ndarray) -> sp.csr_matrix:
-    """``(m, m)`` csr with a one at both ``(i, j)`` and ``(j, i)`` of each of the distinct
-    ``edges (e, 2)``, columns sorted in each row (assembled directly, no duplicate summing; the
-    order matters: reverse Cuthill-McKee breaks ties by it, and its order sets SuperLU's fill)."""
-    rows = np.concatenate([edges[:, 0], edges[:, 1]])
-    cols = np.concatenate([edges[:, 1], edges[:, 0]])
-    order = np.argsort(rows * m + cols)
-    indptr = np.zeros(m + 1, dtype=np.int64)
-    np.cumsum(np.bincount(rows, minlength=m), out=indptr[1:])
-    return sp.csr_matrix((np.ones(len(rows)), cols[order], indptr), shape=(m, m))
 
 
 def _concatenate(parts: list[ARAPResult]) -> ARAPResult:
