@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["STREAM_KEYS", "ACOUSTIC_STREAMS", "trajectory_streams", "background_streams"]
+__all__ = ["STREAM_KEYS", "ACOUSTIC_STREAMS", "trajectory_streams", "background_streams", "motion_streams"]
 
 #: stream name -> key of its SeedSequence (stable: files made with a seed depend on these numbers)
 STREAM_KEYS = {
@@ -42,3 +42,9 @@ def trajectory_streams(seed: int, trajectory: int) -> dict[str, np.random.Genera
 def background_streams(seed: int) -> dict[str, np.random.Generator]:
     """The generators of the start-up background recording of dataset ``seed``."""
     return _streams([int(seed), 2])
+
+
+def motion_streams(seed: int, stream: int) -> dict[str, np.random.Generator]:
+    """The generators of moving-twin stream ``stream`` of dataset ``seed`` (:mod:`poe.sim.moving`):
+    entropy ``[seed, 3, stream]``, disjoint from every static trajectory's."""
+    return _streams([int(seed), 3, int(stream)])
