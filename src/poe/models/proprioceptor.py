@@ -295,9 +295,18 @@ class ShapeStream:
         self.frames += 1
         if not p.predicts_meshes:
             return p.shape(features)
+        return self.shape_from_keypoints(p.model.predict_keypoints(np.asarray(features)[None])[0], counted=True)
+
+    def shape_from_keypoints(self, keypoints, *, counted: bool = False) -> np.ndarray:
+        """POE-M: the next frame's mesh (n, 3) from key points (7, 3) mm (e.g. filtered over time by
+        :mod:`poe.models.temporal`), warm-started as :meth:`shape`."""
+        p = self.proprioceptor
+        p._require_mesh()
+        if not counted:
+            self.frames += 1
         model = p.model
         mesher, poem = model.mesher, model.config.poem
-        kp = model.predict_keypoints(np.asarray(features)[None])[0]
+        kp = np.asarray(keypoints, dtype=np.float64)
         handles = mesher.handle_positions(kp)
         if self.previous is None or not poem.warm_start:
             start = model.start_mode()
