@@ -7,6 +7,8 @@ Examples
     poe-live --run runs/poem
     poe-live --run runs/poem --config configs/live.yaml display=headless output=live_frames duration_s=30
     poe-live --run runs/poem --replay data/hardware.h5      # recorded clips instead of the microphones
+    poe-live --run runs/hr/models/power_w050ms --replay data/sim/streams/default-<hash>-s004.h5 \
+        hop_s=0.01 audio.blocksize=80 display=headless temporal=kalman   # a moving-twin stream at 100 Hz
     poe-live --run runs/poem --contact-run runs/contact     # with contact probability, location, force
 
 After a 1.0 s background recording, overlapping 0.25 s windows (every ``hop_s``, 1/30 s)
@@ -35,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=None, help="YAML config (configs/live.yaml)")
     p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. audio.device=ReSpeaker display=headless")
     p.add_argument("--replay", default=None,
-                   help="format-v1 file whose background and clips are replayed (a FAKE stream) instead of the mics")
+                   help="format-v1 file whose background and clips (or, for a stream file of the moving twin, "
+                        "its continuous recording) are replayed (a FAKE stream) instead of the mics")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
 
@@ -47,8 +50,18 @@ def replay_factory(path, input_channels: int, channel_map, reference_channels=()
     import numpy as np
 
     from ..data import open_dataset
-    from ..hardware.microphones import ReplayStream
+    from ..data.stream import StreamFile, is_stream_file
 
+    if is_stream_file(path):   # a continuous recording (the moving twin): background, then the stream
+        st = StreamFile(path)
+        if require_reference and not st.has_reference:
+            raise ValueError(f"{path}: the stream has no reference (loopback) channel, which "
+                             f"features.kind={require_reference!r} needs")
+        mics = np.concatenate([np.asarray(st.background), st.data.audio], axis=1)
+        refs = None
+        if reference_channels and st.has_reference:
+            refs = np.concatenate([np.asarray(st.background_reference), st.data.reference], axis=1)
+        return _factory(mics, refs, input_channels, channel_map, reference_channels)
     with open_dataset(path) as ds:
         if require_reference:
             from ..models.inputs import require_reference as check
@@ -60,6 +73,15 @@ def replay_factory(path, input_channels: int, channel_map, reference_channels=()
             refs = np.concatenate([np.asarray(ds.background_reference)] + [ds.reference(i) for i in range(len(ds))],
                                   axis=1)  # (r, n)
     mics = np.concatenate(parts, axis=1)  # (6, n)
+    return _factory(mics, refs, input_channels, channel_map, reference_channels)
+
+
+def _factory(mics, refs, input_channels: int, channel_map, reference_channels):
+    """The ReplayStream factory of mics (m, n) and refs (r, n) or None on the device's channels."""
+    import numpy as np
+
+    from ..hardware.microphones import ReplayStream
+
     device = np.zeros((mics.shape[1], input_channels), dtype=mics.dtype)
     device[:, list(channel_map)] = mics.T
     if refs is not None:  # the file's r channels onto the configured loopback channels (the mean if they differ)
@@ -68,7 +90,8 @@ def replay_factory(path, input_channels: int, channel_map, reference_channels=()
         device[:, list(reference_channels)] = r.T
 
     def factory(**kw):
-        return ReplayStream(device, kw["samplerate"], 256, kw["callback"], output_channels=kw["channels"][1],
+        return ReplayStream(device, kw["samplerate"], kw.get("blocksize") or 256, kw["callback"],
+                            output_channels=kw["channels"][1],
                             realtime=True, dtype=kw["dtype"])
 
     return factory

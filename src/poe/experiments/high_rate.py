@@ -121,12 +121,13 @@ def evaluate_stream(model, stream, window_s: float, hop_s: float, kalman: dict |
     return {"t": t, "error": err, "error_centre": err_c, "frame_ms": np.asarray(frame_ms)}
 
 
-def _train(hr: HighRateConfig, kind: str, ds, out_dir: Path, progress: bool):
+def _train(hr: HighRateConfig, kind: str, ds, out_dir: Path, progress: bool, window_s: float | None = None):
     from ..config import load_config
     from ..models.config import RunConfig
     from ..models.run import train_run
 
-    cfg = load_config(RunConfig, hr.model_config, [*hr.model_overrides, f"features.kind={kind}"])
+    extra = [] if window_s is None else [f"features.clip_s={window_s}"]     # the live window of the run
+    cfg = load_config(RunConfig, hr.model_config, [*hr.model_overrides, f"features.kind={kind}", *extra])
     model, _ = train_run(cfg, ds, out_dir, progress=progress)
     return model
 
@@ -183,7 +184,7 @@ def run_high_rate(cfg, ds, out_dir, progress: bool = True) -> dict:
             if not wpath.exists():
                 window_dataset(train_paths, w, wpath, split_seed=cfg.seed)
             with open_dataset(wpath) as wds:
-                model = _train(hr, kind, wds, out / "models" / f"{kind}_w{int(round(w * 1000)):03d}ms", progress)
+                model = _train(hr, kind, wds, out / "models" / f"{kind}_w{int(round(w * 1000)):03d}ms", progress, w)
                 n_train = len(wds.split["train"])
             for h in hr.hops_s:
                 for kal in (None, kalman):

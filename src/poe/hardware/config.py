@@ -384,9 +384,17 @@ class LiveConfig:
     save_every: int = 1
     save_format: Literal["npz", "ply"] = "npz"
     report_every_s: float = 2.0
+    # POE-M only: filter the key points over time before ARAP (poe.models.temporal); "none": as before
+    temporal: Literal["none", "kalman"] = "none"
+    kalman_accel_std: float = 2000.0   # mm / s^1.5
+    kalman_meas_std: float = 3.0       # mm
 
     def __post_init__(self) -> None:
         check_float("live.hop_s", self.hop_s)
+        if self.temporal not in ("none", "kalman"):
+            raise ValueError(f"live.temporal: expected 'none' or 'kalman', got {self.temporal!r}")
+        check_float("live.kalman_accel_std", self.kalman_accel_std, strict=False)
+        check_float("live.kalman_meas_std", self.kalman_meas_std)
         check_float("live.duration_s", self.duration_s, strict=False)
         check_float("live.report_every_s", self.report_every_s)
         check_int("live.save_every", self.save_every)

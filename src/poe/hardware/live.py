@@ -162,6 +162,7 @@ class LiveStats:
     latency_ms: dict = field(default_factory=dict)
     mic_health: str = "not checked"
     contact: str = ""
+    newest_to_mesh_ms: tuple = ()   # (p50, p95) ms from the arrival of a window's newest sample to its shape
 
     @property
     def rate_hz(self) -> float:
@@ -172,6 +173,8 @@ class LiveStats:
                  f"{self.overflows} input overflows)"]
         for stage, (mean, p95) in self.latency_ms.items():
             parts.append(f"{stage} {mean:.1f}/{p95:.1f} ms")
+        if self.newest_to_mesh_ms:
+            parts.append("newest sample -> mesh p50 {:.1f} / p95 {:.1f} ms".format(*self.newest_to_mesh_ms))
         contact = f"; {self.contact}" if self.contact else ""
         return "; ".join(parts) + f" (mean/p95); microphones: {self.mic_health}{contact}"
 
@@ -298,6 +301,8 @@ class _LiveLoop:
         self.timings: dict[str, list[float]] = {s: [] for s in STAGES}
         self.t_first = self.t_last = None
         self.recent = None  # the newest clip's worth of samples, for the microphone health in each report
+        self.ages: list[float] = []  # s from the arrival of each window's newest sample to its shape
+        self.kalman = None
 
     def start(self, model) -> None:
         """Record the background, build the Proprioceptor stream and the streaming features."""
@@ -324,7 +329,12 @@ class _LiveLoop:
         self.features = StreamingFeatureExtractor(self.shapes.proprioceptor.extractor, self.config.hop_s)
         logger.info("live: background recorded; windows of %d samples every %d samples (%.1f ms)",
                     self.features.window_samples, self.features.hop_samples, 1000 * self.features.hop_seconds)
-        self.frame = self.audio.frames_received
+        self.frame = self.frame0 = self.audio.frames_received
+        if self.config.temporal == "kalman" and p.predicts_meshes:
+            from ..models.temporal import ConstantVelocityKalman
+
+            self.kalman = ConstantVelocityKalman(3 * model.finger.n_keypoints, accel_std=self.config.kalman_accel_std,
+                                                 meas_std=self.config.kalman_meas_std)
         self.t_report = time.monotonic()
         self.t_end = time.monotonic() + self.config.duration_s if self.config.duration_s > 0 else None
 
@@ -348,9 +358,11 @@ class _LiveLoop:
         keep = features[-self.config.max_backlog:]
         self.stats.dropped += len(features) - len(keep)
         keep_going, t4 = True, t2
+        ends = self.features.latest_end - self.features.hop_samples * np.arange(len(features) - 1, -1, -1)
+        ends = ends[len(features) - len(keep):]
         for k, feature in enumerate(keep):
             t2 = time.monotonic() if k else t2
-            shape = self.shapes.shape(feature)
+            shape = self._shape(feature, int(ends[k]))
             contact = self.shapes.proprioceptor.contact_from_features(feature)
             t3 = time.monotonic()
             if contact is not None:
@@ -363,6 +375,9 @@ class _LiveLoop:
             for stage, dt in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t1)):
                 if k == 0 or stage in ("model", "output"):
                     self.timings[stage].append(dt)
+            arrived = self.audio.arrival_time(self.frame0 + int(ends[k]) - 1)
+            if arrived is not None:
+                self.ages.append(t3 - arrived)
             self.stats.frames += 1
             self.t_first = t4 if self.t_first is None else self.t_first
             self.t_last = t4
@@ -373,9 +388,23 @@ class _LiveLoop:
             self.t_report = t4
         return keep_going is not False
 
+    def _shape(self, feature, end: int):
+        """The shape of one window (ending at stream sample ``end``), through the Kalman filter when asked."""
+        if self.kalman is None:
+            return self.shapes.shape(feature)
+        model = self.shapes.proprioceptor.model
+        kp = model.predict_keypoints(np.asarray(feature)[None])[0]
+        t = end / self.config.audio.sr
+        kp = self.kalman.step(kp.ravel(), t).reshape(kp.shape)
+        return self.shapes.shape_from_keypoints(kp)
+
+    def _newest_to_mesh(self) -> tuple:
+        return (1000 * float(np.median(self.ages)), 1000 * float(np.percentile(self.ages, 95))) if self.ages else ()
+
     def report(self) -> None:
         stats = self.stats
         stats.duration_s, stats.latency_ms = self.t_last - self.t_first, _latency(self.timings)
+        stats.newest_to_mesh_ms = self._newest_to_mesh()
         stats.overflows = self.audio.input_overflows
         stats.mic_health = _clip_health(self.shapes.proprioceptor, self.recent, stats.mic_health)
         logger.info("live: %s", stats.summary())
@@ -386,5 +415,6 @@ class _LiveLoop:
         if self.t_first is not None:
             self.stats.duration_s = self.t_last - self.t_first
         self.stats.latency_ms = _latency(self.timings)
+        self.stats.newest_to_mesh_ms = self._newest_to_mesh()
         self.stats.overflows = self.audio.input_overflows
         return self.stats

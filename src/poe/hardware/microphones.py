@@ -23,6 +23,7 @@ exists).
 
 from __future__ import annotations
 
+import collections
 import logging
 import threading
 import time
@@ -209,6 +210,7 @@ class DuplexAudio:
         self._map = np.asarray(tuple(config.channel_map) + tuple(config.reference_channels), dtype=np.int64)
         self._buf = np.zeros((self.capacity, len(self._map)), dtype=config.dtype)
         self._total = 0  # frames received since start
+        self._arrivals: collections.deque = collections.deque(maxlen=4096)  # (end frame, monotonic s) per block
         self._overflow_frames: list[int] = []  # frame counter at each input overflow
         self.input_overflows = 0
         self.output_underflows = 0
@@ -247,6 +249,7 @@ class DuplexAudio:
                     self._buf[start:] = mics[:cut]
                     self._buf[: end - self.capacity] = mics[cut:]
                 self._total += frames
+                self._arrivals.append((self._total, time.monotonic()))
                 self._cond.notify_all()
         except BaseException as exc:  # never let an exception kill PortAudio's thread silently
             self._error = exc
@@ -303,6 +306,15 @@ class DuplexAudio:
     @property
     def frames_received(self) -> int:
         return self._total
+
+    def arrival_time(self, frame: int) -> float | None:
+        """``time.monotonic()`` when sample ``frame`` (0-based, since start) arrived: the callback time of
+        the block that carried it; None if it is not among the last 4096 blocks."""
+        with self._cond:
+            for end, t in self._arrivals:
+                if end > frame:
+                    return t
+        return None
 
     def _wait_for(self, frame: int, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
