@@ -7,6 +7,7 @@
 """
 
 from .config import FingerConfig
+from .gripper import GripperConfig, MountingPose
 from .mesh_checks import check_surface_mesh, edge_face_counts
 from .model import Envelope, Finger, default_finger, finger_from_config
 from .profile import cavity_radius, outer_radius
@@ -15,6 +16,8 @@ __all__ = [
     "Envelope",
     "Finger",
     "FingerConfig",
+    "GripperConfig",
+    "MountingPose",
     "cavity_radius",
     "check_surface_mesh",
     "default_finger",

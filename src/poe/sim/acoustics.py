@@ -250,6 +250,14 @@ class AcousticModel:
             H = H * self._scale
         return H
 
+    def device_gain(self, freqs: np.ndarray) -> np.ndarray:
+        """The per-mic gain and response scatter (n_mics, f) real at ``freqs`` (as :meth:`transfer` applies it)."""
+        f = np.maximum(np.asarray(freqs, dtype=float), 1.0)
+        lf = np.log2(np.maximum(f, 50.0) / 125.0)[None, :]
+        ripple = sum(self._ripple[:, q, 0:1] * np.cos((q + 1) * lf) + self._ripple[:, q, 1:2] * np.sin((q + 1) * lf)
+                     for q in range(3))
+        return 10 ** ((self.gain_db[:, None] + ripple) / 20)
+
     def _reference_scale(self, rest_vertices: np.ndarray) -> float:
         f = np.fft.rfftfreq(2048, 1 / self.config.sr)
         H = self.transfer(rest_vertices, f, device=False)
@@ -271,7 +279,7 @@ class AcousticModel:
     def record(self, vertices: np.ndarray, n_samples: int, rng: np.random.Generator, *,
                temperature: float | None = None, contact_point: np.ndarray | None = None,
                contact_depth: float = 0.0, servo_load: float = 0.0, nuisances: bool = True,
-               reference: bool = False):
+               reference: bool = False, drive: np.ndarray | None = None, extra: np.ndarray | None = None):
         """Simulated recording (n_mics, n_samples) float64 in full-scale units (|x| <= 1 fits int16).
 
         With ``reference=True`` returns ``(y, ref)``: ``ref`` (1, n_samples) is the drive as the
@@ -290,13 +298,21 @@ class AcousticModel:
             Total tendon tension (N), which sets the servo whine level.
         nuisances : bool
             False gives the clean filtered excitation (for validation).
+        drive : (n_samples + ir_length,) float, optional
+            The speaker drive at full level instead of one drawn from the ``excitation`` stream
+            (a gripper's excitation scheme, :mod:`poe.audio.excitation`); not drawn then.
+        extra : (n_mics, n_samples) float, optional
+            Other sources' sound at the microphones (a gripper's cross-talk), added before the nuisances.
         """
         cfg = self.config
         rs = _acoustic_rngs(rng)
-        e = self.excitation(n_samples + cfg.ir_length, rs["excitation"]) * cfg.level
+        e = self.excitation(n_samples + cfg.ir_length, rs["excitation"]) * cfg.level if drive is None \
+            else np.asarray(drive, dtype=np.float64)
         h = self.impulse_response(vertices, temperature=temperature, contact_point=contact_point,
                                   contact_depth=contact_depth, device=nuisances)
         y = self.render(e, h, n_samples)
+        if extra is not None:
+            y = y + extra
         ref = self.loopback(e, n_samples) if reference else None
         if not nuisances:
             return (y, ref) if reference else y

@@ -1,0 +1,95 @@
+"""Reader of gripper datasets: a directory of per-finger format-v1 files (data/README.md, "Gripper datasets").
+
+>>> with GripperDataset("data/sim/gripper-<hash>") as g:   # doctest: +SKIP
+...     g.n_fingers, len(g), g.finger(0).audio(0).shape, g.poses[1].translation
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..finger.gripper import MountingPose
+from .reader import PoeDataset
+
+__all__ = ["GripperDataset", "MANIFEST", "GRASP_FILE", "SHAPE_CODES", "finger_file"]
+
+MANIFEST = "gripper.json"
+GRASP_FILE = "grasp.npz"
+#: object shape -> code in ``grasp.npz`` (``object[:, 0]``; NaN: no object)
+SHAPE_CODES = {"sphere": 0, "cylinder": 1, "box": 2}
+
+
+def finger_file(i: int) -> str:
+    """File name of finger ``i``'s format-v1 dataset inside a gripper dataset."""
+    return f"finger_{int(i)}.h5"
+
+
+class GripperDataset:
+    """N per-finger :class:`PoeDataset` of one gripper recording, same samples in the same order.
+
+    Attributes
+    ----------
+    n_fingers : int
+    poses : list of MountingPose
+        Finger frame -> palm frame.
+    manifest : dict
+        ``gripper.json``.
+    objects : (N_samples, 16) float64
+        Per sample: shape code, centre (3), rotation (9, row-major), half extents (3); NaN without object.
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+        man = self.path / MANIFEST
+        if not man.is_file():
+            raise FileNotFoundError(f"{self.path}: no {MANIFEST}; not a gripper dataset")
+        self.manifest = json.loads(man.read_text())
+        if self.manifest.get("format") != "poe-gripper-1":
+            raise ValueError(f"{man}: format is {self.manifest.get('format')!r}, expected 'poe-gripper-1'")
+        self.n_fingers = int(self.manifest["n_fingers"])
+        self.poses = [MountingPose(np.asarray(p["rotation"], float), np.asarray(p["translation"], float))
+                      for p in self.manifest["mounting_poses"]]
+        with np.load(self.path / GRASP_FILE) as z:
+            self.objects = z["object"]
+        self._fingers = [PoeDataset(self.path / f) for f in self.manifest["files"]]
+        lengths = {len(d) for d in self._fingers}
+        if len(lengths) != 1 or len(self.objects) != len(self._fingers[0]):
+            raise ValueError(f"{self.path}: the finger files and {GRASP_FILE} disagree in length "
+                             f"({[len(d) for d in self._fingers]}, {len(self.objects)})")
+
+    def __len__(self) -> int:
+        return len(self._fingers[0])
+
+    def finger(self, i: int) -> PoeDataset:
+        """Finger ``i``'s dataset."""
+        if not 0 <= int(i) < self.n_fingers:
+            raise ValueError(f"finger: expected an index in [0, {self.n_fingers - 1}], got {i}")
+        return self._fingers[int(i)]
+
+    def finger_path(self, i: int) -> Path:
+        return self.path / self.manifest["files"][int(i)]
+
+    def mesh_palm(self, i: int, sample: int) -> np.ndarray:
+        """Finger ``i``'s ground-truth mesh (n, 3) of ``sample`` in the palm frame."""
+        return self.poses[i].to_palm(self.finger(i).mesh_vertices(sample))
+
+    def audio(self, sample: int) -> np.ndarray:
+        """The multi-array recording (N * n_mics, n_clip) of ``sample``: finger 0's mics first."""
+        return np.concatenate([d.audio(sample) for d in self._fingers])
+
+    def reference(self, sample: int) -> np.ndarray:
+        """The N loopback channels (N * r, n_clip) of ``sample``."""
+        return np.concatenate([d.reference(sample) for d in self._fingers])
+
+    def close(self) -> None:
+        for d in self._fingers:
+            d.close()
+
+    def __enter__(self) -> "GripperDataset":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
