@@ -97,6 +97,7 @@ class GraspObject:
             rho = np.hypot(q[:, 0], q[:, 1])
             radial = np.zeros_like(q)
             radial[:, :2] = q[:, :2] / np.maximum(rho, 1e-12)[:, None]
+            radial[rho < 1e-12, 0] = 1.0   # on the axis: any radial direction
             axial = np.zeros_like(q)
             axial[:, 2] = np.sign(q[:, 2]) + (q[:, 2] == 0)
             d = np.stack([rho - h[0], np.abs(q[:, 2]) - h[2]], axis=1)
