@@ -27,7 +27,8 @@ import numpy as np
 
 from ..validation import check_choice, check_int, check_range
 
-__all__ = ["SCHEMES", "ExcitationConfig", "drives", "finger_band", "slot_gate", "gate_slot", "band_limited"]
+__all__ = ["SCHEMES", "ExcitationConfig", "drives", "finger_band", "slot_gate", "gate_slot", "band_limited",
+           "separation_overrides"]
 
 SCHEMES = ("same", "independent", "bands", "slots", "mls")
 
@@ -134,3 +135,12 @@ def drives(cfg: ExcitationConfig, n_fingers: int, n: int, sr: int, rngs: list, *
     elif s == "slots":
         out = np.stack([np.where(slot_gate(n, period, i, N), out[i], 0.0) for i in range(N)])
     return out
+
+
+def separation_overrides(cfg: ExcitationConfig, finger: int, n_fingers: int) -> list[str]:
+    """Feature-config overrides that keep finger ``finger``'s own speaker: its band for ``bands``
+    (``features.fmin`` / ``features.fmax``), nothing otherwise (slots gate the audio, :func:`gate_slot`)."""
+    if cfg.scheme != "bands":
+        return []
+    lo, hi = finger_band(cfg.band, finger, n_fingers)
+    return [f"features.fmin={lo}", f"features.fmax={hi}"]

@@ -14,7 +14,7 @@ import numpy as np
 from ..finger.gripper import MountingPose
 from .reader import PoeDataset
 
-__all__ = ["GripperDataset", "MANIFEST", "GRASP_FILE", "SHAPE_CODES", "finger_file"]
+__all__ = ["GripperDataset", "MANIFEST", "GRASP_FILE", "SHAPE_CODES", "finger_file", "separate_slots"]
 
 MANIFEST = "gripper.json"
 GRASP_FILE = "grasp.npz"
@@ -93,3 +93,24 @@ class GripperDataset:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def separate_slots(src, dst, *, finger: int, n_fingers: int, guard: int) -> Path:
+    """Copy of finger ``finger``'s file ``src`` with its clips, references and background gated to its
+    time slot (``excitation.scheme = slots``, :func:`poe.audio.excitation.gate_slot`); returns ``dst``."""
+    import shutil
+
+    import h5py
+
+    from ..audio.excitation import gate_slot
+
+    src, dst = Path(src), Path(dst)
+    tmp = dst.with_name(dst.name + ".tmp")
+    shutil.copyfile(src, tmp)
+    with h5py.File(tmp, "a") as f:
+        n_clip = f["samples/audio"].shape[-1]
+        for key in ("samples/audio", "samples/reference", "audio/background", "audio/background_reference"):
+            if key in f:
+                f[key][...] = gate_slot(f[key][...], n_clip, finger, n_fingers, guard)
+    tmp.replace(dst)
+    return dst

@@ -33,6 +33,7 @@ TASK_MODULES = {
     "beyond": "poe.experiments.beyond",
     "contact_table": "poe.experiments.contact_table",
     "twin_sensitivity": "poe.experiments.sensitivity",
+    "gripper_table": "poe.experiments.gripper_table",
 }
 
 _TASKS: dict[str, Task] = {}

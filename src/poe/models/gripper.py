@@ -1,0 +1,106 @@
+"""One multi-array recording of a gripper -> one mesh per finger (:class:`GripperProprioceptor`).
+
+::
+
+    recording (N * 6, samples) --channel map--> finger i's clip (6, samples) --[slot gate]--> Proprioceptor i --> mesh i
+    references (N * r, samples) --channel map--> finger i's drive (r, samples) --^
+
+Every finger has its own fitted acoustic model (trained on that finger's separated features:
+transfer features against its own loopback, its band for ``bands``, its slot for ``slots``) and its
+own background. With mounting poses the meshes come back in the palm frame too (:meth:`meshes_palm`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..audio.excitation import ExcitationConfig, gate_slot
+from .proprioceptor import Proprioceptor
+
+__all__ = ["GripperProprioceptor"]
+
+
+class GripperProprioceptor:
+    """N :class:`Proprioceptor` sharing one recording.
+
+    Parameters
+    ----------
+    fingers : sequence of Proprioceptor
+        Finger i's estimator (its own background; for ``slots`` a background gated to its slot).
+    channels : sequence of sequence of int, optional
+        Rows of the recording that are finger i's microphones (default: 6 consecutive rows per finger).
+    reference_channels : sequence of sequence of int, optional
+        Rows of the reference array that are finger i's loopback (default: one row per finger).
+    excitation : ExcitationConfig, optional
+        The scheme the speakers play; ``slots`` gates each finger's clip to its slot.
+    poses : sequence of MountingPose, optional
+        Finger frame -> palm frame, for :meth:`meshes_palm`.
+    stream : bool
+        Warm-start every finger's frames from its previous one (:class:`ShapeStream`, live use).
+    """
+
+    def __init__(self, fingers: Sequence[Proprioceptor], channels=None, reference_channels=None, *,
+                 excitation: ExcitationConfig | None = None, poses=None, stream: bool = False):
+        fingers = list(fingers)
+        if not fingers or not all(isinstance(p, Proprioceptor) for p in fingers):
+            raise TypeError("fingers: expected a non-empty sequence of poe.models.Proprioceptor")
+        n = len(fingers)
+        m = [p.extractor.config.n_channels for p in fingers]
+        if channels is None:
+            starts = np.concatenate([[0], np.cumsum(m)])
+            channels = [list(range(starts[i], starts[i + 1])) for i in range(n)]
+        if reference_channels is None:
+            reference_channels = [[i] for i in range(n)]
+        self.channels = [np.asarray(c, dtype=np.int64) for c in channels]
+        self.reference_channels = [np.asarray(c, dtype=np.int64) for c in reference_channels]
+        if len(self.channels) != n or len(self.reference_channels) != n:
+            raise ValueError(f"channels, reference_channels: expected {n} channel lists (one per finger), got "
+                             f"{len(self.channels)} and {len(self.reference_channels)}")
+        for i, c in enumerate(self.channels):
+            if len(c) != m[i]:
+                raise ValueError(f"channels[{i}]: expected {m[i]} channels (finger {i}'s microphones), got {len(c)}")
+        self.fingers = fingers
+        self.excitation = excitation or ExcitationConfig()
+        self.poses = None if poses is None else list(poses)
+        self.streams = [p.stream() for p in fingers] if stream else None
+
+    @property
+    def n_fingers(self) -> int:
+        return len(self.fingers)
+
+    def split(self, recording: np.ndarray, references: np.ndarray | None = None, *, period: int | None = None):
+        """Finger i's ``(clip (m_i, samples), reference (r_i, samples) or None)`` for every finger."""
+        y = np.asarray(recording)
+        if y.ndim != 2:
+            raise ValueError(f"recording: expected shape (channels, samples), got {y.shape}")
+        out = []
+        for i in range(self.n_fingers):
+            clip = y[self.channels[i]]
+            ref = None if references is None else np.asarray(references)[self.reference_channels[i]]
+            if self.excitation.scheme == "slots":
+                per = y.shape[1] if period is None else int(period)
+                clip = gate_slot(clip, per, i, self.n_fingers, self.excitation.slot_guard)
+                ref = None if ref is None else gate_slot(ref, per, i, self.n_fingers, self.excitation.slot_guard)
+            out.append((clip, ref))
+        return out
+
+    def meshes(self, recording: np.ndarray, references: np.ndarray | None = None) -> list[np.ndarray]:
+        """One mesh (n, 3) mm per finger (its own frame) from one recording (channels, samples)."""
+        parts = self.split(recording, references)
+        if self.streams is not None:
+            return [s.mesh(c, r if p.needs_reference else None)
+                    for s, p, (c, r) in zip(self.streams, self.fingers, parts)]
+        return [p.mesh(c, r if p.needs_reference else None) for p, (c, r) in zip(self.fingers, parts)]
+
+    def meshes_palm(self, recording: np.ndarray, references: np.ndarray | None = None) -> list[np.ndarray]:
+        """:meth:`meshes` in the palm frame (needs ``poses``)."""
+        if self.poses is None:
+            raise ValueError("poses: the mounting poses are needed for palm-frame meshes")
+        return [pose.to_palm(V) for pose, V in zip(self.poses, self.meshes(recording, references))]
+
+    def reset(self) -> None:
+        """Forget every finger's previous frame (streaming)."""
+        for s in self.streams or []:
+            s.reset()
