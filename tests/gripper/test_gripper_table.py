@@ -1,0 +1,63 @@
+"""``task: gripper_table`` dispatches through poe-eval on a tiny gripper; the GripperProprioceptor
+of its runs equals each finger's Proprioceptor on that finger's separated file."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from poe.cli import evaluate
+
+REPO = Path(__file__).resolve().parents[2]
+FAST = ["train.epochs=2", "train.max_minutes=0", "poem.eval_anchors=2", "poem.anchor_iters=5", "poem.max_iters=3"]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("gt")
+    sim = ["sim.n_samples=10", "sim.trajectory.samples_per_trajectory=5", "sim.camera.n_points=150",
+           "gripper.n_fingers=2", "grasp.probability=1.0"]
+    args = ["--config", str(REPO / "configs/gripper_table.yaml"), "--no-progress", f"out_dir={tmp}",
+            f"gripper_table.data_dir={tmp / 'data'}", f"gripper_table.sim_config={REPO / 'configs/sim/gripper_tiny.yaml'}",
+            "gripper_table.sim_overrides=[" + ", ".join(sim) + "]", "gripper_table.train_overrides=[" + ", ".join(FAST) + "]",
+            "gripper_table.n_points=200", "gripper_table.bootstrap_resamples=50", "gripper_table.figure=false",
+            "gripper_table.conditions=[{label: alone transfer, crosstalk: false, scheme: independent, kind: transfer},"
+            " {label: slots transfer, crosstalk: true, scheme: slots, kind: transfer}]"]
+    assert evaluate.main(args) == 0
+    return tmp / "gripper_table"
+
+
+def test_rows_and_intervals(run):
+    res = json.loads((run / "results.json").read_text())
+    rows = {(r["method"], r["condition"], r["finger"]): r for r in res["rows"]}
+    assert set(rows) == {("Position-KNN", "any", 0), ("Position-KNN", "any", 1), ("POE-M", "alone transfer", 0),
+                         ("POE-M", "alone transfer", 1), ("POE-M", "slots transfer", 0), ("POE-M", "slots transfer", 1)}
+    r = rows[("POE-M", "slots transfer", 1)]
+    assert r["baseline"] == "alone transfer" and r["diff_ci95"][0] <= r["diff"] <= r["diff_ci95"][1]
+    x = np.asarray(res["per_sample"]["POE-M slots transfer|1"])
+    y = np.asarray(res["per_sample"]["POE-M alone transfer|1"])
+    assert r["diff"] == pytest.approx(x.mean() - y.mean())
+    assert "| POE-M | slots transfer | 1 |" in (run / "table.md").read_text()
+
+
+def test_gripper_proprioceptor_matches_the_fingers(run):
+    from poe.audio.excitation import ExcitationConfig
+    from poe.data import PoeDataset
+    from poe.data.gripper import GripperDataset
+    from poe.models.gripper import GripperProprioceptor
+    from poe.models.proprioceptor import Proprioceptor
+
+    fingers = [Proprioceptor.from_run(run / "slots_transfer" / f"finger_{i}" / "models" / "poe_m") for i in range(2)]
+    with GripperDataset(run / "data" / "slots_transfer") as g:
+        gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), poses=g.poses)
+        meshes = gp.meshes(g.audio(3), g.reference(3))
+        palm = gp.meshes_palm(g.audio(3), g.reference(3))
+        for i in range(2):
+            with PoeDataset(run / "data" / "slots_transfer" / f"separated_{i}.h5") as sep:
+                np.testing.assert_allclose(meshes[i], fingers[i].mesh(sep.audio(3), sep.reference(3)), atol=1e-9)
+            np.testing.assert_allclose(palm[i], g.poses[i].to_palm(meshes[i]))
+    with pytest.raises(ValueError, match=r"channels\[1\]: expected 6 channels \(finger 1's microphones\), got 5"):
+        GripperProprioceptor(fingers, channels=[range(6), range(6, 11)])
