@@ -15,7 +15,7 @@ from poe.cli import evaluate
 from poe.experiments import registry
 
 REPO = Path(__file__).resolve().parents[2]
-TASKS = ["table1", "arap_study", "table1_seeds", "beyond", "contact_table", "twin_sensitivity"]
+TASKS = ["table1", "arap_study", "table1_seeds", "beyond", "contact_table", "twin_sensitivity", "gripper_table"]
 CONFIG = {"table1_seeds": "table1_seeds", "twin_sensitivity": "twin_sensitivity"}
 
 
