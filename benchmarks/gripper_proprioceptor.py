@@ -3,7 +3,8 @@
 Loads finger i's POE-M from ``<runs>/finger_<i>/models/poe_m`` (a condition folder of
 ``poe-eval --config configs/gripper_table.yaml``) and plays the gripper dataset ``--data`` (that
 condition's re-synthesised recordings, un-gated) in time order: stateless calls (the evaluation's
-settings) and a warm-started stream (live use). Target: < 15 ms per frame for 3 fingers (issue 26).
+settings) and a warm-started stream (live use); wall and CPU time per frame (on a shared machine
+the CPU time is the better estimate of the idle-machine wall time). Target: < 15 ms per frame for 3 fingers (issue 26).
 
     python benchmarks/gripper_proprioceptor.py --runs runs/gripper_table/independent_transfer \
         --data runs/gripper_table/data/independent_transfer [--frames 60] [--scheme independent]
@@ -49,13 +50,15 @@ def main() -> None:
             gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme=args.scheme), poses=g.poses,
                                       stream=mode == "stream")
             gp.meshes(*clips[0])     # warm-up: anchor meshes, first (cold) stream frame
-            t = []
+            t, c = [], []
             for clip, ref in clips[1:]:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 gp.meshes(clip, ref)
                 t.append(time.perf_counter() - t0)
+                c.append(time.process_time() - c0)
             out[f"{mode}_ms_median"] = 1000 * float(np.median(t))
             out[f"{mode}_ms_mean"] = 1000 * float(np.mean(t))
+            out[f"{mode}_cpu_ms_median"] = 1000 * float(np.median(c))   # CPU time: less sensitive to a loaded machine
         print(json.dumps(out, indent=1))
 
 

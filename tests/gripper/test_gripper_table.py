@@ -51,12 +51,12 @@ def test_gripper_proprioceptor_matches_the_fingers(run):
     from poe.models.proprioceptor import Proprioceptor
 
     fingers = [Proprioceptor.from_run(run / "slots_transfer" / f"finger_{i}" / "models" / "poe_m") for i in range(2)]
-    with GripperDataset(run / "data" / "slots_transfer") as g:
+    with GripperDataset(run / "data" / "crosstalk_slots") as g:
         gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), poses=g.poses)
         meshes = gp.meshes(g.audio(3), g.reference(3))
         palm = gp.meshes_palm(g.audio(3), g.reference(3))
         for i in range(2):
-            with PoeDataset(run / "data" / "slots_transfer" / f"separated_{i}.h5") as sep:
+            with PoeDataset(run / "data" / "crosstalk_slots" / f"separated_{i}.h5") as sep:
                 np.testing.assert_allclose(meshes[i], fingers[i].mesh(sep.audio(3), sep.reference(3)), atol=1e-9)
             np.testing.assert_allclose(palm[i], g.poses[i].to_palm(meshes[i]))
     with pytest.raises(ValueError, match=r"channels\[1\]: expected 6 channels \(finger 1's microphones\), got 5"):

@@ -10,7 +10,6 @@ from pathlib import Path
 import numpy as np
 
 from ..data.gripper import GripperDataset
-from ..naming import slug
 
 __all__ = ["figure_and_benchmark", "object_mesh"]
 
@@ -66,8 +65,10 @@ def _bench(gp, g: GripperDataset, frames: np.ndarray) -> tuple[float, float]:
     return 1000 * float(np.median(t)), 1000 * float(np.median(ts[1:] or ts))
 
 
-def figure_and_benchmark(base: Path, gt, runs: dict, sim_cfg, out_dir: Path) -> dict:
-    """Draw ``gripper_meshes.png`` and time the GripperProprioceptor; returns the numbers."""
+def figure_and_benchmark(data_dir, gt, runs: dict, sim_cfg, out_dir: Path) -> dict:
+    """Draw ``gripper_meshes.png`` and time the GripperProprioceptor; returns the numbers.
+
+    ``data_dir(condition)`` is the folder of that condition's (un-gated) recordings."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -82,7 +83,7 @@ def figure_and_benchmark(base: Path, gt, runs: dict, sim_cfg, out_dir: Path) -> 
     N = sim_cfg.gripper.n_fingers
     fingers = [Proprioceptor.from_run(runs[(f"POE-M {cond.label}", i)]) for i in range(N)]
     ex = dataclasses.replace(sim_cfg.excitation, scheme=cond.scheme)
-    with GripperDataset(out_dir / "data" / slug(cond.label)) as g:
+    with GripperDataset(data_dir(cond)) as g:
         gp = GripperProprioceptor(fingers, excitation=ex, poses=g.poses)
         test = np.asarray(g.finger(0).split["test"])
         k = _pick(g, test)

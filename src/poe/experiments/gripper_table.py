@@ -31,7 +31,7 @@ from .registry import InputError, Task, register
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["GripperCondition", "GripperTableConfig", "run_gripper_table"]
+__all__ = ["GripperCondition", "GripperTableConfig", "run_gripper_table", "condition_data_dir"]
 
 
 @dataclass
@@ -90,12 +90,17 @@ class GripperTableConfig:
                                  f"got {c.scheme!r}")
 
 
+def condition_data_dir(out: Path, cond: GripperCondition) -> Path:
+    """Where the recordings of ``cond`` go: one folder per (cross-talk, scheme), shared by feature kinds."""
+    return out / "data" / f"{'crosstalk' if cond.crosstalk else 'alone'}_{cond.scheme}"
+
+
 def _condition_data(base: Path, cond: GripperCondition, sim_cfg, out: Path) -> list[Path]:
     """Finger files of ``cond``: re-synthesised audio, gated to the slot for ``slots``."""
     from ..sim.crosstalk import CrossTalkConfig
     from ..sim.gripper_generate import resynthesize_gripper
 
-    d = out / "data" / slug(cond.label)
+    d = condition_data_dir(out, cond)
     ct = dataclasses.replace(sim_cfg.crosstalk, enabled=cond.crosstalk)
     ex = dataclasses.replace(sim_cfg.excitation, scheme=cond.scheme)
     marker = d / "done.json"
@@ -194,7 +199,7 @@ def table_markdown(results: dict) -> str:
 def _figure_and_benchmark(base: Path, gt, runs, sim_cfg, out_dir: Path) -> dict:
     from .gripper_figure import figure_and_benchmark
 
-    return figure_and_benchmark(base, gt, runs, sim_cfg, out_dir)
+    return figure_and_benchmark(lambda cond: condition_data_dir(out_dir, cond), gt, runs, sim_cfg, out_dir)
 
 
 def _run_task(cfg, ds, out_dir: Path, progress: bool) -> dict:
