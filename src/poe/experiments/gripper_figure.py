@@ -98,10 +98,10 @@ def figure_and_benchmark(data_dir, gt, runs: dict, sim_cfg, out_dir: Path) -> di
                                               (f"POE-M, {cond.label}", pred, faces)]):
         ax = fig.add_subplot(1, 2, col + 1, projection="3d")
         for i, V in enumerate(meshes):
-            ax.plot_trisurf(V[:, 0], V[:, 1], V[:, 2], triangles=F, color=f"C{i}", alpha=0.6, linewidth=0)
-        if obj is not None:
+            ax.plot_trisurf(V[:, 0], V[:, 1], V[:, 2], triangles=F, color=f"C{i}", alpha=0.3, linewidth=0)
+        if obj is not None:   # drawn last and opaque: matplotlib does not depth-sort across surfaces
             ax.plot_trisurf(obj.vertices[:, 0], obj.vertices[:, 1], obj.vertices[:, 2], triangles=obj.faces,
-                            color="0.3", alpha=0.5, linewidth=0)
+                            color="red", alpha=0.9, linewidth=0)
         ax.set_title(f"{title} (sample {k})")
         ax.set_box_aspect((1, 1, 1.4))
         ax.set_xlim(-60, 60), ax.set_ylim(-60, 60), ax.set_zlim(0, 120)
