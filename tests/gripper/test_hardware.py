@@ -51,3 +51,11 @@ def test_one_bus_of_2n_servos_on_the_emulator():
         emu.stop()
     with pytest.raises(ValueError, match=r"audio.channel_maps: expected 2 microphone maps \(one per finger\), got 3"):
         GripperHardwareConfig(gripper=GripperConfig(n_fingers=2))
+
+
+def test_simulate_gripper_cli_one_line_error(capsys):
+    from poe.cli import simulate_gripper
+
+    assert simulate_gripper.main(["--config", "configs/sim/gripper_tiny.yaml", "gripper.n_fingerz=2"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("poe-simulate-gripper: error: unknown key 'gripper.n_fingerz'") and err.count("\n") == 1
