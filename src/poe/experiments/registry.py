@@ -34,6 +34,7 @@ TASK_MODULES = {
     "contact_table": "poe.experiments.contact_table",
     "twin_sensitivity": "poe.experiments.sensitivity",
     "high_rate": "poe.experiments.high_rate",
+    "gripper_table": "poe.experiments.gripper_table",
 }
 
 _TASKS: dict[str, Task] = {}
