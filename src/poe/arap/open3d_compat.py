@@ -61,10 +61,8 @@ def libigl_arap(vertices, faces, handle_ids, handle_positions, *, max_iters: int
 
     Parameters
     ----------
-    vertices : (n, 3) float
-    faces : (m, 3) int
-    handle_ids : (k,) int
-    handle_positions : (k, 3) float
+    vertices, faces, handle_ids, handle_positions
+        As in :func:`open3d_deform`: ``(n, 3)`` float, ``(m, 3)`` int, ``(k,)`` int, ``(k, 3)`` float.
     max_iters : int
         libigl runs exactly this many iterations.
     energy : {"spokes", "spokes_and_rims"}

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import importlib
 
+from . import chamfer
 from .chamfer import (
     as_cloud,
     bidirectional_chamfer,
@@ -46,12 +47,7 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "as_cloud",
-    "nearest_distances",
-    "unidirectional_chamfer",
-    "bidirectional_chamfer",
-    "max_nearest_distance",
-    "hausdorff",
+    *chamfer.__all__,
     "METRICS",
     "evaluate_predictions",
     "summarize",
