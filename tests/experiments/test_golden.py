@@ -1,7 +1,11 @@
 """Every number of Table I, the contact table and the sensitivity map is what the code before the
-task-registry refactor (issue 24; main at c9595d0) computed on the same data.
+task-registry refactor (issue 24) computed on the same data.
 
-``golden/golden.json`` was written by ``golden/record.py`` with that code. The datasets are
+``golden/golden.json`` was written by ``golden/record.py``. Last recording (issue 24's re-record
+after issue 22's twin): at 45448c7 (main after the sim and arap merges, before the train, feat and
+exp merges) with issue 23's torch seeding of ``fit`` patched in, every number equals the code after
+the refactor bit for bit; at f1a6fa1 (the sim branch alone, seeding patched in) Table I's POE-M rows
+differ in the last digit (<= 3e-15 relative: the arap branch's per-frame Anderson dot products). The datasets are
 remade here (the tiny twin, the contact test file, the two grid points) and must have the
 recorded content hash (:func:`poe.experiments.fingerprint.content_hash`: the arrays, not the
 file's bytes, which hold the writing time); when the twin itself changes (poe.sim), the test is skipped with the

@@ -1,11 +1,15 @@
 """Record the golden numbers of Table I, the contact table and the sensitivity map (issue 24).
 
-Run once with the code *before* a refactor (here: main at c9595d0), from the repository root::
+Run once with the code *before* a refactor, from the repository root of a checkout of that code
+(e.g. ``git worktree add ../old <commit>``, copy this file there)::
 
-    PYTHONPATH=/work/main/src python tests/experiments/golden/record.py /work/wt/exp/tests/experiments/golden
+    PYTHONPATH=$PWD/src python tests/experiments/golden/record.py tests/experiments/golden
 
-It writes the datasets the numbers come from (so later twin changes cannot move them) and
-``golden.json``; ``tests/experiments/test_golden.py`` recomputes every number with the current code.
+It writes ``golden.json`` and the datasets the numbers come from (``tiny.h5``, ``contact.h5``,
+``sens_point*.h5``: not committed; the test remakes them and checks their content hash);
+``tests/experiments/test_golden.py`` recomputes every number with the current code. Every task runs
+through ``poe-eval`` (``poe.cli.evaluate.main``), which both the code before and after the task
+registry (issue 24) dispatch, so the same file records with either.
 """
 
 from __future__ import annotations
@@ -37,7 +41,10 @@ def main(dest: Path) -> None:
 
     torch.set_num_threads(1)
     sys.path.insert(0, str(REPO / "tests"))
-    from models.test_contact import make_contact_dataset  # noqa: E402  (moved to tests/contact/ later)
+    try:
+        from contact.test_estimator import make_contact_dataset
+    except ImportError:  # before issue 24 the contact tests lived in tests/models/
+        from models.test_contact import make_contact_dataset
 
     from poe.sim.testing import tiny_dataset
 
@@ -50,20 +57,16 @@ def main(dest: Path) -> None:
     from poe.cli import evaluate
 
     ov = [f"data.path={dest / 'tiny.h5'}", f"out_dir={work}", "table1.figure_samples=0",
-          "table1.bootstrap_resamples=500", "table1.train_overrides=[" + ", ".join(FAST) + "]"]
+          "table1.bootstrap_resamples=500", *_min_samples("table1."),
+          "table1.train_overrides=[" + ", ".join(FAST) + "]"]
     assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "--no-progress", *ov]) == 0
     golden["table1"] = table1_numbers(json.loads((work / "table1" / "results.json").read_text()))
     make_contact_dataset(dest / "contact.h5", n=120)
-    from poe.config import load_config
-    from poe.experiments.contact_table import ContactTableConfig, run_contact_table
-
-    cfg = load_config(ContactTableConfig, str(REPO / "configs/contact_table.yaml"),
-                      [f"data.path={dest / 'contact.h5'}", f"out_dir={work}", "name=ct", *CONTACT])
-    res, _ = run_contact_table(cfg, progress=False)
-    golden["contact_table"] = json.loads(json.dumps({k: res[k] for k in ("rows", "ablation", "paired", "reference")},
-                                                    default=float))
+    assert evaluate.main(["--config", str(REPO / "configs/contact_table.yaml"), "--no-progress",
+                          f"data.path={dest / 'contact.h5'}", f"out_dir={work}", "name=ct", *CONTACT]) == 0
+    res = json.loads((work / "ct" / "results.json").read_text())
+    golden["contact_table"] = {k: res[k] for k in ("rows", "ablation", "paired", "reference")}
     for r in golden["contact_table"]["rows"].values():
-        r.get("fit", {}).pop("fit_seconds", None)
         r.pop("fit", None)
     golden["sensitivity"] = sensitivity(dest, work)
     # content hashes of the four files: poe.experiments.fingerprint.content_hash (added by the refactor;
@@ -80,16 +83,27 @@ def main(dest: Path) -> None:
     shutil.rmtree(work, ignore_errors=True)
 
 
+def _min_samples(prefix: str) -> list[str]:
+    """``[prefix + "min_samples=1"]`` where Table I has the small-sample rule (issue 23), else ``[]``:
+    with one sample enough, a verdict is what the code before the rule printed."""
+    from dataclasses import fields
+
+    from poe.experiments import config
+
+    section = getattr(config, "Table1Config", None)
+    return [f"{prefix}min_samples=1"] if section and "min_samples" in {f.name for f in fields(section)} else []
+
+
 def sensitivity(dest: Path, work: Path) -> dict:
     """The 2-point grid of tests/experiments/test_sensitivity.py; its point datasets are copied."""
     import os
 
     import yaml
 
-    from poe.experiments.sensitivity import main as sens_main
+    from poe.cli import evaluate
 
     cfg = yaml.safe_load((REPO / "configs/twin_sensitivity.yaml").read_text())
-    cfg["out_dir"] = str(work / "runs")
+    cfg["out_dir"] = "runs"  # relative to the working folder (the test sets its own)
     cfg["data"] = {"sim_config": str(REPO / "configs/sim/tiny.yaml"), "workers": 1,
                    "sim_overrides": ["n_samples=16", "trajectory.samples_per_trajectory=8", "camera.n_points=300",
                                      "contact.episode_probability=1.0"]}
@@ -97,11 +111,12 @@ def sensitivity(dest: Path, work: Path) -> dict:
                               factors=[{"key": "acoustics.nuisance_scale", "label": "nuisance", "levels": [0.0, 2.0]}])
     cfg["table1"]["rows"] = [{**r, "config": str(REPO / r["config"])} for r in cfg["table1"]["rows"][:2]]
     cfg["table1"].update(bootstrap_resamples=200, floors=False)
-    (work / "sens.yaml").write_text(yaml.safe_dump(cfg))
+    (work / "sens.yaml").write_text(yaml.safe_dump({**cfg, "table1": {**cfg["table1"], **(
+        {"min_samples": 1} if _min_samples("") else {})}}))
     old = os.getcwd()
     os.chdir(work)
     try:
-        assert sens_main(["--config", str(work / "sens.yaml"), "--no-progress"]) == 0
+        assert evaluate.main(["--config", str(work / "sens.yaml"), "--no-progress"]) == 0
     finally:
         os.chdir(old)
     res = json.loads((work / "runs" / "twin_sensitivity" / "results.json").read_text())
