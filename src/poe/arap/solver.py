@@ -32,22 +32,22 @@ Default scheme (a descent method: the energy never increases):
 smoothed_alpha=lam)`` step for step (see :mod:`poe.arap.open3d_compat`).
 
 Both schemes run on batches of frames (:mod:`poe.arap.iteration`), through the kernels of
-:mod:`poe.arap.kernels`. (Over 450 lines: the one class, its set-up and its documented public
-surface belong together; the iteration pieces live in :mod:`poe.arap.kernels`.)
+:mod:`poe.arap.kernels`; the result type and the packing of targets and results are in
+:mod:`poe.arap.frames`.
 """
 
 from __future__ import annotations
 
 import logging
 import warnings
-from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse.csgraph as csgraph
 
+from .frames import ARAPResult, check_options, check_solve_args, concatenate, pack_targets, unpack_result
 from .iteration import solve_default, solve_open3d
 from .kernels import IterationKernels, frame_dot
-from .linalg import FACTORIZATIONS, factorize, one_blas_thread
+from .linalg import factorize, one_blas_thread
 from .mesh import connected_parts, edge_graph, mesh_edges, prepare_mesh, validate_handles, validate_positions
 from .operators import ARAPOperators, sparse_times_dense
 from .polar import quaternions_to_rotations
@@ -57,44 +57,9 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["ARAPResult", "SmoothedARAP", "deform"]
 
-_COMPAT = (None, "open3d")
 # a batch is solved in groups of about this many cells (frames x vertices): measured here, the
 # rotation fit of 64 frames x 2k cells in one go took 2.4x as long per cell as in groups of 4 frames
 _BATCH_CELLS = 8192
-_ROTATION_WEIGHTS = ("valence", "cotangent", "uniform")
-
-
-@dataclass
-class ARAPResult:
-    """Result of an ARAP solve (one frame, or a batch of ``B`` frames: then every field has a
-    leading frame axis).
-
-    Attributes
-    ----------
-    vertices : (n, 3) float64, or (B, n, 3)
-        Deformed positions (handles exactly at their targets; :attr:`unconstrained_ids` at rest).
-    rotations : (n, 3, 3) float64, or (B, n, 3, 3)
-        Rotation of each vertex cell from the last local step.
-    energies : (iterations,) float64, or (B, max iterations) with NaN after a frame stopped
-        Full energy (ARAP plus smoothing term) after each iteration.
-    iterations : int, or (B,) int64
-        Iterations run.
-    converged : bool, or (B,) bool
-        Whether the relative energy decrease fell to ``tol`` or below.
-    unconstrained_ids : (u,) int64
-        Vertices of the parts of the mesh that have no handle (left at rest, see
-        :class:`SmoothedARAP`); empty when every part has one.
-    extra : dict
-        Diagnostics (``"anderson_rejected"``: accelerated steps that were rejected, per frame).
-    """
-
-    vertices: np.ndarray
-    rotations: np.ndarray
-    energies: np.ndarray
-    iterations: int | np.ndarray
-    converged: bool | np.ndarray
-    unconstrained_ids: np.ndarray = field(default_factory=lambda: np.empty(0, dtype=np.int64))
-    extra: dict = field(default_factory=dict)
 
 
 class SmoothedARAP:
@@ -178,7 +143,7 @@ class SmoothedARAP:
 
     def __init__(self, vertices, faces, handle_ids, *, lam: float = 5e-4, compat: str | None = None,
                  rotation_weights: str = "valence", factorization: str = "auto", weight_floor: float = 1e-4):
-        _check_options(compat, rotation_weights, factorization)
+        check_options(compat, rotation_weights, factorization)
         lam, weight_floor = float(lam), float(weight_floor)
         if not np.isfinite(lam) or lam < 0:
             raise ValueError(f"lam: expected a finite number >= 0, got {lam}")
@@ -355,8 +320,8 @@ class SmoothedARAP:
         ARAPResult
             With a leading frame axis on every field for a batch.
         """
-        T, B, batched = self._targets(handle_positions)
-        max_iters, tol, anderson = _check_solve_args(max_iters, tol, anderson, callback)
+        T, B, batched = pack_targets(handle_positions, len(self.handle_ids), self._pinned_rest)
+        max_iters, tol, anderson = check_solve_args(max_iters, tol, anderson, callback)
         if batched and warm_start:
             raise ValueError("warm_start: not available for a batch (each frame starts from the rest pose or initial)")
         if batched and callback is not None:
@@ -367,7 +332,7 @@ class SmoothedARAP:
             P0 = None if initial is None else np.asarray(initial)
             parts = [self.solve(hp[i:i + chunk], max_iters=max_iters, tol=tol, anderson=anderson,
                                 initial=None if P0 is None else P0[i:i + chunk]) for i in range(0, B, chunk)]
-            return _concatenate(parts)
+            return concatenate(parts)
         with one_blas_thread:  # SuperLU's multi-column kernels: threads slow them down (linalg)
             return self._solve(T, B, batched, initial, warm_start, max_iters, tol, anderson, callback)
 
@@ -382,7 +347,7 @@ class SmoothedARAP:
             if callback is not None:
                 raise ValueError("callback: not supported with compat='open3d'")
             X, energies = solve_open3d(kern, X, T, LPh, chh, max_iters)
-            return self._result(X, energies, np.zeros(B, dtype=bool), None, batched)
+            return unpack_result(X, ops, energies, np.zeros(B, dtype=bool), None, batched, self.unconstrained_ids)
         q0 = self._start(X, T, initial, warm_start, batched)
         X, energies, converged, rejected, q_final = solve_default(kern, X, q0, LPh, chh, max_iters, tol,
                                                                   anderson, callback)
@@ -390,30 +355,7 @@ class SmoothedARAP:
             streaming = self._last is not None and initial is None and warm_start
             self._prev_q = self._last[1] if streaming else None
             self._last = (X, q_final)
-        return self._result(X, energies, converged, rejected, batched)
-
-    def _targets(self, handle_positions):
-        """Targets as ``(k + u, 3B)`` buffer columns (the unconstrained vertices at rest)."""
-        k = len(self.handle_ids)
-        t = np.asarray(handle_positions)
-        batched = t.ndim == 3
-        if batched:
-            if t.shape[1:] != (k, 3) or t.shape[0] == 0:
-                raise ValueError(f"handle_positions: expected shape (B, {k}, 3) with B >= 1 (one row per "
-                                 f"handle id), got {t.shape}")
-            B = t.shape[0]
-            if np.issubdtype(t.dtype, np.number) and not np.isfinite(t).all():
-                bad = np.flatnonzero(~np.isfinite(t).all(axis=(1, 2)))
-                raise ValueError(f"handle_positions: contains NaN or inf (frames {bad[:10].tolist()})")
-            t = validate_positions("handle_positions", t.reshape(B * k, 3), B * k)
-            T = t.reshape(B, k, 3).transpose(1, 0, 2).reshape(k, 3 * B)
-        else:
-            if t.ndim != 2 or t.shape != (k, 3):
-                raise ValueError(f"handle_positions: expected shape ({k}, 3) (one row per handle id), got {t.shape}")
-            B, T = 1, validate_positions("handle_positions", t, k)
-        if len(self._pinned_rest):
-            T = np.vstack([T, np.tile(self._pinned_rest, (1, B))])
-        return T, B, batched
+        return unpack_result(X, ops, energies, converged, rejected, batched, self.unconstrained_ids)
 
     def _start(self, X, T, initial, warm_start, batched):
         """Start positions and rotations in ``X``; returns their quaternions when known (warm)."""
@@ -450,62 +392,6 @@ class SmoothedARAP:
         """Forget the previous solutions (the next ``warm_start=True`` solve starts from the rest pose)."""
         self._last = None
         self._prev_q = None
-
-    def _result(self, X, energies, converged, rejected, batched) -> ARAPResult:
-        ops, n = self.operators, self.n
-        B = X.shape[1] // 3
-        if not np.isfinite(X).all():
-            raise FloatingPointError("ARAP produced non-finite values; check the mesh and handle positions")
-        V = X[:n].reshape(n, B, 3)[ops.iperm].transpose(1, 0, 2)
-        # (B, n, a, b): one contiguous transpose, then the gather (a copy) in the original order
-        R = np.ascontiguousarray(X[n:].reshape(3, n, B, 3).transpose(2, 1, 3, 0))[:, ops.iperm]
-        iterations = np.isfinite(energies).sum(axis=1)
-        extra = {} if rejected is None else {"anderson_rejected": rejected if batched else int(rejected[0])}
-        if batched:
-            return ARAPResult(vertices=np.ascontiguousarray(V), rotations=R, energies=energies,
-                              iterations=iterations, converged=converged, unconstrained_ids=self.unconstrained_ids,
-                              extra=extra)
-        return ARAPResult(vertices=np.ascontiguousarray(V[0]), rotations=R[0],
-                          energies=energies[0].copy(), iterations=int(iterations[0]), converged=bool(converged[0]),
-                          unconstrained_ids=self.unconstrained_ids, extra=extra)
-
-
-def _concatenate(parts: list[ARAPResult]) -> ARAPResult:
-    """One batch result from the results of consecutive groups of frames."""
-    width = max(p.energies.shape[1] for p in parts)
-    energies = np.concatenate([np.pad(p.energies, ((0, 0), (0, width - p.energies.shape[1])),
-                                      constant_values=np.nan) for p in parts])
-    extra = {}
-    if "anderson_rejected" in parts[0].extra:
-        extra["anderson_rejected"] = np.concatenate([p.extra["anderson_rejected"] for p in parts])
-    return ARAPResult(vertices=np.concatenate([p.vertices for p in parts]),
-                      rotations=np.concatenate([p.rotations for p in parts]), energies=energies,
-                      iterations=np.concatenate([p.iterations for p in parts]),
-                      converged=np.concatenate([p.converged for p in parts]),
-                      unconstrained_ids=parts[0].unconstrained_ids, extra=extra)
-
-
-def _check_options(compat, rotation_weights, factorization) -> None:
-    if compat not in _COMPAT:
-        raise ValueError(f"compat: expected None or 'open3d', got {compat!r}")
-    if rotation_weights not in _ROTATION_WEIGHTS:
-        raise ValueError(f"rotation_weights: expected one of {_ROTATION_WEIGHTS}, got {rotation_weights!r}")
-    if factorization not in FACTORIZATIONS:
-        raise ValueError(f"factorization: expected one of {FACTORIZATIONS}, got {factorization!r}")
-
-
-def _check_solve_args(max_iters, tol, anderson, callback):
-    if callback is not None and not callable(callback):
-        raise ValueError(f"callback: expected a callable or None, got {type(callback).__name__}")
-    if isinstance(max_iters, bool) or not isinstance(max_iters, (int, np.integer)) or max_iters < 1:
-        raise ValueError(f"max_iters: expected an integer >= 1, got {max_iters!r}")
-    tol = float(tol)
-    if not np.isfinite(tol) or tol < 0:
-        raise ValueError(f"tol: expected a finite number >= 0, got {tol}")
-    if isinstance(anderson, bool) or not isinstance(anderson, (int, np.integer)) or anderson < 0:
-        raise ValueError(f"anderson: expected an integer >= 0, got {anderson!r}")
-    return int(max_iters), tol, int(anderson)
-
 
 def deform(vertices, faces, handle_ids, handle_positions, *, lam: float = 5e-4, max_iters: int = 50,
            tol: float = 1e-6, compat: str | None = None, rotation_weights: str = "valence",
