@@ -70,6 +70,7 @@ class ElasticBody:
         self._B = B.reshape(len(tets), 9, 12)
         self._BT_vol = np.transpose(self._B, (0, 2, 1)) * self.volumes[:, None, None]
         self._build_pattern()
+        self._last_F: tuple | None = None  # (x bytes, (dtype, shape), F, J) of the last x
 
     @property
     def n_nodes(self) -> int:
@@ -95,10 +96,22 @@ class ElasticBody:
         """F (q, 3, 3) for deformed node positions ``x`` (p, 3)."""
         return np.einsum("qai,qaj->qij", x[self.tets], self.shape_gradients)
 
-    def energy(self, x: np.ndarray) -> float:
-        """Total strain energy (N mm); ``inf`` if any element is inverted."""
+    def _gradients_and_jacobians(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``F`` (q, 3, 3) and ``J = det F`` (q,) of ``x``, remembered for the last ``x`` (bit for bit):
+        the equilibrium solver asks for them three times at each accepted point (the line search's
+        mesh check and energy, then the next Newton step's forces). Read-only results."""
+        x = np.asarray(x)
+        key = x.tobytes()
+        if self._last_F is not None and self._last_F[0] == key and self._last_F[1] == (x.dtype, x.shape):
+            return self._last_F[2], self._last_F[3]
         F = self.deformation_gradients(x)
         J = np.linalg.det(F)
+        self._last_F = (key, (x.dtype, x.shape), F, J)
+        return F, J
+
+    def energy(self, x: np.ndarray) -> float:
+        """Total strain energy (N mm); ``inf`` if any element is inverted."""
+        F, J = self._gradients_and_jacobians(x)
         if np.any(J <= 0):
             return np.inf
         lnJ = np.log(J)
@@ -107,7 +120,7 @@ class ElasticBody:
 
     def min_jacobian(self, x: np.ndarray) -> float:
         """Smallest det F over the elements (<= 0 means an inverted element)."""
-        return float(np.linalg.det(self.deformation_gradients(x)).min())
+        return float(self._gradients_and_jacobians(x)[1].min())
 
     def gradient_hessian(self, x: np.ndarray, hessian: bool = True,
                          project: bool = False) -> tuple[np.ndarray, sp.csr_matrix | None]:
@@ -121,8 +134,7 @@ class ElasticBody:
             Tangent stiffness; with ``project=True`` each element's 9 x 9 tangent is projected
             onto the PSD cone (robust far from equilibrium, but only linearly convergent).
         """
-        F = self.deformation_gradients(x)
-        J = np.linalg.det(F)
+        F, J = self._gradients_and_jacobians(x)
         if np.any(J <= 0):
             raise ValueError(f"deformation: {int((J <= 0).sum())} inverted elements")
         Finv = np.linalg.inv(F)
