@@ -5,24 +5,13 @@ for the last node positions."""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from poe.finger import default_finger
 from poe.sim.equilibrium import _Orderings, solve_equilibrium
 from poe.sim.fem import ElasticBody
-from poe.sim.tendons import Cable
 
-
-@pytest.fixture(scope="module")
-def finger_fem():
-    f = default_finger()
-    nodes, tets = f.volume_mesh(6.0)
-    body = ElasticBody(nodes, tets, 0.5, 0.45)
-    free = np.repeat(nodes[:, 2] > 1e-6, 3)
-    cables = [Cable(nodes, tets, p) for p in f.tendon_paths]
-    return nodes, tets, body, free, cables
+from .test_fem import finger_fem  # noqa: F401  (the module-scoped fixture: default finger, 6 mm tets)
 
 
 def _tangent(body, x, free):
@@ -33,7 +22,7 @@ def _tangent(body, x, free):
 
 
 def test_cached_ordering_factorises_bit_for_bit(finger_fem):
-    nodes, _, body, free, _ = finger_fem
+    nodes, body, free, _ = finger_fem
     rng = np.random.default_rng(0)
     x1 = nodes + 0.05 * rng.standard_normal(nodes.shape)
     x2 = nodes + 0.05 * rng.standard_normal(nodes.shape)   # same pattern, other values
@@ -56,7 +45,8 @@ def test_cached_ordering_factorises_bit_for_bit(finger_fem):
 
 
 def test_remembered_deformation_gradients_change_nothing(finger_fem):
-    nodes, tets, body, free, _ = finger_fem
+    nodes, body, free, _ = finger_fem
+    tets = body.tets
     fresh = ElasticBody(nodes, tets, 0.5, 0.45)
     rng = np.random.default_rng(1)
     x = nodes + 0.05 * rng.standard_normal(nodes.shape)
@@ -72,7 +62,7 @@ def test_remembered_deformation_gradients_change_nothing(finger_fem):
 
 def test_equilibrium_with_caches_equals_a_cold_solve(finger_fem):
     """Two identical solves, the second on warm caches (the ordering and the last F), agree bit for bit."""
-    nodes, tets, body, free, cables = finger_fem
+    nodes, body, free, cables = finger_fem
     first = solve_equilibrium(body, nodes, free, cables, targets=np.array([2.0, 0.0, 0.0, 0.0]))
     second = solve_equilibrium(body, nodes, free, cables, targets=np.array([2.0, 0.0, 0.0, 0.0]))
     assert first.converged and first.iterations == second.iterations
