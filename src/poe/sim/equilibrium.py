@@ -110,57 +110,11 @@ def _gradient_hessian(body, x, cables, targets, stiff, contacts, project):
     return g, A, taut, grads
 
 
-class _PermutedLU:
-    """``splu`` of ``M[:, perm]`` with the natural order, solving ``M x = b`` (``x[perm] = z``)."""
-
-    def __init__(self, lu, perm: np.ndarray):
-        self.lu, self.perm = lu, perm
-
-    def solve(self, b: np.ndarray) -> np.ndarray:
-        z = self.lu.solve(b)
-        x = np.empty_like(z)
-        x[self.perm] = z
-        return x
-
-
-class _Orderings:
-    """SuperLU factorisations that compute each sparsity pattern's column ordering once.
-
-    ``factor(M)`` equals ``splu(M, permc_spec="MMD_AT_PLUS_A")`` bit for bit: the ordering depends
-    on the pattern alone, and the final column order SuperLU uses (the minimum-degree order
-    followed by the postorder of its elimination tree, ``lu.perm_c``) is applied to the columns
-    beforehand; the natural-order factorisation of the permuted matrix then runs the same
-    operations (its own ``perm_c`` must come out as the identity, else it is not used). The
-    ordering was about a quarter of each factorisation's time on the default twin. Per process,
-    the last ``size`` patterns (a trajectory's contact and slack-cable changes switch between few).
-    """
-
-    def __init__(self, size: int = 8):
-        self.size = size
-        self._perms: dict[tuple, np.ndarray] = {}
-
-    def factor(self, M: sp.csc_matrix):
-        key = (M.shape, M.indptr.tobytes(), M.indices.tobytes())
-        perm = self._perms.get(key)
-        if perm is not None:
-            lu = spla.splu(M[:, perm], permc_spec="NATURAL")
-            if np.array_equal(lu.perm_c, np.arange(M.shape[1])):
-                return _PermutedLU(lu, perm)
-        lu = spla.splu(M, permc_spec="MMD_AT_PLUS_A")
-        if len(self._perms) >= self.size:
-            self._perms.pop(next(iter(self._perms)))
-        self._perms[key] = np.argsort(lu.perm_c)
-        return lu
-
-
-_ORDERINGS = _Orderings()
-
-
 def _newton_step(A, gf, free_idx, cable_grads, cable_stiff) -> np.ndarray:
     """Solve ``(A_ff + sum_c k_c dl_c dl_c^T) y = gf`` on the free dofs (SuperLU for ``A_ff``,
     Woodbury for the cables' rank-one terms)."""
     K = A[free_idx][:, free_idx].tocsc()
-    lu = _ORDERINGS.factor(K + sp.identity(K.shape[0], format="csc") * 1e-10)
+    lu = spla.splu(K + sp.identity(K.shape[0], format="csc") * 1e-10, permc_spec="MMD_AT_PLUS_A")
     y = lu.solve(gf)
     if cable_grads:  # Woodbury for the rank-one terms k_c dl_c dl_c^T
         G = np.stack([gl[free_idx] for gl in cable_grads], axis=1)
