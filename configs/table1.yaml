@@ -16,6 +16,7 @@ table1:
   train_overrides: []
   claims: [{kind: paper}]          # the paper's claims; or e.g. {kind: lower_mean, a: POE-M, b: Position-KNN}
   min_samples: 20                  # fewer test samples per group (or in the worst 5 %): "not enough data"
+  workers: 2                       # POE-M's three rows (train.threads: 1) trained and scored in 2 worker processes beside the others: the same numbers
   rows:
     - {label: Position-KNN, input: servo positions, config: configs/position_knn.yaml, paper_mean: 5.67, paper_max: 20.21}
     - {label: POE-KNN, input: audio (all mics), config: configs/poe_knn.yaml, paper_mean: 5.93, paper_max: 17.02}

@@ -22,7 +22,7 @@ import os
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-__all__ = ["BACKENDS", "THREAD_VARS", "limited_threads", "run_jobs", "worker_count"]
+__all__ = ["BACKENDS", "THREAD_VARS", "limited_threads", "process_pool", "run_jobs", "worker_count"]
 
 #: The executors :func:`run_jobs` knows.
 BACKENDS = ("process", "ray")
@@ -72,13 +72,23 @@ def _ray_jobs(fn, jobs, workers: int, purpose: str):
             yield pending.pop(ref), ray.get(ref)
 
 
-def _process_jobs(fn, jobs, workers: int, threads: int | None, in_flight: int | None):
+@contextlib.contextmanager
+def process_pool(workers: int, threads: int | None = None):
+    """A ``spawn`` process pool of ``workers`` processes (BLAS / OpenMP threads as in :func:`run_jobs`),
+    for callers that submit jobs and go on with their own work (``pool.submit(fn, *args)``)."""
     import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures import ProcessPoolExecutor
+
+    with limited_threads(threads), ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        yield pool
+
+
+def _process_jobs(fn, jobs, workers: int, threads: int | None, in_flight: int | None):
+    from concurrent.futures import FIRST_COMPLETED, wait
 
     limit = len(jobs) if in_flight is None else max(1, int(in_flight))
     queue = list(enumerate(jobs))
-    with limited_threads(threads), ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    with process_pool(workers, threads) as pool:
         futures = {}
         while queue or futures:
             while queue and len(futures) < limit:

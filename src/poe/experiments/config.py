@@ -117,6 +117,11 @@ class Table1Config:
     min_samples : int
         A claim is ``not enough data`` when a compared group has fewer samples (or, for a tail
         statistic, fewer in its worst 5 %).
+    workers : int
+        Processes that train and score, beside this one, the rows whose training config pins
+        ``train.threads: 1`` (POE-M's: their scoring, ARAP on every test sample, is most of their
+        time), while this process does the others (1: every row here, in order). Every number is
+        the same either way (each row seeds itself; tested on the tiny twin).
     """
 
     rows: list[TableRow] = field(default_factory=default_rows)
@@ -127,8 +132,11 @@ class Table1Config:
     bootstrap_resamples: int = 10_000
     claims: list[ClaimSpec] = field(default_factory=lambda: [ClaimSpec()])
     min_samples: int = 20
+    workers: int = 1
 
     def __post_init__(self) -> None:
+        if isinstance(self.workers, bool) or not isinstance(self.workers, int) or self.workers < 1:
+            raise ValueError(f"table1.workers must be an int >= 1, got {self.workers!r}")
         labels = {r.label for r in self.rows}
         for c in self.claims:
             unknown = [x for x in (c.a, c.b) if x and x not in labels]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import time
@@ -14,6 +15,7 @@ from ..data import PoeDataset
 from ..eval import evaluate_predictions, summarize
 from ..eval.bootstrap import worst_fraction_mean
 from ..naming import slug as _slug
+from ..parallel import process_pool
 from .claims import check_claims
 from .config import Table1Config, TableRow
 from .registry import Task, register
@@ -42,22 +44,86 @@ def train_or_reuse(row: TableRow, extra_overrides: list[str], ds: PoeDataset, ru
     model, summary (dict), reused (bool)
     """
     from ..models import load
-    from ..models.config import RunConfig
-    from ..models.train import run_config_hash, train_run
+    from ..models.train import train_run
 
-    quiet = [] if progress else ["train.progress=false"]
-    cfg = load_config(RunConfig, row.config, [*row.overrides, *extra_overrides, *quiet, f"name={run_dir.name}"])
-    summary_path, split_path = run_dir / "summary.json", run_dir / "split.json"
-    if summary_path.is_file() and split_path.is_file():
-        summary = json.loads(summary_path.read_text())
-        if (summary.get("config_hash") == run_config_hash(cfg) and summary.get("dataset") == str(ds.path)
-                and json.loads(split_path.read_text()).get("train_sha256") == _split_key(ds)):
-            logger.info("%s: reusing finished run %s", row.label, run_dir)
-            return load(run_dir), summary, True
+    cfg = _row_config(row, extra_overrides, run_dir, progress)
+    summary = _finished_run(cfg, ds, run_dir)
+    if summary is not None:
+        logger.info("%s: reusing finished run %s", row.label, run_dir)
+        return load(run_dir), summary, True
+    if (run_dir / "summary.json").is_file():
         logger.info("%s: run %s is stale (config, dataset or split changed); retraining", row.label, run_dir)
     model, summary = train_run(cfg, ds, run_dir)
+    split_path = run_dir / "split.json"
     split_path.write_text(json.dumps({"train_sha256": _split_key(ds), "n_train": int(len(ds.split["train"]))}))
     return model, summary, False
+
+
+def _row_config(row: TableRow, extra_overrides: list[str], run_dir: Path, progress: bool):
+    """The resolved training config (:class:`poe.models.config.RunConfig`) of ``row``."""
+    from ..models.config import RunConfig
+
+    quiet = [] if progress else ["train.progress=false"]
+    return load_config(RunConfig, row.config, [*row.overrides, *extra_overrides, *quiet, f"name={run_dir.name}"])
+
+
+def _finished_run(cfg, ds: PoeDataset, run_dir: Path) -> dict | None:
+    """The summary of the finished run in ``run_dir`` when it has ``cfg``'s hash, ``ds`` and its
+    training split; else None."""
+    from ..models.train import run_config_hash
+
+    summary_path, split_path = run_dir / "summary.json", run_dir / "split.json"
+    if not (summary_path.is_file() and split_path.is_file()):
+        return None
+    summary = json.loads(summary_path.read_text())
+    if (summary.get("config_hash") == run_config_hash(cfg) and summary.get("dataset") == str(ds.path)
+            and json.loads(split_path.read_text()).get("train_sha256") == _split_key(ds)):
+        return summary
+    return None
+
+
+def _scored_row(row: TableRow, cfg: Table1Config, ds: PoeDataset, observed, contact, renderer, floor_cache: dict,
+                run_dir: Path, fig_pos, progress: bool) -> dict:
+    """Train (or reuse) ``row`` and score it on the test split: ``{"values", "floors", "predictions"
+    (at ``fig_pos``), "result"}``."""
+    test = ds.split["test"]
+    model, summary, reused = train_or_reuse(row, cfg.train_overrides, ds, run_dir, progress=progress)
+    model = _whole_training_split(model, ds, row.label)
+    t0 = time.perf_counter()
+    predicted = predict_points(model, ds, test, cfg.n_points)
+    predict_s = time.perf_counter() - t0
+    values = evaluate_predictions(observed, predicted)
+    if not np.all(np.isfinite(values)):
+        raise ValueError(f"{row.label}: non-finite Chamfer distances")
+    floors = row_floors(renderer, model, test, observed, cfg.n_points, floor_cache)
+    return {"values": values, "floors": None if floors is None else floors.tolist(),
+            "predictions": [predicted[k] for k in fig_pos],
+            "result": _row_result(row, run_dir, summary, reused, values, floors, contact, predict_s, len(test))}
+
+
+def _row_in_worker(row: TableRow, cfg: Table1Config, path: str, split: dict, run_dir: str, seed: int, fig_pos) -> dict:
+    """A worker's job: :func:`_scored_row` of ``row`` on the dataset at ``path`` with ``split``."""
+    ds = PoeDataset(path)
+    try:
+        ds.split = split
+        test = ds.split["test"]
+        renderer = GroundTruthRenderer(ds, seed=seed) if cfg.floors and ds.has_mesh else None
+        return _scored_row(row, cfg, ds, ds.clouds(test), ds.contact[test], renderer, {}, Path(run_dir), fig_pos,
+                           False)
+    finally:
+        ds.close()
+
+
+def _start_workers(pool, cfg: Table1Config, ds: PoeDataset, out_dir: Path, seed: int, fig_pos) -> dict:
+    """Submit the rows whose training pins one torch thread to ``pool``; ``{label: future}``."""
+    futures = {}
+    for row in cfg.rows:
+        run_dir = out_dir / "models" / _slug(row.label)
+        if _row_config(row, cfg.train_overrides, run_dir, False).train.threads == 1:
+            logger.info("%s: trained (or reused) and scored in a worker process", row.label)
+            futures[row.label] = pool.submit(_row_in_worker, row, cfg, str(ds.path), ds.split, str(run_dir), seed,
+                                             fig_pos)
+    return futures
 
 
 def _pick_figure_samples(contact: np.ndarray, n: int, seed: int) -> np.ndarray:
@@ -103,7 +169,9 @@ def run_table1(ds: PoeDataset, cfg: Table1Config, out_dir: Path, *, seed: int = 
 
     Every row's output is rendered as ``cfg.n_points`` points (:mod:`.representation`) and its
     floor (a perfect prediction in that representation) is scored alongside. ``split_name`` only
-    labels the tables (``"stored"``: the dataset's random 80:20 split).
+    labels the tables (``"stored"``: the dataset's random 80:20 split). With ``cfg.workers > 1``
+    the rows whose training pins one torch thread are trained and scored in worker processes
+    meanwhile (the same numbers).
     """
     out_dir.mkdir(parents=True, exist_ok=True)
     test = ds.split["test"]
@@ -116,23 +184,21 @@ def run_table1(ds: PoeDataset, cfg: Table1Config, out_dir: Path, *, seed: int = 
     rows_out = []
     predictions = {}
     fig_pos = _pick_figure_samples(contact, cfg.figure_samples, seed)
+    with contextlib.ExitStack() as stack:
+        futures = {}
+        if cfg.workers > 1:
+            futures = _start_workers(stack.enter_context(process_pool(cfg.workers)), cfg, ds, out_dir, seed, fig_pos)
+        done = {row.label: _scored_row(row, cfg, ds, observed, contact, renderer, floor_cache,
+                                       out_dir / "models" / _slug(row.label), fig_pos, progress)
+                for row in cfg.rows if row.label not in futures}
+        done.update({label: f.result() for label, f in futures.items()})
     for row in cfg.rows:
-        run_dir = out_dir / "models" / _slug(row.label)
-        model, summary, reused = train_or_reuse(row, cfg.train_overrides, ds, run_dir, progress=progress)
-        model = _whole_training_split(model, ds, row.label)
-        t0 = time.perf_counter()
-        predicted = predict_points(model, ds, test, cfg.n_points)
-        predict_s = time.perf_counter() - t0
-        values = evaluate_predictions(observed, predicted)
-        if not np.all(np.isfinite(values)):
-            raise ValueError(f"{row.label}: non-finite Chamfer distances")
-        floors = row_floors(renderer, model, test, observed, cfg.n_points, floor_cache)
-        per_sample[row.label] = values
-        per_floor[row.label] = None if floors is None else floors.tolist()
-        predictions[row.label] = [predicted[k] for k in fig_pos]
-        rows_out.append(_row_result(row, run_dir, summary, reused, values, floors, contact, predict_s, len(test)))
-        logger.info("%s: mean %.2f mm, max %.2f mm, floor %s over %d test samples", row.label, values.mean(),
-                    values.max(), "n/a" if floors is None else f"{floors.mean():.2f} mm", len(test))
+        r = done[row.label]
+        per_sample[row.label], per_floor[row.label] = r["values"], r["floors"]
+        predictions[row.label] = r["predictions"]
+        rows_out.append(r["result"])
+        logger.info("%s: mean %.2f mm, max %.2f mm, floor %s over %d test samples", row.label, r["values"].mean(),
+                    r["values"].max(), "n/a" if r["floors"] is None else f"{np.mean(r['floors']):.2f} mm", len(test))
     floor_means = [r["floor_mean"] for r in rows_out if r["floor_mean"] is not None]
     spread = float(max(floor_means) - min(floor_means)) if floor_means else None
     if spread is not None and spread > 0.1:

@@ -57,7 +57,7 @@ def main(dest: Path) -> None:
     from poe.cli import evaluate
 
     ov = [f"data.path={dest / 'tiny.h5'}", f"out_dir={work}", "table1.figure_samples=0",
-          "table1.bootstrap_resamples=500", *_min_samples("table1."),
+          "table1.bootstrap_resamples=500", *_min_samples("table1."), *_one_process("table1."),
           "table1.train_overrides=[" + ", ".join(FAST) + "]"]
     assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "--no-progress", *ov]) == 0
     golden["table1"] = table1_numbers(json.loads((work / "table1" / "results.json").read_text()))
@@ -92,6 +92,16 @@ def _min_samples(prefix: str) -> list[str]:
 
     section = getattr(config, "Table1Config", None)
     return [f"{prefix}min_samples=1"] if section and "min_samples" in {f.name for f in fields(section)} else []
+
+
+def _one_process(prefix: str) -> list[str]:
+    """``[prefix + "workers=1"]`` where Table I can score rows in worker processes: the recording has
+    every row in turn in one process (the test runs the shipped config's workers against it)."""
+    from dataclasses import fields
+
+    from poe.experiments import config
+
+    return [f"{prefix}workers=1"] if "workers" in {f.name for f in fields(config.Table1Config)} else []
 
 
 def sensitivity(dest: Path, work: Path) -> dict:
