@@ -14,6 +14,8 @@ from ._optional import require
 
 __all__ = ["AndersonAccelerator", "FACTORIZATIONS", "factorize", "one_blas_thread"]
 
+_TINY = float(np.finfo(np.float64).tiny)  # once: np.finfo per Anderson step cost ~50 us (small meshes)
+
 
 class AndersonAccelerator:
     """Type-II Anderson acceleration of ``B`` independent fixed-point maps ``x -> g(x)`` (one per
@@ -114,7 +116,7 @@ class AndersonAccelerator:
             return g, np.zeros(B, dtype=bool)
         dF, dG = self.dF[sl][:, :k], self.dG[sl][:, :k]
         A = self.gram[sl][:, :k, :k].copy()
-        reg = 1e-10 * np.maximum(np.einsum("bii->b", A) / k, np.finfo(float).tiny)
+        reg = 1e-10 * np.maximum(np.einsum("bii->b", A) / k, _TINY)
         A[:, np.arange(k), np.arange(k)] += reg[:, None]
         rhs = _rows_dot(dF, f)
         idx = np.arange(self.B)[sl]
