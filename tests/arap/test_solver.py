@@ -218,14 +218,21 @@ def test_cholmod_factorization_gives_the_same_answer(capsule, bend):
 def test_factorizations_give_the_same_answer(mesh, request, bend):
     V, F = request.getfixturevalue(mesh)
     ids, targets = bend(V)
-    results = {}
+    # Two settings: the default stopping rule (each solve stops where it converges), and 20 plain
+    # local-global iterations with tol=0. Not Anderson with tol=0 far past convergence: there its
+    # coefficients are fitted to rounding-level differences, so two factorisations that agree to
+    # 1e-15 per linear solve drift apart to ~1e-9 (measured on open_cylinder from iteration 16 on).
+    results, plain = {}, {}
     for kind in ("splu", "banded", "auto"):
         solver = SmoothedARAP(V, F, ids, factorization=kind)
         assert solver.factorization == (kind if kind != "auto" else solver.factorization)
         assert solver.factorization in ("splu", "banded")
-        results[kind] = solver.solve(targets, max_iters=20, tol=0)
+        results[kind] = solver.solve(targets, max_iters=50)
+        plain[kind] = solver.solve(targets, max_iters=20, tol=0, anderson=0)
     for kind in ("banded", "auto"):
-        assert np.abs(results[kind].vertices - results["splu"].vertices).max() < 1e-9
+        assert results[kind].iterations == results["splu"].iterations
+        assert np.abs(results[kind].vertices - results["splu"].vertices).max() < 1e-12
+        assert np.abs(plain[kind].vertices - plain["splu"].vertices).max() < 1e-12
 
 
 def test_operators_match_per_edge_sums(capsule, bend, rotation):
