@@ -15,20 +15,31 @@ import sys
 from ._errors import load_cli_config
 from ._logging import setup_logging
 
-__all__ = ["main", "build_parser", "require_sim_extra"]
+__all__ = ["main", "build_parser", "require_sim_extra", "add_simulation_arguments"]
+
+
+def add_simulation_arguments(p: argparse.ArgumentParser, *, config: str, config_kind: str,
+                             workers_default: int | None, workers_help: str, out_help: str,
+                             overrides_example: str) -> argparse.ArgumentParser:
+    """The options every simulation command shares (``poe-simulate``, ``poe-simulate-gripper``)."""
+    p.add_argument("--config", default=config, help=f"YAML file of a {config_kind}")
+    p.add_argument("--workers", type=int, default=workers_default, help=workers_help)
+    p.add_argument("--backend", choices=("process", "ray"), default="process",
+                   help="local process pool or Ray tasks (pip install 'poe[ray]')")
+    p.add_argument("--out", default=None, help=out_help)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="debug logging")
+    p.add_argument("overrides", nargs="*", help=f"dotted overrides, e.g. {overrides_example}")
+    return p
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="poe-simulate", description="Generate a POE digital-twin dataset (format v1).")
-    p.add_argument("--config", default="configs/sim/default.yaml", help="YAML file of a SimConfig")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all CPUs)")
-    p.add_argument("--backend", choices=("process", "ray"), default="process",
-                   help="local process pool or Ray tasks (pip install 'poe[ray]')")
-    p.add_argument("--out", default=None, help="output .h5 (default data/sim/<name>-<hash>.h5)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("-v", "--verbose", action="count", default=0, help="debug logging")
-    p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. n_samples=200 fem.youngs_modulus=0.4")
-    return p
+    return add_simulation_arguments(
+        p, config="configs/sim/default.yaml", config_kind="SimConfig", workers_default=None,
+        workers_help="worker processes (default: all CPUs)",
+        out_help="output .h5 (default data/sim/<name>-<hash>.h5)",
+        overrides_example="n_samples=200 fem.youngs_modulus=0.4")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -13,7 +13,7 @@ import sys
 
 from ._errors import fail, load_cli_config
 from ._logging import setup_logging
-from .simulate import require_sim_extra
+from .simulate import add_simulation_arguments, require_sim_extra
 
 __all__ = ["main", "build_parser"]
 
@@ -21,14 +21,11 @@ __all__ = ["main", "build_parser"]
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="poe-simulate-gripper",
                                 description="Generate a POE gripper twin dataset (docs/gripper.md).")
-    p.add_argument("--config", default="configs/sim/gripper.yaml", help="YAML file of a GripperSimConfig")
-    p.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("--backend", choices=("process", "ray"), default="process")
-    p.add_argument("--out", default=None, help="output directory (default data/sim/<name>-<hash>)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("-v", "--verbose", action="count", default=0, help="debug logging")
-    p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. sim.n_samples=120 gripper.n_fingers=2")
-    return p
+    return add_simulation_arguments(
+        p, config="configs/sim/gripper.yaml", config_kind="GripperSimConfig", workers_default=1,
+        workers_help="worker processes (default 1)",
+        out_help="output directory (default data/sim/<name>-<hash>)",
+        overrides_example="sim.n_samples=120 gripper.n_fingers=2")
 
 
 def main(argv: list[str] | None = None) -> int:
