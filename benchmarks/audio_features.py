@@ -11,23 +11,30 @@ Measures, at 16 kHz with the default FeatureConfig (504 values):
 - microphone health: ``MicHealthMonitor.check`` of one clip;
 - every feature kind (``FeatureConfig.kind``: power, transfer, transfer+coherence, relative,
   power_relative) on one (6, 4000) clip with its (2, 4000) reference, per clip and per streamed
-  vector, with the power kind as the in-run reference, and the transfer kind computed with
-  ``scipy.signal.csd`` (the oracle) in the same run.
+  vector, against a reference implementation of the same kind measured in the same run: the same
+  values per clip from ``scipy.signal.spectrogram`` (power kinds) or ``scipy.signal.csd`` /
+  ``coherence`` (drive-referenced kinds), checked equal first; min and median over rounds, the
+  load average before and after (on a shared machine the times are wall-clock and load-dependent).
 
 With ``--dataset PATH`` (a format-v1 dataset, e.g. the twin's ``data/sim/default-*.h5``) it also
 prints the health levels of every clip relative to the dataset's background (the margins behind
 ``MicHealthConfig``'s defaults) and how often each microphone, zeroed or scaled by 0.01, is
 reported ``dead``.
 
-Run: ``OMP_NUM_THREADS=1 python benchmarks/audio_features.py [--repeat 2000] [--batch 1024] [--dataset PATH]``
-(numpy / scipy.fft run these on one core).
+Run: ``python benchmarks/audio_features.py [--repeat 2000] [--batch 1024] [--dataset PATH] [--kinds-only]``
+(one core: the script sets ``OMP_NUM_THREADS`` etc. to 1 unless given, and runs under
+``threadpoolctl.threadpool_limits(1)``; scipy.fft is single-threaded by default).
 Target (issue 4, issue 22 for every kind): under 1 ms per 0.25 s clip.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")  # one core, before numpy loads its pools
 
 import numpy as np
 import scipy.signal
@@ -53,7 +60,21 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=1024, help="clips for transform_batch")
     ap.add_argument("--stream-seconds", type=float, default=10.0)
     ap.add_argument("--dataset", default=None, help="format-v1 dataset for the health-level statistics")
+    ap.add_argument("--kinds-only", action="store_true", help="only the feature-kinds table")
+    ap.add_argument("--rounds", type=int, default=7, help="timing rounds of the kinds table (min / median)")
     args = ap.parse_args()
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        _main(args)
+
+
+def _main(args) -> None:
+    if args.kinds_only:
+        rng = np.random.default_rng(0)
+        kinds_table(rng, (0.05 * rng.standard_normal((6, 16000))).clip(-1, 1), args.repeat, args.stream_seconds,
+                    args.rounds)
+        return
 
     cfg = FeatureConfig()
     rng = np.random.default_rng(0)
@@ -109,13 +130,65 @@ def main() -> None:
         print(f"{name:44s} {per_out * 1e3:9.3f} ms per vector ({n_out} vectors, {per_push * 1e3:.3f} ms per 1/30 s push)")
     print(f"{'MicHealthMonitor.check, one (6, 4000) clip':44s} {t_health * 1e3:9.3f} ms")
     print(f"{'  ratio health / transform':44s} {t_health / t_ours:9.2f} x")
-    kinds_table(rng, background, args.repeat, args.stream_seconds)
+    kinds_table(rng, background, args.repeat, args.stream_seconds, args.rounds)
     if args.dataset:
         health_levels(args.dataset)
 
 
-def kinds_table(rng, background, repeat: int, stream_seconds: float) -> None:
-    """Per-clip and per-streamed-vector time of every feature kind, with power as the in-run reference."""
+def _timings(fn, repeat: int, rounds: int) -> tuple[float, float]:
+    """(min, median) over ``rounds`` of the mean seconds per call of ``repeat`` calls."""
+    fn()
+    per = []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fn()
+        per.append((time.perf_counter() - t0) / repeat)
+    return float(np.min(per)), float(np.median(per))
+
+
+def _scipy_reference(kind: str, cfg: FeatureConfig, background, bg_ref):
+    """A per-clip implementation of ``kind`` straight from scipy.signal (spectrogram for the power kinds;
+    csd / coherence for the drive-referenced ones), with the background level precomputed as ours is.
+    Returns ``fn(clip, ref) -> (dim,)`` in our microphone-major layout."""
+    welch = dict(fs=cfg.sr, window=cfg.window_spec, nperseg=cfg.n_fft, noverlap=cfg.n_fft - cfg.hop_length)
+    keep = cfg.band
+    if kind in ("power", "power_relative"):
+        _, _, s_bg = scipy.signal.spectrogram(background, **welch)
+        bg_db = 10 * np.log10(s_bg.mean(-1))[:, keep]
+
+        def power(clip, ref):
+            _, _, s = scipy.signal.spectrogram(clip, **welch)
+            out = 10 * np.log10(s.mean(-1))[:, keep] - bg_db
+            return (out - out.mean(0) if kind == "power_relative" else out).ravel()
+        return power
+
+    def h1_db(y, x):
+        _, sxx = scipy.signal.csd(x, x, **welch)
+        _, sxy = scipy.signal.csd(x, y, **welch)
+        return (20 * np.log10(np.abs(sxy / sxx.real)))[:, keep]
+
+    bg_db = h1_db(background, bg_ref.mean(0))
+
+    def transfer(clip, ref):
+        x = ref.mean(0)
+        out = h1_db(clip, x) - bg_db
+        if kind == "transfer":
+            return out.ravel()
+        if kind == "transfer+coherence":
+            _, coh = scipy.signal.coherence(x, clip, **{k: v for k, v in welch.items()})
+            return np.stack([out, coh[:, keep]], 1).ravel()
+        _, s = scipy.signal.csd(clip, clip[0], **welch)
+        phase = np.angle(s[:, keep])
+        phase[0] = 0.0
+        return np.stack([out - out.mean(0), np.cos(phase), np.sin(phase)], 1).ravel()
+    return transfer
+
+
+def kinds_table(rng, background, repeat: int, stream_seconds: float, rounds: int = 7) -> None:
+    """Per-clip and per-streamed-vector time of every feature kind against its scipy.signal reference
+    (the same values from ``scipy.signal.spectrogram`` / ``csd`` / ``coherence`` per clip, checked
+    equal first), measured in the same run; min and median over ``rounds`` rounds of ``repeat`` calls."""
     cfg = FeatureConfig()
     n = cfg.clip_samples
     drive = 0.1 * rng.standard_normal(n + cfg.sr + 2)
@@ -123,44 +196,56 @@ def kinds_table(rng, background, repeat: int, stream_seconds: float) -> None:
     ref = np.repeat(drive[None, cfg.sr: cfg.sr + n], 2, axis=0)
     clip = (np.stack([np.convolve(ref[0], [1.0, 0.1 * m, -0.2])[:n] for m in range(6)])
             + 0.01 * rng.standard_normal((6, n))).clip(-1, 1)
+    bg_clip = (np.stack([np.convolve(bg_ref[0], [1.0, 0.1 * m, -0.2])[:cfg.sr] for m in range(6)])
+               + 0.01 * rng.standard_normal((6, cfg.sr))).clip(-1, 1)
     n_stream = int(stream_seconds * cfg.sr)
     stream = (0.1 * rng.standard_normal((8, n_stream))).clip(-1, 1)
     block = int(round(cfg.sr / 30))
+    load0 = os.getloadavg()[0]
     rows = []
     for kind in FEATURE_KINDS:
         c = FeatureConfig(kind=kind)
-        fx = FeatureExtractor(c, background, background_reference=bg_ref if c.needs_reference else None)
-        r = ref if c.needs_reference else None
-        t = _best_per_call(lambda: fx.transform(clip, reference=r), repeat)
+        needs = c.needs_reference
+        bg = bg_clip if needs else background
+        fx = FeatureExtractor(c, bg, background_reference=bg_ref if needs else None)
+        r = ref if needs else None
+        oracle = _scipy_reference(kind, c, bg, bg_ref)
+        np.testing.assert_allclose(fx.transform(clip, reference=r), oracle(clip, ref), rtol=1e-7, atol=1e-7)
+        t_min, t_med = _timings(lambda: fx.transform(clip, reference=r), repeat, rounds)
+        s_min, s_med = _timings(lambda: oracle(clip, ref), max(1, repeat // 4), rounds)
 
-        def run(fx=fx, c=c):
+        def run(fx=fx, needs=needs):
             sx = StreamingFeatureExtractor(fx, hop_seconds=1 / 30)
             n_out = 0
             for start in range(0, n_stream, block):
                 part = stream[:, start: start + block]
-                n_out += len(sx.push(part[:6], reference=part[6:] if c.needs_reference else None))
+                n_out += len(sx.push(part[:6], reference=part[6:] if needs else None))
             return n_out
 
         n_out = run()
-        rows.append((kind, fx.dim, t, _best_per_call(run, 1, rounds=3) / n_out))
-    welch = dict(fs=cfg.sr, window=cfg.window_spec, nperseg=cfg.n_fft, noverlap=cfg.n_fft - cfg.hop_length)
-    keep = cfg.band
-
-    def scipy_transfer():
-        x = ref.mean(0)
-        _, sxx = scipy.signal.csd(x, x, **welch)
-        _, sxy = scipy.signal.csd(x, clip, **welch)
-        return (20 * np.log10(np.abs(sxy / sxx.real)))[:, keep]
-
-    t_scipy = _best_per_call(scipy_transfer, repeat)
+        st_min, _ = _timings(run, 1, 3)
+        rows.append((kind, fx.dim, t_min, t_med, s_min, s_med, st_min / n_out))
+    load1 = os.getloadavg()[0]
+    n_frames = FeatureExtractor(cfg, background).n_frames(n)
+    print(f"\nfeature kinds, one (6, {n}) clip + (2, {n}) reference ({cfg.clip_s} s), {n_frames} frames of "
+          f"{cfg.n_fft} samples; one thread (threadpoolctl: {_blas_threads()}); load average {load0:.2f} -> "
+          f"{load1:.2f} (the machine is shared: these are wall-clock times); min / median over {rounds} rounds")
+    print(f"{'kind':20s} {'dim':>5s} {'ours min':>10s} {'ours med':>10s} {'scipy min':>10s} {'scipy med':>10s} "
+          f"{'ratio (min)':>12s} {'stream/vector':>14s} {'< 1 ms':>7s}")
     t_power = rows[0][2]
-    print(f"\nfeature kinds, one (6, 4000) clip + (2, 4000) reference, "
-          f"{FeatureExtractor(cfg, background).n_frames(n)} Welch frames of {cfg.n_fft} samples")
-    print(f"{'kind':22s} {'dim':>5s} {'per clip':>11s} {'ratio to power':>15s} {'per streamed vector':>20s}")
-    for kind, dim, t, t_stream in rows:
-        print(f"{kind:22s} {dim:5d} {t * 1e3:8.3f} ms {t / t_power:13.2f} x {t_stream * 1e3:16.3f} ms")
-    print(f"{'scipy.signal.csd H1 (transfer, no bg)':40s} {t_scipy * 1e3:8.3f} ms "
-          f"({t_scipy / rows[1][2]:.2f} x our transfer)")
+    for kind, dim, t_min, t_med, s_min, s_med, t_stream in rows:
+        print(f"{kind:20s} {dim:5d} {t_min * 1e3:7.3f} ms {t_med * 1e3:7.3f} ms {s_min * 1e3:7.3f} ms "
+              f"{s_med * 1e3:7.3f} ms {t_min / s_min:10.3f} x {t_stream * 1e3:11.3f} ms "
+              f"{'yes' if t_min < 1e-3 else 'NO':>7s}   ({t_min / t_power:.2f} x power)")
+    print("scipy reference: spectrogram per clip (power kinds), csd for S_xx and S_xy (+ coherence; + csd "
+          "against mic1 for the phase of 'relative'); the same values, checked to 1e-7 first")
+
+
+def _blas_threads() -> str:
+    from threadpoolctl import threadpool_info
+
+    info = threadpool_info()
+    return ", ".join(f"{i['internal_api']} {i['num_threads']}" for i in info) or "no BLAS / OpenMP pools"
 
 
 def health_levels(path: str) -> None:

@@ -89,13 +89,20 @@ def frame_moments(front_end, y: np.ndarray, x: np.ndarray | None, kind: str) -> 
     """
     if not needs_reference(kind):
         return front_end.frame_power(y)
-    Y = front_end.frame_spectrum(y)                  # (..., M, T, F)
-    X = front_end.frame_spectrum(x)[..., None, :, :]  # (..., 1, T, F)
-    parts = [(X.real**2 + X.imag**2).astype(np.complex128), (Y.real**2 + Y.imag**2).astype(np.complex128),
-             np.conj(X) * Y]
+    # One framing and FFT of the microphones and the drive together (per row the same values as two
+    # calls), and the products written into one preallocated array (no concatenation copies).
+    spec = front_end.frame_spectrum(np.concatenate([y, x[..., None, :]], axis=-2))
+    Y, X = spec[..., :-1, :, :], spec[..., -1:, :, :]   # (..., M, T, F), (..., 1, T, F)
+    m = Y.shape[-3]
+    out = np.empty((*Y.shape[:-3], n_rows(kind, m), *Y.shape[-2:]), np.complex128)
+    for rows, z in ((slice(0, 1), X), (slice(1, 1 + m), Y)):
+        p = z.real**2
+        p += z.imag**2
+        out[..., rows, :, :] = p
+    np.multiply(np.conj(X), Y, out=out[..., 1 + m : 1 + 2 * m, :, :])
     if kind == "relative":
-        parts.append(np.conj(Y) * Y[..., :1, :, :])
-    return np.concatenate(parts, axis=-3)
+        np.multiply(np.conj(Y), Y[..., :1, :, :], out=out[..., 1 + 2 * m :, :, :])
+    return out
 
 
 def _split(avg: np.ndarray, n_mics: int):
