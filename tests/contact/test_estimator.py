@@ -14,11 +14,13 @@ SR, N_CLIP = 16000, 4000
 TONES = np.array([700.0, 1900.0, 3300.0, 5100.0])
 
 
-def make_contact_dataset(path, n=240, *, seed=0, force=False, shuffle=False):
+def make_contact_dataset(path, n=240, *, seed=0, force=False, shuffle=False, reference=False):
     """A format-v1 file whose audio hears contact: the tones at each microphone are damped by
     ``0.7 exp(-(d / 20 mm)^2)`` (d: microphone to contact distance). Contacts (40 %) sit on rest
     outer vertices between 10 and 80 mm high. ``shuffle``: the labels (contact, point, depth,
     force) are permuted across samples after the audio is made, so they are unrelated to it.
+    ``reference``: every clip also carries a white-noise drive (``samples/reference``, 2 channels)
+    that each microphone hears with the same contact damping (so the drive-referenced kinds apply).
     Returns (contact (n,), point (n, 3), depth (n,))."""
     from poe.data import DatasetWriter, Sample
 
@@ -31,26 +33,37 @@ def make_contact_dataset(path, n=240, *, seed=0, force=False, shuffle=False):
     point = np.full((n, 3), np.nan)
     point[contact] = finger.vertices[rng.choice(outer, contact.sum())]
     depth = np.where(contact, rng.uniform(1, 6, n), 0.0)
-    clips = []
+    clips, refs = [], []
     for i in range(n):
         amp = np.full(finger.n_mics, 0.08)
         if contact[i]:
             d = np.linalg.norm(finger.mic_positions - point[i], axis=1)
             amp *= 1 - 0.7 * (1 - np.exp(-depth[i] / 3)) * np.exp(-(d / 20.0) ** 2)
         clip = rng.normal(scale=0.005, size=(finger.n_mics, N_CLIP)) + amp[:, None] * waves.sum(0)[None]
+        if reference:
+            drive = rng.normal(scale=0.3, size=N_CLIP)
+            clip += amp[:, None] * drive[None]
+            refs.append((np.repeat(drive[None], 2, axis=0) * 32767).astype(np.int16))
         clips.append((clip * 32767).astype(np.int16))
     if shuffle:
         perm = rng.permutation(n)
         contact, point, depth = contact[perm], point[perm], depth[perm]
     bg = (rng.normal(scale=0.005, size=(finger.n_mics, SR)) * 32767).astype(np.int16)
-    with DatasetWriter(path, finger=finger, sr=SR, background=bg, overwrite=True) as w:
+    bg_ref = None
+    if reference:
+        drive = rng.normal(scale=0.3, size=SR)
+        bg = (bg + 0.08 * drive[None] * 32767).astype(np.int16)
+        bg_ref = (np.repeat(drive[None], 2, axis=0) * 32767).astype(np.int16)
+    with DatasetWriter(path, finger=finger, sr=SR, background=bg, background_reference=bg_ref,
+                       overwrite=True) as w:
         for i in range(n):
             w.append(Sample(audio=clips[i], servo_positions=np.array([2048, 2048]),
                             keypoints=finger.keypoint_positions, keypoint_visible=np.ones(finger.n_keypoints, bool),
                             cloud=finger.vertices[:50], timestamp=0.1 * i, trajectory=i // 20,
                             contact=bool(contact[i]), contact_point=point[i] if contact[i] else None,
                             contact_depth=float(depth[i]), mesh_vertices=finger.vertices,
-                            contact_force=float(2.0 * depth[i]) if force else None))
+                            contact_force=float(2.0 * depth[i]) if force else None,
+                            reference=refs[i] if reference else None))
     return contact, point, depth
 
 
@@ -73,7 +86,8 @@ def fast(method="mlp", **train):
 def contact_files(tmp_path_factory):
     d = tmp_path_factory.mktemp("contact")
     files = {}
-    for name, kw in {"plain": {}, "force": {"force": True}, "shuffled": {"shuffle": True}}.items():
+    for name, kw in {"plain": {}, "force": {"force": True}, "shuffled": {"shuffle": True},
+                     "reference": {"reference": True, "n": 120}}.items():
         files[name] = d / f"{name}.h5"
         make_contact_dataset(files[name], **kw)
     return files
@@ -233,6 +247,35 @@ def test_save_load_round_trip_without_pickles(contact_files, tmp_path, method):
     for name in ("probability", "location", "depth"):
         np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=1e-6)
     assert ContactEstimator.load(out).threshold == est.threshold
+
+
+@pytest.mark.parametrize("kind, method, servo", [
+    ("power", "mlp", "none"), ("transfer", "mlp", "none"), ("transfer+coherence", "mlp", "none"),
+    ("relative", "mlp", "none"), ("power_relative", "mlp", "none"), ("transfer", "svm", "residual"),
+])
+def test_save_load_round_trip_of_every_feature_kind(contact_files, tmp_path, kind, method, servo):
+    """A saved estimator of any features.kind reloads with its input's whole state (the drive kinds
+    also store the background's |H1|^2) and predicts as before."""
+    from poe.data import open_dataset
+
+    if method == "svm" and not sklearn_available():
+        pytest.skip("scikit-learn is not installed")
+    cfg = fast(method, epochs=3)
+    cfg.features.kind, cfg.servo, cfg.servo_inputs = kind, servo, servo != "none"
+    with open_dataset(contact_files["reference"]) as ds:
+        est = ContactEstimator(cfg, ds.finger)
+        est.fit(ds, np.arange(80), np.arange(80, 100))
+        x = est.features(ds, np.arange(100, 120))
+    assert x.shape[1] == est.input_dim == cfg.features.dim + (2 if servo != "none" else 0)
+    back = ContactEstimator.load(est.save(tmp_path / "est"))
+    assert back.input.config.kind == kind and back.input_dim == est.input_dim
+    state, again = est.input.state(), back.input.state()
+    assert sorted(again) == sorted(state) == sorted(est.input.state_keys)
+    for k in state:
+        np.testing.assert_array_equal(again[k], state[k])
+    a, b = est.predict(x), back.predict(x)
+    for name in ("probability", "location", "depth"):
+        np.testing.assert_allclose(getattr(b, name), getattr(a, name), atol=1e-6)
 
 
 def test_svm_matches_scikit_learn_decision_function(contact_files):

@@ -306,7 +306,8 @@ class ContactEstimator:
             with np.load(directory / "svm.npz", allow_pickle=False) as f:
                 arrays = {k: f[k] for k in f.files}
         est.input.config = config_from_dict(FeatureConfig, meta["audio_config"])
-        est.input.load_state({"background_power": arrays["audio.background_power"]})
+        # every array the feature kind's input stored (background power; and |H1|^2 for the drive kinds)
+        est.input.load_state({k[len("audio."):]: v for k, v in arrays.items() if k.startswith("audio.")})
         if est.input_dim != meta["input_dim"]:  # noqa: SIM102
             raise ValueError(f"{directory}: features have {est.input_dim} values, model.json says {meta['input_dim']}")
         est.x_norm = Standardizer(arrays["input.mean"], arrays["input.std"])
