@@ -80,3 +80,41 @@ def test_paired_differences_against_direct_computation_and_pairing():
     assert b["ci"]["d_auroc"][0] <= b["d_auroc"] <= b["ci"]["d_auroc"][1]
     # paired: a row equal to the reference differs by exactly 0 in every resample
     assert out["same"]["ci"]["d_auroc"] == [0.0, 0.0] and out["same"]["ci"]["d_loc_median_mm"] == [0.0, 0.0]
+
+
+def test_contrast_per_feature_kind_uses_each_microphones_level_block(tmp_path):
+    """contact_table.contrast_kinds: the power row equals the plain contrast, transfer+coherence's
+    level block is transfer's |H1| (identical contrast), and the section renders every kind."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_estimator import make_contact_dataset
+
+    from poe.contact.table import _contrast, _row_config
+    from poe.contact.table_config import ContactTableSection
+    from poe.data import open_dataset
+
+    path = tmp_path / "c.h5"
+    make_contact_dataset(path, n=60, reference=True)
+    kinds = ["power", "transfer", "transfer+coherence", "relative"]
+    sec = ContactTableSection(contrast_kinds=kinds)
+    with open_dataset(path) as ds:
+        plain = _contrast(ds, _row_config(sec.rows[0], sec))
+        by_kind = {k: _contrast(ds, _row_config(sec.rows[0], sec, [f"features.kind={k}"])) for k in kinds}
+    assert plain["pairs"] > 3 and plain["kind"] == "power"
+    assert by_kind["power"]["floor"] == plain["floor"] and by_kind["power"]["effect"] == plain["effect"]
+    assert by_kind["transfer+coherence"]["floor"] == by_kind["transfer"]["floor"]
+    assert by_kind["transfer+coherence"]["effect"] == by_kind["transfer"]["effect"]
+    assert by_kind["relative"]["floor"] != by_kind["transfer"]["floor"]
+    results = {"n_test": 1, "n_test_contacts": 0, "confidence": 0.95, "bootstrap_unit": "trajectory",
+               "n_bootstrap": 0, "location_target": "material", "rows": {}, "ablation": {},
+               "reference": {"loc_median_mm": 1.0, "loc_p90_mm": 2.0, "depth_mae_mm": 0.5, "force_mae_n": None},
+               "contrast": plain, "contrast_kinds": by_kind}
+    md = render_table(results)
+    for k in kinds:
+        assert f"| {k} | " in md
+    f = by_kind["transfer"]["floor"]
+    assert f"| {f['mic_abs_db']:.2f} | {f['per_bin_rms_db']:.2f} |" in md
+    with pytest.raises(ValueError, match=r"contrast_kinds: expected feature kinds from \['power', "):
+        ContactTableSection(contrast_kinds=["H1"])

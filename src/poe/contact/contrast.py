@@ -6,7 +6,7 @@ import numpy as np
 
 from .metrics import MIC_BANDS
 
-__all__ = ["acoustic_contrast", "contrast_lines"]
+__all__ = ["acoustic_contrast", "contrast_lines", "contrast_kinds_lines"]
 
 
 def acoustic_contrast(audio, servo, contact, trajectory, location, mic_positions, *, k: int = 10,
@@ -97,4 +97,29 @@ def contrast_lines(c: dict) -> list[str]:
                  f"{f['per_bin_rms_db']:.2f} |")
     lines.append(f"| contact-free spread across samples (std) | | | {f['spread_mic_mean_db']:.2f} (per mic) | "
                  f"{f['spread_per_bin_db']:.2f} |")
+    return lines
+
+
+def contrast_kinds_lines(by_kind: dict) -> list[str]:
+    """Markdown: :func:`acoustic_contrast` of several feature kinds side by side (``{kind: result}``):
+    the median change at the nearest microphone per band, the contact-free floor per microphone, and
+    their ratio (how far contact stands out of what the servo state leaves unexplained)."""
+    by_kind = {k: c for k, c in by_kind.items() if c}
+    if not by_kind:
+        return []
+    bands = list(next(iter(by_kind.values()))["effect"])
+    lines = ["", "The same description per feature kind (each microphone's level block: dB power, |H1| "
+             "or the level relative to the mean over microphones; median change at the nearest microphone, "
+             "dB, and in brackets its ratio to the contact-free floor per microphone):", "",
+             "| features | " + " | ".join(f"nearest mic {b} (n)" for b in bands)
+             + " | contact-free floor per mic (dB) | floor per-bin RMS (dB) |",
+             "|---|" + "---:|" * (len(bands) + 2)]
+    for kind, c in by_kind.items():
+        f = c["floor"]
+        cells = []
+        for b in bands:
+            e = c["effect"][b]
+            cells.append("—" if not e["n"] else
+                         f"{e['nearest_mic_db']:+.2f} ({abs(e['nearest_mic_db']) / f['mic_abs_db']:.1f}x, {e['n']})")
+        lines.append(f"| {kind} | " + " | ".join(cells) + f" | {f['mic_abs_db']:.2f} | {f['per_bin_rms_db']:.2f} |")
     return lines

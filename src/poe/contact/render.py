@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .contrast import contrast_lines
+from .contrast import contrast_kinds_lines, contrast_lines
 
 __all__ = ["render_table"]
 
@@ -65,4 +65,6 @@ def render_table(results: dict) -> str:
             lines.append(f"| {label} | {_cell(m2, 'a', '+.3f')} | {_cell(m2, 'l', '+.1f')} |")
     if results.get("contrast"):
         lines += contrast_lines(results["contrast"])
+    if results.get("contrast_kinds"):
+        lines += contrast_kinds_lines(results["contrast_kinds"])
     return "\n".join(lines) + "\n"

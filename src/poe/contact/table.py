@@ -168,6 +168,9 @@ def run_contact_table(ds, sec: ContactTableSection, out: Path, *, seed: int = 0,
             ref, sec.n_bootstrap, sec.confidence, seed)}
     if sec.contrast:
         results["contrast"] = _contrast(ds, first)
+        if sec.contrast_kinds:
+            results["contrast_kinds"] = {k: _contrast(ds, _row_config(sec.rows[0], sec, [f"features.kind={k}"]))
+                                         for k in sec.contrast_kinds}
     if sec.figure and panels and truth.contact.any():
         localisation_figure(out / "localisation_error.png", panels, ds.finger)
     results["seconds"] = time.perf_counter() - t_start
@@ -177,7 +180,9 @@ def run_contact_table(ds, sec: ContactTableSection, out: Path, *, seed: int = 0,
 
 
 def _contrast(ds, cfg) -> dict | None:
-    """:func:`acoustic_contrast` of every sample of ``ds`` with the audio features of ``cfg``."""
+    """:func:`acoustic_contrast` of every sample of ``ds`` with the audio features of ``cfg``: of each
+    microphone's level block (dB power, ``|H1|`` or relative level; not the coherence or phase blocks)."""
+    from ..audio.transfer import blocks_per_mic
     from .estimator import ContactEstimator
     from .surface import contact_targets
     from ..models.inputs import servo_inputs
@@ -189,8 +194,12 @@ def _contrast(ds, cfg) -> dict | None:
     if t.contact.all() or not t.contact.any():
         return None
     used = list(cfg.features.mics or range(ds.finger.n_mics))
-    return acoustic_contrast(est.input(ds, idx), servo_inputs(ds, idx), t.contact, ds.trajectory, t.location,
-                             np.asarray(ds.finger.mic_positions)[used])
+    x = est.input(ds, idx)
+    x = x.reshape(len(idx), len(used), blocks_per_mic(cfg.features.kind), -1)[:, :, 0, :].reshape(len(idx), -1)
+    out = acoustic_contrast(x, servo_inputs(ds, idx), t.contact, ds.trajectory, t.location,
+                            np.asarray(ds.finger.mic_positions)[used])
+    out["kind"] = cfg.features.kind
+    return out
 
 
 def mic_columns(x_all, used_mics, keep, n_servo: int = 0) -> np.ndarray:

@@ -42,6 +42,10 @@ class ContactTableSection:
     figure : bool
     contrast : bool
         Also describe what the audio carries about contact (:func:`acoustic_contrast`, all samples).
+    contrast_kinds : list of str
+        With ``contrast``: the same description once more per feature kind listed (``features.kind``
+        of the first row's config replaced; the level block of each microphone: dB power, ``|H1|`` or
+        relative level), side by side with the first row's (``results["contrast_kinds"]``).
     """
 
     rows: list[ContactRow] = field(default_factory=default_contact_rows)
@@ -52,8 +56,14 @@ class ContactTableSection:
     confidence: float = 0.95
     figure: bool = True
     contrast: bool = True
+    contrast_kinds: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
+        from ..audio.transfer import KINDS
+
+        bad = [k for k in self.contrast_kinds if k not in KINDS]
+        if bad:
+            raise ValueError(f"contact_table.contrast_kinds: expected feature kinds from {list(KINDS)}, got {bad}")
         labels = [r.label for r in self.rows]
         if not labels or len(set(labels)) != len(labels):
             raise ValueError(f"contact_table.rows: expected at least one row with unique labels, got {labels}")
