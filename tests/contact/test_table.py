@@ -136,3 +136,16 @@ def test_small_table_end_to_end(tmp_path):
 
     cost = inference_cost(out / "models" / "mlp_poe", path, frames=5, repeats=1)
     assert cost["method"] == "mlp" and cost["frames"] == 5 and 0 < cost["cpu_ms_min"] < 1000
+
+
+def test_features_config_is_the_table_plus_new_kinds():
+    from poe.experiments import load_experiment
+
+    base = load_experiment("configs/contact_table.yaml").contact_table
+    cfg = load_experiment("configs/contact_table_features.yaml").contact_table
+    assert [(r.label, r.overrides) for r in cfg.rows[:8]] == [(r.label, r.overrides) for r in base.rows]
+    extra = cfg.rows[8:]
+    assert len(extra) == 16 and {o for r in extra for o in r.overrides if o.startswith("features.kind=")} == {
+        "features.kind=transfer", "features.kind=transfer+coherence", "features.kind=relative",
+        "features.kind=power_relative"}
+    assert cfg.ablation == base.ablation and len(cfg.paired_pairs) == 8 and len(cfg.contrast_kinds) == 5

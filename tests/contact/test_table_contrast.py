@@ -118,3 +118,38 @@ def test_contrast_per_feature_kind_uses_each_microphones_level_block(tmp_path):
     assert f"| {f['mic_abs_db']:.2f} | {f['per_bin_rms_db']:.2f} |" in md
     with pytest.raises(ValueError, match=r"contrast_kinds: expected feature kinds from \['power', "):
         ContactTableSection(contrast_kinds=["H1"])
+
+
+def test_table_with_a_transfer_row_paired_against_its_power_row(tmp_path):
+    """A small contact table on a file with the drive: a transfer row trains, saves and reloads; its
+    paired difference against the power row equals the difference of the two rows' own metrics."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_estimator import make_contact_dataset
+
+    from poe.contact import ContactEstimator
+    from poe.contact.table import run_contact_table
+    from poe.contact.table_config import ContactRow, ContactTableSection
+    from poe.data import open_dataset
+
+    path = tmp_path / "c.h5"
+    make_contact_dataset(path, n=100, reference=True)
+    sec = ContactTableSection(
+        rows=[ContactRow("MLP", overrides=["method=mlp"]),
+              ContactRow("MLP, transfer", overrides=["method=mlp", "features.kind=transfer"])],
+        train_overrides=["train.epochs=2"], ablation=[], n_bootstrap=30, figure=False,
+        paired_pairs=[["MLP, transfer", "MLP"]], contrast_kinds=["transfer"])
+    with open_dataset(path) as ds:
+        res = run_contact_table(ds, sec, tmp_path / "out")
+    a, b = res["rows"]["MLP, transfer"], res["rows"]["MLP"]
+    (p,) = res["paired_pairs"]
+    assert (p["row"], p["reference"]) == ("MLP, transfer", "MLP")
+    assert p["d_auroc"] == pytest.approx(a["auroc"] - b["auroc"])
+    assert p["d_loc_median_mm"] == pytest.approx(a["loc_median_mm"] - b["loc_median_mm"])
+    assert len(p["ci"]["d_auroc"]) == 2
+    est = ContactEstimator.load(tmp_path / "out" / "models" / "mlp_transfer")
+    assert est.input.config.kind == "transfer" and est.input.background_transfer is not None
+    md = (tmp_path / "out" / "table.md").read_text()
+    assert "| MLP, transfer | MLP | " in md and "| transfer | " in md

@@ -63,6 +63,13 @@ def render_table(results: dict) -> str:
             m2 = {"a": m["d_auroc"], "l": m["d_loc_median_mm"],
                   "ci": {"a": m["ci"].get("d_auroc"), "l": m["ci"].get("d_loc_median_mm")}}
             lines.append(f"| {label} | {_cell(m2, 'a', '+.3f')} | {_cell(m2, 'l', '+.1f')} |")
+    if results.get("paired_pairs"):
+        lines += ["", "Paired differences of chosen rows (row minus reference row, the same bootstrap resamples):", "",
+                  "| row | reference | AUROC difference | loc. median difference (mm) |", "|---|---|---:|---:|"]
+        for m in results["paired_pairs"]:
+            m2 = {"a": m["d_auroc"], "l": m["d_loc_median_mm"],
+                  "ci": {"a": m["ci"].get("d_auroc"), "l": m["ci"].get("d_loc_median_mm")}}
+            lines.append(f"| {m['row']} | {m['reference']} | {_cell(m2, 'a', '+.3f')} | {_cell(m2, 'l', '+.1f')} |")
     if results.get("contrast"):
         lines += contrast_lines(results["contrast"])
     if results.get("contrast_kinds"):

@@ -166,6 +166,12 @@ def run_contact_table(ds, sec: ContactTableSection, out: Path, *, seed: int = 0,
         results["paired"] = {"reference": ref, "rows": paired_differences(
             {r: v[0] for r, v in paired.items()}, {r: v[1] for r, v in paired.items()}, truth.contact, groups,
             ref, sec.n_bootstrap, sec.confidence, seed)}
+    pairs = [(a, b) for a, b in sec.paired_pairs if a in paired and b in paired]
+    if pairs:
+        groups = ds.trajectory[test] if sec.bootstrap_unit == "trajectory" else np.arange(len(test))
+        results["paired_pairs"] = [{"row": a, "reference": b, **paired_differences(
+            {b: paired[b][0], a: paired[a][0]}, {b: paired[b][1], a: paired[a][1]}, truth.contact, groups, b,
+            sec.n_bootstrap, sec.confidence, seed)[a]} for a, b in pairs]
     if sec.contrast:
         results["contrast"] = _contrast(ds, first)
         if sec.contrast_kinds:

@@ -42,6 +42,10 @@ class ContactTableSection:
     figure : bool
     contrast : bool
         Also describe what the audio carries about contact (:func:`acoustic_contrast`, all samples).
+    paired_pairs : list of [str, str]
+        Extra paired differences ``[row, reference row]`` (AUROC and localisation median of ``row``
+        minus ``reference``'s on the same bootstrap resamples), e.g. a row with a new feature kind
+        against the same row with the paper's power (``results["paired_pairs"]``).
     contrast_kinds : list of str
         With ``contrast``: the same description once more per feature kind listed (``features.kind``
         of the first row's config replaced; the level block of each microphone: dB power, ``|H1|`` or
@@ -56,6 +60,7 @@ class ContactTableSection:
     confidence: float = 0.95
     figure: bool = True
     contrast: bool = True
+    paired_pairs: list[list[str]] = field(default_factory=list)
     contrast_kinds: list[str] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -70,6 +75,10 @@ class ContactTableSection:
         unknown = [a for a in self.ablation if a not in labels]
         if unknown:
             raise ValueError(f"contact_table.ablation: {unknown} are not row labels ({labels})")
+        bad_pairs = [p for p in self.paired_pairs if len(p) != 2 or p[0] == p[1] or not set(p) <= set(labels)]
+        if bad_pairs:
+            raise ValueError(f"contact_table.paired_pairs: expected [row, reference row] pairs of two different "
+                             f"row labels, got {bad_pairs}")
         if self.n_bootstrap < 0 or not 0 < self.confidence < 1:
             raise ValueError(f"contact_table: expected n_bootstrap >= 0 and confidence in (0, 1), got "
                              f"{self.n_bootstrap}, {self.confidence}")
