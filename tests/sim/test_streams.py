@@ -145,5 +145,22 @@ def test_resynthesized_audio_equals_a_full_simulation(baseline, tmp_path):
     from poe.sim.generate import is_complete
 
     assert is_complete(out, new) and config_hash(new) != config_hash(_cfg())
-    with pytest.raises(ValueError, match="sr, clip_s, background_s and dtype must stay"):
-        resynthesize(source, new.acoustics.__class__(clip_s=0.1), tmp_path / "bad.h5")
+    with pytest.raises(ValueError, match="sr, background_s and dtype must stay those of the source"):
+        resynthesize(source, new.acoustics.__class__(background_s=0.5), tmp_path / "bad.h5")
+
+
+def test_resynthesized_audio_of_another_clip_length_equals_a_full_simulation(tmp_path):
+    """acoustics.clip_s may change: the clips (and the drive) are written at the new length, as a
+    full simulation of that config writes them; everything else is the source's."""
+    from poe.data import PoeDataset
+    from poe.sim import resynthesize
+
+    source = tmp_path / "src.h5"
+    simulate(_cfg(), out_path=source, workers=1, progress=False)
+    new = _cfg(acoustics={"clip_s": 0.1})
+    full = _arrays(simulate(new, out_path=tmp_path / "full.h5", workers=1, progress=False))
+    again = _arrays(resynthesize(source, new.acoustics, tmp_path / "re.h5"))
+    _assert_same(full, again)
+    with PoeDataset(tmp_path / "re.h5") as ds:
+        assert ds.n_clip == 1600 and ds.reference_batch([0]).shape == (1, 1, 1600)
+        assert ds.audio_format.clip_s == pytest.approx(0.1)

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
+
+logger = logging.getLogger(__name__)
 
 __all__ = ["REPORTED_ROWS", "VERDICT_COLOURS", "marginals", "plot_verdicts", "sensitivity_markdown"]
 
@@ -66,8 +70,13 @@ def sensitivity_markdown(results: dict) -> str:
 def plot_verdicts(results: dict, path) -> None:
     """One panel per claim: the grid as a matrix of the first two factors' levels (when each pair
     occurs at most once, as in the L9 array; the other factors' levels are written in the cells),
-    else a strip of the points; each cell coloured by the claim's verdict there."""
+    else a strip of the points; each cell coloured by the claim's verdict there. Without claims
+    (a sweep of rows only, e.g. configs/clip_length.yaml) no figure is written."""
     import textwrap
+
+    if not results.get("claims"):
+        logger.info("sensitivity: no claims; no verdict figure")
+        return
 
     import matplotlib
 

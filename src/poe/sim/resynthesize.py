@@ -64,6 +64,20 @@ def _audio(ds: PoeDataset, cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
     return np.stack(audio), np.stack(refs)
 
 
+def _replace_clips(f: h5py.File, name: str, values: np.ndarray) -> None:
+    """Replace dataset ``name`` (N, rows, n_clip) by ``values`` of another clip length, with the
+    writer's layout (one clip per chunk, resizable along the samples) and the old dataset's attributes."""
+    old = f[name]
+    attrs = dict(old.attrs)
+    n_total = old.shape[0]
+    del f[name]
+    tail = values.shape[1:]
+    new = f.create_dataset(name, shape=(n_total, *tail), maxshape=(None, *tail), dtype=values.dtype,
+                           chunks=(1, *tail))
+    new[: len(values)] = values
+    new.attrs.update(attrs)
+
+
 def resynthesize(source, acoustics: AcousticsConfig, out_path, *, name: str | None = None,
                  overwrite: bool = False) -> Path:
     """Write a copy of twin dataset ``source`` with its audio made again under ``acoustics``.
@@ -74,6 +88,8 @@ def resynthesize(source, acoustics: AcousticsConfig, out_path, *, name: str | No
         A complete format-v1 file written by :func:`poe.sim.simulate` (with meshes and tendon tensions).
     acoustics : AcousticsConfig
         The new acoustic settings; everything else (shapes, servo readings, clouds, split) is kept.
+        ``clip_s`` may differ from the source's (the clips are then written at the new length);
+        ``sr``, ``background_s`` and ``dtype`` may not.
     out_path : path
         The new file; its ``config`` and ``config_hash`` attributes are those of the source's config
         with ``acoustics`` replaced (and ``name``, if given), so :func:`poe.sim.simulate` of that
@@ -91,11 +107,11 @@ def resynthesize(source, acoustics: AcousticsConfig, out_path, *, name: str | No
     with PoeDataset(source) as ds:
         old = _source_config(ds)
         cfg = replace(old, acoustics=acoustics, name=old.name if name is None else name)
-        if acoustics.audio_format(ds.finger.n_mics) != old.acoustics.audio_format(ds.finger.n_mics) or \
-                acoustics.dtype != old.acoustics.dtype:
-            raise ValueError("acoustics: sr, clip_s, background_s and dtype must stay those of the source "
-                             f"({old.acoustics.sr} Hz, {old.acoustics.clip_s} s, {old.acoustics.background_s} s, "
-                             f"{old.acoustics.dtype}): the file's layout depends on them")
+        if (acoustics.sr, acoustics.background_s, acoustics.dtype) != (old.acoustics.sr, old.acoustics.background_s,
+                                                                         old.acoustics.dtype):
+            raise ValueError("acoustics: sr, background_s and dtype must stay those of the source "
+                             f"({old.acoustics.sr} Hz, {old.acoustics.background_s} s, {old.acoustics.dtype}): "
+                             "the file's layout depends on them")
         with single_threaded():
             audio, refs = _audio(ds, cfg)
         attrs = dict(ds.attrs)
@@ -105,8 +121,11 @@ def resynthesize(source, acoustics: AcousticsConfig, out_path, *, name: str | No
     shutil.copyfile(source, tmp)
     with h5py.File(tmp, "a") as f:
         n = len(audio)
-        f["samples/audio"][:n] = audio
-        f["samples/reference"][:n] = refs
+        for name, values in (("samples/audio", audio), ("samples/reference", refs)):
+            if f[name].shape[2] == values.shape[2]:
+                f[name][:n] = values
+            else:   # another clip length (acoustics.clip_s): the clips' datasets as the writer makes them
+                _replace_clips(f, name, values)
         f["audio/background"][...] = background
         f["audio/background_reference"][...] = background_ref
         f["samples/audio_finite"][:n] = True   # int16 / finite float audio by construction
