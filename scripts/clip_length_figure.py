@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -82,8 +83,18 @@ def main(run: Path) -> None:
         cells = [_ci(paired_bootstrap(np.asarray(pts[s]["per_sample"][lab]), np.asarray(pts[s]["per_sample"][ref]),
                                       "mean", seed=0)) for s in lengths]
         lines.append(f"| {lab} - {ref} | " + " | ".join(cells) + " |")
+    if "Position-KNN" in labels:
+        lines += ["", "POE-M against the encoders (Position-KNN), same clip length (mean difference, 95 % paired "
+                  "interval):", "", "| row | " + " | ".join(f"{s:g} s" for s in lengths) + " |",
+                  "|---|" + "---:|" * len(lengths)]
+        for lab in (lab for lab in labels if lab.startswith("POE-M")):
+            cells = [_ci(paired_bootstrap(np.asarray(pts[s]["per_sample"][lab]),
+                                          np.asarray(pts[s]["per_sample"]["Position-KNN"]), "mean", seed=0))
+                     for s in lengths]
+            lines.append(f"| {lab} - Position-KNN | " + " | ".join(cells) + " |")
     ax.set_xscale("log")
     ax.set_xticks(lengths, [f"{s:g}" for s in lengths])
+    ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
     ax.set_xlabel("clip length (s)")
     ax.set_ylabel("mean unidirectional Chamfer (mm)")
     ax.grid(alpha=0.3)
