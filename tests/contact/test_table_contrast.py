@@ -80,3 +80,76 @@ def test_paired_differences_against_direct_computation_and_pairing():
     assert b["ci"]["d_auroc"][0] <= b["d_auroc"] <= b["ci"]["d_auroc"][1]
     # paired: a row equal to the reference differs by exactly 0 in every resample
     assert out["same"]["ci"]["d_auroc"] == [0.0, 0.0] and out["same"]["ci"]["d_loc_median_mm"] == [0.0, 0.0]
+
+
+def test_contrast_per_feature_kind_uses_each_microphones_level_block(tmp_path):
+    """contact_table.contrast_kinds: the power row equals the plain contrast, transfer+coherence's
+    level block is transfer's |H1| (identical contrast), and the section renders every kind."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_estimator import make_contact_dataset
+
+    from poe.contact.table import _contrast, _row_config
+    from poe.contact.table_config import ContactTableSection
+    from poe.data import open_dataset
+
+    path = tmp_path / "c.h5"
+    make_contact_dataset(path, n=60, reference=True)
+    kinds = ["power", "transfer", "transfer+coherence", "relative"]
+    sec = ContactTableSection(contrast_kinds=kinds)
+    with open_dataset(path) as ds:
+        plain = _contrast(ds, _row_config(sec.rows[0], sec))
+        by_kind = {k: _contrast(ds, _row_config(sec.rows[0], sec, [f"features.kind={k}"])) for k in kinds}
+    assert plain["pairs"] > 3 and plain["kind"] == "power"
+    assert by_kind["power"]["floor"] == plain["floor"] and by_kind["power"]["effect"] == plain["effect"]
+    assert by_kind["transfer+coherence"]["floor"] == by_kind["transfer"]["floor"]
+    assert by_kind["transfer+coherence"]["effect"] == by_kind["transfer"]["effect"]
+    assert by_kind["relative"]["floor"] != by_kind["transfer"]["floor"]
+    results = {"n_test": 1, "n_test_contacts": 0, "confidence": 0.95, "bootstrap_unit": "trajectory",
+               "n_bootstrap": 0, "location_target": "material", "rows": {}, "ablation": {},
+               "reference": {"loc_median_mm": 1.0, "loc_p90_mm": 2.0, "depth_mae_mm": 0.5, "force_mae_n": None},
+               "contrast": plain, "contrast_kinds": by_kind}
+    md = render_table(results)
+    for k in kinds:
+        assert f"| {k} | " in md
+    f = by_kind["transfer"]["floor"]
+    assert f"| {f['mic_abs_db']:.2f} | {f['per_bin_rms_db']:.2f} |" in md
+    with pytest.raises(ValueError, match=r"contrast_kinds: expected feature kinds from \['power', "):
+        ContactTableSection(contrast_kinds=["H1"])
+
+
+def test_table_with_a_transfer_row_paired_against_its_power_row(tmp_path):
+    """A small contact table on a file with the drive: a transfer row trains, saves and reloads; its
+    paired difference against the power row equals the difference of the two rows' own metrics."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_estimator import make_contact_dataset
+
+    from poe.contact import ContactEstimator
+    from poe.contact.table import run_contact_table
+    from poe.contact.table_config import ContactRow, ContactTableSection
+    from poe.data import open_dataset
+
+    path = tmp_path / "c.h5"
+    make_contact_dataset(path, n=100, reference=True)
+    sec = ContactTableSection(
+        rows=[ContactRow("MLP", overrides=["method=mlp"]),
+              ContactRow("MLP, transfer", overrides=["method=mlp", "features.kind=transfer"])],
+        train_overrides=["train.epochs=2"], ablation=[], n_bootstrap=30, figure=False,
+        paired_pairs=[["MLP, transfer", "MLP"]], contrast_kinds=["transfer"])
+    with open_dataset(path) as ds:
+        res = run_contact_table(ds, sec, tmp_path / "out")
+    a, b = res["rows"]["MLP, transfer"], res["rows"]["MLP"]
+    (p,) = res["paired_pairs"]
+    assert (p["row"], p["reference"]) == ("MLP, transfer", "MLP")
+    assert p["d_auroc"] == pytest.approx(a["auroc"] - b["auroc"])
+    assert p["d_loc_median_mm"] == pytest.approx(a["loc_median_mm"] - b["loc_median_mm"])
+    assert len(p["ci"]["d_auroc"]) == 2
+    est = ContactEstimator.load(tmp_path / "out" / "models" / "mlp_transfer")
+    assert est.input.config.kind == "transfer" and est.input.background_transfer is not None
+    md = (tmp_path / "out" / "table.md").read_text()
+    assert "| MLP, transfer | MLP | " in md and "| transfer | " in md
