@@ -39,6 +39,7 @@ __all__ = [
     "apply_overrides",
     "config_hash",
     "peek_key",
+    "OMIT_IF_DEFAULT",
 ]
 
 
@@ -186,10 +187,28 @@ def renamed_attribute(module: str, name: str, renamed: dict[str, str], resolve, 
     return resolve(new)
 
 
+#: dataclass field metadata key: a field marked ``{OMIT_IF_DEFAULT: True}`` is left out of
+#: :func:`config_to_dict` (and so of :func:`config_hash`) while it holds its default. An opt-in field
+#: added this way leaves every existing config's dict, hash and stored attributes unchanged.
+OMIT_IF_DEFAULT = "omit_if_default"
+
+
+def _is_default(f: dataclasses.Field, value: Any) -> bool:
+    if f.default is not dataclasses.MISSING:
+        return value == f.default
+    if f.default_factory is not dataclasses.MISSING:  # type: ignore[misc]
+        return value == f.default_factory()  # type: ignore[misc]
+    return False
+
+
 def config_to_dict(cfg: Any) -> Any:
-    """Turn a dataclass config (recursively) into plain YAML-safe Python objects."""
+    """Turn a dataclass config (recursively) into plain YAML-safe Python objects.
+
+    Fields marked with :data:`OMIT_IF_DEFAULT` metadata are left out while they hold their default.
+    """
     if dataclasses.is_dataclass(cfg) and not isinstance(cfg, type):
-        return {f.name: config_to_dict(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)}
+        return {f.name: config_to_dict(getattr(cfg, f.name)) for f in dataclasses.fields(cfg)
+                if not (f.metadata.get(OMIT_IF_DEFAULT) and _is_default(f, getattr(cfg, f.name)))}
     if isinstance(cfg, (list, tuple)):
         return [config_to_dict(v) for v in cfg]
     if isinstance(cfg, dict):

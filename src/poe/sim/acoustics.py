@@ -147,7 +147,12 @@ class AcousticModel:
                                           for a, b in zip(self._ring_ptr[:-1], self._ring_ptr[1:])])
         self._ring_of = np.repeat(np.arange(len(rings)), [len(rg) for rg in rings])
         # Mic stations and embedded points.
-        mh = np.asarray(fc.mic_heights)
+        mh = np.asarray(fc.mic_heights, dtype=float)
+        if config.mic_height_offset is not None:   # opt-in: the mics sit off their nominal heights
+            if len(config.mic_height_offset) != len(mh):
+                raise ValueError(f"AcousticsConfig.mic_height_offset: expected {len(mh)} values (one per mic), "
+                                 f"got {len(config.mic_height_offset)}")
+            mh = mh + np.asarray(config.mic_height_offset, dtype=float)
         ma = np.radians(fc.mic_angles)
         self.mic_station = np.interp(mh, self.ring_heights, np.arange(len(rings)))
         outer_ids = np.asarray(finger.outer_ids)
@@ -174,10 +179,34 @@ class AcousticModel:
         n_mics = finger.n_mics
         self.gain_db = rng.normal(0.0, config.nuisance("gain_scatter_db"), n_mics)
         self._ripple = rng.normal(0.0, config.nuisance("response_scatter_db") / np.sqrt(2), (n_mics, 3, 2))
+        self._set_device_constants(config, n_mics)
         self.rest_geometry = self.geometry(V)
         self._duct_ref: float | None = None
         self._scale: float | None = None
         self._scale = self._reference_scale(V)
+
+    def _set_device_constants(self, config: AcousticsConfig, n_mics: int) -> None:
+        """Stated per-mic gain / ripple (opt-in, a calibrated twin) replace the seeded draws."""
+        if config.mic_gain_db is not None:
+            if len(config.mic_gain_db) != n_mics:
+                raise ValueError(f"AcousticsConfig.mic_gain_db: expected {n_mics} values (one per mic), "
+                                 f"got {len(config.mic_gain_db)}")
+            self.gain_db = np.asarray(config.mic_gain_db, dtype=float)
+        if config.mic_ripple_db is not None:
+            if len(config.mic_ripple_db) != n_mics:
+                raise ValueError(f"AcousticsConfig.mic_ripple_db: expected {n_mics} rows (one per mic), "
+                                 f"got {len(config.mic_ripple_db)}")
+            self._ripple = np.asarray(config.mic_ripple_db, dtype=float).reshape(n_mics, 3, 2)
+
+    @staticmethod
+    def ripple_basis(freqs: np.ndarray) -> np.ndarray:
+        """The device ripple's basis (6, f) at ``freqs`` Hz: cos / sin of q * log2(f / 125 Hz), q = 1..3.
+
+        The ripple in dB of a mic is ``coefficients (6,) @ basis`` (order c1, s1, c2, s2, c3, s3,
+        ``AcousticsConfig.mic_ripple_db``); constant below 50 Hz.
+        """
+        lf = np.log2(np.maximum(np.asarray(freqs, dtype=float), 50.0) / 125.0)
+        return np.stack([fn((q + 1) * lf) for q in range(3) for fn in (np.cos, np.sin)])
 
     # -- geometry of a deformed state -----------------------------------------------------
     def geometry(self, vertices: np.ndarray) -> dict:

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from ..audio.audio_format import AudioFormat
-from ..config import renamed_attribute
+from ..config import OMIT_IF_DEFAULT, renamed_attribute
 from ..finger import FingerConfig
 from ..validation import check_float, check_range
 
@@ -28,6 +28,27 @@ _DEPRECATED = {"ServoConfig": "TwinServoConfig", "TrajectoryConfig": "TwinTrajec
 def __getattr__(name: str):
     return renamed_attribute(__name__, name, _DEPRECATED, globals().__getitem__,
                              "{module}.{name} is deprecated; use {new} (the twin's class, not the hardware's)")
+
+
+def _opt_in(default):
+    """An opt-in field: left out of the config's dict and hash while it holds ``default`` (poe.config)."""
+    return field(default=default, metadata={OMIT_IF_DEFAULT: True})
+
+
+def _check_optional_tuple(obj, name: str, length: int | None = None, width: int | None = None) -> None:
+    """``obj.name`` is None or a tuple of finite floats (of ``length``; rows of ``width`` when nested)."""
+    value = getattr(obj, name)
+    if value is None:
+        return
+    label = f"{type(obj).__name__}.{name}"
+    rows = value if width is not None else (value,)
+    if length is not None and len(value) != length:
+        raise ValueError(f"{label}: expected {length} values, got {len(value)}")
+    for row in rows:
+        if width is not None and len(row) != width:
+            raise ValueError(f"{label}: expected rows of {width} values, got {len(row)}")
+        if not all(math.isfinite(v) for v in row):
+            raise ValueError(f"{label}: expected finite values, got {value}")
 
 
 def _check_positive(obj, *names: str) -> None:
@@ -63,10 +84,15 @@ class FemConfig:
     tol_force: float = 2e-3            # N
     tol_length: float = 2e-3           # mm
     max_iter: int = 30
+    # Opt-in (docs/calibration.md, the out-of-family stand-in): the elements whose centroid lies within
+    # tip_stiff_length of the tip get youngs_modulus * tip_stiffness_factor (a tip plug cast from a
+    # harder silicone). 1.0 (default) is the homogeneous finger; left out of the config hash then.
+    tip_stiffness_factor: float = _opt_in(1.0)
+    tip_stiff_length: float = _opt_in(15.0)   # mm from the tip
 
     def __post_init__(self) -> None:
         _check_positive(self, "youngs_modulus", "stiffness_correction", "edge_length", "anchor_radius", "tol_force",
-                        "tol_length", "max_iter")
+                        "tol_length", "max_iter", "tip_stiffness_factor", "tip_stiff_length")
         if not 0 <= self.poisson_ratio < 0.5:
             raise ValueError(f"FemConfig.poisson_ratio must be in [0, 0.5), got {self.poisson_ratio}")
 
@@ -94,12 +120,18 @@ class TwinServoConfig:
     channel_friction: float = 0.3      # capstan coefficient mu of nylon in the silicone channel
     servo_compliance: float = 1.5      # encoder ticks lost per N of tendon tension (P-controller droop)
     encoder_noise: float = 1.0         # ticks (std)
+    # Opt-in: each tendon's centre-pose length offset (mm), given instead of drawn from tendon_preload
+    # with the dataset seed (a calibrated twin states them). None (default): drawn.
+    tendon_offsets: tuple[float, ...] | None = _opt_in(None)
 
     def __post_init__(self) -> None:
         _check_positive(self, "ticks_per_rev", "pulley_radius", "max_angle_deg", "tendon_diameter",
                         "tendon_modulus", "tendon_length")
         _check_nonnegative(self, "play", "channel_friction", "servo_compliance", "encoder_noise")
         _check_range(self, "tendon_preload")
+        if self.tendon_offsets is not None:
+            self.tendon_offsets = tuple(float(v) for v in self.tendon_offsets)
+        _check_optional_tuple(self, "tendon_offsets")
 
     @property
     def tendon_stiffness(self) -> float:
@@ -224,6 +256,15 @@ class AcousticsConfig:
     dtype: Literal["int16", "float32"] = "int16"
     clip_seconds: float | None = None        # deprecated spelling of clip_s
     background_seconds: float | None = None  # deprecated spelling of background_s
+    # Opt-in device constants (docs/calibration.md): per-mic gain (dB, one per mic) and response ripple
+    # (dB, per mic [c1, s1, c2, s2, c3, s3] of the log-frequency cosines/sines), given instead of drawn from
+    # gain_scatter_db / response_scatter_db with the dataset seed (a calibrated twin states them; not
+    # scaled by nuisance_scale). None (default): drawn.
+    mic_gain_db: tuple[float, ...] | None = _opt_in(None)
+    mic_ripple_db: tuple[tuple[float, ...], ...] | None = _opt_in(None)
+    # Opt-in physical difference (the out-of-family stand-in): each microphone sits this far (mm, one
+    # per mic) above its nominal height along the wall; the file's finger keeps the nominal heights.
+    mic_height_offset: tuple[float, ...] | None = _opt_in(None)
 
     def __post_init__(self) -> None:
         for old, new in (("clip_seconds", "clip_s"), ("background_seconds", "background_s")):
@@ -241,6 +282,13 @@ class AcousticsConfig:
         _check_range(self, "chirp_band")
         _check_nonnegative(self, "duct_loss", "wall_loss", "structure_level", "structure_loss", "contact_damping",
                            "nuisance_scale", *_NUISANCES)
+        for name in ("mic_gain_db", "mic_height_offset"):
+            if getattr(self, name) is not None:
+                setattr(self, name, tuple(float(v) for v in getattr(self, name)))
+                _check_optional_tuple(self, name)
+        if self.mic_ripple_db is not None:
+            self.mic_ripple_db = tuple(tuple(float(v) for v in row) for row in self.mic_ripple_db)
+            _check_optional_tuple(self, "mic_ripple_db", width=6)
 
     def nuisance(self, name: str) -> float:
         """The effective value of nuisance ``name``: its field times :attr:`nuisance_scale`."""

@@ -17,15 +17,20 @@ import scipy.sparse as sp
 __all__ = ["lame_parameters", "ElasticBody"]
 
 
-def lame_parameters(youngs_modulus: float, poisson_ratio: float) -> tuple[float, float]:
-    """(mu, lam) in MPa from Young's modulus (MPa) and Poisson's ratio."""
-    if not youngs_modulus > 0:
+def lame_parameters(youngs_modulus, poisson_ratio: float):
+    """(mu, lam) in MPa from Young's modulus (MPa; a float or (q,) per element) and Poisson's ratio."""
+    if not np.all(np.asarray(youngs_modulus) > 0):
         raise ValueError(f"youngs_modulus must be > 0, got {youngs_modulus}")
     if not 0 <= poisson_ratio < 0.5:
         raise ValueError(f"poisson_ratio must be in [0, 0.5), got {poisson_ratio}")
     mu = youngs_modulus / (2 * (1 + poisson_ratio))
     lam = youngs_modulus * poisson_ratio / ((1 + poisson_ratio) * (1 - 2 * poisson_ratio))
     return mu, lam
+
+
+def _per_element(value, ndim: int):
+    """A float as it is; a (q,) array shaped (q, 1, ..., 1) with ``ndim`` trailing axes to broadcast."""
+    return value if np.ndim(value) == 0 else np.reshape(value, (-1,) + (1,) * ndim)
 
 
 class ElasticBody:
@@ -37,8 +42,8 @@ class ElasticBody:
         Rest node positions (mm).
     tets : (q, 4) int
         Positively oriented tetrahedra.
-    youngs_modulus : float
-        MPa (Dragon Skin 20: about 0.3-0.6).
+    youngs_modulus : float or (q,) float
+        MPa (Dragon Skin 20: about 0.3-0.6); an array gives each element its own.
     poisson_ratio : float
     """
 
@@ -51,6 +56,8 @@ class ElasticBody:
             raise ValueError(f"tets: expected shape (q, 4), got {tets.shape}")
         self.nodes = nodes
         self.tets = tets
+        if np.ndim(youngs_modulus) not in (0, 1) or (np.ndim(youngs_modulus) == 1 and len(youngs_modulus) != len(tets)):
+            raise ValueError(f"youngs_modulus: expected a float or shape ({len(tets)},), got shape {np.shape(youngs_modulus)}")
         self.mu, self.lam = lame_parameters(youngs_modulus, poisson_ratio)
         X = nodes[tets]                                   # (q, 4, 3)
         Dm = np.transpose(X[:, 1:] - X[:, :1], (0, 2, 1))  # (q, 3, 3) columns = edges
@@ -128,8 +135,8 @@ class ElasticBody:
         Finv = np.linalg.inv(F)
         FinvT = np.transpose(Finv, (0, 2, 1))
         lnJ = np.log(J)
-        mu, lam = self.mu, self.lam
-        P = mu * (F - FinvT) + (lam * lnJ)[:, None, None] * FinvT       # (q, 3, 3)
+        mu, lam = self.mu, self.lam   # floats, or (q,) per element
+        P = _per_element(mu, 2) * (F - FinvT) + (lam * lnJ)[:, None, None] * FinvT       # (q, 3, 3)
         G = self.shape_gradients
         f = self.volumes[:, None, None] * np.einsum("qij,qaj->qai", P, G)  # (q, 4, 3)
         grad = np.bincount(self._dof.ravel(), weights=f.ravel(), minlength=3 * self.n_nodes)
@@ -139,9 +146,9 @@ class ElasticBody:
         eye = np.eye(3)
         c = (mu - lam * lnJ)[:, None, None, None, None]
         # A[q, i, j, k, l] = dP_ij / dF_kl
-        A = (mu * np.einsum("ik,jl->ijkl", eye, eye)[None]
+        A = (_per_element(mu, 4) * np.einsum("ik,jl->ijkl", eye, eye)[None]
              + c * np.einsum("qjk,qli->qijkl", Finv, Finv)
-             + lam * np.einsum("qji,qlk->qijkl", Finv, Finv))
+             + _per_element(lam, 4) * np.einsum("qji,qlk->qijkl", Finv, Finv))
         A = A.reshape(q, 9, 9)
         A = 0.5 * (A + np.transpose(A, (0, 2, 1)))
         if project:

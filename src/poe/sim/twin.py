@@ -19,17 +19,38 @@ from .tendons import Cable
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["FingerTwin", "TwinState", "Probe", "tendon_preload"]
+__all__ = ["FingerTwin", "TwinState", "Probe", "tendon_preload", "element_moduli"]
 
 
 def tendon_preload(config: SimConfig) -> np.ndarray:
     """Each tendon's length offset (t,) mm at the centre pose, drawn from the dataset seed.
 
     Negative: slack that the pulley must take up before the tendon carries load; positive: a
-    pretension of ``tendon_stiffness * offset`` N at the centre pose.
+    pretension of ``tendon_stiffness * offset`` N at the centre pose. ``config.servo.tendon_offsets``,
+    when given (a calibrated twin), replaces the draw.
     """
+    n = config.finger.tendon_count
+    if config.servo.tendon_offsets is not None:
+        if len(config.servo.tendon_offsets) != n:
+            raise ValueError(f"TwinServoConfig.tendon_offsets: expected {n} values (one per tendon), "
+                             f"got {len(config.servo.tendon_offsets)}")
+        return np.asarray(config.servo.tendon_offsets, dtype=float)
     rng = np.random.default_rng(np.random.SeedSequence([int(config.seed), 7003]))
-    return rng.uniform(*config.servo.tendon_preload, config.finger.tendon_count)
+    return rng.uniform(*config.servo.tendon_preload, n)
+
+
+def element_moduli(config: SimConfig, nodes: np.ndarray, tets: np.ndarray, length: float):
+    """The solver's Young's modulus (MPa): a float, or (q,) per element with a stiffer tip (opt-in).
+
+    ``youngs_modulus * stiffness_correction``, times ``fem.tip_stiffness_factor`` for the elements
+    whose centroid lies within ``fem.tip_stiff_length`` of the tip at ``length`` mm.
+    """
+    fe = config.fem
+    E = fe.youngs_modulus * fe.stiffness_correction
+    if fe.tip_stiffness_factor == 1.0:
+        return E
+    z = np.asarray(nodes)[np.asarray(tets)][:, :, 2].mean(axis=1)
+    return np.where(z >= length - fe.tip_stiff_length, E * fe.tip_stiffness_factor, E)
 
 
 @dataclass
@@ -109,7 +130,8 @@ class FingerTwin:
         fe = config.fem
         nodes, tets = self.finger.volume_mesh(fe.edge_length)
         self.nodes, self.tets = nodes, tets
-        self.body = ElasticBody(nodes, tets, fe.youngs_modulus * fe.stiffness_correction, fe.poisson_ratio)
+        self.body = ElasticBody(nodes, tets, element_moduli(config, nodes, tets, self.finger.config.length),
+                                fe.poisson_ratio)
         clamp = self.finger.config.base_clamp_height + 1e-6
         self.free = np.repeat(nodes[:, 2] > clamp, 3)
         self.cables = [Cable(nodes, tets, p, anchor_radius=fe.anchor_radius) for p in self.finger.tendon_paths]
