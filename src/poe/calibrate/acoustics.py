@@ -1,0 +1,118 @@
+"""Stage 2: acoustics at the simulated shapes, closed form in dB.
+
+At the calibrated shapes the twin renders each compared sample's clip without device constants
+(``nuisances=False``: no per-mic gain, ripple or noise). In dB, per microphone ``m`` and bin ``f``,
+the recording's time-averaged power then differs from the twin's by the device::
+
+    d[i, m, f] = P_rec[i, m, f] - P_twin[i, m, f] = g_m + B(f)^T c_m + e[i, m, f]
+
+with ``B`` the twin's ripple basis (:meth:`poe.sim.acoustics.AcousticModel.ripple_basis`, 6
+log-frequency cosines / sines). ``g`` and ``c`` are linear: ordinary least squares per microphone
+over the samples and the band's bins, one ``lstsq`` each, no iterations. ``e`` collects what the
+device model does not explain (noise, shape error, model error); its spread across samples is
+reported per microphone.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import numpy as np
+
+from ..audio.spectrogram import average_spectrogram, fft_frequencies
+from ..sim.acoustics import AcousticModel
+from ..sim.config import SimConfig
+from ..sim.streams import ACOUSTIC_STREAMS, trajectory_streams
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["band_frequencies", "recorded_spectra", "twin_spectra", "signal_bins", "fit_device", "device_db"]
+
+_FRONT = {"n_fft": 168, "hop_length": 84, "window": ("tukey", 0.25)}
+
+
+def band_frequencies(sr: int, fmin: float, fmax: float) -> np.ndarray:
+    """Centre frequencies (f,) Hz of the spectrogram bins in [fmin, fmax] (n_fft = 168)."""
+    f = fft_frequencies(sr, _FRONT["n_fft"])
+    return f[(f >= fmin) & (f <= fmax)]
+
+
+def _db(audio, sr: int, fmin: float, fmax: float) -> np.ndarray:
+    return average_spectrogram(audio, sr, db=True, fmin=fmin, fmax=fmax, **_FRONT)
+
+
+def recorded_spectra(ds, indices, fmin: float, fmax: float) -> np.ndarray:
+    """Time-averaged power (n, m, f) dB of the recorded clips ``indices`` of dataset ``ds``."""
+    return np.stack([_db(ds.audio(int(i)), ds.sr, fmin, fmax) for i in indices])
+
+
+def twin_spectra(cfg: SimConfig, finger, surfaces: np.ndarray, trajectory: np.ndarray, tensions: np.ndarray,
+                 n_clip: int, fmin: float, fmax: float, noisy: bool = False) -> np.ndarray:
+    """The twin's clips' time-averaged power (n, m, f) dB at ``surfaces`` (n, v, 3).
+
+    No device constants (gain 0 dB, no ripple). ``noisy=False``: no noise either
+    (``record(nuisances=False)``); ``noisy=True``: the config's noise levels (self, room, servo whine
+    from ``tensions`` (n, t) N), to tell which bins the signal dominates. The excitation is drawn from
+    the config's trajectory streams (the recording's own drive is unknown; a chirp is the same).
+    """
+    ac = dataclasses.replace(cfg.acoustics, mic_gain_db=(0.0,) * finger.n_mics,
+                             mic_ripple_db=((0.0,) * 6,) * finger.n_mics)
+    acoustic = AcousticModel(finger, ac, seed=cfg.seed)
+    out, current, rngs = [], None, None
+    for V, tid, T in zip(surfaces, trajectory, tensions):
+        if tid != current:
+            current = tid
+            s = trajectory_streams(cfg.seed, int(tid))
+            rngs = {k: s[k] for k in ACOUSTIC_STREAMS}
+        y = acoustic.record(np.asarray(V, np.float64), n_clip, rngs, nuisances=noisy, servo_load=float(np.sum(T)),
+                            temperature=ac.temperature)
+        out.append(_db(acoustic.to_dtype(y), ac.sr, fmin, fmax))
+    return np.stack(out)
+
+
+def signal_bins(clean: np.ndarray, noisy: np.ndarray, max_excess_db: float = 0.5) -> np.ndarray:
+    """(m, f) bool: bins where the twin's noise raises the median power by at most ``max_excess_db``
+    (0.5 dB: signal at least ~9 dB above the noise), from ``clean`` / ``noisy`` spectra (n, m, f) dB."""
+    return np.median(noisy - clean, axis=0) <= max_excess_db
+
+
+def device_db(gain: np.ndarray, ripple: np.ndarray | None, freqs: np.ndarray) -> np.ndarray:
+    """The device's dB (m, f): ``gain`` (m,) plus ``ripple`` (m, 6) @ basis(freqs) (None: no ripple)."""
+    out = np.repeat(np.asarray(gain, float)[:, None], len(freqs), axis=1)
+    if ripple is not None:
+        out = out + np.asarray(ripple, float) @ AcousticModel.ripple_basis(freqs)
+    return out
+
+
+def fit_device(d: np.ndarray, freqs: np.ndarray, ripple: bool = True, bins: np.ndarray | None = None) -> dict:
+    """Closed-form per-mic gain (m,) and ripple (m, 6) from dB differences ``d`` (n, m, f).
+
+    Least squares of ``d[i, m, f] ~ g_m + B(f)^T c_m`` over all samples and the bins ``bins``
+    (m, f) bool (default all); the same design for every sample, so the solution is that of the
+    sample mean, one ``lstsq`` per microphone. Returns ``gain``, ``ripple`` (zeros when
+    ``ripple=False``), ``rms_before`` / ``rms_after`` (m,) dB over those bins (before: no device),
+    ``spread`` (m,) the across-sample sd of the residual (dB) and ``bins``.
+    """
+    d = np.asarray(d, float)
+    if d.ndim != 3 or d.shape[2] != len(freqs):
+        raise ValueError(f"d: expected shape (n, m, {len(freqs)}), got {d.shape}")
+    m = d.shape[1]
+    bins = np.ones((m, len(freqs)), bool) if bins is None else np.asarray(bins, bool)
+    B = AcousticModel.ripple_basis(freqs)
+    X = np.concatenate([np.ones((1, len(freqs))), B], axis=0).T if ripple else np.ones((len(freqs), 1))
+    mean = d.mean(axis=0)                                     # (m, f)
+    coef = np.zeros((m, X.shape[1]))
+    for k in range(m):
+        if bins[k].sum() < X.shape[1]:
+            raise ValueError(f"mic{k + 1}: {int(bins[k].sum())} usable bins, fewer than the {X.shape[1]} unknowns")
+        coef[k] = np.linalg.lstsq(X[bins[k]], mean[k, bins[k]], rcond=None)[0]
+    gain = coef[:, 0]
+    rip = coef[:, 1:] if ripple else np.zeros((m, 6))
+    e = d - device_db(gain, rip, freqs)[None]
+
+    def rms(x):
+        return np.array([np.sqrt(np.mean(x[:, k, bins[k]] ** 2)) for k in range(m)])
+
+    return {"gain": gain, "ripple": rip, "rms_before": rms(d), "rms_after": rms(e),
+            "spread": np.array([e[:, k, bins[k]].std(axis=0).mean() for k in range(m)]), "bins": bins}

@@ -1,0 +1,100 @@
+"""``poe-calibrate``'s config (configs/calibrate.yaml): which parameters, bounds, optimiser, acoustics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from ..validation import check_float, check_int
+
+__all__ = ["CalibrateConfig", "OptimiserConfig", "AcousticFitConfig"]
+
+
+def _default_parameters() -> list[str]:
+    return ["fem.youngs_modulus", "servo.tendon_offsets", "servo.play", "servo.channel_friction"]
+
+
+@dataclass
+class OptimiserConfig:
+    """``scipy.optimize.least_squares`` settings (docs/calibration.md, "Optimiser")."""
+
+    max_nfev: int = 40             # residual evaluations (FEM replays) at most, Jacobian columns included
+    diff_step: float = 0.03        # finite-difference step, share of each parameter's bound range
+    loss: Literal["linear", "soft_l1"] = "soft_l1"
+    f_scale: float = 3.0           # residuals (in sigmas) beyond which soft_l1 turns linear
+    marker_sigma: float = 0.5      # mm, scale of a marker coordinate's error
+    cloud_sigma: float = 0.5       # mm, scale of a sample's cloud-to-surface distance
+
+    def __post_init__(self) -> None:
+        check_int("optimiser.max_nfev", self.max_nfev, minimum=1)
+        for name in ("diff_step", "f_scale", "marker_sigma", "cloud_sigma"):
+            check_float(f"optimiser.{name}", getattr(self, name), minimum=0.0)
+        if self.loss not in ("linear", "soft_l1"):
+            raise ValueError(f"optimiser.loss: expected 'linear' or 'soft_l1', got {self.loss!r}")
+
+
+@dataclass
+class AcousticFitConfig:
+    """The closed-form device fit (per-mic gain and ripple)."""
+
+    enabled: bool = True
+    ripple: bool = True
+    fmin: float = 200.0            # Hz: band of bins compared (the speaker's and the codec's pass band)
+    fmax: float = 7000.0
+    max_noise_excess_db: float = 0.5   # bins compared: where the twin's noise adds at most this (signal-dominated)
+
+    def __post_init__(self) -> None:
+        check_float("acoustics.fmin", self.fmin, minimum=0.0, strict=False)
+        if not self.fmax > self.fmin:
+            raise ValueError(f"acoustics.fmax: expected > fmin = {self.fmin}, got {self.fmax}")
+
+
+@dataclass
+class CalibrateConfig:
+    """What ``poe-calibrate`` fits and how.
+
+    Attributes
+    ----------
+    base : str
+        SimConfig YAML of the twin to start from (its values are the starting point; its name and
+        seed name the calibrated twin's). Never the stand-in's own config.
+    parameters : list of str
+        Mechanical parameters to fit (:data:`poe.calibrate.parameters.PARAMETERS`).
+    bounds : dict
+        ``{name: [lo, hi]}`` replacing a parameter's default bounds (checked against its physical range).
+    max_samples : int or None
+        Compare at most this many contact-free samples (whole trajectories, from the start).
+    outlier_sigma : float
+        A compared sample whose marker RMS after the fit exceeds the median by this many robust
+        sds (1.4826 MAD) is flagged as an outlier and reported.
+    bootstrap : int
+        Resamples of trajectories for the intervals.
+    workers, backend : FEM replays in parallel (:func:`poe.parallel.run_jobs`).
+    name : str
+        Name of the calibrated SimConfig.
+    """
+
+    base: str = "configs/sim/default.yaml"
+    parameters: list[str] = field(default_factory=_default_parameters)
+    bounds: dict = field(default_factory=dict)
+    max_samples: int | None = None
+    outlier_sigma: float = 5.0
+    bootstrap: int = 200
+    seed: int = 0
+    workers: int = 1
+    backend: Literal["process", "ray"] = "process"
+    name: str = "calibrated"
+    optimiser: OptimiserConfig = field(default_factory=OptimiserConfig)
+    acoustics: AcousticFitConfig = field(default_factory=AcousticFitConfig)
+
+    def __post_init__(self) -> None:
+        if self.max_samples is not None:
+            check_int("max_samples", self.max_samples, minimum=1)
+        check_float("outlier_sigma", self.outlier_sigma, minimum=0.0)
+        check_int("bootstrap", self.bootstrap, minimum=0)
+        check_int("workers", self.workers, minimum=1)
+        if self.backend not in ("process", "ray"):
+            raise ValueError(f"backend: expected 'process' or 'ray', got {self.backend!r}")
+        from .parameters import resolve_parameters
+
+        resolve_parameters(self.parameters, self.bounds)   # raises on unknown names and bad bounds

@@ -1,0 +1,177 @@
+"""Stage 1: the mechanical parameters against the recorded markers and clouds (FEM replays).
+
+The residual of a parameter vector, per compared sample: the visible markers' 3-D errors in units
+of ``marker_sigma`` (21 values at most) and the trimmed mean distance of the recorded cloud to the
+simulated outer surface in units of ``cloud_sigma`` (one value). The optimiser is
+``scipy.optimize.least_squares`` (trust-region reflective): the problem is a bounded nonlinear
+least-squares problem with few parameters (about 7) and costly residuals (one FEM replay each), so
+a Gauss-Newton-type method with finite-difference Jacobians needs far fewer replays than a
+population method (CMA-ES, Optuna's samplers: hundreds of replays for 7 parameters); it honours
+bounds exactly, takes a robust loss (``soft_l1``) against marker swaps and mis-segmented points,
+and its final Jacobian serves the identifiability analysis (:func:`identifiability`). It works
+in coordinates scaled to [0, 1] over each parameter's bounds.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.spatial import cKDTree
+
+from ..sim.config import SimConfig
+from .parameters import Parameter, apply_parameters
+from .replay import replay
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["Observations", "MechanicalFit", "residuals", "per_sample_errors", "fit_mechanics", "identifiability",
+           "bootstrap_intervals"]
+
+
+@dataclass
+class Observations:
+    """What the recording says about the shapes (the compared samples ``use`` only).
+
+    readings : (N, 2) servo encoder readings of every sample; runs : sample indices per trajectory;
+    use : (N,) bool, the contact-free samples compared; keypoints : (N, 7, 3), NaN where hidden;
+    clouds : list of (p_i, 3) for every sample (empty for samples not compared);
+    keypoint_ids : (7,) mesh vertices of the markers; outer_ids : outer-surface mesh vertices.
+    """
+
+    readings: np.ndarray
+    runs: list
+    use: np.ndarray
+    keypoints: np.ndarray
+    clouds: list
+    keypoint_ids: np.ndarray
+    outer_ids: np.ndarray
+    trajectory: np.ndarray
+
+
+def per_sample_errors(obs: Observations, surface: np.ndarray, trim: float = 0.9) -> dict[str, np.ndarray]:
+    """Marker error (N, 7) mm (NaN hidden) and cloud-to-surface trimmed mean distance (N,) mm (NaN unused).
+
+    ``surface`` (N, n, 3): simulated vertices. The cloud distance of a sample is the mean of the
+    ``trim`` share of smallest point-to-nearest-outer-vertex distances (drops mis-segmented points).
+    """
+    kp = surface[:, obs.keypoint_ids].astype(np.float64)
+    marker = np.linalg.norm(obs.keypoints - kp, axis=2)
+    cloud = np.full(len(surface), np.nan)
+    for i in np.flatnonzero(obs.use):
+        d, _ = cKDTree(surface[i, obs.outer_ids]).query(obs.clouds[i])
+        d = np.sort(d)[: max(1, int(trim * len(d)))]
+        cloud[i] = float(d.mean())
+    return {"marker": marker, "cloud": cloud}
+
+
+def residuals(obs: Observations, surface: np.ndarray, marker_sigma: float, cloud_sigma: float) -> np.ndarray:
+    """Residual vector: marker xyz errors / marker_sigma and cloud distances / cloud_sigma (compared samples)."""
+    kp = surface[:, obs.keypoint_ids].astype(np.float64)
+    diff = (obs.keypoints - kp)[obs.use]                      # (n, 7, 3), NaN where hidden
+    r_m = np.nan_to_num(diff, nan=0.0).reshape(len(diff), -1) / marker_sigma
+    cloud = per_sample_errors(obs, surface)["cloud"][obs.use] / cloud_sigma
+    return np.concatenate([r_m, cloud[:, None]], axis=1).ravel()
+
+
+@dataclass
+class MechanicalFit:
+    """Result of :func:`fit_mechanics`: ``start`` and ``estimate`` (p,) in units, ``u`` (p,) scaled,
+    ``jacobian`` (rows, p) in scaled coordinates at the estimate, ``residual`` (rows,) (both weighted by
+    the robust loss at the estimate), ``n_replays``."""
+
+    params: list
+    start: np.ndarray
+    estimate: np.ndarray
+    u: np.ndarray
+    jacobian: np.ndarray
+    residual: np.ndarray
+    cost_start: float
+    cost: float
+    n_replays: int
+    message: str
+
+
+def _scaled(params: list[Parameter]):
+    lo = np.array([p.bounds[0] for p in params])
+    hi = np.array([p.bounds[1] for p in params])
+    return lo, hi
+
+
+def fit_mechanics(base: SimConfig, params: list[Parameter], start: np.ndarray, obs: Observations, *,
+                  marker_sigma: float = 0.5, cloud_sigma: float = 0.5, max_nfev: int = 40, diff_step: float = 0.03,
+                  loss: str = "soft_l1", f_scale: float = 3.0, workers: int = 1, backend: str = "process",
+                  progress=None) -> MechanicalFit:
+    """Bounded least squares of :func:`residuals` over the mechanical ``params`` from ``start`` (p,)."""
+    lo, hi = _scaled(params)
+    u0 = np.clip((np.asarray(start, float) - lo) / (hi - lo), 0.0, 1.0)
+    count = {"n": 0}
+
+    def fun(u):
+        cfg = apply_parameters(base, params, lo + np.asarray(u) * (hi - lo))
+        out = replay(cfg, obs.readings, obs.runs, workers=workers, backend=backend)
+        count["n"] += 1
+        if progress is not None:
+            progress.update(1)
+        return residuals(obs, out["surface"], marker_sigma, cloud_sigma)
+
+    r0 = fun(u0)
+    res = least_squares(fun, u0, bounds=(0.0, 1.0), method="trf", loss=loss, f_scale=f_scale, x_scale=1.0,
+                        diff_step=diff_step, max_nfev=max_nfev, xtol=1e-3, ftol=1e-4)
+    est = lo + res.x * (hi - lo)
+    # res.jac is the loss-weighted Jacobian (J^T J ~ the cost's Hessian); weight the residual alike
+    weight = (1 + (res.fun / f_scale) ** 2) ** -0.25 if loss == "soft_l1" else np.ones_like(res.fun)
+    logger.info("mechanics: %d replays, cost %.4g -> %.4g (%s)", count["n"], 0.5 * float(r0 @ r0),
+                0.5 * float(res.fun @ res.fun), res.message)
+    return MechanicalFit(params=params, start=lo + u0 * (hi - lo), estimate=est, u=res.x, jacobian=res.jac,
+                         residual=res.fun * weight, cost_start=0.5 * float(r0 @ r0), cost=0.5 * float(res.fun @ res.fun),
+                         n_replays=count["n"], message=str(res.message))
+
+
+def identifiability(fit: MechanicalFit, rel_tol: float = 1e-3, share: float = 0.1) -> dict:
+    """Local Fisher analysis at the estimate: rank of the Jacobian, per-parameter standard errors.
+
+    ``J`` (rows, p) in [0, 1]-scaled coordinates; the residual variance ``s^2 = RSS / (rows - p)``;
+    ``cov = s^2 (J^T J)^+``. Rank: singular values above ``rel_tol`` x the largest. A parameter is
+    *identifiable* when the rank is full along it (its row of the null-space projector is small)
+    and its 95 % half-width (1.96 sd) is below ``share`` of its bound range.
+    """
+    J, r = np.asarray(fit.jacobian, float), np.asarray(fit.residual, float)
+    n, p = J.shape
+    s = np.linalg.svd(J, compute_uv=False)
+    _, _, Vt = np.linalg.svd(J, full_matrices=False)
+    keep = s > rel_tol * max(s[0], 1e-300)
+    null = Vt[~keep]
+    in_null = np.sum(null**2, axis=0) if len(null) else np.zeros(p)
+    s2 = float(r @ r) / max(n - p, 1)
+    cov = s2 * np.linalg.pinv(J.T @ J)
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    ident = (in_null < 0.5) & (1.96 * sd < share)
+    return {"singular_values": s.tolist(), "rank": int(keep.sum()), "n_parameters": p,
+            "sd_scaled": sd.tolist(), "null_weight": in_null.tolist(), "identifiable": ident.tolist(),
+            "residual_variance": s2}
+
+
+def bootstrap_intervals(fit: MechanicalFit, groups: np.ndarray, n_boot: int = 200, seed: int = 0,
+                        level: float = 0.95) -> np.ndarray:
+    """95 % intervals (p, 2) in units from a bootstrap over trajectories (one Gauss-Newton step each).
+
+    ``groups`` (rows,): the trajectory of each residual row. Each resample draws trajectories with
+    replacement and moves the estimate by the weighted Gauss-Newton step
+    ``-(J^T W J)^+ J^T W r`` from the full-data optimum (a linearised bootstrap: one step instead of
+    a full refit per resample, which would cost n_boot times the FEM replays), clipped to the bounds.
+    """
+    J, r = np.asarray(fit.jacobian, float), np.asarray(fit.residual, float)
+    lo, hi = _scaled(fit.params)
+    ids, inv = np.unique(groups, return_inverse=True)
+    rng = np.random.default_rng(seed)
+    draws = []
+    for _ in range(int(n_boot)):
+        w = np.bincount(rng.integers(0, len(ids), len(ids)), minlength=len(ids))[inv].astype(float)
+        JW = J * w[:, None]
+        step = -np.linalg.pinv(JW.T @ J) @ (JW.T @ r)
+        draws.append(np.clip(fit.u + step, 0.0, 1.0))
+    q = np.quantile(np.asarray(draws), [(1 - level) / 2, (1 + level) / 2], axis=0).T
+    return lo[:, None] + q * (hi - lo)[:, None]

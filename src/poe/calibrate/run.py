@@ -1,0 +1,166 @@
+"""``calibrate``: fit the twin to a format-v1 recording, staged (mechanics, then acoustics).
+
+1. Compared samples: contact-free (the file's ``contact`` flag), whole trajectories, at most
+   ``max_samples``; the replay still steps every sample of those trajectories.
+2. Mechanics (:mod:`poe.calibrate.mechanics`): FEM replays of the recording's servo sequence,
+   bounded least squares against its markers and clouds; outliers flagged after the fit;
+   identifiability (Jacobian rank, local Fisher) and a bootstrap over trajectories.
+3. Acoustics at the calibrated shapes (:mod:`poe.calibrate.acoustics`): per-mic gain and ripple in
+   closed form.
+4. The calibrated :class:`poe.sim.SimConfig` (YAML), ``results.json``, ``report.md``, figures
+   (:mod:`poe.calibrate.report`).
+
+Only the recording is read: its servo readings, markers, clouds, contact flags, audio and finger
+geometry, never its ``config`` attribute (a stand-in's config stays unseen).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..config import load_config
+from ..data import PoeDataset
+from ..sim.acoustics import AcousticModel
+from ..sim.config import SimConfig
+from .acoustics import band_frequencies, device_db, fit_device, recorded_spectra, signal_bins, twin_spectra
+from .config import CalibrateConfig
+from .mechanics import Observations, bootstrap_intervals, fit_mechanics, identifiability, per_sample_errors
+from .parameters import PARAMETERS, apply_parameters, parameter_values, resolve_parameters
+from .replay import replay, trajectory_runs
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["calibrate", "observations"]
+
+
+def observations(ds: PoeDataset, max_samples: int | None = None) -> tuple[Observations, dict]:
+    """The compared samples of ``ds`` and a summary of what was left out (counts, ids)."""
+    contact = np.asarray(ds.contact, bool)
+    runs = trajectory_runs(ds.trajectory)
+    chosen, n_use = [], 0
+    for idx in runs:
+        if max_samples is not None and n_use >= max_samples:
+            break
+        chosen.append(idx)
+        n_use += int((~contact[idx]).sum())
+    n = len(ds)
+    use = np.zeros(n, bool)
+    for idx in chosen:
+        use[idx] = ~contact[idx]
+    if not use.any():
+        raise ValueError(f"{ds.path}: no contact-free sample to calibrate against")
+    replayed = np.concatenate(chosen)
+    clouds = [ds.cloud(int(i)).astype(np.float64) if use[i] else np.zeros((0, 3)) for i in range(n)]
+    obs = Observations(readings=np.asarray(ds.servo_positions, float), runs=chosen, use=use,
+                       keypoints=np.where(ds.keypoint_visible[..., None], ds.keypoints, np.nan).astype(np.float64),
+                       clouds=clouds, keypoint_ids=np.asarray(ds.finger.keypoint_ids),
+                       outer_ids=np.asarray(ds.finger.outer_ids), trajectory=np.asarray(ds.trajectory))
+    left = {"n_samples": n, "n_replayed": int(len(replayed)), "n_compared": int(use.sum()),
+            "n_trajectories": len(chosen), "contact_left_out": [int(i) for i in replayed if contact[i]],
+            "not_replayed": int(n - len(replayed))}
+    return obs, left
+
+
+def _summary(obs: Observations, surface: np.ndarray, mask: np.ndarray) -> dict:
+    e = per_sample_errors(obs, surface)
+    m = e["marker"][mask]
+    return {"marker_rms_mm": float(np.sqrt(np.nanmean(m**2))), "marker_mean_mm": float(np.nanmean(m)),
+            "cloud_to_surface_mm": float(np.nanmean(e["cloud"][mask])), "per_sample_marker_rms":
+            np.sqrt(np.nanmean(e["marker"] ** 2, axis=1)), "per_sample_cloud": e["cloud"]}
+
+
+def _outliers(rms: np.ndarray, use: np.ndarray, k: float) -> np.ndarray:
+    """Compared samples whose marker RMS exceeds median + k * 1.4826 MAD (robust z-score)."""
+    x = rms[use]
+    med = np.median(x)
+    mad = 1.4826 * np.median(np.abs(x - med)) + 1e-12
+    out = np.zeros_like(use)
+    out[use] = x > med + k * mad
+    return out
+
+
+def _mechanics(cfg: CalibrateConfig, base: SimConfig, obs: Observations, progress: bool) -> dict:
+    params = [p for p in resolve_parameters(cfg.parameters, cfg.bounds) if p.stage == "mechanics"]
+    start = parameter_values(base, params)
+    oc = cfg.optimiser
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=oc.max_nfev + 1, unit="replay", desc="poe-calibrate mechanics")
+    try:
+        fit = fit_mechanics(base, params, start, obs, marker_sigma=oc.marker_sigma, cloud_sigma=oc.cloud_sigma,
+                            max_nfev=oc.max_nfev, diff_step=oc.diff_step, loss=oc.loss, f_scale=oc.f_scale,
+                            workers=cfg.workers, backend=cfg.backend, progress=bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    groups = np.repeat(obs.trajectory[obs.use], 22)     # 21 marker coordinates + 1 cloud row per sample
+    ident = identifiability(fit)
+    intervals = bootstrap_intervals(fit, groups, n_boot=cfg.bootstrap, seed=cfg.seed) if cfg.bootstrap else None
+    return {"fit": fit, "identifiability": ident, "intervals": intervals,
+            "config": apply_parameters(base, params, fit.estimate)}
+
+
+def _acoustics(cfg: CalibrateConfig, ds: PoeDataset, base: SimConfig, calibrated: SimConfig, surface: np.ndarray,
+               tensions: np.ndarray, mask: np.ndarray) -> dict:
+    ac = cfg.acoustics
+    idx = np.flatnonzero(mask)
+    freqs = band_frequencies(ds.sr, ac.fmin, ac.fmax)
+    rec = recorded_spectra(ds, idx, ac.fmin, ac.fmax)
+    args = (ds.finger, surface[idx], np.asarray(ds.trajectory)[idx], tensions[idx], ds.n_clip, ac.fmin, ac.fmax)
+    sim = twin_spectra(calibrated, *args)
+    bins = signal_bins(sim, twin_spectra(calibrated, *args, noisy=True), ac.max_noise_excess_db)
+    d = rec - sim
+    fit = fit_device(d, freqs, ripple=ac.ripple, bins=bins)
+    prior = AcousticModel(ds.finger, base.acoustics, seed=base.seed)
+    e0 = d - device_db(prior.gain_db, prior._ripple.reshape(len(prior.gain_db), 6), freqs)[None]
+    fit["rms_base"] = np.array([np.sqrt(np.mean(e0[:, k, bins[k]] ** 2)) for k in range(len(bins))])
+    fit["n_bins"] = bins.sum(axis=1)
+    fit["freqs"] = freqs
+    fit["mean_residual_before"] = e0.mean(axis=0)
+    fit["mean_residual_after"] = (d - device_db(fit["gain"], fit["ripple"], freqs)[None]).mean(axis=0)
+    return fit
+
+
+def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) -> dict:
+    """Calibrate the twin of ``config.base`` to recording ``data``; writes into ``out_dir``.
+
+    Returns the results dict (also ``out_dir/results.json``); the calibrated SimConfig is
+    ``out_dir/<name>.yaml``.
+    """
+    from .report import write_outputs
+
+    if not isinstance(config, CalibrateConfig):
+        raise TypeError(f"config: expected a CalibrateConfig, got {type(config).__name__}")
+    tic = time.perf_counter()
+    base = load_config(SimConfig, config.base)
+    with PoeDataset(data) as ds:
+        base = dataclasses.replace(base, finger=ds.finger.config)
+        obs, left = observations(ds, config.max_samples)
+        names = [p.name for p in resolve_parameters(config.parameters, config.bounds)]
+        mech = _mechanics(config, base, obs, progress) if any(PARAMETERS[n].stage == "mechanics" for n in names) \
+            else None
+        calibrated = mech["config"] if mech else base
+        t_mech = time.perf_counter() - tic
+        before = replay(base, obs.readings, obs.runs, workers=config.workers, backend=config.backend)["surface"]
+        after = replay(calibrated, obs.readings, obs.runs, workers=config.workers, backend=config.backend)
+        rms_after = _summary(obs, after["surface"], obs.use)["per_sample_marker_rms"]
+        outliers = _outliers(rms_after, obs.use, config.outlier_sigma)
+        inliers = obs.use & ~outliers
+        summary = {"before": _summary(obs, before, inliers), "after": _summary(obs, after["surface"], inliers)}
+        acoustic = None
+        if config.acoustics.enabled:
+            acoustic = _acoustics(config, ds, base, calibrated, after["surface"], after["tensions"], inliers)
+            calibrated = dataclasses.replace(calibrated, acoustics=dataclasses.replace(
+                calibrated.acoustics, mic_gain_db=tuple(float(v) for v in acoustic["gain"]),
+                mic_ripple_db=tuple(tuple(float(v) for v in row) for row in acoustic["ripple"])))
+        calibrated = dataclasses.replace(calibrated, name=config.name)
+        left["outliers"] = [int(i) for i in np.flatnonzero(outliers)]
+        timing = {"mechanics_s": t_mech, "total_s": time.perf_counter() - tic}
+        return write_outputs(Path(out_dir), config, data, base, calibrated, mech, acoustic, summary, left, timing)
