@@ -72,6 +72,9 @@ class CalibrateConfig:
     workers, backend : FEM replays in parallel (:func:`poe.parallel.run_jobs`).
     name : str
         Name of the calibrated SimConfig.
+    repeatability : str or None
+        Repeatability recording (:mod:`poe.sim.repeatability`): the noise model (self, room, whine
+        levels) and the feature signal-to-noise; None leaves the base twin's noise levels.
     """
 
     base: str = "configs/sim/default.yaml"
@@ -84,6 +87,7 @@ class CalibrateConfig:
     workers: int = 1
     backend: Literal["process", "ray"] = "process"
     name: str = "calibrated"
+    repeatability: str | None = None   # a repeatability recording (poe-simulate --protocol repeatability) for the noise model
     optimiser: OptimiserConfig = field(default_factory=OptimiserConfig)
     acoustics: AcousticFitConfig = field(default_factory=AcousticFitConfig)
 

@@ -96,8 +96,16 @@ def _report_md(res: dict) -> str:
             lines.append(f"| mic{m + 1} | {a['gain'][m]:+.2f} | {a['n_bins'][m]} | {a['rms_base'][m]:.2f} | {a['rms_before'][m]:.2f} | "
                          f"{a['rms_after'][m]:.2f} | {a['spread'][m]:.2f} |")
         lines.append("")
-    lines += ["Not fitted here: the noise model (needs the repeatability protocol), microphone positions, wall "
-              "coupling, speaker response, camera extrinsics (docs/calibration.md).", ""]
+    if "noise" in res:
+        n, s, t = res["noise"]["levels"], res["noise"]["feature_snr"], res["noise"]["calibrated_twin_feature_snr"]
+        lines += [f"Noise model (repeatability recording): self-noise {n['self_noise']:.4g}, room noise "
+                  f"{n['room_noise']:.4g} (full scale), servo whine {n['servo_noise']:.4g} full scale per N. Feature "
+                  f"signal-to-noise (between-pose / within-pose distance, {s['n_poses']} poses): recording "
+                  f"{s['snr']:.2f}, calibrated twin {t['snr']:.2f}.", ""]
+    else:
+        lines += ["Noise model not fitted (no repeatability recording given): the base twin's levels are kept.", ""]
+    lines += ["Not fitted here: microphone positions, wall coupling, structure-borne level, speaker response, "
+              "temperature drift, camera extrinsics (docs/calibration.md).", ""]
     return "\n".join(lines)
 
 
@@ -153,11 +161,13 @@ def _figures(out: Path, mech, summary, acoustic) -> list[str]:
 
 
 def write_outputs(out: Path, config: CalibrateConfig, data, base: SimConfig, calibrated: SimConfig, mech, acoustic,
-                  summary: dict, left: dict, timing: dict) -> dict:
+                  summary: dict, left: dict, timing: dict, noise: dict | None = None) -> dict:
     """Write ``<name>.yaml``, ``results.json``, ``report.md`` and figures into ``out``; return the results."""
     out.mkdir(parents=True, exist_ok=True)
     save_config(calibrated, out / f"{config.name}.yaml")
     res = _results(config, data, base, calibrated, mech, acoustic, summary, left, timing)
+    if noise is not None:
+        res["noise"] = _jsonable(noise)
     res["figures"] = _figures(out, mech, summary, acoustic)
     (out / "results.json").write_text(json.dumps(res, indent=2))
     (out / "report.md").write_text(_report_md(res))

@@ -128,6 +128,27 @@ def _acoustics(cfg: CalibrateConfig, ds: PoeDataset, base: SimConfig, calibrated
     return fit
 
 
+def _noise(config: CalibrateConfig, calibrated: SimConfig) -> dict:
+    """Noise levels and feature SNR from ``config.repeatability`` (and the calibrated twin's own SNR)."""
+    import tempfile
+
+    from ..sim.repeatability import simulate_repeatability
+    from .noise import feature_snr, fit_noise, protocol_groups
+
+    with PoeDataset(config.repeatability) as rep:
+        groups = protocol_groups(rep)
+        snr = feature_snr(rep, groups["holding"])
+        levels = fit_noise(rep, groups, calibrated)
+        n_poses, n_clips = rep.attrs["protocol"]["n_poses"], rep.attrs["protocol"]["n_clips"]
+    twin = dataclasses.replace(calibrated, acoustics=dataclasses.replace(calibrated.acoustics, nuisance_scale=1.0,
+                                                                         **levels))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = simulate_repeatability(twin, Path(tmp) / "twin_repeatability.h5", n_poses, n_clips)
+        with PoeDataset(path) as ds:
+            twin_snr = feature_snr(ds, protocol_groups(ds)["holding"])
+    return {"levels": levels, "feature_snr": snr, "calibrated_twin_feature_snr": twin_snr}
+
+
 def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) -> dict:
     """Calibrate the twin of ``config.base`` to recording ``data``; writes into ``out_dir``.
 
@@ -160,7 +181,13 @@ def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) 
             calibrated = dataclasses.replace(calibrated, acoustics=dataclasses.replace(
                 calibrated.acoustics, mic_gain_db=tuple(float(v) for v in acoustic["gain"]),
                 mic_ripple_db=tuple(tuple(float(v) for v in row) for row in acoustic["ripple"])))
+        noise = _noise(config, calibrated) if config.repeatability else None
+        if noise is not None:
+            scale = calibrated.acoustics.nuisance_scale or 1.0
+            calibrated = dataclasses.replace(calibrated, acoustics=dataclasses.replace(
+                calibrated.acoustics, **{k: noise["levels"][k] / scale for k in ("self_noise", "room_noise", "servo_noise")}))
         calibrated = dataclasses.replace(calibrated, name=config.name)
         left["outliers"] = [int(i) for i in np.flatnonzero(outliers)]
         timing = {"mechanics_s": t_mech, "total_s": time.perf_counter() - tic}
-        return write_outputs(Path(out_dir), config, data, base, calibrated, mech, acoustic, summary, left, timing)
+        return write_outputs(Path(out_dir), config, data, base, calibrated, mech, acoustic, summary, left, timing,
+                             noise)

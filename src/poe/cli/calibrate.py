@@ -31,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
                                 formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
     p.add_argument("--config", required=True, help="YAML of a CalibrateConfig (configs/calibrate.yaml)")
     p.add_argument("--data", required=True, help="the recording: a format-v1 .h5 file")
+    p.add_argument("--repeatability", default=None,
+                   help="a repeatability recording for the noise model (same as repeatability=PATH)")
     p.add_argument("--out", default=None, help="output directory (default runs/calibrate-<recording stem>)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("-v", "--verbose", action="count", default=0, help="debug logging")
@@ -46,7 +48,11 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_cli_config(PROG, CalibrateConfig, args.config, args.overrides)
     if cfg is None:
         return 2
+    if args.repeatability:
+        cfg.repeatability = args.repeatability
     data = Path(args.data)
+    if cfg.repeatability and not Path(cfg.repeatability).is_file():
+        return fail(PROG, f"repeatability recording not found: {cfg.repeatability}")
     if not data.is_file():
         return fail(PROG, f"recording not found: {data}")
     if not Path(cfg.base).is_file():

@@ -5,6 +5,7 @@ Examples
 poe-simulate --config configs/sim/default.yaml
 poe-simulate --config configs/sim/tiny.yaml n_samples=30 seed=3 --workers 2 --out /tmp/tiny.h5
 poe-simulate --config configs/sim/paper.yaml --backend ray
+poe-simulate --config configs/sim/robot_a.yaml --protocol repeatability --poses 5 --clips 10 --out rep.h5
 """
 
 from __future__ import annotations
@@ -25,6 +26,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--backend", choices=("process", "ray"), default="process",
                    help="local process pool or Ray tasks (pip install 'poe[ray]')")
     p.add_argument("--out", default=None, help="output .h5 (default data/sim/<name>-<hash>.h5)")
+    p.add_argument("--protocol", choices=("trajectories", "repeatability"), default="trajectories",
+                   help="repeatability: N clips at M fixed poses, torque off and room silence (docs/calibration.md)")
+    p.add_argument("--poses", type=int, default=5, help="repeatability protocol: fixed poses (M)")
+    p.add_argument("--clips", type=int, default=10, help="repeatability protocol: clips per pose and condition (N)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("-v", "--verbose", action="count", default=0, help="debug logging")
     p.add_argument("overrides", nargs="*", help="dotted overrides, e.g. n_samples=200 fem.youngs_modulus=0.4")
@@ -41,9 +46,21 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         require_sim_extra()
+        if args.protocol == "repeatability":
+            from pathlib import Path
+
+            from ..sim.repeatability import simulate_repeatability
+
+            out = args.out or f"data/sim/{cfg.name}-repeatability.h5"
+            Path(out).parent.mkdir(parents=True, exist_ok=True)
+            print(simulate_repeatability(cfg, out, n_poses=args.poses, n_clips=args.clips, overwrite=True))
+            return 0
         path = simulate(cfg, out_path=args.out, workers=args.workers, progress=not args.no_progress,
                         backend=args.backend)
     except ImportError as exc:  # an optional package of the [sim] (or [ray]) extra: one line, no traceback
+        print(f"poe-simulate: error: {exc}", file=sys.stderr)
+        return 2
+    except ValueError as exc:  # e.g. --poses 1
         print(f"poe-simulate: error: {exc}", file=sys.stderr)
         return 2
     print(path)

@@ -300,7 +300,7 @@ class AcousticModel:
     def record(self, vertices: np.ndarray, n_samples: int, rng: np.random.Generator, *,
                temperature: float | None = None, contact_point: np.ndarray | None = None,
                contact_depth: float = 0.0, servo_load: float = 0.0, nuisances: bool = True,
-               reference: bool = False):
+               reference: bool = False, speaker: bool = True):
         """Simulated recording (n_mics, n_samples) float64 in full-scale units (|x| <= 1 fits int16).
 
         With ``reference=True`` returns ``(y, ref)``: ``ref`` (1, n_samples) is the drive as the
@@ -319,10 +319,15 @@ class AcousticModel:
             Total tendon tension (N), which sets the servo whine level.
         nuisances : bool
             False gives the clean filtered excitation (for validation).
+        speaker : bool
+            False: the speaker is silent (room silence of the repeatability protocol); the excitation
+            is still drawn, so the noises' streams stay where they are.
         """
         cfg = self.config
         rs = _acoustic_rngs(rng)
         e = self.excitation(n_samples + cfg.ir_length, rs["excitation"]) * cfg.level
+        if not speaker:
+            e = np.zeros_like(e)
         h = self.impulse_response(vertices, temperature=temperature, contact_point=contact_point,
                                   contact_depth=contact_depth, device=nuisances)
         y = self.render(e, h, n_samples)
