@@ -116,3 +116,26 @@ def test_cli_errors(tmp_path, capsys):
     cfg.write_text("base: nowhere.yaml\n")
     assert main(["--config", str(cfg), "--data", str(cfg)]) == 2
     assert capsys.readouterr().err.strip() == "poe-calibrate: error: base twin config not found: nowhere.yaml"
+
+
+def test_observations_leave_out_contact_and_limit_whole_trajectories():
+    from poe.calibrate.run import observations
+
+    class Fake:
+        path = "fake.h5"
+        contact = np.array([0, 1, 0, 0, 0, 1, 0, 0], bool)
+        trajectory = np.array([0, 0, 0, 1, 1, 1, 2, 2])
+        servo_positions = np.zeros((8, 2))
+        keypoints = np.zeros((8, 7, 3), np.float32)
+        keypoint_visible = np.ones((8, 7), bool)
+        finger = type("F", (), {"keypoint_ids": np.arange(7), "outer_ids": np.arange(10)})()
+
+        def __len__(self):
+            return 8
+
+        def cloud(self, i):
+            return np.zeros((5, 3))
+
+    obs, left = observations(Fake(), max_samples=3)
+    assert obs.use.tolist() == [True, False, True, True, True, False, False, False]
+    assert left["contact_left_out"] == [1, 5] and left["n_trajectories"] == 2 and left["not_replayed"] == 2

@@ -62,7 +62,8 @@ def replay(cfg: SimConfig, readings: np.ndarray, runs: list[np.ndarray], *, work
     """Replay every trajectory of ``runs`` (sample indices into ``readings`` (N, 2)); FEM in parallel.
 
     The trajectories are jobs of :func:`poe.parallel.run_jobs` (the simulator's process / Ray
-    backends). Returns the arrays of :func:`replay_trajectory` for all N samples, in order.
+    backends). Returns the arrays of :func:`replay_trajectory` for all N samples, in order (zeros
+    for the samples of trajectories not in ``runs``).
     """
     cfg_json = json.dumps(config_to_dict(cfg), sort_keys=True)
     jobs = [(cfg_json, np.asarray(readings)[idx]) for idx in runs]
@@ -70,9 +71,9 @@ def replay(cfg: SimConfig, readings: np.ndarray, runs: list[np.ndarray], *, work
     for k, out in run_jobs(replay_trajectory, jobs, backend=backend, workers=workers, threads=1,
                            purpose="replaying trajectories for poe-calibrate"):
         parts[k] = out
-    n = sum(len(idx) for idx in runs)
+    n = len(readings)   # rows of samples not replayed stay zero
     first = parts[0]
-    result = {key: np.empty((n,) + v.shape[1:], v.dtype) for key, v in first.items()}
+    result = {key: np.zeros((n,) + v.shape[1:], v.dtype) for key, v in first.items()}
     for k, idx in enumerate(runs):
         for key in result:
             result[key][idx] = parts[k][key]
