@@ -10,9 +10,10 @@ from dataclasses import dataclass, field
 from typing import Literal
 
 from ..audio import FeatureConfig
+from ..config import OMIT_IF_DEFAULT
 from ..validation import check_choice, check_float, check_int, check_widths
 
-__all__ = ["KNNConfig", "DeepSoRoConfig", "KeypointMLPConfig", "POEMConfig", "TrainConfig", "RunConfig",
+__all__ = ["KNNConfig", "DeepSoRoConfig", "KeypointMLPConfig", "POEMConfig", "TrainConfig", "InitConfig", "RunConfig",
            "MODEL_KINDS"]
 
 #: Model families, in the order of the paper's table.
@@ -290,6 +291,31 @@ class TrainConfig:
 
 
 @dataclass
+class InitConfig:
+    """Start a run from another run's trained model (transfer, docs/calibration.md): POE-M only.
+
+    Attributes
+    ----------
+    from_run : str or None
+        A run directory (``runs/<twin run>``) of the same model kind and feature settings; its
+        key-point network and normalisation start the training. None (default): a fresh network.
+    freeze : {"none", "hidden"}
+        ``"hidden"``: only the output layer trains (the hidden layers keep the source's weights).
+    keep_normalization : bool
+        Keep the source's input / target standardisation (True) instead of refitting it on the
+        new (robot) samples, which would change what the source's weights mean.
+    """
+
+    from_run: str | None = None
+    freeze: Literal["none", "hidden"] = "none"
+    keep_normalization: bool = True
+
+    def __post_init__(self) -> None:
+        if self.freeze not in ("none", "hidden"):
+            raise ValueError(f"init.freeze: expected 'none' or 'hidden', got {self.freeze!r}")
+
+
+@dataclass
 class RunConfig:
     """One training run: which model, its section, the audio features and training.
 
@@ -312,8 +338,12 @@ class RunConfig:
     deepsoro: DeepSoRoConfig = field(default_factory=DeepSoRoConfig)
     poem: POEMConfig = field(default_factory=POEMConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    # opt-in: left out of the config's dict and hash at its default (existing run hashes unchanged)
+    init: InitConfig = field(default_factory=InitConfig, metadata={OMIT_IF_DEFAULT: True})
 
     def __post_init__(self) -> None:
+        if self.init.from_run is not None and self.model != "poem":
+            raise ValueError(f"init.from_run: fine-tuning is implemented for model 'poem' only, got {self.model!r}")
         if self.model not in MODEL_KINDS:
             raise ValueError(f"model: expected one of {list(MODEL_KINDS)}, got {self.model!r}")
         if any(c in self.name for c in "/\\") or self.name in (".", ".."):

@@ -116,8 +116,11 @@ class KeypointRegressor:
 
     # -- training --------------------------------------------------------------------------
     def fit(self, x, disp, vis, x_val, disp_val, vis_val, train: TrainConfig, *, device=None,
-            metrics=None) -> dict:
+            metrics=None, refit_normalization: bool = True) -> dict:
         """Fit on (x (n, d), disp (n, 7, 3) mm, vis (n, 7) bool); early-stop on the validation set.
+
+        ``refit_normalization=False`` keeps the current input / target standardisation (fine-tuning
+        a network loaded from another run).
 
         Returns the :func:`~poe.models.loop.train_loop` summary, plus ``val_rmse_mm`` (the
         root-mean-square error of visible validation markers, per coordinate).
@@ -130,8 +133,9 @@ class KeypointRegressor:
         xv = self._check_x(x_val)
         y, m = self.check_targets(disp, vis, len(x))
         yv, mv = self.check_targets(disp_val, vis_val, len(xv), require_visible=False)
-        self.x_norm = Standardizer.fit(x)
-        self.y_norm = Standardizer.fit(y, mask=m)
+        if refit_normalization:
+            self.x_norm = Standardizer.fit(x)
+            self.y_norm = Standardizer.fit(y, mask=m)
         dev = resolve_device(train.device) if device is None else device
         self._device = dev
         self.net.to(dev)

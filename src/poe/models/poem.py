@@ -152,8 +152,16 @@ class POEM(ShapeModel):
                            "not ARAP handles", np.flatnonzero(~self.keypoints_used).tolist(),
                            100 * self.config.poem.min_visible_fraction)
         x, xv = self.input(ds, fit_idx), self.input(ds, val_idx)
-        info = self.regressor.fit(x, disp, vis, xv, dv, vv, self.config.train, metrics=metrics)
+        init = self.config.init
+        if init.from_run is not None:
+            from .transfer import start_from_run
+
+            start_from_run(self, init)
+        info = self.regressor.fit(x, disp, vis, xv, dv, vv, self.config.train, metrics=metrics,
+                                  refit_normalization=init.from_run is None or not init.keep_normalization)
         self.finish_fit(x)
+        if init.from_run is not None:
+            info["init_from_run"], info["init_freeze"] = str(init.from_run), init.freeze
         info["keypoints_used"] = np.flatnonzero(self.keypoints_used).tolist()
         info["keypoint_visible_share"] = [round(float(v), 4) for v in share]
         return info
