@@ -36,11 +36,7 @@ def start_from_run(model, init) -> None:
     Raises ValueError when the source is not a POE-M run or its inputs differ (feature settings,
     microphones, key points used).
     """
-    from .registry import load
-
-    src = load(Path(init.from_run))
-    if getattr(src, "kind", None) != "poem" and type(src).__name__ != "POEM":
-        raise ValueError(f"init.from_run: {init.from_run} is not a POE-M run")
+    src = type(model).load(Path(init.from_run))   # ValueError naming the kind when it is not POE-M
     if src.regressor.input_dim != model.regressor.input_dim:
         raise ValueError(f"init.from_run: {init.from_run} takes {src.regressor.input_dim} input values, this run "
                          f"{model.regressor.input_dim} (other feature settings or microphones)")
