@@ -12,7 +12,7 @@ workers: 1                # FEM replays in parallel (process pool; backend: ray 
 backend: process
 name: calibrated
 optimiser:
-  max_nfev: 40
+  max_nfev: 40            # residual evaluations; + 7 replays per iteration for the Jacobian
   diff_step: 0.03
   loss: soft_l1
   f_scale: 3.0

@@ -18,7 +18,7 @@ def _default_parameters() -> list[str]:
 class OptimiserConfig:
     """``scipy.optimize.least_squares`` settings (docs/calibration.md, "Optimiser")."""
 
-    max_nfev: int = 40             # residual evaluations (FEM replays) at most, Jacobian columns included
+    max_nfev: int = 40             # residual evaluations at most; each iteration adds p replays for its Jacobian
     diff_step: float = 0.03        # finite-difference step, share of each parameter's bound range
     loss: Literal["linear", "soft_l1"] = "soft_l1"
     f_scale: float = 3.0           # residuals (in sigmas) beyond which soft_l1 turns linear

@@ -92,7 +92,7 @@ def _mechanics(cfg: CalibrateConfig, base: SimConfig, obs: Observations, progres
     if progress:
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=oc.max_nfev + 1, unit="replay", desc="poe-calibrate mechanics")
+        bar = tqdm(total=(oc.max_nfev + 1) * (len(params) + 1), unit="replay", desc="poe-calibrate mechanics (at most)")
     try:
         fit = fit_mechanics(base, params, start, obs, marker_sigma=oc.marker_sigma, cloud_sigma=oc.cloud_sigma,
                             max_nfev=oc.max_nfev, diff_step=oc.diff_step, loss=oc.loss, f_scale=oc.f_scale,
