@@ -115,7 +115,9 @@ def fit_mechanics(base: SimConfig, params: list[Parameter], start: np.ndarray, o
         count["n"] += 1
         if progress is not None:
             progress.update(1)
-        return residuals(obs, out["surface"], marker_sigma, cloud_sigma)
+        r = residuals(obs, out["surface"], marker_sigma, cloud_sigma)
+        logger.debug("replay %d at %s: cost %.5g", count["n"], np.round(np.asarray(u), 4).tolist(), 0.5 * float(r @ r))
+        return r
 
     r0 = fun(u0)
     res = least_squares(fun, u0, bounds=(0.0, 1.0), method="trf", loss=loss, f_scale=f_scale, x_scale=1.0,
