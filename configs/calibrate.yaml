@@ -16,6 +16,8 @@ optimiser:
   diff_step: 0.03
   loss: soft_l1
   f_scale: 3.0
+  xtol: 0.01              # ~1 % of each bound range (the targets ask for 10 %)
+  ftol: 0.001
   marker_sigma: 0.5
   cloud_sigma: 0.5
 acoustics:

@@ -22,12 +22,14 @@ class OptimiserConfig:
     diff_step: float = 0.03        # finite-difference step, share of each parameter's bound range
     loss: Literal["linear", "soft_l1"] = "soft_l1"
     f_scale: float = 3.0           # residuals (in sigmas) beyond which soft_l1 turns linear
+    xtol: float = 1e-2             # stop when a step moves the scaled parameters by < ~1 % of their ranges
+    ftol: float = 1e-3             # or when the cost falls by < 0.1 % in a step
     marker_sigma: float = 0.5      # mm, scale of a marker coordinate's error
     cloud_sigma: float = 0.5       # mm, scale of a sample's cloud-to-surface distance
 
     def __post_init__(self) -> None:
         check_int("optimiser.max_nfev", self.max_nfev, minimum=1)
-        for name in ("diff_step", "f_scale", "marker_sigma", "cloud_sigma"):
+        for name in ("diff_step", "f_scale", "marker_sigma", "cloud_sigma", "xtol", "ftol"):
             check_float(f"optimiser.{name}", getattr(self, name), minimum=0.0)
         if self.loss not in ("linear", "soft_l1"):
             raise ValueError(f"optimiser.loss: expected 'linear' or 'soft_l1', got {self.loss!r}")

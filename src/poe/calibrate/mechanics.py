@@ -102,8 +102,8 @@ def _scaled(params: list[Parameter]):
 
 def fit_mechanics(base: SimConfig, params: list[Parameter], start: np.ndarray, obs: Observations, *,
                   marker_sigma: float = 0.5, cloud_sigma: float = 0.5, max_nfev: int = 40, diff_step: float = 0.03,
-                  loss: str = "soft_l1", f_scale: float = 3.0, workers: int = 1, backend: str = "process",
-                  progress=None) -> MechanicalFit:
+                  loss: str = "soft_l1", f_scale: float = 3.0, xtol: float = 1e-2, ftol: float = 1e-3,
+                  workers: int = 1, backend: str = "process", progress=None) -> MechanicalFit:
     """Bounded least squares of :func:`residuals` over the mechanical ``params`` from ``start`` (p,)."""
     lo, hi = _scaled(params)
     u0 = np.clip((np.asarray(start, float) - lo) / (hi - lo), 0.0, 1.0)
@@ -121,7 +121,7 @@ def fit_mechanics(base: SimConfig, params: list[Parameter], start: np.ndarray, o
 
     r0 = fun(u0)
     res = least_squares(fun, u0, bounds=(0.0, 1.0), method="trf", loss=loss, f_scale=f_scale, x_scale=1.0,
-                        diff_step=diff_step, max_nfev=max_nfev, xtol=1e-3, ftol=1e-4)
+                        diff_step=diff_step, max_nfev=max_nfev, xtol=xtol, ftol=ftol)
     est = lo + res.x * (hi - lo)
     # res.jac is the loss-weighted Jacobian (J^T J ~ the cost's Hessian); weight the residual alike
     weight = (1 + (res.fun / f_scale) ** 2) ** -0.25 if loss == "soft_l1" else np.ones_like(res.fun)

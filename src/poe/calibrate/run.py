@@ -96,6 +96,7 @@ def _mechanics(cfg: CalibrateConfig, base: SimConfig, obs: Observations, progres
     try:
         fit = fit_mechanics(base, params, start, obs, marker_sigma=oc.marker_sigma, cloud_sigma=oc.cloud_sigma,
                             max_nfev=oc.max_nfev, diff_step=oc.diff_step, loss=oc.loss, f_scale=oc.f_scale,
+                            xtol=oc.xtol, ftol=oc.ftol,
                             workers=cfg.workers, backend=cfg.backend, progress=bar)
     finally:
         if bar is not None:
