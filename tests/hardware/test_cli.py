@@ -171,7 +171,9 @@ def test_ctrl_c_reaches_only_the_collector_and_torque_off_is_verified(tmp_path):
 
     pytest.importorskip("dynamixel_sdk")
     out = tmp_path / "dry.h5"
-    cmd = [sys.executable, "-m", "poe.cli.collect", "--config", COLLECT_YAML, "--dry-run", "--no-progress",
+    # -X faulthandler: if it hangs after the SIGINT, a SIGABRT prints every thread's stack into the log
+    cmd = [sys.executable, "-X", "faulthandler", "-m", "poe.cli.collect", "--config", COLLECT_YAML, "--dry-run",
+           "--no-progress",
            f"output={out}", "trajectory.samples=500", "trajectory.dwell_s=0.02", "audio.background_s=0.3"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)  # its own process group, like a job in a terminal
@@ -188,7 +190,12 @@ def test_ctrl_c_reaches_only_the_collector_and_torque_off_is_verified(tmp_path):
             assert time.monotonic() < deadline, "the dry run wrote no samples within 60 s"
             time.sleep(0.1)
         os.killpg(proc.pid, signal.SIGINT)  # collector and every child still in its group
-        log, _ = proc.communicate(timeout=60)
+        try:
+            log, _ = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGABRT)
+            log, _ = proc.communicate(timeout=30)
+            pytest.fail("the collector still ran 60 s after SIGINT; its threads when aborted:\n" + log)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
