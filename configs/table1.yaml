@@ -7,7 +7,7 @@ data:
   path: null                       # an existing format-v1 file (e.g. a collected dataset) instead of the twin
   sim_config: configs/sim/default.yaml
   sim_overrides: []
-  expected_content_hash: a689eb560939339c9ccc81ad4ce42f1b1e442aa5db3be739dbc30a6d0b49898f   # the README table's dataset (poe-eval warns when it differs)
+  expected_content_hash: 8fd03f8be3c38728ff6d740cdc6aab8dab6211235d8b4779a5c254d795f20d4e   # the README table's dataset (poe-eval warns when it differs)
 table1:
   figure_samples: 4
   n_points: 6000                   # every method scored as 6,000 points: the rows' floors agree (docs/evaluation.md); null: native outputs

@@ -11,11 +11,14 @@ __all__ = ["content_hash", "environment", "fingerprint", "fingerprint_markdown",
 
 #: Root attributes that say when or by what a file was written, not what it holds.
 VOLATILE_ATTRS = ("created", "poe_version")
+#: Keys of the root's ``user_attrs`` JSON that say by what code a file was written (left out likewise).
+VOLATILE_USER_ATTRS = ("twin_source",)
 
 
 def content_hash(path) -> str:
     """sha256 (hex) of what a format-v1 file holds: every dataset's name, dtype, shape and values and
-    every attribute (in name order), without :data:`VOLATILE_ATTRS` of the root. Two files with the
+    every attribute (in name order), without :data:`VOLATILE_ATTRS` of the root and
+    :data:`VOLATILE_USER_ATTRS` of its ``user_attrs``. Two files with the
     same arrays have the same hash whatever their HDF5 layout, timestamps or writing time."""
     import hashlib
 
@@ -27,7 +30,10 @@ def content_hash(path) -> str:
     def attrs(obj, skip=()):
         for k in sorted(obj.attrs):
             if k not in skip:
-                h.update(f"@{k}=".encode() + np.asarray(obj.attrs[k]).tobytes() + b"\0")
+                value = obj.attrs[k]
+                if skip and k == "user_attrs":
+                    value = _without_volatile_user_attrs(value)
+                h.update(f"@{k}=".encode() + np.asarray(value).tobytes() + b"\0")
 
     with h5py.File(path, "r") as f:
         attrs(f, VOLATILE_ATTRS)
@@ -42,6 +48,17 @@ def content_hash(path) -> str:
                 h.update(f"{data.dtype.str}{data.shape}".encode())
                 h.update(np.ascontiguousarray(data).tobytes() if data.dtype.kind != "O" else repr(data.tolist()).encode())
     return h.hexdigest()
+
+
+def _without_volatile_user_attrs(value):
+    """The ``user_attrs`` JSON without :data:`VOLATILE_USER_ATTRS` (re-serialised only when one is there,
+    so files written before them hash as they did)."""
+    import json
+
+    d = json.loads(value)
+    if not isinstance(d, dict) or not any(k in d for k in VOLATILE_USER_ATTRS):
+        return value
+    return json.dumps({k: v for k, v in d.items() if k not in VOLATILE_USER_ATTRS}, default=str)
 
 
 def environment() -> dict:

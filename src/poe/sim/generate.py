@@ -1,9 +1,11 @@
-"""Generate a twin dataset: shards on a process pool (or Ray), resumable, cached by config hash.
+"""Generate a twin dataset: shards on a process pool (or Ray), resumable, cached by config hash and
+the twin's source (:func:`poe.sim.source.twin_source_hash`: a file made by other twin code is
+simulated again, with a warning).
 
 Layout while running (next to the output ``<out>.h5``):
 
 - ``<out>.partial.h5``: the format-v1 file being written (samples appended in shard order);
-- ``<out>.shards-<hash>/shard_00012.npz``: finished shards not yet appended (plain arrays, no pickles).
+- ``<out>.shards-<hash>-<source>/shard_00012.npz``: finished shards not yet appended (plain arrays, no pickles).
 
 An interrupted run resumes: the partial file keeps every completed sample, cached shards are
 reused, and only the missing shards are simulated again.  When every sample is written the
@@ -25,6 +27,7 @@ from ..config import config_hash, config_to_dict
 from ..data import DatasetWriter, PoeDataset, Sample
 from ..finger import finger_from_config
 from .config import SimConfig
+from .source import twin_source_hash
 from .shard import background_recording, shard_layout, simulate_shard, trajectory_lengths
 from .twin import tendon_preload
 
@@ -39,20 +42,29 @@ def default_output_path(cfg: SimConfig, root: str | Path = "data/sim") -> Path:
 
 
 def is_complete(path: Path, cfg: SimConfig) -> bool:
-    """Whether ``path`` is a finished dataset of exactly this config."""
+    """Whether ``path`` is a finished dataset of exactly this config, made by this twin code
+    (a file of this config made by other twin code: False, with a warning)."""
     if not path.is_file():
         return False
     try:
         with PoeDataset(path) as ds:
-            return len(ds) == cfg.n_samples and ds.attrs.get("config_hash") == config_hash(cfg)
+            if len(ds) != cfg.n_samples or ds.attrs.get("config_hash") != config_hash(cfg):
+                return False
+            made_by = ds.attrs.get("twin_source")
     except (OSError, ValueError, KeyError):
         return False
+    if made_by != twin_source_hash():
+        logger.warning("%s was simulated by other twin code (twin source %s, this code %s): simulating it "
+                       "again", path, str(made_by)[:12] if made_by else "not recorded", twin_source_hash()[:12])
+        return False
+    return True
 
 
 def _same_config(path: Path, h: str) -> bool:
+    """Whether the partial file ``path`` was written for config hash ``h`` by this twin code."""
     try:
         with PoeDataset(path) as ds:
-            return ds.attrs.get("config_hash") == h
+            return ds.attrs.get("config_hash") == h and ds.attrs.get("twin_source") == twin_source_hash()
     except (OSError, ValueError, KeyError):
         return False
 
@@ -97,7 +109,7 @@ def _run_shards(cfg_json: str, todo: list[int], workers: int, backend: str):
 
 def _dataset_attrs(cfg: SimConfig, h: str) -> dict:
     """File attributes of a twin dataset (config, its hash, tendon constants, units)."""
-    return {"config": config_to_dict(cfg), "config_hash": h, "generator": "poe.sim",
+    return {"config": config_to_dict(cfg), "config_hash": h, "generator": "poe.sim", "twin_source": twin_source_hash(),
             "tendon_preload_mm": [float(v) for v in tendon_preload(cfg)],
             "tendon_stiffness_n_per_mm": float(cfg.servo.tendon_stiffness),
             "audio_scale": 1.0 / 32768 if cfg.acoustics.dtype == "int16" else 1.0,
@@ -107,7 +119,7 @@ def _dataset_attrs(cfg: SimConfig, h: str) -> dict:
 def _open_writer(cfg: SimConfig, partial: Path, h: str, finger, cfg_json: str) -> DatasetWriter:
     """The writer of the partial file: resumed when it was written for this config, else new."""
     if partial.exists() and not _same_config(partial, h):
-        logger.warning("discarding %s: it was written for another config", partial)
+        logger.warning("discarding %s: it was written for another config or by other twin code", partial)
         partial.unlink()
     background, background_reference = background_recording(cfg_json)
     fmt = cfg.acoustics.audio_format(finger.n_mics)
@@ -203,7 +215,7 @@ def simulate(config: SimConfig, out_path: str | Path | None = None, workers: int
     cfg_json = json.dumps(config_to_dict(cfg), sort_keys=True)
     finger = finger_from_config(cfg.finger)
     partial = out.with_name(out.stem + ".partial.h5")
-    shard_dir = out.with_name(out.stem + f".shards-{h}")
+    shard_dir = out.with_name(out.stem + f".shards-{h}-{twin_source_hash()[:12]}")  # no shards of other code
     shard_dir.mkdir(parents=True, exist_ok=True)
     tic = time.perf_counter()
     writer = _open_writer(cfg, partial, h, finger, cfg_json)
