@@ -153,12 +153,7 @@ def trapezoid_profile(distance: float, v_max: float, a_max: float, t: np.ndarray
     t = np.asarray(t, dtype=np.float64)
     if distance <= 0:
         return np.zeros_like(t)
-    ta = v_max / a_max
-    if distance < v_max * ta:          # triangular: never reaches v_max
-        ta = math.sqrt(distance / a_max)
-        v_peak, tc = a_max * ta, 0.0
-    else:
-        v_peak, tc = v_max, (distance - v_max * ta) / v_max
+    ta, v_peak, tc = _trapezoid_phases(distance, v_max, a_max)
     T = 2 * ta + tc
     tt = np.clip(t, 0.0, T)
     acc = 0.5 * a_max * np.minimum(tt, ta) ** 2
@@ -168,11 +163,18 @@ def trapezoid_profile(distance: float, v_max: float, a_max: float, t: np.ndarray
     return acc + cruise + dec
 
 
-def _move_duration(distance: float, v_max: float, a_max: float) -> float:
+def _trapezoid_phases(distance: float, v_max: float, a_max: float) -> tuple[float, float, float]:
+    """Acceleration time, peak speed and cruise time of a rest-to-rest move of ``distance`` > 0."""
     ta = v_max / a_max
-    if distance < v_max * ta:
-        return 2 * math.sqrt(distance / a_max)
-    return 2 * ta + (distance - v_max * ta) / v_max
+    if distance < v_max * ta:          # triangular: never reaches v_max
+        ta = math.sqrt(distance / a_max)
+        return ta, a_max * ta, 0.0
+    return ta, v_max, (distance - v_max * ta) / v_max
+
+
+def _move_duration(distance: float, v_max: float, a_max: float) -> float:
+    ta, _, tc = _trapezoid_phases(distance, v_max, a_max)
+    return 2 * ta + tc
 
 
 def plan_servo_motion(cfg: SimConfig, motion: MotionConfig, rng: np.random.Generator) -> tuple:
