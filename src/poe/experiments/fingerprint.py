@@ -27,16 +27,16 @@ def content_hash(path) -> str:
 
     h = hashlib.sha256()
 
-    def attrs(obj, skip=()):
+    def attrs(obj, root=False):
         for k in sorted(obj.attrs):
-            if k not in skip:
+            if not (root and k in VOLATILE_ATTRS):
                 value = obj.attrs[k]
-                if skip and k == "user_attrs":
+                if root and k == "user_attrs":
                     value = _without_volatile_user_attrs(value)
                 h.update(f"@{k}=".encode() + np.asarray(value).tobytes() + b"\0")
 
     with h5py.File(path, "r") as f:
-        attrs(f, VOLATILE_ATTRS)
+        attrs(f, root=True)
         names = []
         f.visit(names.append)
         for name in sorted(names):
