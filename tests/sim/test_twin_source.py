@@ -21,7 +21,10 @@ def test_a_file_of_other_twin_code_is_simulated_again_with_the_same_content(tmp_
     made, digest = path.stat().st_mtime_ns, content_hash(path)
     assert simulate(cfg, out_path=path, workers=1, progress=False).stat().st_mtime_ns == made  # same code: reused
 
-    monkeypatch.setattr(gen, "twin_source_hash", lambda: "f" * 64)  # as if the twin's code had changed
+    import poe.sim.source as source
+
+    for module in (gen, source):  # as if the twin's code had changed: what is written and what is compared
+        monkeypatch.setattr(module, "twin_source_hash", lambda: "f" * 64)
     with caplog.at_level(logging.WARNING, logger="poe.sim.generate"):
         again = simulate(cfg, out_path=path, workers=1, progress=False)
     assert "was simulated by other twin code" in caplog.text

@@ -27,7 +27,7 @@ from ..config import config_hash, config_to_dict
 from ..data import DatasetWriter, PoeDataset, Sample
 from ..finger import finger_from_config
 from .config import SimConfig
-from .source import twin_source_hash
+from .source import made_by_this_code, twin_source_hash
 from .shard import background_recording, shard_layout, simulate_shard, trajectory_lengths
 from .twin import tendon_preload
 
@@ -53,11 +53,7 @@ def is_complete(path: Path, cfg: SimConfig) -> bool:
             made_by = ds.attrs.get("twin_source")
     except (OSError, ValueError, KeyError):
         return False
-    if made_by != twin_source_hash():
-        logger.warning("%s was simulated by other twin code (twin source %s, this code %s): simulating it "
-                       "again", path, str(made_by)[:12] if made_by else "not recorded", twin_source_hash()[:12])
-        return False
-    return True
+    return made_by_this_code(made_by, path)
 
 
 def _same_config(path: Path, h: str) -> bool:

@@ -31,6 +31,7 @@ from .camera import VirtualCamera
 from .gripper import FingerAudioState, GripperSimConfig, GripperTwin, gripper_record, grasp_rng
 from .grasp import plan_grasp, sample_object
 from .shard import single_threaded, trajectory_lengths
+from .source import made_by_this_code, twin_source_hash
 from .streams import ACOUSTIC_STREAMS, background_streams, trajectory_streams
 from .trajectories import plan_trajectory
 
@@ -127,7 +128,7 @@ def _backgrounds(cfg_json: str, crosstalk=None, excitation=None):
 
 
 def _manifest(cfg: GripperSimConfig, twin: GripperTwin, h: str) -> dict:
-    return {"format": "poe-gripper-1", "config": config_to_dict(cfg), "config_hash": h,
+    return {"format": "poe-gripper-1", "config": config_to_dict(cfg), "config_hash": h, "twin_source": twin_source_hash(),
             "n_fingers": twin.n_fingers, "n_samples": cfg.sim.n_samples,
             "files": [finger_file(i) for i in range(twin.n_fingers)],
             "mounting_poses": [{"rotation": p.rotation.tolist(), "translation": p.translation.tolist()}
@@ -144,9 +145,11 @@ def simulate_gripper(cfg: GripperSimConfig, out_dir, *, workers: int = 1, backen
 
     out, h = Path(out_dir), config_hash(cfg)
     man = out / MANIFEST
-    if man.is_file() and json.loads(man.read_text()).get("config_hash") == h:
-        logger.info("reusing gripper dataset %s", out)
-        return out
+    if man.is_file():
+        cached = json.loads(man.read_text())
+        if cached.get("config_hash") == h and made_by_this_code(cached.get("twin_source"), out):
+            logger.info("reusing gripper dataset %s", out)
+            return out
     cfg_json = json.dumps(config_to_dict(cfg), sort_keys=True)
     _, twin, _ = _twin(cfg_json)
     out.mkdir(parents=True, exist_ok=True)
@@ -220,7 +223,7 @@ def resynthesize_gripper(src_dir, out_dir, *, crosstalk=None, excitation=None) -
             f["audio/background_reference"][...] = bg_refs[i]
         tmp.replace(out / finger_file(i))
     shutil.copyfile(src / GRASP_FILE, out / GRASP_FILE)
-    man.update(config=config_to_dict(cfg), config_hash=config_hash(cfg))
+    man.update(config=config_to_dict(cfg), config_hash=config_hash(cfg), twin_source=twin_source_hash())
     (out / MANIFEST).write_text(json.dumps(man, indent=1))
     return out
 

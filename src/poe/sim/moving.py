@@ -27,6 +27,7 @@ from ..data.stream import StreamData, write_stream
 from .config import SimConfig
 from .motion import MotionConfig, MotionTrack, simulate_motion
 from .shard import _models, background_recording, single_threaded
+from .source import made_by_this_code, twin_source_hash
 from .stream_synthesis import synthesize_stream
 from .streams import ACOUSTIC_STREAMS, motion_streams
 
@@ -94,7 +95,8 @@ def simulate_stream(config: StreamSimConfig, index: int, out_path, *, overwrite:
     data = StreamData(audio=audio, reference=ref, shape_time=track.time, mesh_vertices=track.vertices,
                       tendon_tension=track.tensions, servo_positions=track.servo_positions,
                       servo_time=track.frame_time, goal_ticks=track.goal_ticks, **cam)
-    attrs = {"stream_config": config_to_dict(config), "stream_index": int(index), "generator": "poe.sim.moving"}
+    attrs = {"stream_config": config_to_dict(config), "stream_index": int(index), "generator": "poe.sim.moving",
+             "twin_source": twin_source_hash()}
     path = write_stream(out_path, data, finger=twin.finger, sr=ac.sr, background=background,
                         background_reference=background_ref, attrs=attrs, overwrite=overwrite)
     logger.info("stream %d: %.1f s, FEM %.1f s, audio %.1f s, total %.1f s -> %s", index, motion.duration_s,
@@ -120,8 +122,10 @@ def simulate_streams(config: StreamSimConfig, indices, root="data/sim/streams", 
     for i in it:
         p = stream_path(config, i, root)
         try:
-            StreamFile(p)
+            reuse = made_by_this_code(StreamFile(p).attrs.get("twin_source"), p)
         except (OSError, ValueError, KeyError):
-            simulate_stream(config, i, p)
+            reuse = False
+        if not reuse:
+            simulate_stream(config, i, p, overwrite=True)
         paths.append(p)
     return paths

@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import hashlib
 from functools import lru_cache
+import logging
 from pathlib import Path
 
-__all__ = ["TWIN_PACKAGES", "TWIN_MODULES", "twin_source_hash"]
+logger = logging.getLogger(__name__)
+
+__all__ = ["TWIN_PACKAGES", "TWIN_MODULES", "twin_source_hash", "made_by_this_code"]
 
 #: The poe packages the simulator imports (its own and the core it builds on).
 TWIN_PACKAGES = ("sim", "finger", "data", "audio")
@@ -37,3 +40,13 @@ def twin_source_hash() -> str:
     for p in files:
         h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()
+
+
+def made_by_this_code(recorded, what) -> bool:
+    """Whether a cached file's recorded ``twin_source`` is :func:`twin_source_hash` (a warning naming
+    ``what`` when it is not: the caller simulates it again)."""
+    if recorded == twin_source_hash():
+        return True
+    logger.warning("%s was simulated by other twin code (twin source %s, this code %s): simulating it again",
+                   what, str(recorded)[:12] if recorded else "not recorded", twin_source_hash()[:12])
+    return False
