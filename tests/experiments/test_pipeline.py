@@ -62,6 +62,20 @@ def test_table1_every_row_finite_and_files_written(tiny, tmp_path, capsys):
     again = json.loads((out / "results.json").read_text())
     assert all(r["reused"] for r in again["rows"]) and again["cache_key"] != cached["cache_key"]
     assert [r["mean"] for r in again["rows"]] == pytest.approx([r["mean"] for r in results["rows"]])
+    # the dataset written again at the same path (as after the twin's code changed) retrains every row
+    import h5py
+
+    with h5py.File(tiny, "a") as f:
+        written = f.attrs["created"]
+        f.attrs["created"] = "2000-01-01T00:00:00+00:00"
+    try:
+        assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "--no-progress", *overrides,
+                              "table1.bootstrap_resamples=400"]) == 0
+        rewritten = json.loads((out / "results.json").read_text())
+        assert not any(r["reused"] for r in rewritten["rows"])
+    finally:
+        with h5py.File(tiny, "a") as f:
+            f.attrs["created"] = written
     # a split by trajectory retrains (the training split changed) and keeps trajectories apart
     assert evaluate.main(["--config", str(REPO / "configs/table1.yaml"), "--no-progress", *overrides,
                           "split=trajectory"]) == 0

@@ -67,6 +67,9 @@ class PoeDataset(AudioFieldsMixin):
     timestamp : (N,) float64
     trajectory : (N,) int32
     source : str
+    created : str
+        When the file was created (ISO 8601, UTC; ``""`` when absent): a file written again at the
+        same path has another one.
     attrs : dict
     """
 
@@ -95,6 +98,7 @@ class PoeDataset(AudioFieldsMixin):
         if int(version) != L.FORMAT_VERSION:
             raise ValueError(f"{self.path}: format_version is {int(version)}, expected {L.FORMAT_VERSION}")
         self.source = str(f.attrs.get("source", "unknown"))
+        self.created = str(f.attrs.get("created", ""))
         self.attrs = json.loads(f.attrs.get("user_attrs", "{}"))
         fg = self._require(L.FINGER_GROUP)
         if "config" not in fg.attrs:

@@ -55,7 +55,8 @@ def train_or_reuse(row: TableRow, extra_overrides: list[str], ds: PoeDataset, ru
         logger.info("%s: run %s is stale (config, dataset or split changed); retraining", row.label, run_dir)
     model, summary = train_run(cfg, ds, run_dir)
     split_path = run_dir / "split.json"
-    split_path.write_text(json.dumps({"train_sha256": _split_key(ds), "n_train": int(len(ds.split["train"]))}))
+    split_path.write_text(json.dumps({"train_sha256": _split_key(ds), "n_train": int(len(ds.split["train"])),
+                                      "dataset_created": ds.created}))
     return model, summary, False
 
 
@@ -68,7 +69,8 @@ def _row_config(row: TableRow, extra_overrides: list[str], run_dir: Path, progre
 
 
 def _finished_run(cfg, ds: PoeDataset, run_dir: Path) -> dict | None:
-    """The summary of the finished run in ``run_dir`` when it has ``cfg``'s hash, ``ds`` and its
+    """The summary of the finished run in ``run_dir`` when it has ``cfg``'s hash, ``ds`` (the same
+    path and the same file: a dataset simulated again at that path has another ``created``) and its
     training split; else None."""
     from ..models.train import run_config_hash
 
@@ -76,8 +78,9 @@ def _finished_run(cfg, ds: PoeDataset, run_dir: Path) -> dict | None:
     if not (summary_path.is_file() and split_path.is_file()):
         return None
     summary = json.loads(summary_path.read_text())
+    split = json.loads(split_path.read_text())
     if (summary.get("config_hash") == run_config_hash(cfg) and summary.get("dataset") == str(ds.path)
-            and json.loads(split_path.read_text()).get("train_sha256") == _split_key(ds)):
+            and split.get("train_sha256") == _split_key(ds) and split.get("dataset_created") == ds.created):
         return summary
     return None
 
