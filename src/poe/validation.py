@@ -3,16 +3,37 @@
 Wrong types raise ``TypeError``, wrong values ``ValueError``; every message starts with the dotted
 name of the field (``train.epochs: expected an int >= 1, got 0``), so a user can find the key in
 the YAML file. ``bool`` is never accepted where a number is expected.
+
+A field can carry its own check, so that the rule stands next to the field and ``__post_init__``
+keeps only what relates several fields::
+
+    @dataclass
+    class CameraConfig:
+        timeout_s: float = number(10.0)                 # check_float: a finite number > 0
+        settle_s: float = number(0.05, strict=False)    # >= 0
+        retries: int = integer(3, minimum=0)            # check_int: an int >= 0
+
+        def __post_init__(self) -> None:
+            check_fields(self, "camera")                # camera.timeout_s: expected a number > 0, ...
+
+The check lives in the field's metadata (:data:`CHECK`); the field, its default and the config's
+hash (:func:`poe.config.config_hash`, values only) are those of a plain field.
 """
 
 from __future__ import annotations
 
 import math
-from typing import Iterable
+from dataclasses import field, fields
+from functools import partial
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
-__all__ = ["check_int", "check_float", "check_choice", "check_range", "check_widths"]
+__all__ = ["check_int", "check_float", "check_choice", "check_range", "check_widths",
+           "CHECK", "checked", "number", "integer", "choice", "check_fields"]
+
+#: dataclass field metadata key: the field's check ``check(name, value)`` (see :func:`checked`)
+CHECK = "poe.check"
 
 
 def _is_int(value) -> bool:
@@ -84,3 +105,40 @@ def check_widths(name: str, value) -> tuple[int, ...]:
     if any(not _is_int(v) or v < 1 for v in value):
         raise ValueError(f"{name}: expected layer widths >= 1, got {value!r}")
     return tuple(int(v) for v in value)
+
+
+def checked(default: Any, check: Callable[[str, Any], Any]) -> Any:
+    """A dataclass field with ``default`` that :func:`check_fields` validates as ``check(name, value)``.
+
+    ``check`` raises (TypeError / ValueError, message starting with ``name``) for a wrong value;
+    what it returns is ignored (the field keeps the value it was given).
+    """
+    if not callable(check):
+        raise TypeError(f"check: expected a callable (name, value), got {check!r}")
+    return field(default=default, metadata={CHECK: check})
+
+
+def number(default: float, **bounds) -> Any:
+    """A float field checked by :func:`check_float` with ``bounds`` (by default: finite and > 0)."""
+    return checked(default, partial(check_float, **bounds))
+
+
+def integer(default: int, **bounds) -> Any:
+    """An int field checked by :func:`check_int` with ``bounds`` (by default: >= 1)."""
+    return checked(default, partial(check_int, **bounds))
+
+
+def choice(default: Any, choices: Iterable) -> Any:
+    """A field that must hold one of ``choices`` (:func:`check_choice`)."""
+    return checked(default, partial(check_choice, choices=tuple(choices)))
+
+
+def check_fields(obj, prefix: str) -> None:
+    """Run the check of every field of the dataclass instance ``obj`` that has one, in field order.
+
+    The name in the messages is ``f"{prefix}.{field}"`` (``prefix``: the config's YAML section).
+    """
+    for f in fields(obj):
+        check = f.metadata.get(CHECK)
+        if check is not None:
+            check(f"{prefix}.{f.name}", getattr(obj, f.name))

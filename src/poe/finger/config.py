@@ -5,7 +5,14 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from ..validation import check_fields, checked
+
 __all__ = ["FingerConfig"]
+
+
+def _positive(name: str, value) -> None:
+    if not value > 0:
+        raise ValueError(f"{name} must be > 0, got {value}")
 
 
 def _default_mic_heights() -> tuple[float, ...]:
@@ -65,22 +72,22 @@ class FingerConfig:
         Vertices with z <= this are clamped (the fixed base).
     """
 
-    length: float = 110.0
-    base_radius: float = 15.0
-    tip_radius: float = 8.75
+    length: float = checked(110.0, _positive)
+    base_radius: float = checked(15.0, _positive)
+    tip_radius: float = checked(8.75, _positive)
     tip_shape: Literal["rounded", "flat"] = "rounded"
     tip_cap_height: float = 8.75
-    cavity_base_radius: float = 8.0
-    cavity_tip_radius: float = 2.0
-    cavity_depth: float = 95.0
+    cavity_base_radius: float = checked(8.0, _positive)
+    cavity_tip_radius: float = checked(2.0, _positive)
+    cavity_depth: float = checked(95.0, _positive)
     tendon_count: int = 4
-    tendon_depth: float = 1.0
+    tendon_depth: float = checked(1.0, _positive)
     tendon_anchor_height: float = 100.0
     mic_heights: tuple[float, ...] = field(default_factory=_default_mic_heights)
     mic_angles: tuple[float, ...] = field(default_factory=_default_mic_angles)
     marker_heights: tuple[float, ...] = field(default_factory=_default_marker_heights)
     marker_angles: tuple[float, ...] = field(default_factory=_default_marker_angles)
-    edge_length: float = 2.3
+    edge_length: float = checked(2.3, _positive)
     base_clamp_height: float = 0.0
 
     def __post_init__(self) -> None:
@@ -88,11 +95,7 @@ class FingerConfig:
         self.mic_angles = tuple(float(v) for v in self.mic_angles)
         self.marker_heights = tuple(float(v) for v in self.marker_heights)
         self.marker_angles = tuple(float(v) for v in self.marker_angles)
-        positive = ("length", "base_radius", "tip_radius", "cavity_base_radius", "cavity_tip_radius",
-                    "cavity_depth", "tendon_depth", "edge_length")
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"FingerConfig.{name} must be > 0, got {getattr(self, name)}")
+        check_fields(self, "FingerConfig")
         if self.tip_shape not in ("rounded", "flat"):
             raise ValueError(f"FingerConfig.tip_shape must be 'rounded' or 'flat', got {self.tip_shape!r}")
         if self.tip_shape == "rounded" and not 0 < self.tip_cap_height < self.length:

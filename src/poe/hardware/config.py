@@ -21,7 +21,7 @@ from typing import ClassVar, Literal, Optional, Union
 
 from ..audio.audio_format import AudioFormat
 from ..config import renamed_attribute
-from ..validation import check_choice, check_float, check_int
+from ..validation import check_choice, check_fields, check_float, check_int, choice, integer, number
 
 __all__ = [
     "ServoBusConfig",
@@ -219,16 +219,15 @@ class AudioConfig:
 class HSVRange:
     """A box in HSV space: hue in degrees [0, 360) (``h_min > h_max`` wraps through 0), s and v in [0, 1]."""
 
-    h_min: float = 0.0
-    h_max: float = 360.0
-    s_min: float = 0.0
-    s_max: float = 1.0
-    v_min: float = 0.0
-    v_max: float = 1.0
+    h_min: float = number(0.0, strict=False)
+    h_max: float = number(360.0, strict=False)
+    s_min: float = number(0.0, strict=False)
+    s_max: float = number(1.0, strict=False)
+    v_min: float = number(0.0, strict=False)
+    v_max: float = number(1.0, strict=False)
 
     def __post_init__(self) -> None:
-        for name in ("h_min", "h_max", "s_min", "s_max", "v_min", "v_max"):
-            check_float(f"hsv.{name}", getattr(self, name), strict=False)
+        check_fields(self, "hsv")
         if not (0 <= self.h_min <= 360 and 0 <= self.h_max <= 360):
             raise ValueError(f"hsv: expected hue bounds in 0..360, got {self.h_min}, {self.h_max}")
         for lo, hi, name in ((self.s_min, self.s_max, "s"), (self.v_min, self.v_max, "v")):
@@ -262,32 +261,25 @@ class PointCloudConfig:
     """
 
     calibration: Optional[Path] = None
-    scale_to_mm: float = 1.0
+    scale_to_mm: float = number(1.0)
     crop_min: tuple[float, float, float] = (-80.0, -80.0, 1.0)
     crop_max: tuple[float, float, float] = (80.0, 80.0, 140.0)
     finger_hsv: HSVRange = field(default_factory=_finger_hsv)
     marker_hsv: HSVRange = field(default_factory=_marker_hsv)
     include_markers_in_finger: bool = True
-    voxel_size: float = 0.0
-    marker_cluster_eps: float = 1.5
-    marker_min_points: int = 8
-    marker_center: Literal["centroid", "enclosing"] = "enclosing"
-    marker_radius: float = 2.0
-    marker_min_extent: float = 0.9
-    marker_max_distance: float = 25.0
-    min_finger_points: int = 200
+    voxel_size: float = number(0.0, strict=False)
+    marker_cluster_eps: float = number(1.5)
+    marker_min_points: int = integer(8)
+    marker_center: Literal["centroid", "enclosing"] = choice("enclosing", ("centroid", "enclosing"))
+    marker_radius: float = number(2.0)
+    marker_min_extent: float = number(0.9, strict=False, maximum=1.0)
+    marker_max_distance: float = number(25.0)
+    min_finger_points: int = integer(200)
 
     def __post_init__(self) -> None:
-        check_float("pointcloud.scale_to_mm", self.scale_to_mm)
+        check_fields(self, "pointcloud")
         if any(lo >= hi for lo, hi in zip(self.crop_min, self.crop_max)):
             raise ValueError(f"pointcloud.crop_min/crop_max: expected min < max, got {self.crop_min}, {self.crop_max}")
-        check_float("pointcloud.voxel_size", self.voxel_size, strict=False)
-        for name in ("marker_cluster_eps", "marker_radius", "marker_max_distance"):
-            check_float(f"pointcloud.{name}", getattr(self, name))
-        check_float("pointcloud.marker_min_extent", self.marker_min_extent, strict=False, maximum=1.0)
-        check_int("pointcloud.marker_min_points", self.marker_min_points)
-        check_int("pointcloud.min_finger_points", self.min_finger_points)
-        check_choice("pointcloud.marker_center", self.marker_center, ("centroid", "enclosing"))
 
 
 @dataclass
@@ -301,14 +293,12 @@ class RGBDCameraConfig:
     directory: Path = Path("captures")
     patterns: tuple[str, ...] = ("*.ply", "*.pcd")
     trigger_command: Optional[str] = None
-    timeout_s: float = 10.0
-    poll_s: float = 0.02
-    settle_s: float = 0.05
+    timeout_s: float = number(10.0)
+    poll_s: float = number(0.02)
+    settle_s: float = number(0.05, strict=False)
 
     def __post_init__(self) -> None:
-        check_float("camera.timeout_s", self.timeout_s)
-        check_float("camera.poll_s", self.poll_s)
-        check_float("camera.settle_s", self.settle_s, strict=False)
+        check_fields(self, "camera")
         if not self.patterns:
             raise ValueError("camera.patterns: expected at least one glob pattern")
 
@@ -323,18 +313,14 @@ class CollectTrajectoryConfig:
     that the arm can make contact; ``contact`` labels those samples.
     """
 
-    samples: int = 100
-    steps_per_waypoint: int = 5
-    dwell_s: float = 0.3
-    seed: int = 0
-    pause_every: int = 0
+    samples: int = integer(100)
+    steps_per_waypoint: int = integer(5)
+    dwell_s: float = number(0.3, strict=False)
+    seed: int = integer(0, minimum=0)
+    pause_every: int = integer(0, minimum=0)
 
     def __post_init__(self) -> None:
-        check_int("trajectory.samples", self.samples)
-        check_int("trajectory.steps_per_waypoint", self.steps_per_waypoint)
-        check_float("trajectory.dwell_s", self.dwell_s, strict=False)
-        check_int("trajectory.seed", self.seed, minimum=0)
-        check_int("trajectory.pause_every", self.pause_every, minimum=0)
+        check_fields(self, "trajectory")
 
 
 @dataclass

@@ -11,7 +11,7 @@ from typing import Literal
 
 from ..audio import FeatureConfig
 from ..config import OMIT_IF_DEFAULT
-from ..validation import check_choice, check_float, check_int, check_widths
+from ..validation import check_fields, check_float, check_int, check_widths, choice, integer, number
 
 __all__ = ["KNNConfig", "DeepSoRoConfig", "KeypointMLPConfig", "POEMConfig", "TrainConfig", "InitConfig", "RunConfig",
            "MODEL_KINDS"]
@@ -193,44 +193,31 @@ class POEMConfig:
     """
 
     mlp: KeypointMLPConfig = field(default_factory=KeypointMLPConfig)
-    lam: float = 5e-4
-    max_iters: int = 25
-    tol: float = 1e-6
-    stream_max_iters: int = 3
+    lam: float = number(5e-4, strict=False)
+    max_iters: int = integer(25)
+    tol: float = number(1e-6, strict=False)
+    stream_max_iters: int = integer(3)
     warm_start: bool = True
     eval_start: Literal["anchor", "rest", "previous"] = "anchor"
-    eval_anchors: int = 16
-    anchor_iters: int = 100
-    surface_points: int = 8000
+    eval_anchors: int = integer(16)
+    anchor_iters: int = integer(100)
+    surface_points: int = integer(8000)
     surface: Literal["outer", "all"] = "outer"
     min_visible_fraction: float = 0.02
-    mic_dropout: float = 0.0
-    dead_mic_db: float = -20.0
-    supervision: Literal["markers", "e2e", "markerless"] = "markers"
-    cloud_weight: float = 1.0
-    layer_iters: int = 5
-    cloud_points: int = 1000
-    cloud_epochs: int = 0
+    mic_dropout: float = number(0.0, strict=False, maximum=1.0, maximum_strict=True)
+    dead_mic_db: float = number(-20.0, minimum=None, maximum=0.0, maximum_strict=True)
+    supervision: Literal["markers", "e2e", "markerless"] = choice("markers", ("markers", "e2e", "markerless"))
+    cloud_weight: float = number(1.0, strict=False)
+    layer_iters: int = integer(5)
+    cloud_points: int = integer(1000)
+    cloud_epochs: int = integer(0, minimum=0)
 
     def __post_init__(self) -> None:
-        check_choice("poem.supervision", self.supervision, ("markers", "e2e", "markerless"))
-        check_float("poem.cloud_weight", self.cloud_weight, minimum=0.0, strict=False)
-        check_int("poem.layer_iters", self.layer_iters)
-        check_int("poem.cloud_points", self.cloud_points)
-        check_int("poem.cloud_epochs", self.cloud_epochs, minimum=0)
-        check_float("poem.mic_dropout", self.mic_dropout, minimum=0.0, strict=False, maximum=1.0, maximum_strict=True)
-        check_float("poem.dead_mic_db", self.dead_mic_db, minimum=None, maximum=0.0, maximum_strict=True)
-        _positive_float("poem.lam", self.lam, allow_zero=True)
+        check_fields(self, "poem")
         if not 0.0 <= float(self.min_visible_fraction) <= 1.0:
             raise ValueError(f"poem.min_visible_fraction: expected a float in [0, 1], got {self.min_visible_fraction!r}")
-        _positive_int("poem.max_iters", self.max_iters)
-        _positive_int("poem.stream_max_iters", self.stream_max_iters)
-        _positive_int("poem.eval_anchors", self.eval_anchors)
-        _positive_int("poem.anchor_iters", self.anchor_iters)
         if self.eval_start not in ("anchor", "rest", "previous"):
             raise ValueError(f"poem.eval_start: expected 'anchor', 'rest' or 'previous', got {self.eval_start!r}")
-        _positive_float("poem.tol", self.tol, allow_zero=True)
-        _positive_int("poem.surface_points", self.surface_points)
         if self.surface not in ("outer", "all"):
             raise ValueError(f"poem.surface: expected 'outer' or 'all', got {self.surface!r}")
 

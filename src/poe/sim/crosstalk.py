@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..finger.gripper import MountingPose
-from ..validation import check_float
+from ..validation import check_fields, number
 from .acoustics import AcousticModel, adc_response, speaker_volume_velocity
 from .duct import speed_of_sound
 
@@ -54,19 +54,16 @@ class CrossTalkConfig:
     """
 
     enabled: bool = True
-    airborne_level: float = 1.0
-    structure_level: float = 1.0
-    finger_density: float = 1080.0
-    palm_density: float = 1240.0
-    palm_speed: float = 2200.0
+    airborne_level: float = number(1.0, strict=False)
+    structure_level: float = number(1.0, strict=False)
+    finger_density: float = number(1080.0)
+    palm_density: float = number(1240.0)
+    palm_speed: float = number(2200.0)
 
     def __post_init__(self) -> None:
         if not isinstance(self.enabled, bool):
             raise TypeError(f"CrossTalkConfig.enabled: expected a bool, got {self.enabled!r}")
-        for name in ("airborne_level", "structure_level"):
-            check_float(f"CrossTalkConfig.{name}", getattr(self, name), minimum=0.0, strict=False)
-        for name in ("finger_density", "palm_density", "palm_speed"):
-            check_float(f"CrossTalkConfig.{name}", getattr(self, name))
+        check_fields(self, "CrossTalkConfig")
 
 
 def interface_transmission(z1: float, z2: float) -> float:
