@@ -10,7 +10,9 @@ allowed, e.g.::
 
     ValueError: unknown key 'train.lrr'; allowed keys of 'train': batch_size, epochs, lr
 
-Dataclasses validate their own values in ``__post_init__`` (with the checks of :mod:`poe.validation`).
+Dataclasses validate their own values in ``__post_init__`` (with the checks of :mod:`poe.validation`);
+a single-field rule can stand on the field itself (``timeout_s: float = number(10.0)``, run by
+``check_fields(self, "camera")``), its metadata leaving the field's default and the hash unchanged.
 
 A renamed field keeps loading under its old name: a dataclass lists ``RENAMED_KEYS = {"old": "new"}``
 (a class attribute, not a field) and :func:`config_from_dict` maps the old key to the new one with a
