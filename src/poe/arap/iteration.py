@@ -58,6 +58,8 @@ def solve_default(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: f
     """
     n = kern.n
     B0 = X.shape[1] // 3
+    if B0 == 1:  # the same arithmetic without the batch bookkeeping (small meshes: it is most of the time)
+        return _solve_single(kern, X, q, LPh, chh, max_iters, tol, anderson, callback)
     full = X
     act = _Batch(X, LPh, chh)
     accel = kern.accelerator(anderson, B0) if anderson > 0 else None
@@ -121,6 +123,65 @@ def solve_default(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: f
     elif accel is None or q is None:  # plain steps do not track the quaternions
         q = rotations_to_quaternions(kern.rotations(full))
     return full, energies, converged, rejected, q
+
+
+def _solve_single(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: float, anderson: int, callback):
+    """:func:`solve_default` for one frame: the same kernels and the same floating-point operations
+    in the same order (so the same bits as a frame of a batch), with Python scalars for the
+    energies and decisions instead of per-frame arrays."""
+    accel = kern.accelerator(anderson, 1) if anderson > 0 else None
+    if accel is not None and q is None:
+        q = rotations_to_quaternions(kern.rotations(X))
+    chh = float(chh[0])
+    Rv = kern.rotations_view(X)
+    energies: list[float] = []
+    converged, rejected, prev, is_cand = False, 0, None, False
+    R_default = q_default = None
+    scale_zero = 1e-15 * kern.energy_scale
+    for it in range(max_iters):
+        Mo, E = kern.evaluate_single(X, LPh, chh)
+        if is_cand and not E <= prev:  # safeguard: the plain descent step instead
+            rejected += 1
+            accel.reset()
+            Rv[...] = R_default
+            q = q_default
+            Mo, E = kern.evaluate_single(X, LPh, chh)
+        energies.append(E)
+        if callback is not None:
+            callback(it + 1, kern.to_original(X), E)
+        if tol > 0 and prev is not None and (prev - E <= tol * abs(prev) or E <= scale_zero):
+            converged = True
+            break
+        if it == max_iters - 1:
+            break
+        prev = E
+        M = kern.local_view(Mo)
+        if accel is None:
+            kern.fit(M, out=Rv)
+            continue
+        R_default = kern.fit(M)
+        q_default = rotations_to_quaternions(R_default)
+        q_default *= np.where(np.einsum("an,an->n", q_default, q) < 0, -1.0, 1.0)
+        cand = accel.step_single(q.reshape(-1), q_default.reshape(-1))
+        is_cand = False
+        if cand is not None:
+            cand = cand.reshape(4, -1)
+            norm = np.sqrt(np.einsum("an,an->n", cand, cand))
+            if (norm > 1e-8).all():
+                is_cand = True
+            else:
+                accel.reset()
+        if is_cand:
+            q = cand / norm
+            quaternions_to_rotations(q, out=Rv)
+        else:
+            Rv[...] = R_default
+            q = q_default
+    if accel is not None:
+        kern.release_accelerator(accel)
+    if accel is None or q is None:  # plain steps do not track the quaternions
+        q = rotations_to_quaternions(kern.rotations(X))
+    return (X, np.array([energies]), np.array([converged]), np.array([rejected], dtype=np.int64), q)
 
 
 def _cell_mask(frames: np.ndarray, n: int) -> np.ndarray:

@@ -36,6 +36,11 @@ def frame_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.add.reduce(prod.reshape(B, 3 * rows), axis=1)
 
 
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """:func:`frame_dot` of one frame as a float (the same sum: one contiguous row, pairwise)."""
+    return float(np.add.reduce((a * b).ravel()))
+
+
 def frame_columns(frames) -> np.ndarray:
     """The buffer columns ``(3 len(frames),)`` of the given frame indices."""
     return (3 * np.asarray(frames, dtype=np.int64)[:, None] + np.arange(3)).ravel()
@@ -80,6 +85,7 @@ class IterationKernels:
         self.smooth_const = 12.0 * self.lam_area * operators.coupling_sum
         self.energy_scale = max(rest_term, np.finfo(float).tiny)
         self.rotation_norms = 6.0 * float(valence.sum())
+        self._B, self._const = operators.B, self.rest_term + self.smooth_const
         self._fitters: dict[int, RotationFitter] = {1: RotationFitter(self.n)}  # work arrays per batch size
         self._single_accelerator: AndersonAccelerator | None = None  # reused by single-frame solves
 
@@ -122,6 +128,19 @@ class IterationKernels:
         # E = 2 quad + rest - 2 <R, S^T> + (smooth_const - <R, R Q>), <R, Mo> = <R, S^T> + <R, R Q>
         E = 2.0 * quad + (self.rest_term + self.smooth_const) - cross - frame_dot(X[n:], Mo)
         return Mo, E
+
+    def evaluate_single(self, X: np.ndarray, LPh: np.ndarray, chh: float):
+        """:meth:`evaluate` for one frame (``X (4n, 3)``, ``chh`` a float): the same operations in
+        the same order, with the energy as a float."""
+        nf, n = self.nf, self.n
+        BR = sparse_times_dense(self._B, X[n:])
+        Bq = BR[:nf]
+        Pf = self._solve(Bq - LPh)
+        X[:nf] = Pf
+        Mo = sparse_times_dense(self.local_operator, X)
+        quad = _dot(Pf, Bq + LPh) + chh
+        cross = 2.0 * _dot(X[:n], BR)
+        return Mo, 2.0 * quad + self._const - cross - _dot(X[n:], Mo)
 
     # ------------------------------------------------------------------ local step
     def fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:

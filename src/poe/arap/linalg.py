@@ -91,6 +91,43 @@ class AndersonAccelerator:
             return parts[0]
         return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
 
+    def step_single(self, x: np.ndarray, g: np.ndarray) -> np.ndarray | None:
+        """:meth:`step` for one frame (``B = 1``), ``x`` and ``g`` of shape ``(size,)``: the same
+        operations, without the per-frame bookkeeping. Returns the accelerated iterate
+        ``(size,)``, or None where :meth:`step` says there is none."""
+        f = g - x
+        m, h, k = self.m, int(self.head[0]), int(self.count[0])
+        dF, dG = self.dF, self.dG
+        if self.has_prev[0]:
+            np.subtract(f, self.prev_f[0], out=dF[0, h])
+            np.subtract(g, self.prev_g[0], out=dG[0, h])
+            k = min(k + 1, m)
+            row = _rows_dot(dF[:, :k], dF[:, h])
+            self.gram[:, h, :k] = row
+            self.gram[:, :k, h] = row
+            self.count[0], self.head[0] = k, (h + 1) % m
+        self.prev_f, self.prev_g = f[None], g[None]
+        self.has_prev[0] = True
+        if k == 0:
+            return None
+        A = self.gram[:, :k, :k].copy()
+        diag = A[0].diagonal()
+        trace = 0.0
+        for v in diag.tolist():  # in order, as einsum("bii->b") sums them
+            trace += v
+        reg = 1e-10 * max(trace / k, _TINY)
+        A[0].flat[::k + 1] += reg
+        rhs = _rows_dot(dF[:, :k], f[None])
+        try:
+            theta = np.linalg.solve(A, rhs[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:
+            self.reset()
+            return None
+        if not np.isfinite(theta).all():
+            self.reset()
+            return None
+        return (g[None] - _combination(theta, dG[:, :k]))[0]
+
     def _record(self, sl: slice, f, g) -> int:
         """Put the newest differences of the frames ``sl`` (all, or one; at the same point of
         their histories) into their ring slot and Gram matrix; returns their history length."""
