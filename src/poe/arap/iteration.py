@@ -128,40 +128,45 @@ def solve_default(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: f
 def _solve_single(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: float, anderson: int, callback):
     """:func:`solve_default` for one frame: the same kernels and the same floating-point operations
     in the same order (so the same bits as a frame of a batch), with Python scalars for the
-    energies and decisions instead of per-frame arrays."""
+    energies and decisions instead of per-frame arrays, on the buffer transposed (``XT (3, 4n)``:
+    one row per coordinate, so that the products, the rotation fit and the rotations work on
+    contiguous rows)."""
+    n = kern.n
+    XT = np.ascontiguousarray(X.T)
+    LPhT = np.ascontiguousarray(LPh.T)
+    chh = float(chh[0])
+    Rv = XT[:, n:].reshape(3, 3, n)  # R[a, b, l], a view
     accel = kern.accelerator(anderson, 1) if anderson > 0 else None
     if accel is not None and q is None:
-        q = rotations_to_quaternions(kern.rotations(X))
-    chh = float(chh[0])
-    Rv = kern.rotations_view(X)
+        q = rotations_to_quaternions(Rv)
     energies: list[float] = []
     converged, rejected, prev, is_cand = False, 0, None, False
     R_default = q_default = None
     scale_zero = 1e-15 * kern.energy_scale
     for it in range(max_iters):
-        Mo, E = kern.evaluate_single(X, LPh, chh)
+        MoT, E = kern.evaluate_rows(XT, LPhT, chh)
         if is_cand and not E <= prev:  # safeguard: the plain descent step instead
             rejected += 1
             accel.reset()
             Rv[...] = R_default
             q = q_default
-            Mo, E = kern.evaluate_single(X, LPh, chh)
+            MoT, E = kern.evaluate_rows(XT, LPhT, chh)
         energies.append(E)
         if callback is not None:
-            callback(it + 1, kern.to_original(X), E)
+            callback(it + 1, XT[:, :n].T[kern.operators.iperm], E)
         if tol > 0 and prev is not None and (prev - E <= tol * abs(prev) or E <= scale_zero):
             converged = True
             break
         if it == max_iters - 1:
             break
         prev = E
-        M = kern.local_view(Mo)
+        M = MoT.reshape(3, 3, n)
         if accel is None:
             kern.fit(M, out=Rv)
             continue
         R_default = kern.fit(M)
         q_default = rotations_to_quaternions(R_default)
-        q_default *= np.where(np.einsum("an,an->n", q_default, q) < 0, -1.0, 1.0)
+        np.negative(q_default, out=q_default, where=np.einsum("an,an->n", q_default, q) < 0)
         cand = accel.step_single(q.reshape(-1), q_default.reshape(-1))
         is_cand = False
         if cand is not None:
@@ -177,10 +182,11 @@ def _solve_single(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: f
         else:
             Rv[...] = R_default
             q = q_default
+    X[...] = XT.T
     if accel is not None:
         kern.release_accelerator(accel)
     if accel is None or q is None:  # plain steps do not track the quaternions
-        q = rotations_to_quaternions(kern.rotations(X))
+        q = rotations_to_quaternions(Rv)
     return (X, np.array([energies]), np.array([converged]), np.array([rejected], dtype=np.int64), q)
 
 

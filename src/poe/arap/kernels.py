@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .linalg import AndersonAccelerator
-from .operators import ARAPOperators, sparse_times_dense
+from .operators import ARAPOperators, sparse_times_dense, sparse_times_rows
 from .polar import RotationFitter
 
 __all__ = ["IterationKernels", "frame_columns", "frame_dot"]
@@ -36,9 +36,10 @@ def frame_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.add.reduce(prod.reshape(B, 3 * rows), axis=1)
 
 
-def _dot(a: np.ndarray, b: np.ndarray) -> float:
-    """:func:`frame_dot` of one frame as a float (the same sum: one contiguous row, pairwise)."""
-    return float(np.add.reduce((a * b).ravel()))
+def _dot_rows(aT: np.ndarray, bT: np.ndarray) -> float:
+    """:func:`frame_dot` of one frame given transposed, ``(3, rows)``, as a float: the products
+    in the row order of the untransposed ``(rows, 3)`` arrays, one contiguous row, the same sum."""
+    return float(np.add.reduce((aT * bT).T.ravel()))
 
 
 def frame_columns(frames) -> np.ndarray:
@@ -129,18 +130,22 @@ class IterationKernels:
         E = 2.0 * quad + (self.rest_term + self.smooth_const) - cross - frame_dot(X[n:], Mo)
         return Mo, E
 
-    def evaluate_single(self, X: np.ndarray, LPh: np.ndarray, chh: float):
-        """:meth:`evaluate` for one frame (``X (4n, 3)``, ``chh`` a float): the same operations in
-        the same order, with the energy as a float."""
+    def evaluate_rows(self, XT: np.ndarray, LPhT: np.ndarray, chh: float):
+        """:meth:`evaluate` for one frame held by rows: ``XT (3, 4n)`` is the buffer ``X``
+        transposed (C-contiguous), ``LPhT (3, nf)``, ``chh`` a float. The same values, bit for bit
+        (the products sum in the same order; the energy's inner products are taken in the row
+        order of ``X``, as :func:`frame_dot`); returns ``(MoT (3, 3n), E float)``, ``MoT`` the
+        local-step matrices transposed (``MoT.reshape(3, 3, n)`` is ``local_view(Mo)``)."""
         nf, n = self.nf, self.n
-        BR = sparse_times_dense(self._B, X[n:])
-        Bq = BR[:nf]
-        Pf = self._solve(Bq - LPh)
-        X[:nf] = Pf
-        Mo = sparse_times_dense(self.local_operator, X)
-        quad = _dot(Pf, Bq + LPh) + chh
-        cross = 2.0 * _dot(X[:n], BR)
-        return Mo, 2.0 * quad + self._const - cross - _dot(X[n:], Mo)
+        BRT = sparse_times_rows(self._B, XT[:, n:])
+        BqT = BRT[:, :nf]
+        Pf = self._solve((BqT - LPhT).T)  # (nf, 3), Fortran order: SuperLU's own layout
+        PfT = Pf.T
+        XT[:, :nf] = PfT
+        MoT = sparse_times_rows(self.local_operator, XT)
+        quad = _dot_rows(PfT, BqT + LPhT) + chh
+        cross = 2.0 * _dot_rows(XT[:, :n], BRT)
+        return MoT, 2.0 * quad + self._const - cross - _dot_rows(XT[:, n:], MoT)
 
     # ------------------------------------------------------------------ local step
     def fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:

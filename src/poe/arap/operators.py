@@ -23,12 +23,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["ARAPOperators", "OperatorPattern", "sparse_times_dense"]
+__all__ = ["ARAPOperators", "OperatorPattern", "sparse_times_dense", "sparse_times_rows"]
 
-try:  # scipy's own kernel behind csr @ dense: called directly, it skips scipy's per-call checks
+try:  # scipy's own kernels behind csr @ dense: called directly, they skip scipy's per-call checks
+    from scipy.sparse._sparsetools import csr_matvec as _csr_matvec
     from scipy.sparse._sparsetools import csr_matvecs as _csr_matvecs
 except ImportError:  # pragma: no cover - another scipy layout: the public operator
-    _csr_matvecs = None
+    _csr_matvec = _csr_matvecs = None
 
 
 def sparse_times_dense(A: sp.csr_matrix, X: np.ndarray) -> np.ndarray:
@@ -47,6 +48,26 @@ def sparse_times_dense(A: sp.csr_matrix, X: np.ndarray) -> np.ndarray:
         raise ValueError(f"X: expected {k} rows, got {X.shape}")
     Y = np.zeros((m, X.shape[1]))
     _csr_matvecs(m, k, X.shape[1], A.indptr, A.indices, A.data, X.ravel(), Y.ravel())
+    return Y
+
+
+def sparse_times_rows(A: sp.csr_matrix, XT: np.ndarray) -> np.ndarray:
+    """``(A @ XT.T).T`` for a csr ``A (m, k)`` and ``XT (c, k)`` whose rows are C-contiguous:
+    ``(c, m)``, the same bits as ``A @ XT.T``.
+
+    One ``csr_matvec`` per row (each product sums a row's entries in the same order as the
+    multi-column kernel); measured here, three of them took 0.6-0.7x the time of one 3-column
+    ``csr_matvecs`` (642 and 2.5k vertices).
+    """
+    m, k = A.shape
+    if (_csr_matvec is None or XT.ndim != 2 or XT.dtype != np.float64 or A.dtype != np.float64
+            or XT.strides[1] != 8):
+        return np.ascontiguousarray((A @ XT.T).T)
+    if XT.shape[1] != k:
+        raise ValueError(f"XT: expected {k} columns, got {XT.shape}")
+    Y = np.zeros((XT.shape[0], m))
+    for a in range(XT.shape[0]):
+        _csr_matvec(m, k, A.indptr, A.indices, A.data, XT[a], Y[a])
     return Y
 
 
