@@ -85,18 +85,17 @@ def unpack_result(X, ops, energies, converged, rejected, batched: bool, unconstr
     B = X.shape[1] // 3
     if not np.isfinite(X).all():
         raise FloatingPointError("ARAP produced non-finite values; check the mesh and handle positions")
+    iterations = np.isfinite(energies).sum(axis=1)
+    extra = {} if rejected is None else {"anderson_rejected": rejected if batched else int(rejected[0])}
+    if not batched:  # R[l, a, b] = X[n + b n + l, a]: one gather (C-contiguous), straight from the buffer
+        return ARAPResult(vertices=X[:n][ops.iperm], rotations=np.take(X[n:].reshape(3, n, 3).transpose(1, 2, 0), ops.iperm, axis=0),
+                          energies=energies[0].copy(), iterations=int(iterations[0]), converged=bool(converged[0]),
+                          unconstrained_ids=unconstrained_ids, extra=extra)
     V = X[:n].reshape(n, B, 3)[ops.iperm].transpose(1, 0, 2)
     # (B, n, a, b): one contiguous transpose, then the gather (a copy) in the original order
     R = np.ascontiguousarray(X[n:].reshape(3, n, B, 3).transpose(2, 1, 3, 0))[:, ops.iperm]
-    iterations = np.isfinite(energies).sum(axis=1)
-    extra = {} if rejected is None else {"anderson_rejected": rejected if batched else int(rejected[0])}
-    if batched:
-        return ARAPResult(vertices=np.ascontiguousarray(V), rotations=R, energies=energies,
-                          iterations=iterations, converged=converged, unconstrained_ids=unconstrained_ids,
-                          extra=extra)
-    return ARAPResult(vertices=np.ascontiguousarray(V[0]), rotations=R[0],
-                      energies=energies[0].copy(), iterations=int(iterations[0]), converged=bool(converged[0]),
-                      unconstrained_ids=unconstrained_ids, extra=extra)
+    return ARAPResult(vertices=np.ascontiguousarray(V), rotations=R, energies=energies, iterations=iterations,
+                      converged=converged, unconstrained_ids=unconstrained_ids, extra=extra)
 
 
 def concatenate(parts: list[ARAPResult]) -> ARAPResult:
