@@ -113,15 +113,19 @@ def whole_call_problems(quick):
 
 
 # ---------------------------------------------------------------------------------------- timing
-def interleaved(fns, repeats):
-    """All times (s) of several callables, ``repeats`` rounds, run in turns so they share the load."""
+def interleaved(fns, repeats, cpu=False):
+    """All times (s) of several callables, ``repeats`` rounds, run in turns so they share the load;
+    with ``cpu``, also their CPU times (``time.process_time``): ``(wall, cpu)``."""
     times = {k: [] for k in fns}
+    cpus = {k: [] for k in fns}
     for _ in range(repeats):
         for k, fn in fns.items():
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             fn()
             times[k].append(time.perf_counter() - t)
-    return {k: np.asarray(v) for k, v in times.items()}
+            cpus[k].append(time.process_time() - c)
+    wall = {k: np.asarray(v) for k, v in times.items()}
+    return (wall, {k: np.asarray(v) for k, v in cpus.items()}) if cpu else wall
 
 
 def kernel_floor(V, F, ids, repeats, iters=50, lam=5e-4):
@@ -185,6 +189,83 @@ def bench_whole_calls(problems, repeats, iters=50, lam=5e-4):
               f"{floor * 1e3:>6.1f} {floor / b['o3d']:>5.2f}", flush=True)
 
 
+def small_problems():
+    """The small public meshes of issue 23: icosphere(3) (642 vertices), capsules of 486 and 678."""
+    probs = [("icosphere 3", *icosphere(3)), ("capsule 22", *capsule(22)), ("capsule 26", *capsule(26))]
+    return [(name, V, F, *_handles(V, shift=np.array([6.0, 0.0, -3.0]))) for name, V, F in probs]
+
+
+def load_baseline(path):
+    """An older copy of the ``poe.arap`` package in the folder ``path`` (e.g. written with ``git show
+    main:src/poe/arap/<file>`` for each file), imported as ``arap_baseline``; or None."""
+    if not path:
+        return None
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("arap_baseline", Path(path) / "__init__.py",
+                                                  submodule_search_locations=[str(path)])
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["arap_baseline"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def bench_small(repeats, baseline=None, iters=50, lam=5e-4):
+    """Whole ``deform`` calls (tol=0 and the default tol) on the small meshes against Open3D, wall
+    and CPU time (``time.process_time``), interleaved; with ``baseline``, the older package too."""
+    import os
+
+    import open3d as o3d
+
+    smoothed = o3d.geometry.DeformAsRigidAsPossibleEnergy.Smoothed
+    omp = os.environ.get("OMP_NUM_THREADS", "unset")
+    print(f"\n0. small meshes, whole calls, {iters} iterations, OMP_NUM_THREADS={omp}, best of {repeats}, "
+          f"load {os.getloadavg()[0]:.1f}: ms wall / ms CPU; ratios to Open3D's wall (CPU)", flush=True)
+    for name, V, F, ids, targets in small_problems():
+        mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F.astype(np.int32)))
+        fns = {"o3d": lambda: mesh.deform_as_rigid_as_possible(o3d.utility.IntVector(ids.tolist()),
+                                                               o3d.utility.Vector3dVector(targets), iters,
+                                                               energy=smoothed, smoothed_alpha=lam)}
+        impls = [("", deform)] + ([("base ", baseline.deform)] if baseline is not None else [])
+        for tag, fn in impls:
+            fns[tag + "tol=0"] = lambda fn=fn: fn(V, F, ids, targets, lam=lam, max_iters=iters, tol=0)
+            fns[tag + "default"] = lambda fn=fn: fn(V, F, ids, targets, lam=lam, max_iters=iters)
+        its = deform(V, F, ids, targets, lam=lam, max_iters=iters).iterations
+        diff = None
+        if baseline is not None:
+            diff = max(np.abs(deform(V, F, ids, targets, lam=lam, max_iters=iters, tol=t).vertices
+                              - baseline.deform(V, F, ids, targets, lam=lam, max_iters=iters, tol=t).vertices).max()
+                       for t in (0.0, 1e-6))
+        wall, cpu = interleaved(fns, repeats, cpu=True)
+        w = {k: v.min() for k, v in wall.items()}
+        c = {k: v.min() for k, v in cpu.items()}
+        row = " ".join(f"{k} {w[k] * 1e3:.1f}/{c[k] * 1e3:.1f}" for k in fns)
+        ratios = " ".join(f"{k} {w[k] / w['o3d']:.2f} ({c[k] / c['o3d']:.2f})" for k in fns if k != "o3d")
+        extra = "" if diff is None else f"; new/base wall {w['tol=0'] / w['base tol=0']:.2f} / {w['default'] / w['base default']:.2f}, " \
+            f"CPU {c['tol=0'] / c['base tol=0']:.2f} / {c['default'] / c['base default']:.2f} (tol=0 / default); max |new - base| {diff:.1e} mm"
+        print(f"   {name} ({len(V)} vertices, default tol: {its} iterations): {row}\n      ratios: {ratios}{extra}",
+              flush=True)
+
+
+def bench_small_threads(repeats, baseline=None, threads=("unset", "1")):
+    """:func:`bench_small` in a fresh process per ``OMP_NUM_THREADS`` (Open3D's OpenMP reads it at start)."""
+    import os
+    import subprocess
+    import sys
+
+    for th in threads:
+        env = dict(os.environ)
+        if th != "unset":
+            env.update(OMP_NUM_THREADS=th, OPENBLAS_NUM_THREADS=th)
+        else:
+            env.pop("OMP_NUM_THREADS", None)
+            env.pop("OPENBLAS_NUM_THREADS", None)
+        cmd = [sys.executable, __file__, "--small-child", "--repeats", str(repeats)]
+        subprocess.run(cmd + (["--baseline", baseline] if baseline else []), env=env, check=True)
+
+
 def bend_keypoints(points, angle, z0, length):
     """Bend points about an axis parallel to x at height z0 (constant curvature over length)."""
     if abs(angle) < 1e-12:
@@ -244,12 +325,15 @@ def bench_batch_threads_child(repeats, B=8):
     sep = [solver.solve(f) for f in frames]
     same = all(np.array_equal(batch.vertices[b], r.vertices) and batch.iterations[b] == r.iterations
                for b, r in enumerate(sep))
-    t = interleaved({"batch": lambda: solver.solve(frames), "separate": lambda: [solver.solve(f) for f in frames]},
-                    repeats)
+    t, c = interleaved({"batch": lambda: solver.solve(frames), "separate": lambda: [solver.solve(f) for f in frames]},
+                       repeats, cpu=True)
     b = {k: v.min() for k, v in t.items()}
-    print(f"   OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}: batch {b['batch'] * 1e3:.0f} ms "
-          f"(median/best {np.median(t['batch']) / b['batch']:.2f}), separate {b['separate'] * 1e3:.0f} ms "
-          f"({np.median(t['separate']) / b['separate']:.2f}): batch/separate {b['batch'] / b['separate']:.2f}; "
+    bc = {k: v.min() for k, v in c.items()}
+    print(f"   OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')} (load {os.getloadavg()[0]:.1f}): batch "
+          f"{b['batch'] * 1e3:.0f} ms wall / {bc['batch'] * 1e3:.0f} ms CPU (median/best {np.median(t['batch']) / b['batch']:.2f}), "
+          f"separate {b['separate'] * 1e3:.0f} / {bc['separate'] * 1e3:.0f} ms "
+          f"({np.median(t['separate']) / b['separate']:.2f}): batch/separate {b['batch'] / b['separate']:.2f} wall, "
+          f"{bc['batch'] / bc['separate']:.2f} CPU; "
           f"iterations {batch.iterations.tolist()}; frames bit-identical to separate solves: {same}", flush=True)
 
 
@@ -267,7 +351,27 @@ def bench_batch_threads(repeats, threads=("1", "2")):
                        check=True)
 
 
-def bench_streaming(runs=5, frames=60, step_mm=1.0):
+def _stream(solver, base_pos, seq, runs):
+    """Frames per second, per-frame wall and CPU (s) of ``runs`` streams after two start-up frames."""
+    fps, cpu, its, conv, first = [], [], [], [], []
+    for _ in range(runs):
+        solver.reset()
+        # start-up, not timed: the first frame from the rest pose, the second from the first's
+        # solution (no velocity yet to extrapolate the rotations with, so it takes many iterations)
+        solver.solve(np.vstack([base_pos, seq[0]]), max_iters=1000, warm_start=True)
+        first.append(solver.solve(np.vstack([base_pos, seq[1]]), max_iters=1000, warm_start=True).iterations)
+        t, c = time.perf_counter(), time.process_time()
+        res = [solver.solve(np.vstack([base_pos, kp]), max_iters=1000, warm_start=True) for kp in seq[2:]]
+        fps.append((len(seq) - 2) / (time.perf_counter() - t))
+        cpu.append((time.process_time() - c) / (len(seq) - 2))
+        its += [r.iterations for r in res]
+        conv += [r.converged for r in res]
+    return np.sort(fps), np.asarray(cpu), its, conv, first
+
+
+def bench_streaming(runs=5, frames=60, step_mm=1.0, baseline=None):
+    import os
+
     from poe.finger import default_finger
 
     finger = default_finger()
@@ -284,41 +388,48 @@ def bench_streaming(runs=5, frames=60, step_mm=1.0):
     seq = [bend_keypoints(rest_kp, k * dangle, z0, length) for k in range(1, frames + 1)]
     max_move = max(np.linalg.norm(b - a, axis=1).max() for a, b in zip([rest_kp] + seq[:-1], seq))
     base_pos = V[finger.base_ids]
-    solver = SmoothedARAP(V, F, ids, lam=5e-4)
-    fps, its, conv, first = [], [], [], []
-    for _ in range(runs):
-        solver.reset()
-        # start-up, not timed: the first frame from the rest pose, the second from the first's
-        # solution (no velocity yet to extrapolate the rotations with, so it takes many iterations)
-        solver.solve(np.vstack([base_pos, seq[0]]), max_iters=1000, warm_start=True)
-        first.append(solver.solve(np.vstack([base_pos, seq[1]]), max_iters=1000, warm_start=True).iterations)
-        t = time.perf_counter()
-        res = [solver.solve(np.vstack([base_pos, kp]), max_iters=1000, warm_start=True) for kp in seq[2:]]
-        fps.append((frames - 2) / (time.perf_counter() - t))
-        its += [r.iterations for r in res]
-        conv += [r.converged for r in res]
-    fps = np.sort(fps)
+    solvers = {"": SmoothedARAP(V, F, ids, lam=5e-4)}
+    if baseline is not None:
+        solvers["baseline "] = baseline.SmoothedARAP(V, F, ids, lam=5e-4)
+    out = {tag: ([], []) for tag in solvers}
+    for _ in range(runs):  # the solvers take turns, one stream each
+        for tag, solver in solvers.items():
+            fps, cpu, its, conv, first = _stream(solver, base_pos, seq, 1)
+            out[tag][0].append(fps[0])
+            out[tag][1].append(cpu[0])
     print(f"\n3. streaming on the default finger ({len(V)} vertices, lam=5e-4, tol=1e-6, warm_start=True, key points "
           f"move <= {max_move:.2f} mm/frame, {frames * dangle:.2f} rad in all), {runs} runs of {frames - 2} frames "
-          f"after two start-up frames: {', '.join(f'{x:.0f}' for x in fps)} converged fits/s (min {fps[0]:.0f}, "
-          f"median {np.median(fps):.0f}, max {fps[-1]:.0f}); {np.mean(its):.1f} iterations/fit (max {max(its)}), all "
-          f"converged: {all(conv)}; the second start-up frame took {int(np.median(first))} iterations", flush=True)
+          f"after two start-up frames, load {os.getloadavg()[0]:.1f}:", flush=True)
+    for tag in solvers:
+        fps, cpu = np.sort(out[tag][0]), np.asarray(out[tag][1])
+        print(f"   {tag}{', '.join(f'{x:.0f}' for x in fps)} converged fits/s (min {fps[0]:.0f}, median "
+              f"{np.median(fps):.0f}, max {fps[-1]:.0f}); per frame {1e3 / fps[-1]:.2f} ms wall (best run), "
+              f"{cpu.min() * 1e3:.2f} ms CPU; {np.mean(its):.1f} iterations/fit (max {max(its)}), all converged: "
+              f"{all(conv)}; the second start-up frame took {int(np.median(first))} iterations", flush=True)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="meshes below 3k vertices only, 3 repeats")
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--only", choices=["whole", "batch", "batch-threads", "streaming"], action="append",
+    ap.add_argument("--only", choices=["small", "whole", "batch", "batch-threads", "streaming"], action="append",
                     help="run only these parts (repeatable)")
+    ap.add_argument("--baseline", help="folder with an older copy of the poe.arap package to time against "
+                                       "(small meshes and streaming)")
     ap.add_argument("--batch-threads-child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--small-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     repeats = 3 if args.quick else args.repeats
     if args.batch_threads_child:
         bench_batch_threads_child(repeats)
         return
-    parts = set(args.only or ["whole", "batch", "batch-threads", "streaming"])
+    if args.small_child:
+        bench_small(args.repeats, load_baseline(args.baseline))
+        return
+    parts = set(args.only or ["small", "whole", "batch", "batch-threads", "streaming"])
     print("poe.arap benchmark,", time.strftime("%Y-%m-%d %H:%M"))
+    if "small" in parts:
+        bench_small_threads(max(7, args.repeats), args.baseline)
     problems = whole_call_problems(args.quick)
     small = [p for p in problems if len(p[1]) < 6000]
     large = [p for p in problems if len(p[1]) >= 6000]
@@ -331,7 +442,7 @@ def main(argv=None):
     if "batch-threads" in parts:
         bench_batch_threads(max(2, repeats - 2))
     if "streaming" in parts:
-        bench_streaming()
+        bench_streaming(baseline=load_baseline(args.baseline))
 
 
 if __name__ == "__main__":
