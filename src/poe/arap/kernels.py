@@ -24,22 +24,24 @@ __all__ = ["IterationKernels", "frame_columns", "frame_dot"]
 def frame_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Per-frame inner products ``(B,)`` of two ``(rows, 3B)`` arrays.
 
-    Frame ``f``'s products are laid out contiguously in a fresh array in row-major order and
-    summed along that one axis (numpy's pairwise sum), the same for every ``B``: a frame's value
-    does not depend on the other frames (an ``einsum`` over ``(rows, B, 3)`` sums in an order that
-    does, and ``einsum`` on a view can depend on where the view starts in memory).
+    Frame ``f``'s products are laid out contiguously in a fresh array coordinate by coordinate
+    (``(3, rows)``: the order of the transposed buffer of a single-frame solve, see
+    :func:`_dot_rows`) and summed along that one axis (numpy's pairwise sum), the same for every
+    ``B``: a frame's value does not depend on the other frames (an ``einsum`` over
+    ``(rows, B, 3)`` sums in an order that does, and ``einsum`` on a view can depend on where the
+    view starts in memory).
     """
     rows, B = a.shape[0], a.shape[1] // 3
-    prod = a * b
-    if B > 1:
-        prod = prod.reshape(rows, B, 3).transpose(1, 0, 2)
-    return np.add.reduce(prod.reshape(B, 3 * rows), axis=1)
+    prod = (a * b).reshape(rows, B, 3).transpose(1, 2, 0).reshape(B, 3 * rows)
+    return np.add.reduce(prod, axis=1)
 
 
 def _dot_rows(aT: np.ndarray, bT: np.ndarray) -> float:
-    """:func:`frame_dot` of one frame given transposed, ``(3, rows)``, as a float: the products
-    in the row order of the untransposed ``(rows, 3)`` arrays, one contiguous row, the same sum."""
-    return float(np.add.reduce((aT * bT).T.ravel()))
+    """:func:`frame_dot` of one frame given transposed, ``(3, rows)`` C-contiguous, as a float:
+    the same products in the same order (one contiguous row), the same sum. (Until 2026-12-24 the
+    sums ran row by row, ``(rows, 3)``; on the transposed buffer that order needs a transposing
+    copy, 45 us per product at 2.5k vertices.)"""
+    return float(np.add.reduce((aT * bT).ravel()))
 
 
 def frame_columns(frames) -> np.ndarray:
