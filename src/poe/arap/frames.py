@@ -12,7 +12,7 @@ import numpy as np
 from .linalg import FACTORIZATIONS
 from .mesh import validate_positions
 
-__all__ = ["ARAPResult", "pack_targets", "unpack_result", "concatenate", "check_options", "check_solve_args"]
+__all__ = ["ARAPResult", "pack_targets", "unpack_result", "unpack_single", "concatenate", "check_options", "check_solve_args"]
 
 _COMPAT = (None, "open3d")
 _ROTATION_WEIGHTS = ("valence", "cotangent", "uniform")
@@ -88,14 +88,28 @@ def unpack_result(X, ops, energies, converged, rejected, batched: bool, unconstr
     iterations = np.isfinite(energies).sum(axis=1)
     extra = {} if rejected is None else {"anderson_rejected": rejected if batched else int(rejected[0])}
     if not batched:  # R[l, a, b] = X[n + b n + l, a]: one gather (C-contiguous), straight from the buffer
-        return ARAPResult(vertices=X[:n][ops.iperm], rotations=np.take(X[n:].reshape(3, n, 3).transpose(1, 2, 0), ops.iperm, axis=0),
-                          energies=energies[0].copy(), iterations=int(iterations[0]), converged=bool(converged[0]),
+        R = np.take(X[n:].reshape(3, n, 3).transpose(1, 2, 0), ops.iperm, axis=0)
+        return ARAPResult(vertices=X[:n][ops.iperm], rotations=R, energies=energies[0].copy(),
+                          iterations=int(iterations[0]), converged=bool(converged[0]),
                           unconstrained_ids=unconstrained_ids, extra=extra)
     V = X[:n].reshape(n, B, 3)[ops.iperm].transpose(1, 0, 2)
     # (B, n, a, b): one contiguous transpose, then the gather (a copy) in the original order
     R = np.ascontiguousarray(X[n:].reshape(3, n, B, 3).transpose(2, 1, 3, 0))[:, ops.iperm]
     return ARAPResult(vertices=np.ascontiguousarray(V), rotations=R, energies=energies, iterations=iterations,
                       converged=converged, unconstrained_ids=unconstrained_ids, extra=extra)
+
+
+def unpack_single(XT, ops, energies, converged, rejected, unconstrained_ids) -> ARAPResult:
+    """:func:`unpack_result` of one frame held by rows, ``XT (3, 4n)`` (the buffer transposed)."""
+    n = len(ops.perm)
+    if not np.isfinite(XT).all():
+        raise FloatingPointError("ARAP produced non-finite values; check the mesh and handle positions")
+    # R[l, a, b] = XT[a, n + b n + l]: one gather each (C-contiguous results)
+    R = np.take(XT[:, n:].reshape(3, 3, n).transpose(2, 0, 1), ops.iperm, axis=0)
+    extra = {} if rejected is None else {"anderson_rejected": int(rejected[0])}
+    return ARAPResult(vertices=np.take(XT[:, :n].T, ops.iperm, axis=0), rotations=R, energies=energies[0].copy(),
+                      iterations=energies.shape[1], converged=bool(converged[0]), unconstrained_ids=unconstrained_ids,
+                      extra=extra)
 
 
 def concatenate(parts: list[ARAPResult]) -> ARAPResult:

@@ -18,7 +18,7 @@ from .kernels import IterationKernels, frame_columns, frame_dot
 from .operators import sparse_times_dense
 from .polar import quaternions_to_rotations, rotations_to_quaternions
 
-__all__ = ["solve_default", "solve_open3d"]
+__all__ = ["solve_default", "solve_open3d", "solve_single"]
 
 
 def _per_frame(q: np.ndarray, B: int) -> np.ndarray:
@@ -59,7 +59,11 @@ def solve_default(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: f
     n = kern.n
     B0 = X.shape[1] // 3
     if B0 == 1:  # the same arithmetic without the batch bookkeeping (small meshes: it is most of the time)
-        return _solve_single(kern, X, q, LPh, chh, max_iters, tol, anderson, callback)
+        XT, energies, converged, rejected, q = solve_single(kern, np.ascontiguousarray(X.T), q,
+                                                            np.ascontiguousarray(LPh.T), float(chh[0]),
+                                                            max_iters, tol, anderson, callback)
+        X[...] = XT.T
+        return X, energies, converged, rejected, q
     full = X
     act = _Batch(X, LPh, chh)
     accel = kern.accelerator(anderson, B0) if anderson > 0 else None
@@ -125,16 +129,17 @@ def solve_default(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: f
     return full, energies, converged, rejected, q
 
 
-def _solve_single(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: float, anderson: int, callback):
-    """:func:`solve_default` for one frame: the same kernels and the same floating-point operations
-    in the same order (so the same bits as a frame of a batch), with Python scalars for the
-    energies and decisions instead of per-frame arrays, on the buffer transposed (``XT (3, 4n)``:
-    one row per coordinate, so that the products, the rotation fit and the rotations work on
-    contiguous rows)."""
+def solve_single(kern: IterationKernels, XT, q, LPhT, chh: float, max_iters: int, tol: float, anderson: int,
+                 callback=None):
+    """:func:`solve_default` for one frame held by rows: ``XT (3, 4n)`` is the buffer transposed
+    (C-contiguous; one row per coordinate, so that the products, the rotation fit and the rotations
+    work on contiguous rows), ``LPhT (3, nf)``, ``chh`` a float. The same kernels and the same
+    floating-point operations in the same order as a frame of a batch (the same bits), with Python
+    scalars for the energies and decisions instead of per-frame arrays.
+
+    Returns ``(XT, energies (1, iterations), converged (1,), rejected (1,), q)``.
+    """
     n = kern.n
-    XT = np.ascontiguousarray(X.T)
-    LPhT = np.ascontiguousarray(LPh.T)
-    chh = float(chh[0])
     Rv = XT[:, n:].reshape(3, 3, n)  # R[a, b, l], a view
     accel = kern.accelerator(anderson, 1) if anderson > 0 else None
     if accel is not None and q is None:
@@ -182,12 +187,11 @@ def _solve_single(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: f
         else:
             Rv[...] = R_default
             q = q_default
-    X[...] = XT.T
     if accel is not None:
         kern.release_accelerator(accel)
     if accel is None or q is None:  # plain steps do not track the quaternions
         q = rotations_to_quaternions(Rv)
-    return (X, np.array([energies]), np.array([converged]), np.array([rejected], dtype=np.int64), q)
+    return XT, np.array([energies]), np.array([converged]), np.array([rejected], dtype=np.int64), q
 
 
 def _cell_mask(frames: np.ndarray, n: int) -> np.ndarray:

@@ -44,8 +44,9 @@ import warnings
 import numpy as np
 import scipy.sparse.csgraph as csgraph
 
-from .frames import ARAPResult, check_options, check_solve_args, concatenate, pack_targets, unpack_result
-from .iteration import solve_default, solve_open3d
+from .frames import (ARAPResult, check_options, check_solve_args, concatenate, pack_targets, unpack_result,
+                     unpack_single)
+from .iteration import solve_default, solve_open3d, solve_single
 from .kernels import IterationKernels, frame_dot
 from .linalg import factorize, one_blas_thread
 from .mesh import connected_parts, edge_graph, mesh_edges, prepare_mesh, validate_handles, validate_positions
@@ -340,25 +341,46 @@ class SmoothedARAP:
         ops, kern = self.operators, self._kernels
         LPh = sparse_times_dense(self.L_fh, T)  # (n_free, 3B)
         chh = frame_dot(T, sparse_times_dense(self.L_hh, T))
-        X = ops.new_buffer(B)  # positions (solver's vertex order, free first) and rotations
         if self.compat == "open3d":
             if initial is not None:
                 raise ValueError("initial: not supported with compat='open3d' (Open3D starts at the rest pose)")
             if callback is not None:
                 raise ValueError("callback: not supported with compat='open3d'")
-            X, energies = solve_open3d(kern, X, T, LPh, chh, max_iters)
+            X, energies = solve_open3d(kern, ops.new_buffer(B), T, LPh, chh, max_iters)
             return unpack_result(X, ops, energies, np.zeros(B, dtype=bool), None, batched, self.unconstrained_ids)
-        q0 = self._start(X, T, initial, warm_start, batched)
-        X, energies, converged, rejected, q_final = solve_default(kern, X, q0, LPh, chh, max_iters, tol,
-                                                                  anderson, callback)
-        if not batched:
-            streaming = self._last is not None and initial is None and warm_start
-            self._prev_q = self._last[1] if streaming else None
-            self._last = (X, q_final)
-        return unpack_result(X, ops, energies, converged, rejected, batched, self.unconstrained_ids)
+        if batched:  # the buffer: positions (solver's vertex order, free first) and rotations
+            X = self._start(ops.new_buffer(B), T, initial, True)
+            X, energies, converged, rejected, _ = solve_default(kern, X, None, LPh, chh, max_iters, tol, anderson)
+            return unpack_result(X, ops, energies, converged, rejected, True, self.unconstrained_ids)
+        # one frame: on the transposed buffer, which is also what a stream keeps between frames
+        XT, q0 = self._start_single(T, initial, warm_start)
+        XT, energies, converged, rejected, q_final = solve_single(kern, XT, q0, np.ascontiguousarray(LPh.T),
+                                                                  float(chh[0]), max_iters, tol, anderson, callback)
+        streaming = self._last is not None and initial is None and warm_start
+        self._prev_q = self._last[1] if streaming else None
+        self._last = (XT, q_final)
+        return unpack_single(XT, ops, energies, converged, rejected, self.unconstrained_ids)
 
-    def _start(self, X, T, initial, warm_start, batched):
-        """Start positions and rotations in ``X``; returns their quaternions when known (warm)."""
+    def _start_single(self, T, initial, warm_start):
+        """Start of a single-frame solve as the transposed buffer ``XT (3, 4n)``, and the start
+        rotations' quaternions when known (warm start)."""
+        if initial is not None or not warm_start or self._last is None:
+            return np.ascontiguousarray(self._start(self.operators.new_buffer(1), T, initial, False).T), None
+        n, nf = self.n, self.operators.nf
+        XT = self._last[0].copy()
+        q0 = self._last[1]
+        if self._prev_q is not None:  # streaming: extrapolate the rotations linearly in time
+            q_prev = self._prev_q * np.where(np.einsum("an,an->n", self._prev_q, q0) < 0, -1.0, 1.0)
+            q_ext = 2.0 * q0 - q_prev
+            norm = np.sqrt(np.einsum("an,an->n", q_ext, q_ext))
+            if np.all(norm > 0.5):
+                q0 = q_ext / norm
+                quaternions_to_rotations(q0, out=XT[:, n:].reshape(3, 3, n))
+        XT[:, nf:n] = T.T
+        return XT, q0
+
+    def _start(self, X, T, initial, batched) -> np.ndarray:
+        """Start positions and rotations (from scratch) in ``X``, which is returned."""
         ops, n = self.operators, self.n
         B = X.shape[1] // 3
         if initial is not None:
@@ -370,23 +392,11 @@ class SmoothedARAP:
                 X[:n] = P0[:, ops.perm].transpose(1, 0, 2).reshape(n, 3 * B)
             else:
                 X[:n] = validate_positions("initial", initial, n)[ops.perm]
-        elif warm_start and self._last is not None:
-            X[...] = self._last[0]
-            q0 = self._last[1]
-            if self._prev_q is not None:  # streaming: extrapolate the rotations linearly in time
-                q_prev = self._prev_q * np.where(np.einsum("an,an->n", self._prev_q, q0) < 0, -1.0, 1.0)
-                q_ext = 2.0 * q0 - q_prev
-                norm = np.sqrt(np.einsum("an,an->n", q_ext, q_ext))
-                if np.all(norm > 0.5):
-                    q0 = q_ext / norm
-                    quaternions_to_rotations(q0, out=ops.rotations_view(X))
-            X[ops.nf:n] = T
-            return q0
         else:
             X[:n] = np.tile(ops.rest, (1, B))
         X[ops.nf:n] = T
         self._kernels.initial_rotations(X)
-        return None
+        return X
 
     def reset(self) -> None:
         """Forget the previous solutions (the next ``warm_start=True`` solve starts from the rest pose)."""
