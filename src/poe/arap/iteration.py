@@ -222,10 +222,8 @@ def _local_step(kern: IterationKernels, act: _Batch, Mo: np.ndarray, q, accel):
     if ok.all():
         q_new = cand / norm
         Rv = kern.rotations_view(act.X)
-        if Rv.ndim == 3:  # one frame: straight into the buffer
-            quaternions_to_rotations(q_new, out=Rv)
-        else:
-            kern.put_rotations(act.X, quaternions_to_rotations(q_new))
+        # straight into the buffer (a batch: the (3, 3, B, n) view, from (4, B, n) quaternions)
+        quaternions_to_rotations(q_new if Rv.ndim == 3 else q_new.reshape(4, B, n), out=Rv)
         return R_default, q_default, q_new, ok
     mask = _cell_mask(ok, n)
     q_new = np.where(mask[0], cand / np.where(mask[0, 0], norm, 1.0), q_default)

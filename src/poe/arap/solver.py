@@ -60,7 +60,7 @@ __all__ = ["ARAPResult", "SmoothedARAP", "deform"]
 
 # a batch is solved in groups of about this many cells (frames x vertices): measured here, the
 # rotation fit of 64 frames x 2k cells in one go took 2.4x as long per cell as in groups of 4 frames
-_BATCH_CELLS = 8192
+_BATCH_CELLS = 16384
 
 
 class SmoothedARAP:
