@@ -5,7 +5,14 @@ Run from the repository root::
     python benchmarks/arap.py              # everything (about 10 minutes on a busy 2-core machine)
     python benchmarks/arap.py --quick      # meshes below 3k vertices, smaller batch check
     python benchmarks/arap.py --only batch-threads --only whole --quick   # some parts only
+    python benchmarks/arap.py --only small --only streaming --baseline /tmp/arap_main   # against an older copy
 
+0. **Small meshes** (issue 23 section 6): the whole 50-iteration ``deform`` call (``tol=0`` and the
+   default tol) on icosphere(3) (642 vertices) and capsules of 486 and 678 vertices against Open3D's
+   call, wall and CPU time (``time.process_time``), interleaved, in a fresh process with
+   ``OMP_NUM_THREADS`` unset (Open3D on every core) and one with ``OMP_NUM_THREADS=1`` (both on one);
+   ``--baseline DIR`` also times an older copy of the ``poe.arap`` package (its files, e.g. from
+   ``git show main:src/poe/arap/<file>``, in ``DIR``) and gives the largest difference of its results.
 1. **Whole calls**, as a notebook user makes them: ``poe.arap.deform(V, F, ids, targets, lam=5e-4,
    max_iters=50, tol=0)`` (validation, weights, factorisation and 50 iterations) against Open3D's
    ``mesh.deform_as_rigid_as_possible(ids, targets, 50, energy=Smoothed, smoothed_alpha=5e-4)``
@@ -22,7 +29,8 @@ Run from the repository root::
    ``solver.solve(frames (64, k, 3), max_iters=10, tol=0)`` against 64 separate ``solve`` calls
    with the same arguments (same starts: the rest pose; same iteration count).
 3. **Streaming** on the default finger (warm start, key points moving <= 1 mm per frame,
-   ``tol=1e-6``): converged fits per second, five runs.
+   ``tol=1e-6``): converged fits per second and the time per frame (wall of the best run, CPU),
+   five runs (with ``--baseline``, the older package's stream takes turns with this one).
 
 ``floor`` is what a whole call cannot go below with the kernels numpy and scipy offer here: the
 set-up plus 50 times one iteration's unavoidable work (the two sparse products, the solve with three
