@@ -206,12 +206,12 @@ def small_problems():
 def load_baseline(path):
     """An older copy of the ``poe.arap`` package in the folder ``path`` (e.g. written with ``git show
     main:src/poe/arap/<file>`` for each file), imported as ``arap_baseline``; or None."""
-    if not path:
-        return None
     import importlib.util
     import sys
     from pathlib import Path
 
+    if not path:
+        return None
     spec = importlib.util.spec_from_file_location("arap_baseline", Path(path) / "__init__.py",
                                                   submodule_search_locations=[str(path)])
     mod = importlib.util.module_from_spec(spec)
@@ -251,8 +251,10 @@ def bench_small(repeats, baseline=None, iters=50, lam=5e-4):
         c = {k: v.min() for k, v in cpu.items()}
         row = " ".join(f"{k} {w[k] * 1e3:.1f}/{c[k] * 1e3:.1f}" for k in fns)
         ratios = " ".join(f"{k} {w[k] / w['o3d']:.2f} ({c[k] / c['o3d']:.2f})" for k in fns if k != "o3d")
-        extra = "" if diff is None else f"; new/base wall {w['tol=0'] / w['base tol=0']:.2f} / {w['default'] / w['base default']:.2f}, " \
-            f"CPU {c['tol=0'] / c['base tol=0']:.2f} / {c['default'] / c['base default']:.2f} (tol=0 / default); max |new - base| {diff:.1e} mm"
+        extra = ""
+        if diff is not None:
+            wr, cr = (f"{d['tol=0'] / d['base tol=0']:.2f} / {d['default'] / d['base default']:.2f}" for d in (w, c))
+            extra = f"; new/base wall {wr}, CPU {cr} (tol=0 / default); max |new - base| {diff:.1e} mm"
         print(f"   {name} ({len(V)} vertices, default tol: {its} iterations): {row}\n      ratios: {ratios}{extra}",
               flush=True)
 
@@ -264,12 +266,8 @@ def bench_small_threads(repeats, baseline=None, threads=("unset", "1")):
     import sys
 
     for th in threads:
-        env = dict(os.environ)
-        if th != "unset":
-            env.update(OMP_NUM_THREADS=th, OPENBLAS_NUM_THREADS=th)
-        else:
-            env.pop("OMP_NUM_THREADS", None)
-            env.pop("OPENBLAS_NUM_THREADS", None)
+        env = {k: v for k, v in os.environ.items() if k not in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
+        env.update({} if th == "unset" else dict(OMP_NUM_THREADS=th, OPENBLAS_NUM_THREADS=th))
         cmd = [sys.executable, __file__, "--small-child", "--repeats", str(repeats)]
         subprocess.run(cmd + (["--baseline", baseline] if baseline else []), env=env, check=True)
 
@@ -338,7 +336,8 @@ def bench_batch_threads_child(repeats, B=8):
     b = {k: v.min() for k, v in t.items()}
     bc = {k: v.min() for k, v in c.items()}
     print(f"   OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')} (load {os.getloadavg()[0]:.1f}): batch "
-          f"{b['batch'] * 1e3:.0f} ms wall / {bc['batch'] * 1e3:.0f} ms CPU (median/best {np.median(t['batch']) / b['batch']:.2f}), "
+          f"{b['batch'] * 1e3:.0f} ms wall / {bc['batch'] * 1e3:.0f} ms CPU "
+          f"(median/best {np.median(t['batch']) / b['batch']:.2f}), "
           f"separate {b['separate'] * 1e3:.0f} / {bc['separate'] * 1e3:.0f} ms "
           f"({np.median(t['separate']) / b['separate']:.2f}): batch/separate {b['batch'] / b['separate']:.2f} wall, "
           f"{bc['batch'] / bc['separate']:.2f} CPU; "
@@ -359,22 +358,17 @@ def bench_batch_threads(repeats, threads=("1", "2")):
                        check=True)
 
 
-def _stream(solver, base_pos, seq, runs):
-    """Frames per second, per-frame wall and CPU (s) of ``runs`` streams after two start-up frames."""
-    fps, cpu, its, conv, first = [], [], [], [], []
-    for _ in range(runs):
-        solver.reset()
-        # start-up, not timed: the first frame from the rest pose, the second from the first's
-        # solution (no velocity yet to extrapolate the rotations with, so it takes many iterations)
-        solver.solve(np.vstack([base_pos, seq[0]]), max_iters=1000, warm_start=True)
-        first.append(solver.solve(np.vstack([base_pos, seq[1]]), max_iters=1000, warm_start=True).iterations)
-        t, c = time.perf_counter(), time.process_time()
-        res = [solver.solve(np.vstack([base_pos, kp]), max_iters=1000, warm_start=True) for kp in seq[2:]]
-        fps.append((len(seq) - 2) / (time.perf_counter() - t))
-        cpu.append((time.process_time() - c) / (len(seq) - 2))
-        its += [r.iterations for r in res]
-        conv += [r.converged for r in res]
-    return np.sort(fps), np.asarray(cpu), its, conv, first
+def _stream(solver, base_pos, seq):
+    """One stream: ``(frames per second, CPU s per frame, iterations, converged, iterations of the
+    second start-up frame)``. Start-up, not timed: the first frame from the rest pose, the second
+    from the first's solution (no velocity yet to extrapolate the rotations with: many iterations)."""
+    solver.reset()
+    solver.solve(np.vstack([base_pos, seq[0]]), max_iters=1000, warm_start=True)
+    first = solver.solve(np.vstack([base_pos, seq[1]]), max_iters=1000, warm_start=True).iterations
+    t, c = time.perf_counter(), time.process_time()
+    res = [solver.solve(np.vstack([base_pos, kp]), max_iters=1000, warm_start=True) for kp in seq[2:]]
+    fps, cpu = (len(seq) - 2) / (time.perf_counter() - t), (time.process_time() - c) / (len(seq) - 2)
+    return fps, cpu, [r.iterations for r in res], [r.converged for r in res], first
 
 
 def bench_streaming(runs=5, frames=60, step_mm=1.0, baseline=None):
@@ -399,21 +393,20 @@ def bench_streaming(runs=5, frames=60, step_mm=1.0, baseline=None):
     solvers = {"": SmoothedARAP(V, F, ids, lam=5e-4)}
     if baseline is not None:
         solvers["baseline "] = baseline.SmoothedARAP(V, F, ids, lam=5e-4)
-    out = {tag: ([], []) for tag in solvers}
+    out = {tag: [] for tag in solvers}
     for _ in range(runs):  # the solvers take turns, one stream each
         for tag, solver in solvers.items():
-            fps, cpu, its, conv, first = _stream(solver, base_pos, seq, 1)
-            out[tag][0].append(fps[0])
-            out[tag][1].append(cpu[0])
+            out[tag].append(_stream(solver, base_pos, seq))
     print(f"\n3. streaming on the default finger ({len(V)} vertices, lam=5e-4, tol=1e-6, warm_start=True, key points "
           f"move <= {max_move:.2f} mm/frame, {frames * dangle:.2f} rad in all), {runs} runs of {frames - 2} frames "
           f"after two start-up frames, load {os.getloadavg()[0]:.1f}:", flush=True)
-    for tag in solvers:
-        fps, cpu = np.sort(out[tag][0]), np.asarray(out[tag][1])
+    for tag, runs_ in out.items():
+        fps, cpu = np.sort([r[0] for r in runs_]), np.asarray([r[1] for r in runs_])
+        its, conv, first = sum((r[2] for r in runs_), []), sum((r[3] for r in runs_), []), runs_[0][4]
         print(f"   {tag}{', '.join(f'{x:.0f}' for x in fps)} converged fits/s (min {fps[0]:.0f}, median "
               f"{np.median(fps):.0f}, max {fps[-1]:.0f}); per frame {1e3 / fps[-1]:.2f} ms wall (best run), "
               f"{cpu.min() * 1e3:.2f} ms CPU; {np.mean(its):.1f} iterations/fit (max {max(its)}), all converged: "
-              f"{all(conv)}; the second start-up frame took {int(np.median(first))} iterations", flush=True)
+              f"{all(conv)}; the second start-up frame took {first} iterations", flush=True)
 
 
 def main(argv=None):

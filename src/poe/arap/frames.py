@@ -12,7 +12,8 @@ import numpy as np
 from .linalg import FACTORIZATIONS
 from .mesh import validate_positions
 
-__all__ = ["ARAPResult", "pack_targets", "unpack_result", "unpack_single", "concatenate", "check_options", "check_solve_args"]
+__all__ = ["ARAPResult", "pack_targets", "unpack_result", "unpack_single", "concatenate", "check_options",
+           "check_solve_args"]
 
 _COMPAT = (None, "open3d")
 _ROTATION_WEIGHTS = ("valence", "cotangent", "uniform")

@@ -88,7 +88,7 @@ class IterationKernels:
         self.smooth_const = 12.0 * self.lam_area * operators.coupling_sum
         self.energy_scale = max(rest_term, np.finfo(float).tiny)
         self.rotation_norms = 6.0 * float(valence.sum())
-        self._B, self._const = operators.B, self.rest_term + self.smooth_const
+        self._const = self.rest_term + self.smooth_const  # the energy's constant part
         self._fitters: dict[int, RotationFitter] = {1: RotationFitter(self.n)}  # work arrays per batch size
         self._single_accelerator: AndersonAccelerator | None = None  # reused by single-frame solves
 
@@ -135,11 +135,11 @@ class IterationKernels:
     def evaluate_rows(self, XT: np.ndarray, LPhT: np.ndarray, chh: float):
         """:meth:`evaluate` for one frame held by rows: ``XT (3, 4n)`` is the buffer ``X``
         transposed (C-contiguous), ``LPhT (3, nf)``, ``chh`` a float. The same values, bit for bit
-        (the products sum in the same order; the energy's inner products are taken in the row
-        order of ``X``, as :func:`frame_dot`); returns ``(MoT (3, 3n), E float)``, ``MoT`` the
-        local-step matrices transposed (``MoT.reshape(3, 3, n)`` is ``local_view(Mo)``)."""
+        (the products sum in the same order, the energy's inner products as :func:`frame_dot`
+        sums them); returns ``(MoT (3, 3n), E float)``, ``MoT`` the local-step matrices
+        transposed (``MoT.reshape(3, 3, n)`` is ``local_view(Mo)``)."""
         nf, n = self.nf, self.n
-        BRT = sparse_times_rows(self._B, XT[:, n:])
+        BRT = sparse_times_rows(self.operators.B, XT[:, n:])
         BqT = BRT[:, :nf]
         Pf = self._solve((BqT - LPhT).T)  # (nf, 3), Fortran order: SuperLU's own layout
         PfT = Pf.T
