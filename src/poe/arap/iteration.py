@@ -18,7 +18,7 @@ from .kernels import IterationKernels, frame_columns, frame_dot
 from .operators import sparse_times_dense
 from .polar import quaternions_to_rotations, rotations_to_quaternions
 
-__all__ = ["solve_default", "solve_open3d"]
+__all__ = ["solve_default", "solve_open3d", "solve_single"]
 
 
 def _per_frame(q: np.ndarray, B: int) -> np.ndarray:
@@ -58,6 +58,12 @@ def solve_default(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: f
     """
     n = kern.n
     B0 = X.shape[1] // 3
+    if B0 == 1:  # the same arithmetic without the batch bookkeeping (small meshes: it is most of the time)
+        XT, energies, converged, rejected, q = solve_single(kern, np.ascontiguousarray(X.T), q,
+                                                            np.ascontiguousarray(LPh.T), float(chh[0]),
+                                                            max_iters, tol, anderson, callback)
+        X[...] = XT.T
+        return X, energies, converged, rejected, q
     full = X
     act = _Batch(X, LPh, chh)
     accel = kern.accelerator(anderson, B0) if anderson > 0 else None
@@ -123,6 +129,71 @@ def solve_default(kern: IterationKernels, X, q, LPh, chh, max_iters: int, tol: f
     return full, energies, converged, rejected, q
 
 
+def solve_single(kern: IterationKernels, XT, q, LPhT, chh: float, max_iters: int, tol: float, anderson: int,
+                 callback=None):
+    """:func:`solve_default` for one frame held by rows: ``XT (3, 4n)`` is the buffer transposed
+    (C-contiguous; one row per coordinate, so that the products, the rotation fit and the rotations
+    work on contiguous rows), ``LPhT (3, nf)``, ``chh`` a float. The same kernels and the same
+    floating-point operations in the same order as a frame of a batch (the same bits), with Python
+    scalars for the energies and decisions instead of per-frame arrays.
+
+    Returns ``(XT, energies (1, iterations), converged (1,), rejected (1,), q)``.
+    """
+    n = kern.n
+    Rv = XT[:, n:].reshape(3, 3, n)  # R[a, b, l], a view
+    accel = kern.accelerator(anderson, 1) if anderson > 0 else None
+    if accel is not None and q is None:
+        q = rotations_to_quaternions(Rv)
+    energies: list[float] = []
+    converged, rejected, prev, is_cand = False, 0, None, False
+    R_default = q_default = None
+    scale_zero = 1e-15 * kern.energy_scale
+    for it in range(max_iters):
+        MoT, E = kern.evaluate_rows(XT, LPhT, chh)
+        if is_cand and not E <= prev:  # safeguard: the plain descent step instead
+            rejected += 1
+            accel.reset()
+            Rv[...] = R_default
+            q = q_default
+            MoT, E = kern.evaluate_rows(XT, LPhT, chh)
+        energies.append(E)
+        if callback is not None:
+            callback(it + 1, XT[:, :n].T[kern.operators.iperm], E)
+        if tol > 0 and prev is not None and (prev - E <= tol * abs(prev) or E <= scale_zero):
+            converged = True
+            break
+        if it == max_iters - 1:
+            break
+        prev = E
+        M = MoT.reshape(3, 3, n)
+        if accel is None:
+            kern.fit(M, out=Rv)
+            continue
+        R_default = kern.fit(M)
+        q_default = rotations_to_quaternions(R_default)
+        np.negative(q_default, out=q_default, where=np.einsum("an,an->n", q_default, q) < 0)
+        cand = accel.step_single(q.reshape(-1), q_default.reshape(-1))
+        is_cand = False
+        if cand is not None:
+            cand = cand.reshape(4, -1)
+            norm = np.sqrt(np.einsum("an,an->n", cand, cand))
+            if (norm > 1e-8).all():
+                is_cand = True
+            else:
+                accel.reset()
+        if is_cand:
+            q = cand / norm
+            quaternions_to_rotations(q, out=Rv)
+        else:
+            Rv[...] = R_default
+            q = q_default
+    if accel is not None:
+        kern.release_accelerator(accel)
+    if accel is None or q is None:  # plain steps do not track the quaternions
+        q = rotations_to_quaternions(Rv)
+    return XT, np.array([energies]), np.array([converged]), np.array([rejected], dtype=np.int64), q
+
+
 def _cell_mask(frames: np.ndarray, n: int) -> np.ndarray:
     """``(1, 1, B n)`` mask of the cells of the frames where ``frames (B,) bool`` holds."""
     return np.repeat(frames, n)[None, None, :]
@@ -151,10 +222,8 @@ def _local_step(kern: IterationKernels, act: _Batch, Mo: np.ndarray, q, accel):
     if ok.all():
         q_new = cand / norm
         Rv = kern.rotations_view(act.X)
-        if Rv.ndim == 3:  # one frame: straight into the buffer
-            quaternions_to_rotations(q_new, out=Rv)
-        else:
-            kern.put_rotations(act.X, quaternions_to_rotations(q_new))
+        # straight into the buffer (a batch: the (3, 3, B, n) view, from (4, B, n) quaternions)
+        quaternions_to_rotations(q_new if Rv.ndim == 3 else q_new.reshape(4, B, n), out=Rv)
         return R_default, q_default, q_new, ok
     mask = _cell_mask(ok, n)
     q_new = np.where(mask[0], cand / np.where(mask[0, 0], norm, 1.0), q_default)

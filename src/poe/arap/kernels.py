@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from .linalg import AndersonAccelerator
-from .operators import ARAPOperators, sparse_times_dense
+from .operators import ARAPOperators, sparse_times_dense, sparse_times_rows
 from .polar import RotationFitter
 
 __all__ = ["IterationKernels", "frame_columns", "frame_dot"]
@@ -24,16 +24,24 @@ __all__ = ["IterationKernels", "frame_columns", "frame_dot"]
 def frame_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Per-frame inner products ``(B,)`` of two ``(rows, 3B)`` arrays.
 
-    Frame ``f``'s products are laid out contiguously in a fresh array in row-major order and
-    summed along that one axis (numpy's pairwise sum), the same for every ``B``: a frame's value
-    does not depend on the other frames (an ``einsum`` over ``(rows, B, 3)`` sums in an order that
-    does, and ``einsum`` on a view can depend on where the view starts in memory).
+    Frame ``f``'s products are laid out contiguously in a fresh array coordinate by coordinate
+    (``(3, rows)``: the order of the transposed buffer of a single-frame solve, see
+    :func:`_dot_rows`) and summed along that one axis (numpy's pairwise sum), the same for every
+    ``B``: a frame's value does not depend on the other frames (an ``einsum`` over
+    ``(rows, B, 3)`` sums in an order that does, and ``einsum`` on a view can depend on where the
+    view starts in memory).
     """
     rows, B = a.shape[0], a.shape[1] // 3
-    prod = a * b
-    if B > 1:
-        prod = prod.reshape(rows, B, 3).transpose(1, 0, 2)
-    return np.add.reduce(prod.reshape(B, 3 * rows), axis=1)
+    prod = (a * b).reshape(rows, B, 3).transpose(1, 2, 0).reshape(B, 3 * rows)
+    return np.add.reduce(prod, axis=1)
+
+
+def _dot_rows(aT: np.ndarray, bT: np.ndarray) -> float:
+    """:func:`frame_dot` of one frame given transposed, ``(3, rows)`` C-contiguous, as a float:
+    the same products in the same order (one contiguous row), the same sum. (Until 2026-12-24 the
+    sums ran row by row, ``(rows, 3)``; on the transposed buffer that order needs a transposing
+    copy, 45 us per product at 2.5k vertices.)"""
+    return float(np.add.reduce((aT * bT).ravel()))
 
 
 def frame_columns(frames) -> np.ndarray:
@@ -80,6 +88,7 @@ class IterationKernels:
         self.smooth_const = 12.0 * self.lam_area * operators.coupling_sum
         self.energy_scale = max(rest_term, np.finfo(float).tiny)
         self.rotation_norms = 6.0 * float(valence.sum())
+        self._const = self.rest_term + self.smooth_const  # the energy's constant part
         self._fitters: dict[int, RotationFitter] = {1: RotationFitter(self.n)}  # work arrays per batch size
         self._single_accelerator: AndersonAccelerator | None = None  # reused by single-frame solves
 
@@ -122,6 +131,23 @@ class IterationKernels:
         # E = 2 quad + rest - 2 <R, S^T> + (smooth_const - <R, R Q>), <R, Mo> = <R, S^T> + <R, R Q>
         E = 2.0 * quad + (self.rest_term + self.smooth_const) - cross - frame_dot(X[n:], Mo)
         return Mo, E
+
+    def evaluate_rows(self, XT: np.ndarray, LPhT: np.ndarray, chh: float):
+        """:meth:`evaluate` for one frame held by rows: ``XT (3, 4n)`` is the buffer ``X``
+        transposed (C-contiguous), ``LPhT (3, nf)``, ``chh`` a float. The same values, bit for bit
+        (the products sum in the same order, the energy's inner products as :func:`frame_dot`
+        sums them); returns ``(MoT (3, 3n), E float)``, ``MoT`` the local-step matrices
+        transposed (``MoT.reshape(3, 3, n)`` is ``local_view(Mo)``)."""
+        nf, n = self.nf, self.n
+        BRT = sparse_times_rows(self.operators.B, XT[:, n:])
+        BqT = BRT[:, :nf]
+        Pf = self._solve((BqT - LPhT).T)  # (nf, 3), Fortran order: SuperLU's own layout
+        PfT = Pf.T
+        XT[:, :nf] = PfT
+        MoT = sparse_times_rows(self.local_operator, XT)
+        quad = _dot_rows(PfT, BqT + LPhT) + chh
+        cross = 2.0 * _dot_rows(XT[:, :n], BRT)
+        return MoT, 2.0 * quad + self._const - cross - _dot_rows(XT[:, n:], MoT)
 
     # ------------------------------------------------------------------ local step
     def fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
