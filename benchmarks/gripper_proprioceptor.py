@@ -2,12 +2,23 @@
 
 Loads finger i's POE-M from ``<runs>/finger_<i>/models/poe_m`` (a condition folder of
 ``poe-eval --config configs/gripper_table.yaml``) and plays the gripper dataset ``--data`` (that
-condition's re-synthesised recordings, un-gated) in time order: stateless calls (the evaluation's
-settings) and a warm-started stream (live use); wall and CPU time per frame (on a shared machine
-the CPU time is the better estimate of the idle-machine wall time). Target: < 15 ms per frame for 3 fingers (issue 26).
+condition's re-synthesised recordings, un-gated) in time order. Four settings, each CPU ms per
+frame (one thread; the CPU time is the better estimate of the idle-machine wall time on a shared
+machine) next to the wall time:
+
+- ``cold``: stateless calls (the evaluation's settings: ``poem.max_iters`` from the nearest anchor);
+- ``stream``: warm-started frames (live use, ``poem.stream_max_iters`` iterations);
+
+each ``before`` (``batch=False``: finger by finger, streaming through one ShapeStream per finger,
+the rotation warm start) and ``after`` (``batch=True``: batched features, one ARAP batch of N
+frames, streaming from each finger's previous mesh; ``after_2iters``: that with 2 iterations per
+streamed frame instead of ``poem.stream_max_iters``). ``stream_*_mm_to_converged`` is the mean
+distance (mm) of a streamed mesh to the converged solve (200 iterations) of the same key points,
+per setting. Target: < 15 ms per frame for 3 fingers (issue 26).
 
     python benchmarks/gripper_proprioceptor.py --runs runs/gripper_table/independent_transfer \
-        --data runs/gripper_table/data/independent_transfer [--frames 60] [--scheme independent]
+        --data runs/gripper_table/data/crosstalk_independent [--frames 60] [--scheme independent]
+    python benchmarks/gripper_proprioceptor.py --quick     # builds a tiny 3-finger gripper table first (~2 min)
 """
 
 from __future__ import annotations
@@ -19,19 +30,47 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+REPO = Path(__file__).resolve().parents[1]
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", required=True)
-    ap.add_argument("--data", required=True)
-    ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--scheme", default="independent")
-    args = ap.parse_args()
+
+def _tiny_runs(tmp: Path) -> tuple[Path, Path]:
+    """A 3-finger gripper table of 20 samples, 2 epochs (the models' cost per frame is the full one's)."""
+    from poe.cli import evaluate
+
+    sim = ["sim.n_samples=20", "sim.trajectory.samples_per_trajectory=10", "sim.camera.n_points=150",
+           "grasp.probability=1.0"]
+    train = ["train.epochs=2", "train.max_minutes=0", "poem.eval_anchors=16"]
+    args = ["--config", str(REPO / "configs/gripper_table.yaml"), "--no-progress", f"out_dir={tmp}",
+            f"gripper_table.data_dir={tmp / 'data'}", f"gripper_table.sim_config={REPO / 'configs/sim/gripper_tiny.yaml'}",
+            "gripper_table.sim_overrides=[" + ", ".join(sim) + "]", "gripper_table.train_overrides=[" + ", ".join(train) + "]",
+            "gripper_table.n_points=200", "gripper_table.bootstrap_resamples=50", "gripper_table.figure=false",
+            "gripper_table.conditions=[{label: independent transfer, crosstalk: true, scheme: independent, kind: transfer}]"]
+    if evaluate.main(args) != 0:
+        raise SystemExit("gripper_proprioceptor --quick: building the tiny gripper table failed")
+    out = tmp / "gripper_table"
+    return out / "independent_transfer", out / "data" / "crosstalk_independent"
+
+
+def _time(gp, clips) -> tuple[list[list[np.ndarray]], float, float]:
+    gp.reset()
+    out = [gp.meshes(*clips[0])]   # the first (cold) frame, not timed
+    t = c = 0.0
+    for clip, ref in clips[1:]:
+        t0, c0 = time.perf_counter(), time.process_time()
+        out.append(gp.meshes(clip, ref))
+        t += time.perf_counter() - t0
+        c += time.process_time() - c0
+    n = len(clips) - 1
+    return out, 1000 * t / n, 1000 * c / n
+
+
+def measure(runs: Path, data: Path, frames: int, scheme: str) -> dict:
     import torch
     from threadpoolctl import threadpool_limits
 
@@ -41,25 +80,52 @@ def main() -> None:
     from poe.models.proprioceptor import Proprioceptor
 
     torch.set_num_threads(1)
-    with GripperDataset(args.data) as g, threadpool_limits(limits=1):
-        fingers = [Proprioceptor.from_run(Path(args.runs) / f"finger_{i}" / "models" / "poe_m") for i in range(g.n_fingers)]
-        n = min(args.frames, len(g))
+    ex = ExcitationConfig(scheme=scheme)
+    with GripperDataset(data) as g, threadpool_limits(limits=1):
+        fingers = [Proprioceptor.from_run(runs / f"finger_{i}" / "models" / "poe_m") for i in range(g.n_fingers)]
+        n = min(frames, len(g))
         clips = [(g.audio(k), g.reference(k)) for k in range(n)]
-        out = {"fingers": g.n_fingers, "frames": n}
-        for mode in ("stateless", "stream"):
-            gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme=args.scheme), poses=g.poses,
-                                      stream=mode == "stream")
-            gp.meshes(*clips[0])     # warm-up: anchor meshes, first (cold) stream frame
-            t, c = [], []
-            for clip, ref in clips[1:]:
-                t0, c0 = time.perf_counter(), time.process_time()
-                gp.meshes(clip, ref)
-                t.append(time.perf_counter() - t0)
-                c.append(time.process_time() - c0)
-            out[f"{mode}_ms_median"] = 1000 * float(np.median(t))
-            out[f"{mode}_ms_mean"] = 1000 * float(np.mean(t))
-            out[f"{mode}_cpu_ms_median"] = 1000 * float(np.median(c))   # CPU time: less sensitive to a loaded machine
-        print(json.dumps(out, indent=1))
+        out = {"fingers": g.n_fingers, "frames": n, "loadavg_before": list(os.getloadavg())}
+        meshes = {}
+        settings = [("cold", "before", False, None), ("cold", "after", True, None), ("stream", "before", False, None),
+                    ("stream", "after", True, None), ("stream", "after_2iters", True, 2)]
+        for mode, label, batch, iters in settings:
+            gp = GripperProprioceptor(fingers, excitation=ex, stream=mode == "stream", batch=batch, stream_iters=iters)
+            gp.warm_up()
+            meshes[mode, label], wall, cpu = _time(gp, clips)
+            out[f"{mode}_{label}_cpu_ms"] = round(cpu, 2)
+            out[f"{mode}_{label}_wall_ms"] = round(wall, 2)
+        for a, b in zip(meshes["cold", "before"], meshes["cold", "after"]):   # stateless: the same bits
+            assert all(np.array_equal(x, y) for x, y in zip(a, b)), "cold: batched meshes differ from per-finger"
+        gp = GripperProprioceptor(fingers, excitation=ex)
+        conv = []
+        for clip, ref in clips[1:]:
+            kps = gp.keypoints(gp.features(clip, ref))
+            conv.append([p.model.mesher.mesh(k, max_iters=200) for p, k in zip(fingers, kps)])
+        for label in ("before", "after", "after_2iters"):
+            d = [np.linalg.norm(m - c, axis=1).mean() for ms, cs in zip(meshes["stream", label][1:], conv)
+                 for m, c in zip(ms, cs)]
+            out[f"stream_{label}_mm_to_converged"] = round(float(np.mean(d)), 3)
+        out["loadavg_after"] = list(os.getloadavg())
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs")
+    ap.add_argument("--data")
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--scheme", default="independent")
+    ap.add_argument("--quick", action="store_true", help="build a tiny 3-finger gripper table and time on it")
+    args = ap.parse_args()
+    if args.quick:
+        with tempfile.TemporaryDirectory() as tmp:
+            runs, data = _tiny_runs(Path(tmp))
+            print(json.dumps(measure(runs, data, min(args.frames, 20), args.scheme), indent=1))
+        return
+    if not (args.runs and args.data):
+        ap.error("--runs and --data (or --quick)")
+    print(json.dumps(measure(Path(args.runs), Path(args.data), args.frames, args.scheme), indent=1))
 
 
 if __name__ == "__main__":

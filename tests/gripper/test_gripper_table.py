@@ -61,3 +61,66 @@ def test_gripper_proprioceptor_matches_the_fingers(run):
             np.testing.assert_allclose(palm[i], g.poses[i].to_palm(meshes[i]))
     with pytest.raises(ValueError, match=r"channels\[1\]: expected 6 channels \(finger 1's microphones\), got 5"):
         GripperProprioceptor(fingers, channels=[range(6), range(6, 11)])
+
+
+def _fingers_and_data(run):
+    from poe.data.gripper import GripperDataset
+    from poe.models.proprioceptor import Proprioceptor
+
+    fingers = [Proprioceptor.from_run(run / "slots_transfer" / f"finger_{i}" / "models" / "poe_m") for i in range(2)]
+    return fingers, GripperDataset(run / "data" / "crosstalk_slots")
+
+
+def test_batched_steps_equal_each_finger_alone(run):
+    """The batched features and the one ARAP batch give every finger, bit for bit, what its own
+    Proprioceptor gives on its separated part (oracle: the finger-by-finger path)."""
+    from poe.audio.excitation import ExcitationConfig
+    from poe.models.gripper import GripperProprioceptor
+
+    fingers, g = _fingers_and_data(run)
+    with g:
+        ex = ExcitationConfig(scheme="slots")
+        gp = GripperProprioceptor(fingers, excitation=ex)
+        assert gp.batched is not None
+        for k in (0, 3, 7):
+            parts = gp.split(g.audio(k), g.reference(k))
+            feats = gp.features(g.audio(k), g.reference(k))
+            meshes = gp.meshes(g.audio(k), g.reference(k))
+            for i, (p, (c, r)) in enumerate(zip(fingers, parts)):
+                np.testing.assert_array_equal(feats[i], p.usable_features(c, r))
+                np.testing.assert_array_equal(meshes[i], p.mesh(c, r))
+        slow = GripperProprioceptor(fingers, excitation=ex, batch=False)
+        assert slow.batched is None
+        for a, b in zip(slow.meshes(g.audio(5), g.reference(5)), gp.meshes(g.audio(5), g.reference(5))):
+            np.testing.assert_array_equal(a, b)
+        with pytest.raises(ValueError, match=r"features: expected 2 feature vectors \(one per finger\), got 1"):
+            gp.meshes_from_features(feats[:1])
+
+
+def test_batched_stream_equals_per_finger_previous_mesh_solves(run):
+    """Streaming: frame 1 as a stateless call, later frames from each finger's previous mesh with
+    poem.stream_max_iters iterations; oracle: each finger's own solver, one finger at a time."""
+    from poe.audio.excitation import ExcitationConfig
+    from poe.models.gripper import GripperProprioceptor
+
+    fingers, g = _fingers_and_data(run)
+    with g:
+        gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), stream=True)
+        prev = [None, None]
+        frames = (2, 3, 4, 5)
+        for step, k in enumerate(frames):
+            got = gp.meshes(g.audio(k), g.reference(k))
+            for i, (p, (c, r)) in enumerate(zip(fingers, gp.split(g.audio(k), g.reference(k)))):
+                kp = p.model.predict_keypoints(p.usable_features(c, r)[None])[0]
+                m = p.model.mesher
+                if step == 0:
+                    want = p.mesh(c, r)
+                else:
+                    want = m.solver.solve(m.handle_positions(kp), max_iters=p.model.config.poem.stream_max_iters,
+                                          tol=m.tol, initial=prev[i]).vertices
+                np.testing.assert_array_equal(got[i], want)
+                prev[i] = want
+        assert not np.array_equal(got[0], fingers[0].mesh(*gp.split(g.audio(5), g.reference(5))[0]))
+        gp.reset()   # after a reset: a cold frame again
+        again = gp.meshes(g.audio(5), g.reference(5))
+        np.testing.assert_array_equal(again[0], fingers[0].mesh(*gp.split(g.audio(5), g.reference(5))[0]))

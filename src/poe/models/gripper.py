@@ -8,6 +8,11 @@
 Every finger has its own fitted acoustic model (trained on that finger's separated features:
 transfer features against its own loopback, its band for ``bands``, its slot for ``slots``) and its
 own background. With mounting poses the meshes come back in the palm frame too (:meth:`meshes_palm`).
+
+By default (``batch=True``) the N fingers' ARAP problems are one solve of N frames through one
+shared solver (:mod:`poe.models.gripper_batch`); every finger's mesh equals its own predictor's
+(stateless: :meth:`Proprioceptor.mesh`, bit for bit). ``stream=True`` then warm-starts each finger from its previous mesh; ``batch=False`` keeps the finger-by-finger path
+(streaming through one :class:`ShapeStream` per finger, the single finger's rotation warm start).
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..audio.excitation import ExcitationConfig, gate_slot
+from .gripper_batch import BatchedMeshes, shared_solver
 from .proprioceptor import Proprioceptor
 
 __all__ = ["GripperProprioceptor"]
@@ -38,11 +44,19 @@ class GripperProprioceptor:
     poses : sequence of MountingPose, optional
         Finger frame -> palm frame, for :meth:`meshes_palm`.
     stream : bool
-        Warm-start every finger's frames from its previous one (:class:`ShapeStream`, live use).
+        Warm-start every finger's frames from its previous one (live use): from its previous mesh
+        in the batched path, through its :class:`ShapeStream` with ``batch=False``.
+    batch : bool
+        Solve the N fingers' ARAP problems as one batch (default; needs POE-M fingers on one
+        rest envelope for the ARAP batch, else finger by finger). ``False``: finger by finger.
+    stream_iters : int, optional
+        Batched streaming: iterations of every frame after the first (default: each finger's
+        ``poem.stream_max_iters``).
     """
 
     def __init__(self, fingers: Sequence[Proprioceptor], channels=None, reference_channels=None, *,
-                 excitation: ExcitationConfig | None = None, poses=None, stream: bool = False):
+                 excitation: ExcitationConfig | None = None, poses=None, stream: bool = False,
+                 batch: bool = True, stream_iters: int | None = None):
         fingers = list(fingers)
         if not fingers or not all(isinstance(p, Proprioceptor) for p in fingers):
             raise TypeError("fingers: expected a non-empty sequence of poe.models.Proprioceptor")
@@ -64,7 +78,11 @@ class GripperProprioceptor:
         self.fingers = fingers
         self.excitation = excitation or ExcitationConfig()
         self.poses = None if poses is None else list(poses)
-        self.streams = [p.stream() for p in fingers] if stream else None
+        self.batch = bool(batch)
+        solver = shared_solver(fingers) if self.batch else None
+        self.batched = None if solver is None else BatchedMeshes(fingers, solver, stream=stream,
+                                                                 stream_iters=stream_iters)
+        self.streams = [p.stream() for p in fingers] if stream and self.batched is None else None
 
     @property
     def n_fingers(self) -> int:
@@ -88,11 +106,29 @@ class GripperProprioceptor:
 
     def meshes(self, recording: np.ndarray, references: np.ndarray | None = None) -> list[np.ndarray]:
         """One mesh (n, 3) mm per finger (its own frame) from one recording (channels, samples)."""
+        return self.meshes_from_features(self.features(recording, references))
+
+    def features(self, recording: np.ndarray, references: np.ndarray | None = None) -> list[np.ndarray]:
+        """Finger i's feature vector (dim_i,) from one recording (its separated part), for every finger."""
         parts = self.split(recording, references)
+        return [p.usable_features(c, r if p.needs_reference else None) for p, (c, r) in zip(self.fingers, parts)]
+
+    def keypoints(self, features: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """Finger i's key points (7, 3) mm from its features (POE-M)."""
+        for p in self.fingers:
+            p._require_mesh()
+        return [p.model.predict_keypoints(np.asarray(x)[None])[0] for p, x in zip(self.fingers, features)]
+
+    def meshes_from_features(self, features: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """One mesh (n, 3) mm per finger from its feature vector (the live loop's path)."""
+        if len(features) != self.n_fingers:
+            raise ValueError(f"features: expected {self.n_fingers} feature vectors (one per finger), got {len(features)}")
+        kps = self.keypoints(features)
+        if self.batched is not None:
+            return self.batched.meshes(kps)
         if self.streams is not None:
-            return [s.mesh(c, r if p.needs_reference else None)
-                    for s, p, (c, r) in zip(self.streams, self.fingers, parts)]
-        return [p.mesh(c, r if p.needs_reference else None) for p, (c, r) in zip(self.fingers, parts)]
+            return [s.shape_from_keypoints(k) for s, k in zip(self.streams, kps)]
+        return [p.model.mesher.mesh(k, start=p.model.start_mode()) for p, k in zip(self.fingers, kps)]
 
     def meshes_palm(self, recording: np.ndarray, references: np.ndarray | None = None) -> list[np.ndarray]:
         """:meth:`meshes` in the palm frame (needs ``poses``)."""
@@ -104,3 +140,12 @@ class GripperProprioceptor:
         """Forget every finger's previous frame (streaming)."""
         for s in self.streams or []:
             s.reset()
+        if self.batched is not None:
+            self.batched.reset()
+
+    def warm_up(self) -> None:
+        """Do the one-off work of the first frame now (every finger's anchor meshes). Changes no result."""
+        if self.batched is not None:
+            self.batched.warm_up()
+        for s in self.streams or []:
+            s.warm_up()
