@@ -20,6 +20,11 @@ changes to dead, clipped or noisy.
 ``--dry-run`` replaces the hardware by the servo emulator on a pseudo-terminal, a synthetic
 camera and a replayed noise recording (a FAKE audio stream), to check the whole chain.
 
+A config with a top-level ``gripper:`` section (``configs/gripper_collect.yaml``) collects a
+gripper dataset instead (:mod:`poe.hardware.gripper_collect`: one bus of 2N servos, N arrays, N
+cameras; a directory of per-finger files); ``--dry-run`` then emulates the 2N servos, N synthetic
+cameras and the multichannel input.
+
 Exit status: 0 done; 2 a setup problem found before or without writing a sample (a bad config,
 a missing calibration file, dynamixel-sdk not installed, a dead microphone, a refused resume: one
 line); 1 a failure during the run (the message says how many completed samples the file keeps);
@@ -69,11 +74,32 @@ def _sigterm_to_interrupt(signum, frame):  # pragma: no cover - signal path
     raise Terminated
 
 
+def is_gripper_config(path) -> bool:
+    """Whether YAML ``path`` is a gripper config (a top-level ``gripper:`` section); False if unreadable."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(open(path).read())
+    except (OSError, yaml.YAMLError):
+        return False
+    return isinstance(data, dict) and "gripper" in data
+
+
 def kept_samples(path) -> str:
-    """What the output file holds after a stopped run, for the final message."""
+    """What the output file (or gripper directory) holds after a stopped run, for the final message."""
     from pathlib import Path
 
     path = Path(path)
+    if path.is_dir():
+        from ..data.gripper import GripperDataset
+
+        try:
+            with GripperDataset(path) as g:
+                n = len(g)
+        except (OSError, ValueError):
+            return f"{path} holds no completed sample"
+        return f"the {n} completed sample(s) of every finger are kept in {path}" if n else \
+            f"{path} holds no completed sample"
     if not path.exists():
         return f"nothing was written ({path} was not created)"
     try:
@@ -92,7 +118,12 @@ def main(argv: list[str] | None = None) -> int:
     from ..config import save_config
     from ..hardware.config import CollectConfig
 
-    cfg = load_cli_config("poe-collect", CollectConfig, args.config, args.overrides)
+    gripper = is_gripper_config(args.config)
+    if gripper:
+        from ..hardware.gripper_collect import GripperCollectConfig as config_cls
+    else:
+        config_cls = CollectConfig
+    cfg = load_cli_config("poe-collect", config_cls, args.config, args.overrides)
     if cfg is None:
         return 2
     if args.force:
@@ -104,9 +135,11 @@ def main(argv: list[str] | None = None) -> int:
 
     emulator = None
     kwargs = {}
+    if gripper:
+        from ..hardware.gripper_collect import collect_gripper as collect
     try:
         if args.dry_run:
-            kwargs, emulator = _dry_run(cfg)
+            kwargs, emulator = (_dry_run_gripper if gripper else _dry_run)(cfg)
         bar = None
         if cfg.progress and not args.no_progress:
             from tqdm import tqdm
@@ -124,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         finally:
             if bar is not None:
                 bar.close()
-        save_config(cfg, cfg.output.with_suffix(".collect.yaml"))
+        save_config(cfg, cfg.output / "collect.yaml" if gripper else cfg.output.with_suffix(".collect.yaml"))
         logger.info("%s: %d samples (%d new) at %.2f samples/s; %d clips re-recorded after overflows, "
                     "%d clouds re-captured", result.path, result.n_total, result.n_written, result.rate_hz,
                     result.audio_retries, result.cloud_retries)
@@ -156,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     finally:
         if emulator is not None:
-            _report_emulator(emulator, cfg.servo.ids)
+            _report_emulator(emulator, emulator.ids)
             emulator.stop()
 
 
@@ -205,6 +238,37 @@ def _dry_run(cfg):
         from ..finger import default_finger
 
         return SyntheticCamera(default_finger(), bus.read_positions)
+
+    return {"camera": camera, "audio_stream_factory": stream}, emulator
+
+
+def _dry_run_gripper(cfg):
+    """The gripper's dry run: 2N emulated servos, one synthetic camera per finger, replayed noise."""
+    import numpy as np
+
+    from ..hardware.camera import SyntheticCamera
+    from ..hardware.emulator import ServoEmulator
+    from ..hardware.microphones import ReplayStream
+
+    ids = tuple(i for pair in cfg.gripper.finger_servo_ids for i in pair)
+    emulator = ServoEmulator(ids=ids)
+    cfg.servo.port = emulator.start()
+    cfg.servo.latency_timer_ms = max(cfg.servo.latency_timer_ms, 50.0)
+    cfg.pointcloud.calibration = None
+    cfg.calibrations = ()
+    cfg.audio.output_devices = ()
+    logger.warning("DRY RUN: %d emulated servos on %s, %d synthetic cameras, FAKE audio (replayed noise)", len(ids),
+                   cfg.servo.port, cfg.gripper.n_fingers)
+    noise = np.random.default_rng(0).normal(0, 1500, (cfg.audio.sr * 2, cfg.audio.input_channels)).astype(np.int16)
+
+    def stream(**kw):
+        return ReplayStream(noise, kw["samplerate"], 256, kw["callback"], output_channels=kw["channels"][1],
+                            realtime=True, dtype=kw["dtype"])
+
+    def camera(bus, i):
+        from ..finger import default_finger
+
+        return SyntheticCamera(default_finger(), lambda: bus.read_positions()[2 * i:2 * i + 2])
 
     return {"camera": camera, "audio_stream_factory": stream}, emulator
 

@@ -1,9 +1,10 @@
 """The real gripper's configuration: one Dynamixel bus with 2N servos, one multichannel interface.
 
-Partial hardware support (docs/gripper.md, "Hardware"): the typed config, the servo bus of all
-fingers, the N speaker drives of the excitation scheme as one output block, and the split of one
-input block into the :class:`poe.models.gripper.GripperProprioceptor` layout. ``poe-collect`` /
-``poe-live`` for a gripper are not there yet.
+The typed config, the servo bus of all fingers, the N speaker drives of the excitation scheme (one
+output block, or the looped excitation of :class:`poe.hardware.gripper_audio.GripperAudio`), the
+:class:`~poe.hardware.config.AudioConfig` of the one duplex stream, and the split of one input block
+into the :class:`poe.models.gripper.GripperProprioceptor` layout. ``poe-collect`` and ``poe-live``
+for a gripper: :mod:`poe.hardware.gripper_collect`, :mod:`poe.hardware.gripper_live`.
 
 >>> cfg = GripperHardwareConfig()
 >>> cfg.servo_bus_config().ids
@@ -13,13 +14,14 @@ input block into the :class:`poe.models.gripper.GripperProprioceptor` layout. ``
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Union
 
 import numpy as np
 
 from ..audio.excitation import ExcitationConfig, drives
 from ..finger.gripper import GripperConfig
-from ..validation import check_float, check_int
-from .config import ServoBusConfig
+from ..validation import check_choice, check_float, check_int
+from .config import AudioConfig, ServoBusConfig
 
 __all__ = ["GripperAudioConfig", "GripperHardwareConfig"]
 
@@ -35,6 +37,11 @@ class GripperAudioConfig:
 
     Default: three ReSpeaker-style 8-channel blocks aggregated into 24 inputs (mics 0-5, loopback 6
     of each block).
+
+    ``output_devices`` empty: the N drives go out on outputs 0..N-1 of the input device (one duplex
+    stream); otherwise finger i's drive is played by its own output stream on ``output_devices[i]``
+    (a PortAudio index or name substring), the input device recording only. ``settle_s``,
+    ``background_s``, ``blocksize``, ``latency``, ``dtype``: as :class:`~poe.hardware.config.AudioConfig`.
     """
 
     device: int | str | None = None
@@ -46,8 +53,19 @@ class GripperAudioConfig:
     seed: int = 0
     clip_s: float = 0.25
     excitation: ExcitationConfig = field(default_factory=ExcitationConfig)
+    output_devices: tuple[Union[int, str], ...] = ()
+    background_s: float = 1.0
+    settle_s: float = 0.05
+    blocksize: int = 0
+    latency: Union[float, str] = "high"
+    dtype: str = "int16"
 
     def __post_init__(self) -> None:
+        check_choice("gripper_audio.dtype", self.dtype, ("int16", "float32"))
+        self.output_devices = tuple(self.output_devices)
+        if self.output_devices and len(self.output_devices) != len(self.channel_maps):
+            raise ValueError(f"gripper_audio.output_devices: expected {len(self.channel_maps)} devices (one per "
+                             f"finger) or none, got {list(self.output_devices)}")
         check_int("gripper_audio.sr", self.sr)
         check_int("gripper_audio.input_channels", self.input_channels)
         check_float("gripper_audio.amplitude", self.amplitude, strict=False, maximum=1.0)
@@ -75,6 +93,38 @@ class GripperAudioConfig:
         rngs = [np.random.default_rng([self.seed, i, int(rng.integers(2**31))]) for i in range(self.n_fingers)]
         return (self.amplitude * drives(self.excitation, self.n_fingers, n, self.sr, rngs, period=n_clip)).T.astype(
             np.float32)
+
+    @property
+    def clip_samples(self) -> int:
+        return int(round(self.sr * self.clip_s))
+
+    def duplex_config(self) -> AudioConfig:
+        """The :class:`AudioConfig` of the one input (duplex) stream: every finger's microphones in finger
+        order (``channel_map``, 6 per finger), the N loopbacks (``reference_channels``), N outputs (1 with
+        ``output_devices``: the input device then plays nothing)."""
+        return AudioConfig(device=self.device, sr=self.sr, input_channels=self.input_channels,
+                           channel_map=tuple(c for m in self.channel_maps for c in m),
+                           reference_channels=tuple(self.reference_channels),
+                           output_channels=1 if self.output_devices else self.n_fingers, excitation="none",
+                           amplitude=self.amplitude, seed=self.seed, clip_s=self.clip_s, background_s=self.background_s,
+                           settle_s=self.settle_s, blocksize=self.blocksize, latency=self.latency, dtype=self.dtype)
+
+    def loop_samples(self) -> int:
+        """Length of the looped excitation: one MLS period (``mls``), else the whole clips nearest 1 s
+        (``slots``: a multiple of the clip, so every clip starts at slot phase 0), else 1 s."""
+        if self.excitation.scheme == "mls":
+            return 2 ** self.excitation.mls_bits - 1
+        n = self.clip_samples
+        return n * max(1, round(self.sr / n)) if self.excitation.scheme == "slots" else self.sr
+
+    def excitation_loop(self) -> np.ndarray:
+        """(L, N) float32 in [-1, 1]: the N drives of one loop (:meth:`loop_samples`), finger i in column i:
+        ``amplitude`` x the scheme's unit-rms drive / 3, clipped at +-1 (the single finger's white-noise
+        scaling, :func:`poe.hardware.microphones.make_excitation`); seeds ``[seed, i]``."""
+        L = self.loop_samples()
+        rngs = [np.random.default_rng([self.seed, i]) for i in range(self.n_fingers)]
+        d = drives(self.excitation, self.n_fingers, L, self.sr, rngs, period=self.clip_samples)
+        return (self.amplitude * np.clip(d / 3.0, -1.0, 1.0)).T.astype(np.float32)
 
     def split_input(self, block: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """One input block (n, input_channels) -> recording (N * 6, n) and references (N, n)."""
