@@ -124,3 +124,41 @@ def test_batched_stream_equals_per_finger_previous_mesh_solves(run):
         gp.reset()   # after a reset: a cold frame again
         again = gp.meshes(g.audio(5), g.reference(5))
         np.testing.assert_array_equal(again[0], fingers[0].mesh(*gp.split(g.audio(5), g.reference(5))[0]))
+
+
+def test_poe_live_gripper_replay(run, tmp_path):
+    """poe-live on a gripper config replaying the gripper dataset: every saved frame equals a streaming
+    GripperProprioceptor fed the same windows (cut here from the replayed channels by the frame's
+    end), with each finger's background gated to its slot."""
+    from poe.audio.excitation import ExcitationConfig, gate_slot
+    from poe.cli import live
+    from poe.hardware.gripper_live import GripperLiveConfig
+    from poe.models import load
+    from poe.models.gripper import GripperProprioceptor
+    from poe.models.proprioceptor import Proprioceptor
+
+    over = ["gripper.n_fingers=2", "audio.input_channels=16", "audio.reference_channels=[6, 14]",
+            "audio.channel_maps=[[0, 1, 2, 3, 4, 5], [8, 9, 10, 11, 12, 13]]", "audio.excitation.scheme=slots",
+            "max_frames=3", "hop_s=0.05", f"output={tmp_path / 'frames'}"]
+    assert live.main(["--run", str(run / "slots_transfer"), "--config", str(REPO / "configs/gripper_live.yaml"),
+                      "--replay", str(run / "data" / "crosstalk_slots"), *over]) == 0
+    frames = [np.load(tmp_path / "frames" / f"frame_{k:06d}.npz") for k in range(3)]
+    from poe.config import load_config
+
+    cfg = load_config(GripperLiveConfig, REPO / "configs/gripper_live.yaml", over)
+    rec = live.gripper_replay_recording(run / "data" / "crosstalk_slots", cfg.audio)
+    mics = [c for m in cfg.audio.channel_maps for c in m]
+    ex = ExcitationConfig(scheme="slots")
+    props = []
+    for i in range(2):
+        m = load(run / "slots_transfer" / f"finger_{i}" / "models" / "poe_m")
+        bg = gate_slot(rec[16000:32000, list(cfg.audio.channel_maps[i])].T, 4000, i, 2, ex.slot_guard)
+        ref = gate_slot(rec[16000:32000, [cfg.audio.reference_channels[i]]].T, 4000, i, 2, ex.slot_guard)
+        props.append(Proprioceptor(m, bg, 16000, background_reference=ref))
+    gp = GripperProprioceptor(props, excitation=ex, stream=True)
+    for f in frames:
+        e = int(f["end_frame"])
+        assert e % 16000 == 0 and f["meshes"].shape == (2, len(props[0].model.mesher.rest_vertices), 3)
+        want = gp.meshes(rec[e - 4000:e, mics].T, rec[e - 4000:e, list(cfg.audio.reference_channels)].T)
+        np.testing.assert_allclose(f["meshes"], np.stack(want), atol=1e-9)
+        np.testing.assert_allclose(f["palm"][1], cfg.gripper.mounting_poses()[1].to_palm(want[1]))

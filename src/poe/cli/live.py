@@ -11,6 +11,13 @@ Examples
         hop_s=0.01 audio.blocksize=80 display=headless temporal=kalman   # a moving-twin stream at 100 Hz
     poe-live --run runs/poem --contact-run runs/contact     # with contact probability, location, force
 
+    poe-live --run runs/gripper_table/independent_transfer --config configs/gripper_live.yaml \
+        --replay runs/gripper_table/data/crosstalk_independent max_frames=50 output=/tmp/frames   # a gripper
+
+A config with a top-level ``gripper:`` section (``configs/gripper_live.yaml``) runs a gripper
+(:mod:`poe.hardware.gripper_live`): ``--run`` is then a folder of per-finger models
+(``finger_<i>/models/poe_m``) and ``--replay`` a gripper dataset directory.
+
 After a 1.0 s background recording, overlapping 0.25 s windows (every ``hop_s``, 1/30 s)
 go through the features and the model; the mesh is shown in an open3d window, or written
 as frames when headless. Latency per stage is reported every ``report_every_s``.
@@ -102,7 +109,10 @@ def main(argv: list[str] | None = None) -> int:
     setup_logging(args.verbose)
     from ..config import load_config
     from ..hardware.config import LiveConfig
+    from .collect import is_gripper_config
 
+    if args.config and is_gripper_config(args.config):
+        return _gripper_main(args)
     try:
         extra = [f"run={args.run}"] + ([f"contact_run={args.contact_run}"] if args.contact_run else [])
         cfg = load_config(LiveConfig, args.config, [*args.overrides, *extra])
@@ -129,6 +139,73 @@ def main(argv: list[str] | None = None) -> int:
             factory = replay_factory(args.replay, cfg.audio.input_channels, cfg.audio.channel_map,
                                      cfg.audio.reference_channels, require_reference=needs)
         stats = run_live(cfg, model, audio=DuplexAudio(cfg.audio, stream_factory=factory))
+    except KeyboardInterrupt:
+        return 130
+    except Exception as exc:
+        logger.error("poe-live failed: %s", exc)
+        if args.verbose:
+            raise
+        return 1
+    logger.info("poe-live: %s", stats.summary())
+    return 0
+
+
+def gripper_replay_recording(path, audio_cfg):
+    """(n, input_channels): a gripper dataset's background (twice: :class:`GripperAudio` records its
+    background from the first loop boundary on, for ``slots``) and clips as device channels, finger i's
+    microphones on ``audio_cfg.channel_maps[i]``, its reference on ``reference_channels[i]``."""
+    import numpy as np
+
+    from ..data.gripper import GripperDataset
+
+    with GripperDataset(path) as g:
+        parts = []
+        for i in range(g.n_fingers):
+            d = g.finger(i)
+            mics = np.concatenate([np.asarray(d.background)] * 2 + [d.audio(k) for k in range(len(d))], axis=1)
+            ref = np.concatenate([np.asarray(d.background_reference)] * 2 + [d.reference(k) for k in range(len(d))],
+                                 axis=1)
+            parts.append((mics, ref))
+        if g.n_fingers != audio_cfg.n_fingers:
+            raise ValueError(f"{path}: {g.n_fingers} fingers, the config has {audio_cfg.n_fingers}")
+    rec = np.zeros((parts[0][0].shape[1], audio_cfg.input_channels), parts[0][0].dtype)
+    for (mics, ref), cmap, rch in zip(parts, audio_cfg.channel_maps, audio_cfg.reference_channels):
+        rec[:, list(cmap)] = mics.T
+        rec[:, rch] = ref[0]
+    return rec
+
+
+def gripper_replay_factory(path, audio_cfg):
+    """A ReplayStream factory playing :func:`gripper_replay_recording` (a FAKE stream)."""
+    from ..hardware.microphones import ReplayStream
+
+    rec = gripper_replay_recording(path, audio_cfg)
+
+    def factory(**kw):
+        return ReplayStream(rec, kw["samplerate"], 256, kw["callback"], output_channels=kw["channels"][1],
+                            realtime=True, dtype=kw["dtype"])
+
+    return factory
+
+
+def _gripper_main(args) -> int:
+    from ..config import load_config
+    from ..hardware.gripper_audio import GripperAudio
+    from ..hardware.gripper_live import GripperLiveConfig, run_gripper_live
+
+    try:
+        cfg = load_config(GripperLiveConfig, args.config, [*args.overrides, f"run={args.run}"])
+    except (OSError, ValueError) as exc:
+        print(f"poe-live: {exc}", file=sys.stderr)
+        return 2
+    try:
+        factory = None
+        if args.replay:
+            logger.warning("REPLAY: audio comes from gripper dataset %s (a FAKE stream), not from the arrays",
+                           args.replay)
+            factory = gripper_replay_factory(args.replay, cfg.audio)
+            cfg.audio.output_devices = ()
+        stats = run_gripper_live(cfg, audio=GripperAudio(cfg.audio, stream_factory=factory))
     except KeyboardInterrupt:
         return 130
     except Exception as exc:

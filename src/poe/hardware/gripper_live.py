@@ -1,0 +1,173 @@
+"""``poe-live`` for a gripper: one mesh per finger from the N arrays, continuously.
+
+After the start-up background (every finger's six microphones and loopback, 1.0 s, gated to the
+finger's slot for ``slots``), the newest clip window (ending on a loop boundary for ``slots``,
+:meth:`GripperAudio.latest_window`) goes every ``hop_s`` through a streaming
+:class:`~poe.models.gripper.GripperProprioceptor` (batched ARAP, each finger warm-started from its
+previous mesh). Frames are written as ``frame_<k>.npz`` (``meshes`` (N, n, 3) in the finger frames,
+``palm`` (N, n, 3) in the palm frame, ``end_frame``, ``t``), each file whole (written, then renamed),
+so Ctrl-C keeps every frame written. Finger i's model: ``<run>/finger_<i>/models/poe_m`` (a condition
+folder of ``poe-eval --config configs/gripper_table.yaml``).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Optional
+
+import numpy as np
+
+from ..finger.gripper import GripperConfig
+from ..validation import check_float, check_int
+from .gripper import GripperAudioConfig
+
+__all__ = ["GripperLiveConfig", "GripperLiveStats", "run_gripper_live", "finger_runs"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class GripperLiveConfig:
+    """``poe-live`` for a gripper (``configs/gripper_live.yaml``).
+
+    ``max_frames`` (0: no limit) and ``duration_s`` (0: until Ctrl-C) end the run; ``stream_iters``
+    (0: each model's ``poem.stream_max_iters``) and ``batch`` go to the GripperProprioceptor.
+    """
+
+    run: Optional[Path] = None
+    gripper: GripperConfig = field(default_factory=GripperConfig)
+    audio: GripperAudioConfig = field(default_factory=GripperAudioConfig)
+    hop_s: float = 1.0 / 30.0
+    duration_s: float = 0.0
+    max_frames: int = 0
+    output: Optional[Path] = None
+    save_every: int = 1
+    report_every_s: float = 2.0
+    batch: bool = True
+    stream_iters: int = 0
+
+    def __post_init__(self) -> None:
+        check_float("hop_s", self.hop_s)
+        check_float("duration_s", self.duration_s, strict=False)
+        check_int("max_frames", self.max_frames, minimum=0)
+        check_int("save_every", self.save_every)
+        check_int("stream_iters", self.stream_iters, minimum=0)
+        if self.audio.n_fingers != self.gripper.n_fingers:
+            raise ValueError(f"audio.channel_maps: expected {self.gripper.n_fingers} microphone maps (one per "
+                             f"finger), got {self.audio.n_fingers}")
+
+
+@dataclass
+class GripperLiveStats:
+    """What a run did: frames, milliseconds per frame (wall and CPU of the estimation), frames saved."""
+
+    frames: int = 0
+    saved: int = 0
+    ms: list = field(default_factory=list)
+    cpu_ms: list = field(default_factory=list)
+    output: Optional[Path] = None
+
+    def summary(self) -> str:
+        if not self.frames:
+            return "no frame"
+        return (f"{self.frames} frames of {self.n_fingers} fingers, {np.median(self.ms):.1f} ms per frame (median; "
+                f"CPU {np.median(self.cpu_ms):.1f} ms), {self.saved} saved" + (f" in {self.output}" if self.output else ""))
+
+    n_fingers: int = 0
+
+
+def finger_runs(run, n_fingers: int) -> list[Path]:
+    """Finger i's model directory ``<run>/finger_<i>/models/poe_m`` (one line naming a missing one)."""
+    runs = [Path(run) / f"finger_{i}" / "models" / "poe_m" for i in range(n_fingers)]
+    missing = [str(r) for r in runs if not r.is_dir()]
+    if missing:
+        raise FileNotFoundError(f"run: no model for finger(s) {missing}; expected <run>/finger_<i>/models/poe_m "
+                                "(a condition folder of poe-eval --config configs/gripper_table.yaml)")
+    return runs
+
+
+def _proprioceptor(cfg: GripperLiveConfig, models, background, refs):
+    from ..audio.excitation import gate_slot
+    from ..models.gripper import GripperProprioceptor
+    from ..models.proprioceptor import Proprioceptor
+
+    N, ex = cfg.gripper.n_fingers, cfg.audio.excitation
+    props = []
+    for i, m in enumerate(models):
+        bg, ref = background[6 * i:6 * i + 6], refs[i:i + 1]
+        if ex.scheme == "slots":
+            bg = gate_slot(bg, cfg.audio.clip_samples, i, N, ex.slot_guard)
+            ref = gate_slot(ref, cfg.audio.clip_samples, i, N, ex.slot_guard)
+        props.append(Proprioceptor(m, bg, cfg.audio.sr, background_reference=ref if m.input.needs_reference else None))
+    gp = GripperProprioceptor(props, excitation=ex, poses=cfg.gripper.mounting_poses(), stream=True, batch=cfg.batch,
+                              stream_iters=cfg.stream_iters or None)
+    gp.warm_up()
+    return gp
+
+
+def _save(out: Path, k: int, meshes, poses, end: int, t: float) -> None:
+    path = out / f"frame_{k:06d}.npz"
+    tmp = out / f".frame_{k:06d}.tmp.npz"
+    np.savez(tmp, meshes=np.stack(meshes), palm=np.stack([p.to_palm(V) for p, V in zip(poses, meshes)]),
+             end_frame=end, t=t)
+    os.replace(tmp, path)
+
+
+def run_gripper_live(cfg: GripperLiveConfig, models=None, *, audio=None,
+                     on_frame: Optional[Callable[[int, list], None]] = None) -> GripperLiveStats:
+    """Run the live loop (see the module doc) until ``duration_s`` / ``max_frames`` / Ctrl-C.
+
+    ``models``: N fitted POE-M models (default: loaded from ``cfg.run``); ``audio``: a
+    :class:`GripperAudio` (default one on ``cfg.audio``); ``on_frame(k, meshes)`` after every frame.
+    Ctrl-C (``KeyboardInterrupt``) propagates after the audio is stopped; every frame written is kept.
+    """
+    from ..models import load
+    from .gripper_audio import GripperAudio
+
+    N = cfg.gripper.n_fingers
+    if models is None:
+        if cfg.run is None:
+            raise ValueError("run: the gripper models' folder is required (<run>/finger_<i>/models/poe_m)")
+        models = [load(r) for r in finger_runs(cfg.run, N)]
+    if len(models) != N:
+        raise ValueError(f"models: expected {N} models (one per finger), got {len(models)}")
+    audio = GripperAudio(cfg.audio) if audio is None else audio
+    stats = GripperLiveStats(output=cfg.output, n_fingers=N)
+    out = None if cfg.output is None else Path(cfg.output)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    n_clip = cfg.audio.clip_samples
+    with audio:
+        background, refs = audio.background()
+        gp = _proprioceptor(cfg, models, background, refs)
+        logger.info("gripper live: %d fingers, %s excitation, background recorded", N, cfg.audio.excitation.scheme)
+        t0 = last_report = time.monotonic()
+        last_end = -1
+        while not (cfg.max_frames and stats.frames >= cfg.max_frames) and not (
+                cfg.duration_s and time.monotonic() - t0 >= cfg.duration_s):
+            rec, ref, end = audio.latest_window(n_clip)
+            if end == last_end:
+                time.sleep(min(cfg.hop_s, 0.005))
+                continue
+            last_end = end
+            w0, c0 = time.perf_counter(), time.process_time()
+            meshes = gp.meshes(rec, ref)
+            stats.ms.append(1000 * (time.perf_counter() - w0))
+            stats.cpu_ms.append(1000 * (time.process_time() - c0))
+            if out is not None and stats.frames % cfg.save_every == 0:
+                _save(out, stats.frames, meshes, gp.poses, end, time.monotonic() - t0)
+                stats.saved += 1
+            if on_frame is not None:
+                on_frame(stats.frames, meshes)
+            stats.frames += 1
+            if time.monotonic() - last_report >= cfg.report_every_s:
+                logger.info("gripper live: %s", stats.summary())
+                last_report = time.monotonic()
+            wait = cfg.hop_s - (time.perf_counter() - w0)
+            if wait > 0:
+                time.sleep(wait)
+    return stats
