@@ -26,3 +26,24 @@ def test_pair_depths_against_trimesh():
     assert s["samples"] == 2 and s["fraction_over_0mm"] == 0.5 and s["max_mm"] == D.max()
     with pytest.raises(ValueError, match=r"envelopes: expected shape \(N, ne, 3\), got \(1929, 3\)"):
         pair_depths(a, env.faces)
+
+
+def test_simulation_reports_interpenetration_opt_in(tmp_path):
+    """grasp.report_interpenetration=true adds grasp.npz's interpenetration (the depths of the stored
+    meshes) and leaves the config hash of the default (off) unchanged."""
+    from poe.config import config_hash, load_config
+    from poe.data.gripper import GripperDataset
+    from poe.sim.finger_contact import gripper_depths
+    from poe.sim.gripper import GripperSimConfig
+    from poe.sim.gripper_generate import simulate_gripper
+
+    base = ["sim.n_samples=4", "sim.trajectory.samples_per_trajectory=4", "sim.camera.n_points=100",
+            "gripper.n_fingers=2", "grasp.probability=1.0"]
+    off = load_config(GripperSimConfig, "configs/sim/gripper_tiny.yaml", base)
+    on = load_config(GripperSimConfig, "configs/sim/gripper_tiny.yaml", [*base, "grasp.report_interpenetration=true"])
+    assert config_hash(off) == config_hash(load_config(GripperSimConfig, "configs/sim/gripper_tiny.yaml",
+                                                       [*base, "grasp.report_interpenetration=false"]))
+    assert config_hash(on) != config_hash(off)
+    with GripperDataset(simulate_gripper(on, tmp_path / "g", progress=False)) as g:
+        assert g.interpenetration.shape == (4, 2, 2)
+        np.testing.assert_allclose(g.interpenetration, gripper_depths(g), atol=1e-4)   # float32 meshes stored

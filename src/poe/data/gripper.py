@@ -39,6 +39,9 @@ class GripperDataset:
         ``gripper.json``.
     objects : (N_samples, 16) float64
         Per sample: shape code, centre (3), rotation (9, row-major), half extents (3); NaN without object.
+    interpenetration : (N_samples, N, N) float64 or None
+        ``[k, i, j]``: how deep (mm) finger j's envelope is inside finger i's in sample k, when the
+        dataset was simulated with ``grasp.report_interpenetration`` (else None).
     """
 
     def __init__(self, path):
@@ -54,6 +57,7 @@ class GripperDataset:
                       for p in self.manifest["mounting_poses"]]
         with np.load(self.path / GRASP_FILE) as z:
             self.objects = z["object"]
+            self.interpenetration = z["interpenetration"] if "interpenetration" in z.files else None
         self._fingers = [PoeDataset(self.path / f) for f in self.manifest["files"]]
         lengths = {len(d) for d in self._fingers}
         if len(lengths) != 1 or len(self.objects) != len(self._fingers[0]):

@@ -9,12 +9,13 @@ The object is given in the palm frame and seen by each finger through its mounti
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
 import scipy.sparse as sp
 
+from ..config import OMIT_IF_DEFAULT
 from ..finger.gripper import MountingPose
 from ..validation import check_choice, check_float, check_range
 from .tendons import block_diagonal
@@ -37,7 +38,8 @@ class GraspConfig:
     when the fingers bend onto it. ``stiffness`` is the penalty stiffness per surface point. With an
 object the servo waypoints close the fingers: each waypoint's bending direction lies within
 ``close_spread_deg`` of the palm axis (the finger's local +x), its magnitude as in free trajectories
-(:func:`plan_grasp`).
+(:func:`plan_grasp`). ``report_interpenetration``: measure how deep the fingers pass through each
+other (they are solved independently) and store it in ``grasp.npz`` (``interpenetration``).
     """
 
     probability: float = 0.8
@@ -49,6 +51,9 @@ object the servo waypoints close the fingers: each waypoint's bending direction 
     clearance: float = 1.0            # mm between the object and every rest finger
     stiffness: float = 5.0            # N/mm per surface point, as the arm's probe
     close_spread_deg: float = 60.0    # with an object, waypoints bend within +- this of inward
+    # opt-in: measure finger-finger interpenetration (poe.sim.finger_contact) into grasp.npz; left
+    # out of the config (and its hash) while False, so existing datasets keep their hash
+    report_interpenetration: bool = field(default=False, metadata={OMIT_IF_DEFAULT: True})
 
     def __post_init__(self) -> None:
         check_float("GraspConfig.probability", self.probability, minimum=0.0, strict=False, maximum=1.0)

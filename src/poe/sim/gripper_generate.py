@@ -127,6 +127,15 @@ def _backgrounds(cfg_json: str, crosstalk=None, excitation=None):
         return [am.to_dtype(y) for y in ys], [am.to_dtype(r) for r in refs]
 
 
+def _depths(result, poses, env) -> list:
+    """:func:`poe.sim.finger_contact.pair_depths` of every sample of one trajectory's result."""
+    from .finger_contact import pair_depths
+
+    fingers = result["fingers"]
+    return [pair_depths(np.stack([p.to_palm(env.from_full(f[s].mesh_vertices)) for p, f in zip(poses, fingers)]),
+                        env.faces) for s in range(len(fingers[0]))]
+
+
 def _manifest(cfg: GripperSimConfig, twin: GripperTwin, h: str) -> dict:
     return {"format": "poe-gripper-1", "config": config_to_dict(cfg), "config_hash": h, "twin_source": twin_source_hash(),
             "n_fingers": twin.n_fingers, "n_samples": cfg.sim.n_samples,
@@ -166,7 +175,8 @@ def simulate_gripper(cfg: GripperSimConfig, out_dir, *, workers: int = 1, backen
         from tqdm.auto import tqdm
 
         bar = tqdm(total=cfg.sim.n_samples, unit="sample", desc=f"gripper {cfg.name}")
-    done, rows, seconds = {}, [], []
+    done, rows, seconds, depths = {}, [], [], []
+    env = twin.twins[0].finger.envelope if cfg.grasp.report_interpenetration else None
     nxt = 0
     try:
         for tid, res in run_jobs(simulate_gripper_trajectory, [(cfg_json, t) for t in range(n_traj)],
@@ -180,6 +190,8 @@ def simulate_gripper(cfg: GripperSimConfig, out_dir, *, workers: int = 1, backen
                         w.append(s)
                 rows += r["object"]
                 seconds += r["seconds"]
+                if env is not None:
+                    depths += _depths(r, twin.poses, env)
                 if bar is not None:
                     bar.update(len(r["object"]))
                 nxt += 1
@@ -188,7 +200,13 @@ def simulate_gripper(cfg: GripperSimConfig, out_dir, *, workers: int = 1, backen
             w.close()
         if bar is not None:
             bar.close()
-    np.savez(out / GRASP_FILE, object=np.asarray(rows), seconds=np.asarray(seconds))
+    extra = {}
+    if env is not None:
+        from .finger_contact import summarise_depths
+
+        extra["interpenetration"] = np.asarray(depths).reshape(len(rows), twin.n_fingers, twin.n_fingers)
+        logger.info("finger-finger interpenetration (not modelled): %s", summarise_depths(extra["interpenetration"]))
+    np.savez(out / GRASP_FILE, object=np.asarray(rows), seconds=np.asarray(seconds), **extra)
     man.write_text(json.dumps(_manifest(cfg, twin, h), indent=1))
     logger.info("wrote gripper dataset %s (%d samples x %d fingers) in %.1f s", out, len(rows), twin.n_fingers,
                 time.perf_counter() - tic)
