@@ -45,6 +45,8 @@ def _pick(g: GripperDataset, test: np.ndarray) -> int:
 def _bench(gp, g: GripperDataset, frames: np.ndarray) -> tuple[float, float]:
     from threadpoolctl import threadpool_limits
 
+    from ..models.gripper import GripperProprioceptor
+
     import torch
 
     torch.set_num_threads(1)
@@ -55,13 +57,13 @@ def _bench(gp, g: GripperDataset, frames: np.ndarray) -> tuple[float, float]:
             t0 = time.perf_counter()
             gp.meshes(g.audio(int(k)), g.reference(int(k)))
             t.append(time.perf_counter() - t0)
-        gp.streams = [p.stream() for p in gp.fingers]
+        gs = GripperProprioceptor(gp.fingers, gp.channels, gp.reference_channels, excitation=gp.excitation,
+                                  poses=gp.poses, stream=True)
         ts = []
         for k in frames:
             t0 = time.perf_counter()
-            gp.meshes(g.audio(int(k)), g.reference(int(k)))
+            gs.meshes(g.audio(int(k)), g.reference(int(k)))
             ts.append(time.perf_counter() - t0)
-        gp.streams = None
     return 1000 * float(np.median(t)), 1000 * float(np.median(ts[1:] or ts))
 
 
