@@ -162,3 +162,28 @@ def test_poe_live_gripper_replay(run, tmp_path):
         want = gp.meshes(rec[e - 4000:e, mics].T, rec[e - 4000:e, list(cfg.audio.reference_channels)].T)
         np.testing.assert_allclose(f["meshes"], np.stack(want), atol=1e-9)
         np.testing.assert_allclose(f["palm"][1], cfg.gripper.mounting_poses()[1].to_palm(want[1]))
+
+
+def test_gripper_live_ctrl_c_keeps_the_frames(run, tmp_path):
+    from poe.config import load_config
+    from poe.hardware.gripper_audio import GripperAudio
+    from poe.hardware.gripper_live import GripperLiveConfig, run_gripper_live
+    from poe.cli import live
+
+    over = ["gripper.n_fingers=2", "audio.input_channels=16", "audio.reference_channels=[6, 14]",
+            "audio.channel_maps=[[0, 1, 2, 3, 4, 5], [8, 9, 10, 11, 12, 13]]", "audio.excitation.scheme=slots",
+            "hop_s=0.01", f"output={tmp_path / 'frames'}", f"run={run / 'slots_transfer'}"]
+    cfg = load_config(GripperLiveConfig, REPO / "configs/gripper_live.yaml", over)
+    audio = GripperAudio(cfg.audio, stream_factory=live.gripper_replay_factory(run / "data" / "crosstalk_slots", cfg.audio))
+
+    def stop_at_two(k, meshes):
+        if k == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_gripper_live(cfg, audio=audio, on_frame=stop_at_two)
+    assert not audio.running
+    assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == ["frame_000000.npz", "frame_000001.npz"]
+    with pytest.raises(FileNotFoundError, match=r"run: no model for finger\(s\)"):
+        run_gripper_live(load_config(GripperLiveConfig, REPO / "configs/gripper_live.yaml",
+                                     [*over[:-1], f"run={tmp_path}"]))
