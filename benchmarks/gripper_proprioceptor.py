@@ -6,15 +6,17 @@ condition's re-synthesised recordings, un-gated) in time order. Four settings, e
 frame (one thread; the CPU time is the better estimate of the idle-machine wall time on a shared
 machine) next to the wall time:
 
-- ``cold``: stateless calls (the evaluation's settings: ``poem.max_iters`` from the nearest anchor);
-- ``stream``: warm-started frames (live use, ``poem.stream_max_iters`` iterations);
+- ``cold_before`` / ``cold_after``: stateless calls (the evaluation's settings: ``poem.max_iters``
+  from the nearest anchor), finger by finger (``batch=False``) / one ARAP batch of N frames
+  (``batch=True``; the same bits, asserted);
+- ``stream_rotations``: warm-started frames (live use), one ShapeStream per finger (the single
+  finger's rotation warm start, ``poem.stream_max_iters`` iterations; the path before batching);
+- ``stream_mesh``: one ARAP batch of N frames, each from its finger's previous mesh
+  (``warm_start="mesh"``), the same iterations; ``stream_mesh_2iters``: that with 2 iterations.
 
-each ``before`` (``batch=False``: finger by finger, streaming through one ShapeStream per finger,
-the rotation warm start) and ``after`` (``batch=True``: batched features, one ARAP batch of N
-frames, streaming from each finger's previous mesh; ``after_2iters``: that with 2 iterations per
-streamed frame instead of ``poem.stream_max_iters``). ``stream_*_mm_to_converged`` is the mean
-distance (mm) of a streamed mesh to the converged solve (200 iterations) of the same key points,
-per setting. Target: < 15 ms per frame for 3 fingers (issue 26).
+``stream_*_mm_to_converged`` is the mean distance (mm) of a streamed mesh to the converged solve
+(200 iterations) of the same key points. The settings take turns frame by frame, so that a drifting
+load on a shared machine hits them alike. Target: < 15 ms per frame for 3 fingers (issue 26).
 
     python benchmarks/gripper_proprioceptor.py --runs runs/gripper_table/independent_transfer \
         --data runs/gripper_table/data/crosstalk_independent [--frames 60] [--scheme independent]
@@ -57,19 +59,6 @@ def _tiny_runs(tmp: Path) -> tuple[Path, Path]:
     return out / "independent_transfer", out / "data" / "crosstalk_independent"
 
 
-def _time(gp, clips) -> tuple[list[list[np.ndarray]], float, float]:
-    gp.reset()
-    out = [gp.meshes(*clips[0])]   # the first (cold) frame, not timed
-    t = c = 0.0
-    for clip, ref in clips[1:]:
-        t0, c0 = time.perf_counter(), time.process_time()
-        out.append(gp.meshes(clip, ref))
-        t += time.perf_counter() - t0
-        c += time.process_time() - c0
-    n = len(clips) - 1
-    return out, 1000 * t / n, 1000 * c / n
-
-
 def measure(runs: Path, data: Path, frames: int, scheme: str) -> dict:
     import torch
     from threadpoolctl import threadpool_limits
@@ -86,15 +75,25 @@ def measure(runs: Path, data: Path, frames: int, scheme: str) -> dict:
         n = min(frames, len(g))
         clips = [(g.audio(k), g.reference(k)) for k in range(n)]
         out = {"fingers": g.n_fingers, "frames": n, "loadavg_before": list(os.getloadavg())}
-        meshes = {}
-        settings = [("cold", "before", False, None), ("cold", "after", True, None), ("stream", "before", False, None),
-                    ("stream", "after", True, None), ("stream", "after_2iters", True, 2)]
-        for mode, label, batch, iters in settings:
-            gp = GripperProprioceptor(fingers, excitation=ex, stream=mode == "stream", batch=batch, stream_iters=iters)
+        settings = [("cold", "before", False, None, "rotations"), ("cold", "after", True, None, "rotations"),
+                    ("stream", "rotations", True, None, "rotations"), ("stream", "mesh", True, None, "mesh"),
+                    ("stream", "mesh_2iters", True, 2, "mesh")]
+        gps, meshes, wall, cpu = {}, {}, {}, {}
+        for mode, label, batch, iters, warm in settings:
+            gp = GripperProprioceptor(fingers, excitation=ex, stream=mode == "stream", batch=batch, warm_start=warm,
+                                      stream_iters=iters)
             gp.warm_up()
-            meshes[mode, label], wall, cpu = _time(gp, clips)
-            out[f"{mode}_{label}_cpu_ms"] = round(cpu, 2)
-            out[f"{mode}_{label}_wall_ms"] = round(wall, 2)
+            key = (mode, label)
+            gps[key], meshes[key], wall[key], cpu[key] = gp, [gp.meshes(*clips[0])], 0.0, 0.0   # first frame: untimed
+        for clip, ref in clips[1:]:   # the settings take turns frame by frame
+            for key, gp in gps.items():
+                t0, c0 = time.perf_counter(), time.process_time()
+                meshes[key].append(gp.meshes(clip, ref))
+                wall[key] += time.perf_counter() - t0
+                cpu[key] += time.process_time() - c0
+        for (mode, label) in gps:
+            out[f"{mode}_{label}_cpu_ms"] = round(1000 * cpu[mode, label] / (n - 1), 2)
+            out[f"{mode}_{label}_wall_ms"] = round(1000 * wall[mode, label] / (n - 1), 2)
         for a, b in zip(meshes["cold", "before"], meshes["cold", "after"]):   # stateless: the same bits
             assert all(np.array_equal(x, y) for x, y in zip(a, b)), "cold: batched meshes differ from per-finger"
         gp = GripperProprioceptor(fingers, excitation=ex)
@@ -102,7 +101,7 @@ def measure(runs: Path, data: Path, frames: int, scheme: str) -> dict:
         for clip, ref in clips[1:]:
             kps = gp.keypoints(gp.features(clip, ref))
             conv.append([p.model.mesher.mesh(k, max_iters=200) for p, k in zip(fingers, kps)])
-        for label in ("before", "after", "after_2iters"):
+        for label in ("rotations", "mesh", "mesh_2iters"):
             d = [np.linalg.norm(m - c, axis=1).mean() for ms, cs in zip(meshes["stream", label][1:], conv)
                  for m, c in zip(ms, cs)]
             out[f"stream_{label}_mm_to_converged"] = round(float(np.mean(d)), 3)

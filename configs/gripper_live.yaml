@@ -21,5 +21,6 @@ max_frames: 0
 output: null              # write frame_<k>.npz here (meshes, palm, end_frame, t)
 save_every: 1
 report_every_s: 2.0
-batch: true               # one ARAP batch for the N fingers
-stream_iters: 0           # 0: each model's poem.stream_max_iters
+batch: true               # one ARAP batch for the N fingers' stateless (first) frames
+warm_start: rotations     # rotations: one ShapeStream per finger | mesh: one ARAP batch from the previous meshes
+stream_iters: 0           # warm_start: mesh only; 0: each model's poem.stream_max_iters

@@ -105,7 +105,7 @@ def test_batched_stream_equals_per_finger_previous_mesh_solves(run):
 
     fingers, g = _fingers_and_data(run)
     with g:
-        gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), stream=True)
+        gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), stream=True, warm_start="mesh")
         prev = [None, None]
         frames = (2, 3, 4, 5)
         for step, k in enumerate(frames):
@@ -124,6 +124,15 @@ def test_batched_stream_equals_per_finger_previous_mesh_solves(run):
         gp.reset()   # after a reset: a cold frame again
         again = gp.meshes(g.audio(5), g.reference(5))
         np.testing.assert_array_equal(again[0], fingers[0].mesh(*gp.split(g.audio(5), g.reference(5))[0]))
+        # the default warm start: one ShapeStream per finger (oracle: each finger's own stream)
+        rot = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), stream=True)
+        own = [p.stream() for p in fingers]
+        for k in frames:
+            got = rot.meshes(g.audio(k), g.reference(k))
+            for i, (c, r) in enumerate(rot.split(g.audio(k), g.reference(k))):
+                np.testing.assert_array_equal(got[i], own[i].mesh(c, r))
+        with pytest.raises(ValueError, match=r"stream_iters: only with stream=True and warm_start='mesh'"):
+            GripperProprioceptor(fingers, stream=True, stream_iters=2)
 
 
 def test_poe_live_gripper_replay(run, tmp_path):

@@ -3,8 +3,8 @@
 After the start-up background (every finger's six microphones and loopback, 1.0 s, gated to the
 finger's slot for ``slots``), the newest clip window (ending on a loop boundary for ``slots``,
 :meth:`GripperAudio.latest_window`) goes every ``hop_s`` through a streaming
-:class:`~poe.models.gripper.GripperProprioceptor` (batched ARAP, each finger warm-started from its
-previous mesh). Frames are written as ``frame_<k>.npz`` (``meshes`` (N, n, 3) in the finger frames,
+:class:`~poe.models.gripper.GripperProprioceptor` (``warm_start``: each finger's ShapeStream, or
+one ARAP batch from the previous meshes). Frames are written as ``frame_<k>.npz`` (``meshes`` (N, n, 3) in the finger frames,
 ``palm`` (N, n, 3) in the palm frame, ``end_frame``, ``t``), each file whole (written, then renamed),
 so Ctrl-C keeps every frame written. Finger i's model: ``<run>/finger_<i>/models/poe_m`` (a condition
 folder of ``poe-eval --config configs/gripper_table.yaml``).
@@ -17,7 +17,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Literal, Optional
 
 import numpy as np
 
@@ -34,8 +34,9 @@ logger = logging.getLogger(__name__)
 class GripperLiveConfig:
     """``poe-live`` for a gripper (``configs/gripper_live.yaml``).
 
-    ``max_frames`` (0: no limit) and ``duration_s`` (0: until Ctrl-C) end the run; ``stream_iters``
-    (0: each model's ``poem.stream_max_iters``) and ``batch`` go to the GripperProprioceptor.
+    ``max_frames`` (0: no limit) and ``duration_s`` (0: until Ctrl-C) end the run; ``batch``,
+    ``warm_start`` and ``stream_iters`` (``warm_start: mesh`` only; 0: each model's
+    ``poem.stream_max_iters``) go to the GripperProprioceptor.
     """
 
     run: Optional[Path] = None
@@ -48,6 +49,7 @@ class GripperLiveConfig:
     save_every: int = 1
     report_every_s: float = 2.0
     batch: bool = True
+    warm_start: Literal["rotations", "mesh"] = "rotations"
     stream_iters: int = 0
 
     def __post_init__(self) -> None:
@@ -104,7 +106,7 @@ def _proprioceptor(cfg: GripperLiveConfig, models, background, refs):
             ref = gate_slot(ref, cfg.audio.clip_samples, i, N, ex.slot_guard)
         props.append(Proprioceptor(m, bg, cfg.audio.sr, background_reference=ref if m.input.needs_reference else None))
     gp = GripperProprioceptor(props, excitation=ex, poses=cfg.gripper.mounting_poses(), stream=True, batch=cfg.batch,
-                              stream_iters=cfg.stream_iters or None)
+                              warm_start=cfg.warm_start, stream_iters=cfg.stream_iters or None)
     gp.warm_up()
     return gp
 

@@ -9,10 +9,11 @@ Every finger has its own fitted acoustic model (trained on that finger's separat
 transfer features against its own loopback, its band for ``bands``, its slot for ``slots``) and its
 own background. With mounting poses the meshes come back in the palm frame too (:meth:`meshes_palm`).
 
-By default (``batch=True``) the N fingers' ARAP problems are one solve of N frames through one
-shared solver (:mod:`poe.models.gripper_batch`); every finger's mesh equals its own predictor's
-(stateless: :meth:`Proprioceptor.mesh`, bit for bit). ``stream=True`` then warm-starts each finger from its previous mesh; ``batch=False`` keeps the finger-by-finger path
-(streaming through one :class:`ShapeStream` per finger, the single finger's rotation warm start).
+By default (``batch=True``) the N fingers' stateless ARAP problems are one solve of N frames through
+one shared solver (:mod:`poe.models.gripper_batch`); every finger's mesh equals its own predictor's
+(:meth:`Proprioceptor.mesh`, bit for bit). ``stream=True`` warm-starts each finger through its own
+:class:`ShapeStream` (the single finger's rotation warm start), or, with ``warm_start="mesh"``, as one
+batch from each finger's previous mesh.
 """
 
 from __future__ import annotations
@@ -44,19 +45,24 @@ class GripperProprioceptor:
     poses : sequence of MountingPose, optional
         Finger frame -> palm frame, for :meth:`meshes_palm`.
     stream : bool
-        Warm-start every finger's frames from its previous one (live use): from its previous mesh
-        in the batched path, through its :class:`ShapeStream` with ``batch=False``.
+        Warm-start every finger's frames from its previous one (live use), as ``warm_start`` says.
     batch : bool
-        Solve the N fingers' ARAP problems as one batch (default; needs POE-M fingers on one
-        rest envelope for the ARAP batch, else finger by finger). ``False``: finger by finger.
+        Solve the N fingers' stateless ARAP problems as one batch (default; needs POE-M fingers on
+        one rest envelope, else finger by finger). ``False``: finger by finger.
+    warm_start : {"rotations", "mesh"}
+        Streaming: ``"rotations"`` (default) one :class:`ShapeStream` per finger, the single finger's
+        warm start (previous vertices and extrapolated rotations, ``poem.stream_max_iters``
+        iterations); ``"mesh"`` one ARAP batch of the N fingers, each started from its previous mesh
+        (``initial=previous``; :mod:`poe.arap` carries rotations for single frames only), with
+        ``stream_iters`` iterations. Measured in docs/gripper.md ("Timings").
     stream_iters : int, optional
-        Batched streaming: iterations of every frame after the first (default: each finger's
+        ``warm_start="mesh"``: iterations of every frame after the first (default: each finger's
         ``poem.stream_max_iters``).
     """
 
     def __init__(self, fingers: Sequence[Proprioceptor], channels=None, reference_channels=None, *,
                  excitation: ExcitationConfig | None = None, poses=None, stream: bool = False,
-                 batch: bool = True, stream_iters: int | None = None):
+                 batch: bool = True, warm_start: str = "rotations", stream_iters: int | None = None):
         fingers = list(fingers)
         if not fingers or not all(isinstance(p, Proprioceptor) for p in fingers):
             raise TypeError("fingers: expected a non-empty sequence of poe.models.Proprioceptor")
@@ -78,11 +84,18 @@ class GripperProprioceptor:
         self.fingers = fingers
         self.excitation = excitation or ExcitationConfig()
         self.poses = None if poses is None else list(poses)
-        self.batch = bool(batch)
-        solver = shared_solver(fingers) if self.batch else None
-        self.batched = None if solver is None else BatchedMeshes(fingers, solver, stream=stream,
+        if warm_start not in ("rotations", "mesh"):
+            raise ValueError(f"warm_start: expected 'rotations' or 'mesh', got {warm_start!r}")
+        if stream_iters is not None and not (stream and warm_start == "mesh"):
+            raise ValueError("stream_iters: only with stream=True and warm_start='mesh'")
+        self.batch, self.warm_start = bool(batch), warm_start
+        solver = shared_solver(fingers) if self.batch or (stream and warm_start == "mesh") else None
+        mesh_stream = stream and warm_start == "mesh"
+        if mesh_stream and solver is None:
+            raise ValueError("warm_start: 'mesh' needs POE-M fingers on one rest envelope (one shared ARAP solver)")
+        self.batched = None if solver is None else BatchedMeshes(fingers, solver, stream=mesh_stream,
                                                                  stream_iters=stream_iters)
-        self.streams = [p.stream() for p in fingers] if stream and self.batched is None else None
+        self.streams = [p.stream() for p in fingers] if stream and not mesh_stream else None
 
     @property
     def n_fingers(self) -> int:
@@ -124,10 +137,10 @@ class GripperProprioceptor:
         if len(features) != self.n_fingers:
             raise ValueError(f"features: expected {self.n_fingers} feature vectors (one per finger), got {len(features)}")
         kps = self.keypoints(features)
-        if self.batched is not None:
-            return self.batched.meshes(kps)
         if self.streams is not None:
             return [s.shape_from_keypoints(k) for s, k in zip(self.streams, kps)]
+        if self.batched is not None:
+            return self.batched.meshes(kps)
         return [p.model.mesher.mesh(k, start=p.model.start_mode()) for p, k in zip(self.fingers, kps)]
 
     def meshes_palm(self, recording: np.ndarray, references: np.ndarray | None = None) -> list[np.ndarray]:
