@@ -5,7 +5,7 @@ fingers can pass through each other. This module measures how often and how deep
 deformed outer envelope (:attr:`poe.finger.Finger.envelope`: outer wall and tip closed by the base
 disk, watertight) is tested vertex by vertex against finger i's, both in the palm frame, with
 Open3D's signed distance to a closed triangle mesh (``open3d.t.geometry.RaycastingScene``: negative
-inside). ``depth[i, j]`` is the deepest vertex of finger j inside finger i (mm; 0 when none is).
+inside; the sign is the majority of 5 rays' intersection parities). ``depth[i, j]`` is the deepest vertex of finger j inside finger i (mm; 0 when none is).
 
 Only vertices are tested, so two surfaces that cross between vertices (edge through edge) without a
 vertex inside are missed; at the envelope's vertex spacing (about 1-2 mm) this misses overlaps
@@ -21,6 +21,11 @@ import numpy as np
 logger = logging.getLogger(__name__)
 
 __all__ = ["pair_depths", "gripper_depths", "summarise_depths"]
+
+# rays per query point for the inside / outside vote: with one ray Open3D misclassified a point
+# 67 mm from finger 2's surface as inside it (sample 479 of the 1,200-sample gripper dataset; trimesh
+# and 3, 5 or 9 rays agree it is outside)
+_RAYS = 5
 
 
 def pair_depths(envelopes, faces) -> np.ndarray:
@@ -49,7 +54,7 @@ def pair_depths(envelopes, faces) -> np.ndarray:
         scene.add_triangles(o3d.core.Tensor(E[i].astype(np.float32)), tri)
         for j in range(N):
             if j != i:
-                d = scene.compute_signed_distance(o3d.core.Tensor(E[j].astype(np.float32))).numpy()
+                d = scene.compute_signed_distance(o3d.core.Tensor(E[j].astype(np.float32)), nsamples=_RAYS).numpy()
                 depth[i, j] = max(0.0, -float(d.min()))
     return depth
 
