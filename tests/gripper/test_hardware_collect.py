@@ -112,6 +112,14 @@ def test_collect_interrupt_and_resume_on_the_emulator(emulator4, tmp_path):
             assert np.all(np.diff(d.timestamp[:]) > 0)
         # the same instant in every file: finger 0's and finger 1's clip k are the same frames
         np.testing.assert_array_equal(g.finger(0).audio(2) % 500, g.finger(1).audio(2) % 500)
+    from dataclasses import replace
+
+    from poe.hardware.collect import ResumeMismatchError
+
+    with pytest.raises(ResumeMismatchError, match=r"cannot resume: recorded with other settings \(trajectory.seed: "
+                                                  r"file 1, config 2\)"):
+        collect_gripper(replace(cfg, trajectory=replace(cfg.trajectory, seed=2, samples=6)),
+                        camera=cameras(), audio_stream_factory=factory(coded()))
 
 
 def test_sigint_is_held_back_until_the_sample_is_written():

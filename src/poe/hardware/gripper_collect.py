@@ -43,6 +43,9 @@ __all__ = ["GripperCollectConfig", "collect_gripper", "MAX_RETRIES"]
 
 logger = logging.getLogger(__name__)
 
+#: gripper settings that do not change the data, besides :data:`poe.hardware.collect.RESUME_IGNORED`
+_RESUME_IGNORED = ("audio.output_devices:",)
+
 
 @dataclass
 class GripperCollectConfig:
@@ -183,7 +186,8 @@ def _resume_offset(cfg: GripperCollectConfig) -> float:
     except (OSError, ValueError):
         return 0.0
     with ds:
-        diff = resume_differences(ds.attrs.get("collect_config", {}), cfg)
+        diff = [d for d in resume_differences(ds.attrs.get("collect_config", {}), cfg)
+                if not d.startswith(_RESUME_IGNORED)]
         if diff and not cfg.force_resume:
             raise ResumeMismatchError(f"{cfg.output}: cannot resume: recorded with other settings ({'; '.join(diff)}); "
                                       "use the file's settings, another output, or force it (force_resume: true, "
