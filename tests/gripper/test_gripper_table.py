@@ -61,3 +61,138 @@ def test_gripper_proprioceptor_matches_the_fingers(run):
             np.testing.assert_allclose(palm[i], g.poses[i].to_palm(meshes[i]))
     with pytest.raises(ValueError, match=r"channels\[1\]: expected 6 channels \(finger 1's microphones\), got 5"):
         GripperProprioceptor(fingers, channels=[range(6), range(6, 11)])
+
+
+def _fingers_and_data(run):
+    from poe.data.gripper import GripperDataset
+    from poe.models.proprioceptor import Proprioceptor
+
+    fingers = [Proprioceptor.from_run(run / "slots_transfer" / f"finger_{i}" / "models" / "poe_m") for i in range(2)]
+    return fingers, GripperDataset(run / "data" / "crosstalk_slots")
+
+
+def test_batched_steps_equal_each_finger_alone(run):
+    """The batched features and the one ARAP batch give every finger, bit for bit, what its own
+    Proprioceptor gives on its separated part (oracle: the finger-by-finger path)."""
+    from poe.audio.excitation import ExcitationConfig
+    from poe.models.gripper import GripperProprioceptor
+
+    fingers, g = _fingers_and_data(run)
+    with g:
+        ex = ExcitationConfig(scheme="slots")
+        gp = GripperProprioceptor(fingers, excitation=ex)
+        assert gp.batched is not None
+        for k in (0, 3, 7):
+            parts = gp.split(g.audio(k), g.reference(k))
+            feats = gp.features(g.audio(k), g.reference(k))
+            meshes = gp.meshes(g.audio(k), g.reference(k))
+            for i, (p, (c, r)) in enumerate(zip(fingers, parts)):
+                np.testing.assert_array_equal(feats[i], p.usable_features(c, r))
+                np.testing.assert_array_equal(meshes[i], p.mesh(c, r))
+        slow = GripperProprioceptor(fingers, excitation=ex, batch=False)
+        assert slow.batched is None
+        for a, b in zip(slow.meshes(g.audio(5), g.reference(5)), gp.meshes(g.audio(5), g.reference(5))):
+            np.testing.assert_array_equal(a, b)
+        with pytest.raises(ValueError, match=r"features: expected 2 feature vectors \(one per finger\), got 1"):
+            gp.meshes_from_features(feats[:1])
+
+
+def test_batched_stream_equals_per_finger_previous_mesh_solves(run):
+    """Streaming: frame 1 as a stateless call, later frames from each finger's previous mesh with
+    poem.stream_max_iters iterations; oracle: each finger's own solver, one finger at a time."""
+    from poe.audio.excitation import ExcitationConfig
+    from poe.models.gripper import GripperProprioceptor
+
+    fingers, g = _fingers_and_data(run)
+    with g:
+        gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), stream=True, warm_start="mesh")
+        prev = [None, None]
+        frames = (2, 3, 4, 5)
+        for step, k in enumerate(frames):
+            got = gp.meshes(g.audio(k), g.reference(k))
+            for i, (p, (c, r)) in enumerate(zip(fingers, gp.split(g.audio(k), g.reference(k)))):
+                kp = p.model.predict_keypoints(p.usable_features(c, r)[None])[0]
+                m = p.model.mesher
+                if step == 0:
+                    want = p.mesh(c, r)
+                else:
+                    want = m.solver.solve(m.handle_positions(kp), max_iters=p.model.config.poem.stream_max_iters,
+                                          tol=m.tol, initial=prev[i]).vertices
+                np.testing.assert_array_equal(got[i], want)
+                prev[i] = want
+        assert not np.array_equal(got[0], fingers[0].mesh(*gp.split(g.audio(5), g.reference(5))[0]))
+        gp.reset()   # after a reset: a cold frame again
+        again = gp.meshes(g.audio(5), g.reference(5))
+        np.testing.assert_array_equal(again[0], fingers[0].mesh(*gp.split(g.audio(5), g.reference(5))[0]))
+        # the default warm start: one ShapeStream per finger (oracle: each finger's own stream)
+        rot = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), stream=True)
+        own = [p.stream() for p in fingers]
+        for k in frames:
+            got = rot.meshes(g.audio(k), g.reference(k))
+            for i, (c, r) in enumerate(rot.split(g.audio(k), g.reference(k))):
+                np.testing.assert_array_equal(got[i], own[i].mesh(c, r))
+        with pytest.raises(ValueError, match=r"stream_iters: only with stream=True and warm_start='mesh'"):
+            GripperProprioceptor(fingers, stream=True, stream_iters=2)
+
+
+def test_poe_live_gripper_replay(run, tmp_path):
+    """poe-live on a gripper config replaying the gripper dataset: every saved frame equals a streaming
+    GripperProprioceptor fed the same windows (cut here from the replayed channels by the frame's
+    end), with each finger's background gated to its slot."""
+    from poe.audio.excitation import ExcitationConfig, gate_slot
+    from poe.cli import live
+    from poe.hardware.gripper_live import GripperLiveConfig
+    from poe.models import load
+    from poe.models.gripper import GripperProprioceptor
+    from poe.models.proprioceptor import Proprioceptor
+
+    over = ["gripper.n_fingers=2", "audio.input_channels=16", "audio.reference_channels=[6, 14]",
+            "audio.channel_maps=[[0, 1, 2, 3, 4, 5], [8, 9, 10, 11, 12, 13]]", "audio.excitation.scheme=slots",
+            "max_frames=3", "hop_s=0.05", f"output={tmp_path / 'frames'}"]
+    assert live.main(["--run", str(run / "slots_transfer"), "--config", str(REPO / "configs/gripper_live.yaml"),
+                      "--replay", str(run / "data" / "crosstalk_slots"), *over]) == 0
+    frames = [np.load(tmp_path / "frames" / f"frame_{k:06d}.npz") for k in range(3)]
+    from poe.config import load_config
+
+    cfg = load_config(GripperLiveConfig, REPO / "configs/gripper_live.yaml", over)
+    rec = live.gripper_replay_recording(run / "data" / "crosstalk_slots", cfg.audio)
+    mics = [c for m in cfg.audio.channel_maps for c in m]
+    ex = ExcitationConfig(scheme="slots")
+    props = []
+    for i in range(2):
+        m = load(run / "slots_transfer" / f"finger_{i}" / "models" / "poe_m")
+        bg = gate_slot(rec[16000:32000, list(cfg.audio.channel_maps[i])].T, 4000, i, 2, ex.slot_guard)
+        ref = gate_slot(rec[16000:32000, [cfg.audio.reference_channels[i]]].T, 4000, i, 2, ex.slot_guard)
+        props.append(Proprioceptor(m, bg, 16000, background_reference=ref))
+    gp = GripperProprioceptor(props, excitation=ex, stream=True)
+    for f in frames:
+        e = int(f["end_frame"])
+        assert e % 16000 == 0 and f["meshes"].shape == (2, len(props[0].model.mesher.rest_vertices), 3)
+        want = gp.meshes(rec[e - 4000:e, mics].T, rec[e - 4000:e, list(cfg.audio.reference_channels)].T)
+        np.testing.assert_allclose(f["meshes"], np.stack(want), atol=1e-9)
+        np.testing.assert_allclose(f["palm"][1], cfg.gripper.mounting_poses()[1].to_palm(want[1]))
+
+
+def test_gripper_live_ctrl_c_keeps_the_frames(run, tmp_path):
+    from poe.config import load_config
+    from poe.hardware.gripper_audio import GripperAudio
+    from poe.hardware.gripper_live import GripperLiveConfig, run_gripper_live
+    from poe.cli import live
+
+    over = ["gripper.n_fingers=2", "audio.input_channels=16", "audio.reference_channels=[6, 14]",
+            "audio.channel_maps=[[0, 1, 2, 3, 4, 5], [8, 9, 10, 11, 12, 13]]", "audio.excitation.scheme=slots",
+            "hop_s=0.01", f"output={tmp_path / 'frames'}", f"run={run / 'slots_transfer'}"]
+    cfg = load_config(GripperLiveConfig, REPO / "configs/gripper_live.yaml", over)
+    audio = GripperAudio(cfg.audio, stream_factory=live.gripper_replay_factory(run / "data" / "crosstalk_slots", cfg.audio))
+
+    def stop_at_two(k, meshes):
+        if k == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_gripper_live(cfg, audio=audio, on_frame=stop_at_two)
+    assert not audio.running
+    assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == ["frame_000000.npz", "frame_000001.npz"]
+    with pytest.raises(FileNotFoundError, match=r"run: no model for finger\(s\)"):
+        run_gripper_live(load_config(GripperLiveConfig, REPO / "configs/gripper_live.yaml",
+                                     [*over[:-1], f"run={tmp_path}"]))
