@@ -388,6 +388,12 @@ class LiveConfig:
     temporal: Literal["none", "kalman"] = "none"
     kalman_accel_std: float = 2000.0   # mm / s^1.5
     kalman_meas_std: float = 3.0       # mm
+    # True: a window every round(hop_s * sr) samples exactly (hop_s=0.01: 160 samples, 100 Hz), each
+    # window's FFT frames computed afresh; False: the hop rounded to whole FFT hops so that frames are
+    # shared between windows (hop_s=0.01: 168 samples, 10.5 ms, 95.2 Hz)
+    exact_hop: bool = False
+    # POE-M: ARAP iterations per warm-started frame; None: the model's poem.stream_max_iters (3)
+    stream_max_iters: Optional[int] = None
 
     def __post_init__(self) -> None:
         check_float("live.hop_s", self.hop_s)
@@ -399,6 +405,8 @@ class LiveConfig:
         check_float("live.report_every_s", self.report_every_s)
         check_int("live.save_every", self.save_every)
         check_int("live.max_backlog", self.max_backlog)
+        if self.stream_max_iters is not None:
+            check_int("live.stream_max_iters", self.stream_max_iters)
 
 
 def __getattr__(name):

@@ -150,24 +150,35 @@ class ReplayStream:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.active = False
+        self.t0: float | None = None   # monotonic start of the replay clock
 
     def _run(self) -> None:
         n, pos, k = len(self.recording), 0, 0
-        t0 = time.monotonic()
+        self.t0 = time.monotonic()
+        outdata = np.zeros((self.blocksize, self.output_channels), np.float32)
         while not self._stop.is_set():
-            idx = (pos + np.arange(self.blocksize)) % n
-            indata = self.recording[idx]
-            outdata = np.zeros((self.blocksize, self.output_channels), np.float32)
-            self.callback(indata, outdata, self.blocksize, None, 0)
-            if len(self.played) < 64:
-                self.played.append(outdata.copy())
-            pos, k = (pos + self.blocksize) % n, k + 1
-            if self.realtime:
-                delay = t0 + k * self.blocksize / (self.samplerate * self.speed) - time.monotonic()
+            if self.realtime:   # block k is due when its last sample has been "recorded": at t0 + (k + 1) blocks
+                delay = self.t0 + (k + 1) * self.blocksize / (self.samplerate * self.speed) - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
             else:
                 time.sleep(0)
+            idx = (pos + np.arange(self.blocksize)) % n
+            indata = self.recording[idx]
+            outdata[:] = 0
+            self.callback(indata, outdata, self.blocksize, None, 0)
+            if len(self.played) < 64:
+                self.played.append(outdata.copy())
+            pos, k = (pos + self.blocksize) % n, k + 1
+
+    def due_time(self, frame: int) -> float | None:
+        """``time.monotonic()`` at which a sound card would deliver sample ``frame`` (0-based since
+        :meth:`start`): the end of its block on the replay clock; None unless ``realtime`` and started.
+        A replay thread that is late (a busy machine, the GIL) delivers after this time: latencies
+        measured from it include that delay."""
+        if not self.realtime or self.t0 is None:
+            return None
+        return self.t0 + (int(frame) // self.blocksize + 1) * self.blocksize / (self.samplerate * self.speed)
 
     def start(self) -> None:
         self._stop.clear()
@@ -309,12 +320,21 @@ class DuplexAudio:
 
     def arrival_time(self, frame: int) -> float | None:
         """``time.monotonic()`` when sample ``frame`` (0-based, since start) arrived: the callback time of
-        the block that carried it; None if it is not among the last 4096 blocks."""
-        with self._cond:
-            for end, t in self._arrivals:
-                if end > frame:
-                    return t
-        return None
+        the block that carried it (None if it is not among the last 4096 blocks); for a real-time
+        replay (:meth:`ReplayStream.due_time`) the time the replay clock says it was due, so that a
+        late replay thread counts as latency instead of hiding it."""
+        due = getattr(self._stream, "due_time", None)
+        if due is not None:
+            t = due(frame)
+            if t is not None:
+                return t
+        found = None
+        with self._cond:   # newest blocks first: the live loop asks about the newest samples
+            for end, t in reversed(self._arrivals):
+                if end <= frame:
+                    break
+                found = t
+        return found
 
     def _wait_for(self, frame: int, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s

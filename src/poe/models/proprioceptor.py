@@ -21,6 +21,7 @@ next with ``poem.stream_max_iters`` iterations), with :meth:`ShapeStream.reset`.
 from __future__ import annotations
 
 import logging
+import time
 
 import numpy as np
 
@@ -229,9 +230,10 @@ class Proprioceptor:
         """
         return self.health_monitor.check(clip)
 
-    def stream(self) -> "ShapeStream":
-        """A new :class:`ShapeStream` (warm-started frames) on this predictor."""
-        return ShapeStream(self)
+    def stream(self, stream_max_iters: int | None = None) -> "ShapeStream":
+        """A new :class:`ShapeStream` (warm-started frames) on this predictor; ``stream_max_iters``
+        replaces the model's ``poem.stream_max_iters`` for its warm-started frames (None: keep it)."""
+        return ShapeStream(self, stream_max_iters=stream_max_iters)
 
     def _require_mesh(self) -> None:
         if not self.predicts_meshes:
@@ -260,9 +262,20 @@ class ShapeStream:
         Frames since the start or the last :meth:`reset`.
     solver : poe.arap.SmoothedARAP or None
         The stream's solver (POE-M), holding the previous solution.
+    stream_max_iters : int or None
+        ARAP iterations of a warm-started frame; None: the model's ``poem.stream_max_iters``.
+    cpu_s : dict
+        CPU time (``time.thread_time``, s) spent since the start in ``"keypoints"`` (features -> key
+        points, POE-M; the whole model otherwise) and ``"arap"`` (key points -> mesh).
     """
 
-    def __init__(self, proprioceptor: Proprioceptor):
+    def __init__(self, proprioceptor: Proprioceptor, *, stream_max_iters: int | None = None):
+        if stream_max_iters is not None and (isinstance(stream_max_iters, bool) or not isinstance(stream_max_iters, int)):
+            raise TypeError(f"stream_max_iters: expected an int or None, got {type(stream_max_iters).__name__}")
+        if stream_max_iters is not None and stream_max_iters < 1:
+            raise ValueError(f"stream_max_iters: expected >= 1, got {stream_max_iters}")
+        self.stream_max_iters = stream_max_iters
+        self.cpu_s = {"keypoints": 0.0, "arap": 0.0}
         self.proprioceptor = proprioceptor
         self.previous: np.ndarray | None = None
         self.frames = 0
@@ -293,9 +306,14 @@ class ShapeStream:
         """The shape of the next frame from its feature vector (dim,): mesh (POE-M) or cloud."""
         p = self.proprioceptor
         self.frames += 1
+        c0 = time.thread_time()
         if not p.predicts_meshes:
-            return p.shape(features)
-        return self.shape_from_keypoints(p.model.predict_keypoints(np.asarray(features)[None])[0], counted=True)
+            shape = p.shape(features)
+            self.cpu_s["keypoints"] += time.thread_time() - c0
+            return shape
+        kp = p.model.predict_keypoints(np.asarray(features)[None])[0]
+        self.cpu_s["keypoints"] += time.thread_time() - c0
+        return self.shape_from_keypoints(kp, counted=True)
 
     def shape_from_keypoints(self, keypoints, *, counted: bool = False) -> np.ndarray:
         """POE-M: the next frame's mesh (n, 3) from key points (7, 3) mm (e.g. filtered over time by
@@ -304,6 +322,7 @@ class ShapeStream:
         p._require_mesh()
         if not counted:
             self.frames += 1
+        c0 = time.thread_time()
         model = p.model
         mesher, poem = model.mesher, model.config.poem
         kp = np.asarray(keypoints, dtype=np.float64)
@@ -317,8 +336,10 @@ class ShapeStream:
             res = self.solver.solve(handles, max_iters=mesher.max_iters, tol=mesher.tol, initial=initial,
                                     warm_start=False)
         else:
-            res = self.solver.solve(handles, max_iters=poem.stream_max_iters, tol=mesher.tol, warm_start=True)
+            iters = poem.stream_max_iters if self.stream_max_iters is None else self.stream_max_iters
+            res = self.solver.solve(handles, max_iters=iters, tol=mesher.tol, warm_start=True)
         self.previous = res.vertices
+        self.cpu_s["arap"] += time.thread_time() - c0
         return res.vertices
 
     def mesh(self, clip, reference=None) -> np.ndarray:
