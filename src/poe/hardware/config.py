@@ -394,6 +394,9 @@ class LiveConfig:
     exact_hop: bool = False
     # POE-M: ARAP iterations per warm-started frame; None: the model's poem.stream_max_iters (3)
     stream_max_iters: Optional[int] = None
+    # POE-M: solve one frame of the newest audio before the loop starts (not shown, not counted), so
+    # the first window is warm-started instead of a cold solve (~25 iterations) that drops windows
+    prime: bool = False
 
     def __post_init__(self) -> None:
         check_float("live.hop_s", self.hop_s)

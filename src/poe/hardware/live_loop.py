@@ -175,15 +175,27 @@ class _LiveLoop:
                                                   reuse_frames=not self.config.exact_hop)
         logger.info("live: background recorded; windows of %d samples every %d samples (%.1f ms)",
                     self.features.window_samples, self.features.hop_samples, 1000 * self.features.hop_seconds)
-        self.frame = self.frame0 = self.audio.frames_received
         if self.config.temporal == "kalman" and p.predicts_meshes:
             from ..models.temporal import ConstantVelocityKalman
 
             self.kalman = ConstantVelocityKalman(3 * model.finger.n_keypoints, accel_std=self.config.kalman_accel_std,
                                                  meas_std=self.config.kalman_meas_std)
         self._restore = _lean_runtime()
+        if self.config.prime:
+            self._prime()
+        # the loop starts at the newest sample: the set-up above never leaves a backlog of windows
+        self.frame = self.frame0 = self.audio.frames_received
         self.t_report = time.monotonic()
         self.t_end = time.monotonic() + self.config.duration_s if self.config.duration_s > 0 else None
+
+    def _prime(self) -> None:
+        """Warm the shape stream on the newest window of audio (:meth:`ShapeStream.prime`)."""
+        n = self.features.window_samples
+        if self.with_reference:
+            clip, reference, _ = self.audio.latest(n, with_reference=True)
+        else:
+            (clip, _), reference = self.audio.latest(n), None
+        self.shapes.prime(self.shapes.proprioceptor.features(clip, reference))
 
     def step(self) -> bool:
         """Read the newest samples and turn the ready windows into shapes; False ends the run."""

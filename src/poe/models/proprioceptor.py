@@ -302,6 +302,17 @@ class ShapeStream:
         if mesher is not None and mesher.anchors is not None:
             mesher.anchor_meshes()
 
+    def prime(self, features) -> None:
+        """Solve one frame of ``features`` (dim,) without counting it (``frames`` and ``cpu_s`` stay):
+        the next frame is warm-started from it instead of solved cold (POE-M; a cloud model keeps no
+        state). A live loop primes on the newest audio so that its first window does not cost a
+        cold solve while the next windows pile up."""
+        if not self.proprioceptor.predicts_meshes:
+            return
+        frames, cpu = self.frames, dict(self.cpu_s)
+        self.shape(features)
+        self.frames, self.cpu_s = frames, cpu
+
     def shape(self, features) -> np.ndarray:
         """The shape of the next frame from its feature vector (dim,): mesh (POE-M) or cloud."""
         p = self.proprioceptor
