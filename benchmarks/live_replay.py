@@ -7,8 +7,9 @@ default twin (``--stream-s`` long, markers only: no camera rendering), the 50 ms
 of it (:func:`poe.data.stream_windows.window_dataset`) and a small POE-M trained on them
 (``configs/poem.yaml``, ``features.kind=power_relative``, ``features.clip_s=0.05``, ``--epochs``).
 Then replays the stream (background, then the recording, looped) in real time through
-:func:`poe.hardware.live.run_live` exactly as ``poe-live --replay ... hop_s=0.01 exact_hop=true
-audio.blocksize=80 display=headless`` does, for ``--duration`` s, and prints
+:func:`poe.hardware.live.run_live` exactly as ``poe-live --run <run> --config configs/live.yaml
+--replay <stream> hop_s=0.01 exact_hop=true prime=true audio.blocksize=80 display=headless duration_s=60``
+does, for ``--duration`` s, and prints
 
 - frames, rate, dropped windows, input overflows;
 - newest sample -> mesh ready, p50 / p95 (from the replay clock's due time of the window's newest sample);
@@ -83,7 +84,7 @@ def replay(stream: Path, run: Path, duration_s: float, hop_s: float, exact_hop: 
     model = load(run)
     cfg = load_config(LiveConfig, "configs/live.yaml",
                       [f"hop_s={hop_s}", f"exact_hop={str(exact_hop).lower()}", f"audio.blocksize={blocksize}",
-                       "display=headless", f"duration_s={duration_s}", f"temporal={temporal}",
+                       "display=headless", f"duration_s={duration_s}", f"temporal={temporal}", "prime=true",
                        "report_every_s=10", *overrides])
     cfg.audio.sr = model.input.config.sr
     factory = replay_factory(stream, cfg.audio.input_channels, cfg.audio.channel_map, cfg.audio.reference_channels)

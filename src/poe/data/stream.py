@@ -23,10 +23,50 @@ from . import layout as L
 from .hdf5_files import LIBVER
 from .sample import check_array, check_reference
 
-__all__ = ["STREAM_GROUP", "StreamData", "StreamFile", "write_stream", "is_stream_file"]
+__all__ = ["STREAM_GROUP", "StreamContact", "StreamData", "StreamFile", "write_stream", "is_stream_file"]
 
 STREAM_GROUP = "stream"
 STREAM_VERSION = 1
+
+
+@dataclass
+class StreamContact:
+    """Time-stamped contact labels of a stream, one per shape frame (``F``), and its episodes (``E``).
+
+    Attributes
+    ----------
+    contact : (F,) bool
+        The probe touches the finger (force > 0).
+    contact_point : (F, 3) float32, mm
+        The episode's first-touch point on the surface; NaN without contact.
+    contact_depth : (F,) float32, mm
+        Travel of the probe past the first touch (0 without contact).
+    contact_force : (F,) float32, N
+    penetration : (F,) float32, mm
+        Deepest surface point inside the probe.
+    episode_start, episode_end : (E,) float64, s
+        The arm's episodes (the holds they occupy), on the stream clock.
+    """
+
+    contact: np.ndarray
+    contact_point: np.ndarray
+    contact_depth: np.ndarray
+    contact_force: np.ndarray
+    penetration: np.ndarray
+    episode_start: np.ndarray
+    episode_end: np.ndarray
+
+    FIELDS = ("contact", "contact_point", "contact_depth", "contact_force", "penetration", "episode_start",
+              "episode_end")
+
+    def validate(self, n_frames: int) -> None:
+        f = n_frames
+        check_array("contact.contact", self.contact, (f,), dtype_kind="b")
+        check_array("contact.contact_point", self.contact_point, (f, 3), allow_nan=True)
+        for name in ("contact_depth", "contact_force", "penetration"):
+            check_array(f"contact.{name}", getattr(self, name), (f,))
+        e = len(check_array("contact.episode_start", self.episode_start, (None,)))
+        check_array("contact.episode_end", self.episode_end, (e,))
 
 
 @dataclass
@@ -46,6 +86,8 @@ class StreamData:
     keypoint_visible : (C, K) bool
     clouds : list of C (p_c, 3) float32 arrays
     servo_time : (G,) float64 and goal_ticks : (G, 2) float64, optional: the commanded profile
+    contact : StreamContact, optional
+        Contact labels at the shape frames (streams with the arm's contact episodes).
     """
 
     audio: np.ndarray
@@ -60,6 +102,7 @@ class StreamData:
     clouds: list
     servo_time: np.ndarray | None = None
     goal_ticks: np.ndarray | None = None
+    contact: StreamContact | None = None
 
     def validate(self, finger: Finger) -> None:
         """ValueError naming the field (expected shape quoted) for anything inconsistent."""
@@ -90,6 +133,10 @@ class StreamData:
             st = check_array("servo_time", self.servo_time, (None,))
             _increasing("servo_time", st)
             check_array("goal_ticks", self.goal_ticks, (len(st), 2))
+        if self.contact is not None:
+            if not isinstance(self.contact, StreamContact):
+                raise TypeError(f"contact: expected a StreamContact, got {type(self.contact).__name__}")
+            self.contact.validate(f)
 
 
 def _increasing(name: str, t: np.ndarray) -> None:
@@ -154,6 +201,12 @@ def write_stream(path, data: StreamData, *, finger: Finger, sr: int, background,
             sv = s.create_group("servo")
             sv.create_dataset("time", data=np.asarray(data.servo_time, np.float64))
             sv.create_dataset("goal_ticks", data=np.asarray(data.goal_ticks, np.float64))
+        if data.contact is not None:   # labels at the shape frames: stream/contact/<field>
+            ct = s.create_group("contact")
+            for name in StreamContact.FIELDS:
+                v = np.asarray(getattr(data.contact, name))
+                dtype = bool if name == "contact" else (np.float64 if name.startswith("episode") else np.float32)
+                ct.create_dataset(name, data=v.astype(dtype))
     os.replace(tmp, path)
     return path
 
@@ -213,7 +266,8 @@ class StreamFile:
                 camera_time=cam["time"][()], keypoints=cam["keypoints"][()],
                 keypoint_visible=cam["keypoint_visible"][()],
                 clouds=[pts[off[i]:off[i + 1]] for i in range(len(off) - 1)],
-                servo_time=None if sv is None else sv["time"][()], goal_ticks=None if sv is None else sv["goal_ticks"][()])
+                servo_time=None if sv is None else sv["time"][()], goal_ticks=None if sv is None else sv["goal_ticks"][()],
+                contact=StreamContact(**{k: s["contact"][k][()] for k in StreamContact.FIELDS}) if "contact" in s else None)
         try:
             self.data.validate(self.finger)
         except ValueError as exc:
@@ -241,6 +295,27 @@ class StreamFile:
         a = (x - i0)[:, None, None]
         V = self.data.mesh_vertices
         return (1 - a) * V[i0].astype(np.float64) + a * V[i1].astype(np.float64)
+
+    def contact_at(self, t) -> dict | None:
+        """Contact labels at times ``t`` (k,) s, or None for a stream without them: ``contact_depth``
+        and ``contact_force`` (k,) linear between shape frames, ``contact`` (k,) bool (depth or force
+        > 0), ``contact_point`` (k, 3) (the first-touch point of a neighbouring frame in contact; NaN
+        without contact)."""
+        c = self.data.contact
+        if c is None:
+            return None
+        t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        st = self.data.shape_time
+        x = np.interp(t, st, np.arange(len(st), dtype=np.float64))
+        i0 = np.minimum(np.floor(x).astype(int), len(st) - 1)
+        i1 = np.minimum(i0 + 1, len(st) - 1)
+        a = x - i0
+        lin = {k: (1 - a) * np.asarray(getattr(c, k), np.float64)[i0] + a * np.asarray(getattr(c, k), np.float64)[i1]
+               for k in ("contact_depth", "contact_force")}
+        on = (lin["contact_depth"] > 0) | (lin["contact_force"] > 0)
+        pts = np.asarray(c.contact_point, np.float64)
+        point = np.where(np.asarray(c.contact)[i0][:, None], pts[i0], pts[i1])
+        return {"contact": on, "contact_point": np.where(on[:, None], point, np.nan), **lin}
 
     def window(self, end: int, n: int) -> tuple[np.ndarray, np.ndarray | None]:
         """Audio (M, n) and reference (r, n) or None of the ``n`` samples before sample ``end`` (exclusive)."""

@@ -2,7 +2,8 @@
 
 Each camera frame at time ``t`` of a stream gives one sample: the ``window_s`` of audio (and
 reference) *ending* at ``t`` (the newest audio sample is the camera frame's), the camera's key points
-and cloud of that frame, and the ground-truth mesh at ``t``. A model trained on these learns the
+and cloud of that frame, and the ground-truth mesh at ``t`` (and, for a stream with contact episodes, the contact labels at
+``t``: :meth:`StreamFile.contact_at`). A model trained on these learns the
 shape at the newest sample of its window. The streams must share the finger, sample rate and
 background (streams of one moving-twin config do).
 """
@@ -60,15 +61,20 @@ def window_dataset(streams, window_s: float, out_path, *, split_seed: int = 0, o
             ends = window_ends(d.camera_time, f.sr, n_win, f.n_audio)
             keep = np.flatnonzero(ends > 0)
             meshes = f.mesh_at(d.camera_time[keep])
+            touch = f.contact_at(d.camera_time[keep])       # None: a stream without contact labels
             st = d.shape_time
             for j, c in enumerate(keep):
                 audio, ref = f.window(int(ends[c]), n_win)
                 i = int(np.clip(np.searchsorted(st, d.camera_time[c], side="right") - 1, 0, len(st) - 1))
+                labels = {"contact_force": 0.0} if touch is None else {
+                    "contact": bool(touch["contact"][j]), "contact_depth": float(touch["contact_depth"][j]),
+                    "contact_force": float(touch["contact_force"][j]),
+                    "contact_point": touch["contact_point"][j] if touch["contact"][j] else None}
                 writer.append(Sample(audio=audio, reference=ref, servo_positions=d.servo_positions[i],
                                      keypoints=d.keypoints[c], keypoint_visible=d.keypoint_visible[c],
                                      cloud=d.clouds[c] if len(d.clouds[c]) else np.zeros((1, 3), np.float32),
                                      timestamp=offset + float(d.camera_time[c]), trajectory=k,
-                                     mesh_vertices=meshes[j].astype(np.float32), contact_force=0.0))
+                                     mesh_vertices=meshes[j].astype(np.float32), **labels))
             offset += f.duration_s + _STREAM_GAP
     logger.info("windows of %.3f s: %d samples from %d streams -> %s", window_s, len(writer), len(files), out_path)
     return Path(out_path)

@@ -35,7 +35,8 @@ from .twin import FingerTwin
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["MotionConfig", "MotionTrack", "trapezoid_profile", "plan_servo_motion", "simulate_motion"]
+__all__ = ["MotionConfig", "MotionTrack", "trapezoid_profile", "plan_servo_motion", "plan_servo_holds",
+           "simulate_motion"]
 
 _DEG_PER_S_PER_PROFILE_UNIT = 0.229 * 360.0 / 60.0        # Dynamixel X: 0.229 rev/min per unit
 _DEG_PER_S2_PER_ACCEL_UNIT = 214.577 * 360.0 / 3600.0     # Dynamixel X: 214.577 rev/min^2 per unit
@@ -121,6 +122,7 @@ class MotionTrack:
     servo_positions: np.ndarray
     frame_time: np.ndarray
     goal_ticks: np.ndarray
+    contact: object = None   # a poe.data.stream.StreamContact when the stream has contact episodes
 
     def _weights(self, t):
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
@@ -181,6 +183,13 @@ def plan_servo_motion(cfg: SimConfig, motion: MotionConfig, rng: np.random.Gener
     """Goal ticks (F, 2) at the frame times (F,): random waypoints (uniform over the disk of servo
     rotations, as :func:`poe.sim.trajectories.plan_trajectory`), each servo on its own trapezoid,
     a uniform hold at each waypoint. Starts at the centre."""
+    times, goals, _ = plan_servo_holds(cfg, motion, rng)
+    return times, goals
+
+
+def plan_servo_holds(cfg: SimConfig, motion: MotionConfig, rng: np.random.Generator) -> tuple:
+    """:func:`plan_servo_motion` and its holds: times (F,), goal ticks (F, 2) and a list of
+    ``(start, end)`` s of every hold at a waypoint (the servo goals constant), in time order."""
     sc = cfg.servo
     n = int(round(motion.duration_s * motion.frame_rate)) + 1
     times = np.arange(n) / motion.frame_rate
@@ -189,7 +198,7 @@ def plan_servo_motion(cfg: SimConfig, motion: MotionConfig, rng: np.random.Gener
     a = np.radians(motion.acceleration_deg_s2) * r_mm
     max_mm = np.radians(sc.max_angle_deg) * r_mm
     goal_mm = np.zeros((n, 2))
-    current, t0 = np.zeros(2), 0.0
+    current, t0, holds = np.zeros(2), 0.0, []
     while t0 <= times[-1]:
         rad = max_mm * np.sqrt(rng.random())
         phi = rng.uniform(0, 2 * np.pi)
@@ -200,20 +209,28 @@ def plan_servo_motion(cfg: SimConfig, motion: MotionConfig, rng: np.random.Gener
         sel = times >= t0
         for s in range(2):
             goal_mm[sel, s] = current[s] + np.sign(delta[s]) * trapezoid_profile(abs(delta[s]), v, a, times[sel] - t0)
+        holds.append((t0 + dur, t0 + dur + hold))
         current, t0 = target, t0 + dur + hold
-    return times, mm_to_ticks(goal_mm, sc)
+    return times, mm_to_ticks(goal_mm, sc), holds
 
 
-def simulate_motion(twin: FingerTwin, motion: MotionConfig, rngs: dict) -> MotionTrack:
-    """Solve the twin along a planned motion; ``rngs`` has the ``trajectory`` and ``encoder`` streams.
+def simulate_motion(twin: FingerTwin, motion: MotionConfig, rngs: dict, contact=None) -> MotionTrack:
+    """Solve the twin along a planned motion; ``rngs`` has the ``trajectory`` and ``encoder`` streams
+    (and ``arm`` with ``contact``).
 
     FEM at ``fem_rate`` (every ``round(frame_rate / fem_rate)``-th frame of the ``frame_rate`` grid, and
     the last), each solve warm-started from the previous one; :meth:`MotionTrack.at` interpolates.
+    ``contact``: a :class:`poe.sim.motion_contact.StreamContactConfig` with episodes enabled adds the
+    arm's contact episodes during holds (:mod:`poe.sim.motion_contact`); None or disabled: no arm.
     """
     cfg = twin.config
-    times, goals = plan_servo_motion(cfg, motion, rngs["trajectory"])
+    times, goals, holds = plan_servo_holds(cfg, motion, rngs["trajectory"])
     stride = max(1, int(round(motion.frame_rate / motion.fem_rate)))
     solve_at = np.unique(np.append(np.arange(0, len(times), stride), len(times) - 1))
+    if contact is not None and contact.enabled:
+        from .motion_contact import simulate_contact_motion
+
+        return simulate_contact_motion(twin, contact, rngs, times, goals, holds, solve_at)
     twin.reset()
     V, T, P, iters = [], [], [], []
     for k in solve_at:

@@ -22,10 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..config import config_hash, config_to_dict
+from ..config import config_to_dict
 from ..data.stream import StreamData, write_stream
 from .config import SimConfig
 from .motion import MotionConfig, MotionTrack, simulate_motion
+from .motion_contact import StreamContactConfig, contact_at
 from .shard import _models, background_recording, single_threaded
 from .source import made_by_this_code, twin_source_hash
 from .stream_synthesis import synthesize_stream
@@ -38,10 +39,21 @@ __all__ = ["StreamSimConfig", "simulate_stream", "simulate_streams", "stream_pat
 
 @dataclass
 class StreamSimConfig:
-    """A set of moving-twin streams: the twin (``sim``, the static twin's config) and the motion."""
+    """A set of moving-twin streams: the twin (``sim``, the static twin's config), the motion and
+    (opt-in, :mod:`poe.sim.motion_contact`) the arm's contact episodes during holds."""
 
     sim: SimConfig = field(default_factory=SimConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
+    contact: StreamContactConfig = field(default_factory=StreamContactConfig)
+
+
+def _identity(config: StreamSimConfig) -> dict:
+    """The config as it names and labels its streams: without the ``contact`` section while contact
+    is off, so streams without contact keep the names and attributes they had before it existed."""
+    d = config_to_dict(config)
+    if not config.contact.enabled:
+        d.pop("contact", None)
+    return d
 
 
 def stream_audio(acoustic, track: MotionTrack, motion: MotionConfig, rngs: dict, temperature: float,
@@ -50,9 +62,10 @@ def stream_audio(acoustic, track: MotionTrack, motion: MotionConfig, rngs: dict,
     cfg = acoustic.config
     n = int(round(motion.duration_s * cfg.sr))
     hop = max(1, int(round(motion.audio_hop_s * cfg.sr)))
+    contact = None if track.contact is None else (lambda t: contact_at(track, t))
     y, ref = synthesize_stream(acoustic, track.at, track.load_at, n, {k: rngs[k] for k in ACOUSTIC_STREAMS},
                                hop=hop, temperature=temperature, drift_per_frame=drift_per_frame,
-                               temperature_rng=rngs["temperature"])
+                               temperature_rng=rngs["temperature"], contact_at=contact)
     return acoustic.to_dtype(y), acoustic.to_dtype(ref)
 
 
@@ -83,7 +96,7 @@ def simulate_stream(config: StreamSimConfig, index: int, out_path, *, overwrite:
     with single_threaded():
         _, twin, acoustic, camera = _models(cfg_json)
         rs = motion_streams(cfg.seed, index)
-        track = simulate_motion(twin, motion, rs)
+        track = simulate_motion(twin, motion, rs, contact=config.contact)
         t_fem = time.perf_counter() - tic
         ac = cfg.acoustics
         temperature = ac.temperature + ac.nuisance_scale * rs["temperature"].normal(0.0, 0.5)
@@ -94,8 +107,8 @@ def simulate_stream(config: StreamSimConfig, index: int, out_path, *, overwrite:
         background, background_ref = background_recording(cfg_json)
     data = StreamData(audio=audio, reference=ref, shape_time=track.time, mesh_vertices=track.vertices,
                       tendon_tension=track.tensions, servo_positions=track.servo_positions,
-                      servo_time=track.frame_time, goal_ticks=track.goal_ticks, **cam)
-    attrs = {"stream_config": config_to_dict(config), "stream_index": int(index), "generator": "poe.sim.moving",
+                      servo_time=track.frame_time, goal_ticks=track.goal_ticks, contact=track.contact, **cam)
+    attrs = {"stream_config": _identity(config), "stream_index": int(index), "generator": "poe.sim.moving",
              "twin_source": twin_source_hash()}
     path = write_stream(out_path, data, finger=twin.finger, sr=ac.sr, background=background,
                         background_reference=background_ref, attrs=attrs, overwrite=overwrite)
@@ -106,7 +119,15 @@ def simulate_stream(config: StreamSimConfig, index: int, out_path, *, overwrite:
 
 def stream_path(config: StreamSimConfig, index: int, root="data/sim/streams") -> Path:
     """``<root>/<sim name>-<config hash>-s<index>.h5``: where :func:`simulate_streams` caches stream ``index``."""
-    return Path(root) / f"{config.sim.name}-{config_hash(config)}-s{int(index):03d}.h5"
+    return Path(root) / f"{config.sim.name}-{_identity_hash(config)}-s{int(index):03d}.h5"
+
+
+def _identity_hash(config: StreamSimConfig, length: int = 12) -> str:
+    """:func:`poe.config.config_hash` of :func:`_identity` (the same hash as before contact existed
+    for a config without contact)."""
+    import hashlib
+
+    return hashlib.sha256(json.dumps(_identity(config), sort_keys=True, default=str).encode()).hexdigest()[:length]
 
 
 def simulate_streams(config: StreamSimConfig, indices, root="data/sim/streams", progress: bool = False) -> list[Path]:

@@ -108,7 +108,7 @@ def _room_noise(model: AcousticModel, rng: np.random.Generator, m: int, n: int) 
 
 def synthesize_stream(model: AcousticModel, shape_at, load_at, n_samples: int, rngs, *, hop: int,
                       temperature: float, drift_per_frame: float = 0.0, temperature_rng=None,
-                      nuisances: bool = True) -> tuple[np.ndarray, np.ndarray]:
+                      nuisances: bool = True, contact_at=None) -> tuple[np.ndarray, np.ndarray]:
     """Continuous recording (m, n_samples) and loopback (1, n_samples) float64 of a moving finger.
 
     Parameters
@@ -126,6 +126,10 @@ def synthesize_stream(model: AcousticModel, shape_at, load_at, n_samples: int, r
     temperature : float
         Start temperature (deg C); with ``drift_per_frame > 0`` a random walk per frame drawn from
         ``temperature_rng``.
+    contact_at : callable, optional
+        ``contact_at(t) -> (points (k, 3), depths (k,))``: the probe's first-touch point (NaN) and
+        depth (mm, 0: no contact) at frame times ``t``; each frame's response then has the contact
+        damping of :meth:`AcousticModel.transfer`. None: no contact (the stream without an arm).
     """
     cfg = model.config
     rs = _acoustic_rngs(rngs)
@@ -140,13 +144,19 @@ def synthesize_stream(model: AcousticModel, shape_at, load_at, n_samples: int, r
     cache: dict = {}
 
     def responses(ks):
-        V = shape_at(np.maximum(times[ks], 0.0))
+        tk = np.maximum(times[ks], 0.0)
+        V = shape_at(tk)
+        touch = None if contact_at is None else contact_at(tk)
         out = []
-        for k, v in zip(ks, V):
-            key = (v.tobytes(), temps[k])
+        for j, (k, v) in enumerate(zip(ks, V)):
+            if touch is None or not touch[1][j] > 0:
+                key, kw = (v.tobytes(), temps[k]), {}
+            else:
+                key = (v.tobytes(), temps[k], touch[0][j].tobytes(), float(touch[1][j]))
+                kw = {"contact_point": touch[0][j], "contact_depth": float(touch[1][j])}
             if key not in cache:
                 cache.clear()                            # consecutive frames only: holds reuse their response
-                cache[key] = model.impulse_response(v, temperature=temps[k], device=nuisances)
+                cache[key] = model.impulse_response(v, temperature=temps[k], device=nuisances, **kw)
             out.append(cache[key])
         return np.stack(out)
 
