@@ -230,7 +230,8 @@ def simulate_motion(twin: FingerTwin, motion: MotionConfig, rngs: dict, contact=
     if contact is not None and contact.enabled:
         from .motion_contact import simulate_contact_motion
 
-        return simulate_contact_motion(twin, contact, rngs, times, goals, holds, solve_at)
+        solved = simulate_contact_motion(twin, contact, rngs, goals, holds, solve_at, times)
+        return MotionTrack(time=times[solve_at], frame_time=times, goal_ticks=goals, **solved)
     twin.reset()
     V, T, P, iters = [], [], [], []
     for k in solve_at:

@@ -120,12 +120,13 @@ def _active(episodes: list, t: float):
     return None
 
 
-def simulate_contact_motion(twin, contact: StreamContactConfig, rngs: dict, times, goals, holds, solve_at):
-    """:func:`poe.sim.motion.simulate_motion` with the arm's episodes (module doc): the same solves
-    and the same ``encoder`` draws (one per solve) as without contact; the arm's sub-steps draw
-    their discarded encoder noise from a scratch generator."""
+def simulate_contact_motion(twin, contact: StreamContactConfig, rngs: dict, goals, holds, solve_at, times) -> dict:
+    """The solves of :func:`poe.sim.motion.simulate_motion` with the arm's episodes (module doc): the
+    same solves and the same ``encoder`` draws (one per solve) as without contact (the arm's
+    sub-steps draw their discarded encoder noise from a scratch generator). Returns the
+    :class:`~poe.sim.motion.MotionTrack` fields ``vertices``, ``tensions``, ``servo_positions`` and
+    ``contact`` (a :class:`poe.data.stream.StreamContact`)."""
     from .arm import ArmRunner
-    from .motion import MotionTrack
 
     episodes = plan_contact_episodes(twin.config, contact, holds, rngs["arm"])
     arm, scratch = ArmRunner(twin), np.random.default_rng(0)
@@ -169,5 +170,5 @@ def simulate_contact_motion(twin, contact: StreamContactConfig, rngs: dict, time
                       penetration=np.asarray(labels["penetration"], np.float32),
                       episode_start=np.array([episodes[j][0] for j in touched], np.float64),
                       episode_end=np.array([episodes[j][1] for j in touched], np.float64))
-    return MotionTrack(time=times[solve_at], vertices=np.asarray(V), tensions=np.asarray(T),
-                       servo_positions=np.asarray(P).astype(np.int32), frame_time=times, goal_ticks=goals, contact=ct)
+    return {"vertices": np.asarray(V), "tensions": np.asarray(T), "servo_positions": np.asarray(P).astype(np.int32),
+            "contact": ct}
