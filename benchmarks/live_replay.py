@@ -7,9 +7,8 @@ default twin (``--stream-s`` long, markers only: no camera rendering), the 50 ms
 of it (:func:`poe.data.stream_windows.window_dataset`) and a small POE-M trained on them
 (``configs/poem.yaml``, ``features.kind=power_relative``, ``features.clip_s=0.05``, ``--epochs``).
 Then replays the stream (background, then the recording, looped) in real time through
-:func:`poe.hardware.live.run_live` exactly as ``poe-live --run <run> --config configs/live.yaml
---replay <stream> hop_s=0.01 exact_hop=true prime=true audio.blocksize=80 display=headless duration_s=60``
-does, for ``--duration`` s, and prints
+:func:`poe.hardware.live.run_live` exactly as ``poe-live --run <run> --config configs/live_100hz.yaml
+--replay <stream> duration_s=60`` does (hop 10 ms exact, 5 ms audio blocks, primed, headless), for ``--duration`` s, and prints
 
 - frames, rate, dropped windows, input overflows;
 - newest sample -> mesh ready, p50 / p95 (from the replay clock's due time of the window's newest sample);
@@ -82,10 +81,9 @@ def replay(stream: Path, run: Path, duration_s: float, hop_s: float, exact_hop: 
     from poe.models import load
 
     model = load(run)
-    cfg = load_config(LiveConfig, "configs/live.yaml",
+    cfg = load_config(LiveConfig, "configs/live_100hz.yaml",
                       [f"hop_s={hop_s}", f"exact_hop={str(exact_hop).lower()}", f"audio.blocksize={blocksize}",
-                       "display=headless", f"duration_s={duration_s}", f"temporal={temporal}", "prime=true",
-                       "report_every_s=10", *overrides])
+                       f"duration_s={duration_s}", f"temporal={temporal}", *overrides])
     cfg.audio.sr = model.input.config.sr
     factory = replay_factory(stream, cfg.audio.input_channels, cfg.audio.channel_map, cfg.audio.reference_channels)
     return run_live(cfg, model, audio=DuplexAudio(cfg.audio, stream_factory=factory))
@@ -111,6 +109,8 @@ def main(argv=None) -> int:
     cache = Path(args.cache)
     stream, run, prep = prepare(cache, args.stream_s, args.epochs)
     print(f"stream {stream} (simulated or reused in {prep['stream_s']:.0f} s), model {run} ({prep['train_s']:.0f} s)")
+    print(f"the same replay from the CLI: python -m poe.cli.live --run {run} --config configs/live_100hz.yaml "
+          f"--replay {stream} duration_s={args.duration:g}")
     load0, ru0 = os.getloadavg(), resource.getrusage(resource.RUSAGE_SELF)
     tic = time.perf_counter()
     stats = replay(stream, run, args.duration, args.hop, not args.rounded_hop, args.temporal, args.blocksize,

@@ -17,7 +17,7 @@ justifies the quasi-static assumption; its ringing is not modelled. Linear inter
 vertices over 1 / ``fem_rate`` (40 ms by default, at most ~0.8 mm of tendon pull-in at the cruise
 speed) is the one approximation added by the time sampling (docs/moving_twin.md).
 
-No contact episodes in motions (the arm stays away): a limitation of this first version.
+Contact episodes (the arm's probe pressing during holds) are opt-in: :mod:`poe.sim.motion_contact`.
 """
 
 from __future__ import annotations
