@@ -23,6 +23,9 @@ high_rate:
     audio_hop_s: 0.01
     camera_rate: 30.0
     camera: true
+  contact:                   # opt-in contact episodes in the streams (poe.sim.motion_contact); 0: none
+    episode_probability: 0.0
+    min_hold_s: 0.3
   train_streams: 4
   test_streams: 1
   windows_s: [0.02, 0.05, 0.1, 0.25]

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from ..sim.motion import MotionConfig
+from ..sim.motion_contact import StreamContactConfig
 from .registry import Task, register
 
 logger = logging.getLogger(__name__)
@@ -47,6 +48,7 @@ class HighRateConfig:
     model_config: str = "configs/poem.yaml"
     model_overrides: list[str] = field(default_factory=list)
     motion: MotionConfig = field(default_factory=lambda: MotionConfig(duration_s=12.0))
+    contact: StreamContactConfig = field(default_factory=StreamContactConfig)   # opt-in contact episodes
     train_streams: int = 4
     test_streams: int = 1
     stream_root: str = "data/sim/streams"
@@ -139,7 +141,7 @@ def _stream_files(cfg, hr: HighRateConfig, progress: bool):
     from ..sim.moving import StreamSimConfig, simulate_streams
 
     sim = load_config(SimConfig, cfg.data.sim_config, cfg.data.sim_overrides)
-    scfg = StreamSimConfig(sim=sim, motion=hr.motion)
+    scfg = StreamSimConfig(sim=sim, motion=hr.motion, contact=hr.contact)
     n = hr.train_streams + hr.test_streams
     paths = simulate_streams(scfg, range(n), hr.stream_root, progress=progress)
     return paths[:hr.train_streams], [StreamFile(p) for p in paths[hr.train_streams:]]
