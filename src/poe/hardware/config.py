@@ -371,6 +371,8 @@ class LiveConfig:
     burst) are all processed up to ``max_backlog`` (newest last); older ones are
     dropped and counted, so latency stays bounded. ``contact_run``: a contact-estimator
     run (``poe-train --config configs/contact.yaml``) whose estimate comes with every shape.
+    ``exact_hop``, ``prime`` and ``stream_max_iters``: the 100 Hz settings (configs/live_100hz.yaml,
+    docs/moving_twin.md "Live at 100 Hz").
     """
 
     run: Optional[Path] = None
