@@ -33,12 +33,14 @@ def test_high_rate_runs_on_a_tiny_setting(tmp_path, finger):
                                  "audio_hop_s": 0.02},
                       "train_streams": 1, "test_streams": 1, "windows_s": [0.05], "kinds": ["power"],
                       "stream_root": str(tmp_path / "streams"), "timing_frames": 3, "n_resamples": 50,
-                      "block_s": 0.1}})
+                      "block_s": 0.1, "causal_frames": 3, "causal_epochs": 2}})
     with open_dataset(path) as ds:
         res = run_high_rate(cfg, ds, tmp_path / "out", progress=False)
     rows = res["rows"]
     assert [(r["model"], r["kalman"]) for r in rows] == [("static 0.25 s (today)", False), ("static 0.25 s (today)", True),
-                                                         ("moving 50 ms", False), ("moving 50 ms", True)]
+                                                         ("moving 50 ms", False), ("moving 50 ms", True),
+                                                         ("moving 50 ms causal 3", False)]
+    assert rows[4]["n_windows"] == rows[2]["n_windows"] and set(rows[4]) >= {"vs_raw", "vs_kalman"}
     # windows every 10 ms from the first full window to the end of a 0.4 s stream
     assert rows[2]["n_windows"] == len(np.arange(800, 6401, 160))
     assert all(np.isfinite(r["mean"]) and r["ci95"][0] <= r["mean"] <= r["ci95"][1] for r in rows)

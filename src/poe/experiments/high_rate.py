@@ -62,6 +62,8 @@ class HighRateConfig:
     block_s: float = 1.0
     n_resamples: int = 2000
     timing_frames: int = 100           # frames timed one by one (features + key points + ARAP) per setting
+    causal_frames: int = 0             # > 0: also a causal sequence model over this many feature frames (poe.models.causal)
+    causal_epochs: int = 150
 
     def __post_init__(self) -> None:
         if self.train_streams < 1 or self.test_streams < 1:
@@ -79,9 +81,12 @@ def envelope_error(finger, predicted, truth_full) -> float:
     return float(np.linalg.norm(d, axis=1).mean())
 
 
-def evaluate_stream(model, stream, window_s: float, hop_s: float, kalman: dict | None, timing_frames: int = 0) -> dict:
+def evaluate_stream(model, stream, window_s: float, hop_s: float, kalman: dict | None, timing_frames: int = 0,
+                    causal=None) -> dict:
     """Score ``model`` on windows of ``stream`` (a :class:`poe.data.stream.StreamFile`) every ``hop_s``.
 
+    ``causal``: a :class:`poe.models.causal.CausalKeypointModel` over the window features on this hop
+    grid replaces the model's key points (its mesher still meshes them).
     Returns arrays ``t`` (newest-sample times, s), ``error`` (at the newest sample), ``error_centre``,
     and ``frame_ms`` (per-frame compute of the first ``timing_frames`` frames, features to mesh).
     """
@@ -98,6 +103,10 @@ def evaluate_stream(model, stream, window_s: float, hop_s: float, kalman: dict |
     refs = np.stack([stream.window(int(e), n_win)[1] for e in ends]) if fx.needs_reference else None
     X = fx.transform_batch(wins, reference=refs)
     kp = model.predict_keypoints(X)
+    if causal is not None:
+        from ..models.causal import frame_sequences
+
+        kp = np.where(np.isnan(kp), np.nan, causal.predict(frame_sequences(X, causal.k)))
     t = ends / sr
     if kalman is not None:
         kf = ConstantVelocityKalman(kp[0].size, **kalman)
@@ -147,8 +156,37 @@ def _stream_files(cfg, hr: HighRateConfig, progress: bool):
     return paths[:hr.train_streams], [StreamFile(p) for p in paths[hr.train_streams:]]
 
 
-def _score_streams(model, tests, w, h, kalman, hr):
-    parts = [evaluate_stream(model, s, w, h, kalman, hr.timing_frames if i == 0 else 0) for i, s in enumerate(tests)]
+def _train_causal(model, train_paths, w: float, h: float, hr: HighRateConfig, seed: int):
+    """A :class:`poe.models.causal.CausalKeypointModel` on the training streams: at every camera frame,
+    the ``causal_frames`` windows of ``w`` s ending at it every ``h`` s -> its observed markers."""
+    from ..data.stream import StreamFile
+    from ..models.causal import CausalKeypointModel
+    from ..models.proprioceptor import Proprioceptor
+
+    seqs, kps, vis = [], [], []
+    for path in train_paths:
+        st = StreamFile(path)
+        n_win, hop, k = int(round(w * st.sr)), max(1, int(round(h * st.sr))), hr.causal_frames
+        p = Proprioceptor(model, st.background, st.sr,
+                          background_reference=st.background_reference if model.input.needs_reference else None)
+        cam = np.round(st.data.camera_time * st.sr).astype(int)
+        ok = np.flatnonzero(cam - (k - 1) * hop - n_win >= 0)
+        ends = (cam[ok][:, None] - hop * np.arange(k - 1, -1, -1)[None]).ravel()
+        wins = [st.window(int(e), n_win) for e in ends]
+        refs = np.stack([r for _, r in wins]) if p.extractor.needs_reference else None
+        X = p.extractor.transform_batch(np.stack([a for a, _ in wins]), reference=refs)
+        seqs.append(X.reshape(len(ok), k, -1))
+        kps.append(st.data.keypoints[ok])
+        vis.append(st.data.keypoint_visible[ok])
+    S = np.concatenate(seqs)
+    cm = CausalKeypointModel(S.shape[2], model.finger.n_keypoints, hr.causal_frames,
+                             np.asarray(model.finger.keypoint_positions), seed=seed)
+    return cm.fit(S, np.concatenate(kps), np.concatenate(vis), epochs=hr.causal_epochs)
+
+
+def _score_streams(model, tests, w, h, kalman, hr, causal=None):
+    parts = [evaluate_stream(model, s, w, h, kalman, hr.timing_frames if i == 0 else 0, causal)
+             for i, s in enumerate(tests)]
     blocks = np.concatenate([i * 100000 + np.floor(p["t"] / hr.block_s).astype(int) for i, p in enumerate(parts)])
     err = np.concatenate([p["error"] for p in parts])
     err_c = np.concatenate([p["error_centre"] for p in parts])
@@ -192,6 +230,11 @@ def run_high_rate(cfg, ds, out_dir, progress: bool = True) -> dict:
                 for kal in (None, kalman):
                     r = _score_streams(model, tests, w, h, kal, hr)
                     rows.append({"kind": kind, "model": f"moving {int(round(w * 1000))} ms", "n_train": n_train, **r})
+                if hr.causal_frames > 0:   # the causal sequence model over this window's features
+                    cm = _train_causal(model, train_paths, w, h, hr, cfg.seed)
+                    r = _score_streams(model, tests, w, h, None, hr, causal=cm)
+                    rows.append({"kind": kind, "model": f"moving {int(round(w * 1000))} ms causal {hr.causal_frames}",
+                                 "n_train": n_train, **r})
             logger.info("high_rate: %s %.3f s done (%.0f s)", kind, w, time.perf_counter() - tic)
     results = _summarise(hr, rows, static)
     results.update({"stream_s": t_streams, "wall_s": time.perf_counter() - tic, "n_static_test": int(len(test_idx)),
@@ -223,6 +266,13 @@ def _summarise(hr: HighRateConfig, rows: list, static: dict) -> dict:
         g = group_bootstrap(b, s, n_resamples=R)
         r["vs_today_static"] = {"ratio": float(b.mean() / s.mean()), "difference": g.difference, "ci95": list(g.ci95),
                                 "ratio_ci95": _ratio_interval(b, s, R)}
+        if " causal " in r["model"]:   # against the same window's per-window estimate, raw and Kalman-filtered
+            same = r["model"].split(" causal ")[0]
+            for kal in (False, True):
+                other = next(x for x in rows if x["kind"] == r["kind"] and x["model"] == same and x["kalman"] is kal
+                             and x["hop_s"] == r["hop_s"])
+                d = paired_bootstrap(b, np.asarray(other["block_means"]), n_resamples=R)
+                r["vs_kalman" if kal else "vs_raw"] = {"difference": d.difference, "ci95": list(d.ci95)}
     st = {k: {"mean": float(np.mean(v)), "ci95": list(paired_bootstrap(np.asarray(v), np.zeros(len(v)),
                                                                        n_resamples=R).ci95), "n": len(v)}
           for k, v in static.items()}

@@ -34,6 +34,14 @@ def high_rate_markdown(results: dict) -> str:
                      f"{r['n_windows']} | {r['mean']:.2f} {_ci(r['ci95'])} | {r['mean_centre']:.2f} | "
                      f"{d['difference']:+.2f} {_ci(d['ci95'])} | {q['ratio']:.2f} {_ci(q['ratio_ci95'])} | "
                      f"{r['frame_ms_p50'] or 0:.1f} / {r['frame_ms_p95'] or 0:.1f} | {mean_age_ms(r):.0f} |")
+    causal = [r for r in results["rows"] if "vs_raw" in r]
+    if causal:
+        lines += ["", "Causal sequence model (poe.models.causal) minus the same window's per-window POE-M, "
+                  "paired over the same blocks (mm, 95 %):", ""]
+        for r in causal:
+            a, k = r["vs_raw"], r["vs_kalman"]
+            lines.append(f"- {r['kind']}, {r['model']}, hop {1000 * r['hop_s']:.1f} ms: vs raw {a['difference']:+.2f} "
+                         f"{_ci(a['ci95'])}, vs Kalman {k['difference']:+.2f} {_ci(k['ci95'])}")
     return "\n".join(lines) + "\n"
 
 
