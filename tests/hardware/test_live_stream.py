@@ -148,7 +148,7 @@ def test_exact_hop_live_windows_are_the_offline_features_every_160_samples(strea
     assert set(during) == {(1, 0.001)}
     fx = seen[0][1].proprioceptor.extractor
     st = StreamFile(stream_file)
-    played = np.concatenate([st.background, st.data.audio], axis=1)    # what the replay plays, from frame 0
+    played = np.tile(np.concatenate([st.background, st.data.audio], axis=1), 2)   # what the replay plays (looped)
     first = starts[0]           # the stream position where the loop began (after the background)
     offline = np.array([fx.transform(played[:, e - 800:e]) for e in range(first + 800, first + 800 + 200 * 160, 160)])
     ks = []
