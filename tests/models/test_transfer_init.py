@@ -1,4 +1,4 @@
-"""init.from_run: POE-M starts from another run's key-point network (fine-tuning, freezing)."""
+"""init.from_run: POE-M / POE-DeepSoRo start from another run's network (fine-tuning, freezing)."""
 
 from __future__ import annotations
 
@@ -66,10 +66,14 @@ def test_freeze_hidden_trains_only_the_output_layer(learnable, source_run):
 
 
 def test_init_errors(learnable, source_run):
-    with pytest.raises(ValueError, match=r"init.freeze: expected 'none' or 'hidden', got 'all'"):
+    with pytest.raises(ValueError, match=r"init.freeze: expected 'none', 'hidden', 'encoder' or 'decoder', got 'all'"):
         InitConfig(freeze="all")
-    with pytest.raises(ValueError, match=r"init.from_run: fine-tuning is implemented for model 'poem' only, got 'deepsoro'"):
-        RunConfig(model="deepsoro", init=InitConfig(from_run="runs/x"))
+    with pytest.raises(ValueError, match=r"init.from_run: fine-tuning is implemented for models 'poem' and "
+                                         r"'deepsoro', got 'poe_knn'"):
+        RunConfig(model="poe_knn", init=InitConfig(from_run="runs/x"))
+    with pytest.raises(ValueError, match=r"init.freeze: 'encoder' is not an option of model 'poem' "
+                                         r"\(expected one of \['none', 'hidden'\]\)"):
+        RunConfig(model="poem", init=InitConfig(from_run="runs/x", freeze="encoder"))
     path, _ = learnable
     src_dir, _ = source_run
     cfg = fast_config("poem", epochs=1)
@@ -77,3 +81,94 @@ def test_init_errors(learnable, source_run):
     cfg.init = InitConfig(from_run=str(src_dir))
     with PoeDataset(path) as ds, pytest.raises(ValueError, match=r"takes 504 input values, this run 252"):
         train_run(cfg, ds)
+
+
+def test_bad_from_run_path_is_one_line_before_training(learnable, tmp_path, capsys):
+    path, _ = learnable
+    cfg = fast_config("deepsoro", epochs=1)
+    cfg.init = InitConfig(from_run=str(tmp_path / "missing"))
+    with PoeDataset(path) as ds, pytest.raises(FileNotFoundError, match=r"init.from_run: .*missing is not a finished "
+                                                                         r"run directory \(no model.json and "
+                                                                         r"checkpoint.pt there\)"):
+        train_run(cfg, ds, tmp_path / "out")
+    assert not (tmp_path / "out" / "metrics.jsonl").exists()   # refused before the run directory is written
+    from poe.cli.train import main
+
+    rc = main(["--config", "configs/poem.yaml", "--data", str(path), "--out", str(tmp_path / "cli"), "--no-progress",
+               f"init.from_run={tmp_path / 'missing'}"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "is not a finished run directory" in err, err
+
+
+# -- POE-DeepSoRo ------------------------------------------------------------------------------
+def _deepsoro(epochs=6, lr=3e-3, **train):
+    cfg = fast_config("deepsoro", epochs=epochs, lr=lr, **train)
+    cfg.deepsoro = dataclasses.replace(cfg.deepsoro, encoder_hidden=(32,), codeword=16, point_hidden=(16, 16),
+                                       fold_hidden=(32,), prototype_points=64, target_points=64)
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def deepsoro_source(learnable, tmp_path_factory):
+    path, _ = learnable
+    out = tmp_path_factory.mktemp("transfer") / "ds_src"
+    with PoeDataset(path) as ds:
+        model, _ = train_run(_deepsoro(epochs=6), ds, out)
+    return out, model
+
+
+def _net(model):
+    return {k: v.clone() for k, v in model.net.state_dict().items()}
+
+
+def test_deepsoro_fine_tuning_starts_from_the_source(learnable, deepsoro_source):
+    """lr ~ 0: the fine-tuned model predicts what the source does; a fresh one (same seed) does not."""
+    path, _ = learnable
+    src_dir, src = deepsoro_source
+    cfg = _deepsoro(epochs=1, lr=1e-12)
+    cfg.init = InitConfig(from_run=str(src_dir))
+    with PoeDataset(path) as ds:
+        idx = ds.split["test"][:4]
+        model, summary = train_run(cfg, ds)
+        fresh, _ = train_run(_deepsoro(epochs=1, lr=1e-12), ds)
+        got, want, new = (np.stack(m.predict_dataset(ds, idx)) for m in (model, src, fresh))
+    np.testing.assert_allclose(got, want, atol=1e-4)
+    assert np.abs(new - want).max() > 0.1                     # the untrained network differs visibly
+    assert summary["init_from_run"] == str(src_dir) and summary["init_freeze"] == "none"
+
+
+@pytest.mark.parametrize("freeze, frozen", [("encoder", ("encoder.",)), ("decoder", ("point_mlp.", "fold.")),
+                                            ("hidden", ("encoder.", "point_mlp.", "fold.0."))])
+def test_deepsoro_freezing_keeps_frozen_weights_bit_identical(learnable, deepsoro_source, freeze, frozen):
+    path, _ = learnable
+    src_dir, src = deepsoro_source
+    cfg = _deepsoro(epochs=3, lr=1e-2)
+    cfg.init = InitConfig(from_run=str(src_dir), freeze=freeze)
+    with PoeDataset(path) as ds:
+        model, _ = train_run(cfg, ds)
+    before, after = _net(src), _net(model)
+    params = [k for k in before if k != "prototype"]
+    for k in params:
+        if k.startswith(frozen):
+            assert torch.equal(before[k], after[k]), k
+        else:
+            assert not torch.equal(before[k], after[k]), k   # the rest trained
+
+
+def test_fine_tuning_early_stops_on_the_new_datas_validation_split(learnable, deepsoro_source, tmp_path):
+    """The loop validates on the new file's validation part and keeps the best state (patience)."""
+    import json
+
+    from poe.data import validation_split
+
+    path, _ = learnable
+    src_dir, _ = deepsoro_source
+    cfg = _deepsoro(epochs=200, lr=3e-2, patience=2)
+    cfg.init = InitConfig(from_run=str(src_dir))
+    with PoeDataset(path) as ds:
+        _, summary = train_run(cfg, ds, tmp_path / "ft")
+        _, val = validation_split(ds.split["train"], cfg.train.val_fraction, cfg.train.seed)
+    lines = [json.loads(x) for x in (tmp_path / "ft" / "metrics.jsonl").read_text().splitlines()]
+    vals = [r["val_loss"] for r in lines]
+    assert summary["stopped"] == "early" and len(lines) < 200 and summary["n_val"] == len(val)
+    assert summary["best_val_loss"] == min(vals) and summary["best_epoch"] == 1 + int(np.argmin(vals))

@@ -290,29 +290,38 @@ class TrainConfig:
         check_int("train.threads", self.threads, minimum=0)
 
 
+#: model kind -> the ``init.freeze`` values its fine-tuning supports (:mod:`poe.models.transfer`)
+FREEZE_OPTIONS = {"poem": ("none", "hidden"), "deepsoro": ("none", "hidden", "encoder", "decoder")}
+
+
 @dataclass
 class InitConfig:
-    """Start a run from another run's trained model (transfer, docs/calibration.md): POE-M only.
+    """Start a run from another run's trained model (transfer, docs/calibration.md): POE-M and POE-DeepSoRo.
 
     Attributes
     ----------
     from_run : str or None
         A run directory (``runs/<twin run>``) of the same model kind and feature settings; its
-        key-point network and normalisation start the training. None (default): a fresh network.
-    freeze : {"none", "hidden"}
-        ``"hidden"``: only the output layer trains (the hidden layers keep the source's weights).
+        network (POE-M: the key-point MLP; DeepSoRo: encoder and decoder) and normalisation start
+        the training. None (default): a fresh network.
+    freeze : {"none", "hidden", "encoder", "decoder"}
+        ``"hidden"``: only the output layer trains (the hidden layers keep the source's weights);
+        DeepSoRo also ``"encoder"`` (the audio encoder frozen, the decoder trains) and
+        ``"decoder"`` (the decoder frozen). :data:`FREEZE_OPTIONS`.
     keep_normalization : bool
         Keep the source's input / target standardisation (True) instead of refitting it on the
         new (robot) samples, which would change what the source's weights mean.
     """
 
     from_run: str | None = None
-    freeze: Literal["none", "hidden"] = "none"
+    freeze: Literal["none", "hidden", "encoder", "decoder"] = "none"
     keep_normalization: bool = True
 
     def __post_init__(self) -> None:
-        if self.freeze not in ("none", "hidden"):
-            raise ValueError(f"init.freeze: expected 'none' or 'hidden', got {self.freeze!r}")
+        if self.freeze not in ("none", "hidden", "encoder", "decoder"):
+            raise ValueError(f"init.freeze: expected 'none', 'hidden', 'encoder' or 'decoder', got {self.freeze!r}")
+        if self.from_run is not None and (not isinstance(self.from_run, str) or not self.from_run.strip()):
+            raise ValueError(f"init.from_run: expected a run directory or null, got {self.from_run!r}")
 
 
 @dataclass
@@ -342,8 +351,14 @@ class RunConfig:
     init: InitConfig = field(default_factory=InitConfig, metadata={OMIT_IF_DEFAULT: True})
 
     def __post_init__(self) -> None:
-        if self.init.from_run is not None and self.model != "poem":
-            raise ValueError(f"init.from_run: fine-tuning is implemented for model 'poem' only, got {self.model!r}")
+        if self.init.from_run is not None:
+            allowed = FREEZE_OPTIONS
+            if self.model not in allowed:
+                raise ValueError(f"init.from_run: fine-tuning is implemented for models 'poem' and 'deepsoro', "
+                                 f"got {self.model!r}")
+            if self.init.freeze not in allowed[self.model]:
+                raise ValueError(f"init.freeze: {self.init.freeze!r} is not an option of model {self.model!r} "
+                                 f"(expected one of {list(allowed[self.model])})")
         if self.model not in MODEL_KINDS:
             raise ValueError(f"model: expected one of {list(MODEL_KINDS)}, got {self.model!r}")
         if any(c in self.name for c in "/\\") or self.name in (".", ".."):

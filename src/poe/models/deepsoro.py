@@ -119,7 +119,8 @@ class POEDeepSoRo(ShapeModel):
         return torch.as_tensor(pad, device=device), torch.as_tensor(lengths, device=device)
 
     def fit(self, ds, fit_indices, val_indices, *, metrics=None) -> dict:
-        """Train encoder and decoder with the squared bidirectional Chamfer loss."""
+        """Train encoder and decoder with the squared bidirectional Chamfer loss (from
+        ``init.from_run``'s weights when set, :mod:`poe.models.transfer`)."""
         import torch
 
         from ..eval import chamfer_distance
@@ -135,6 +136,11 @@ class POEDeepSoRo(ShapeModel):
         self._build()
         x, xv = self.input(ds, fit_idx), self.input(ds, val_idx)
         self.x_norm = Standardizer.fit(x)
+        init = self.config.init
+        if init.from_run is not None:  # fine-tuning: the source's weights (and normalisation), init.freeze
+            from .transfer import start_from_run
+
+            start_from_run(self, init)
         dev = resolve_device(self.config.train.device)
         self.net.to(dev)
         X = torch.as_tensor(self.x_norm.transform(x), device=dev)
@@ -172,6 +178,8 @@ class POEDeepSoRo(ShapeModel):
         info = train_loop(self.net, len(X), batch_loss, val_loss, self.config.train, metrics=metrics,
                           desc="deepsoro")
         info["loss"] = "squared bidirectional chamfer (train: network units; val: mm^2)"
+        if init.from_run is not None:
+            info["init_from_run"], info["init_freeze"] = str(init.from_run), init.freeze
         self.net.to("cpu")
         self.fitted = True
         return info

@@ -94,6 +94,10 @@ def _train_run(cfg: RunConfig, ds, out_dir, requested_hash: str) -> tuple:
 
     from ..data import validation_split
 
+    if cfg.init.from_run is not None:  # a bad source path fails before any training
+        from .transfer import check_source
+
+        check_source(cfg.init)
     if cfg.model != "position_knn":  # the only model that reads no audio
         from ..audio.health import check_finite_audio
 
