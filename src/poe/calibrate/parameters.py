@@ -19,7 +19,8 @@ import numpy as np
 from ..sim.config import SimConfig
 from ..sim.twin import tendon_preload
 
-__all__ = ["Parameter", "PARAMETERS", "resolve_parameters", "apply_parameters", "parameter_values"]
+__all__ = ["Parameter", "PARAMETERS", "resolve_parameters", "apply_parameters", "parameter_values",
+           "randomization_ranges"]
 
 
 @dataclass(frozen=True)
@@ -145,3 +146,14 @@ def apply_parameters(cfg: SimConfig, params: list[Parameter], values) -> SimConf
         else:
             raise ValueError(f"apply_parameters: {p.name} is not a mechanical parameter")
     return dataclasses.replace(cfg, fem=type(cfg.fem)(**fem), servo=type(cfg.servo)(**servo))
+
+
+def randomization_ranges(names=("fem.youngs_modulus", "servo.tendon_offsets", "servo.play", "servo.channel_friction"),
+                         bounds: dict | None = None) -> dict[str, list[float]]:
+    """``SimConfig.randomize`` over the calibration bounds of the mechanical ``names``:
+    ``{name: [lo, hi]}`` (tendons one by one), the domain-randomised twin of docs/calibration.md."""
+    params = resolve_parameters(list(names), bounds)
+    acoustic = [p.name for p in params if p.stage != "mechanics"]
+    if acoustic:
+        raise ValueError(f"randomization_ranges: only mechanical parameters are randomised, got {acoustic}")
+    return {p.path: [float(p.bounds[0]), float(p.bounds[1])] for p in params}

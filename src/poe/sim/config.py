@@ -358,8 +358,15 @@ class SimConfig:
     acoustics: AcousticsConfig = field(default_factory=AcousticsConfig)
     camera: TwinCameraConfig = field(default_factory=TwinCameraConfig)
     store_mesh: bool = True            # write the ground-truth deformed surface per sample
+    # opt-in domain randomisation {name: [lo, hi]}, one uniform draw per trajectory (poe.sim.randomize);
+    # left out of the dict and hash while empty (every existing dataset and content hash unchanged)
+    randomize: dict = field(default_factory=dict, metadata={OMIT_IF_DEFAULT: True})
 
     def __post_init__(self) -> None:
         _check_positive(self, "n_samples", "trajectories_per_shard")
+        if self.randomize:
+            from .randomize import check_randomize
+
+            check_randomize(self.randomize, self.finger.tendon_count)
         if not self.name or any(c in self.name for c in "/\\ "):
             raise ValueError(f"SimConfig.name must be a non-empty file-name-safe string, got {self.name!r}")

@@ -104,8 +104,14 @@ def _run_shards(cfg_json: str, todo: list[int], workers: int, backend: str):
 
 
 def _dataset_attrs(cfg: SimConfig, h: str) -> dict:
-    """File attributes of a twin dataset (config, its hash, tendon constants, units)."""
-    return {"config": config_to_dict(cfg), "config_hash": h, "generator": "poe.sim", "twin_source": twin_source_hash(),
+    """File attributes of a twin dataset (config, its hash, tendon constants, units; with
+    ``randomize``, ``randomized_parameters``: each trajectory's drawn values)."""
+    extra = {}
+    if cfg.randomize:
+        from .randomize import trajectory_parameters
+
+        extra["randomized_parameters"] = [trajectory_parameters(cfg, t) for t in range(len(trajectory_lengths(cfg)))]
+    return {**extra, "config": config_to_dict(cfg), "config_hash": h, "generator": "poe.sim", "twin_source": twin_source_hash(),
             "tendon_preload_mm": [float(v) for v in tendon_preload(cfg)],
             "tendon_stiffness_n_per_mm": float(cfg.servo.tendon_stiffness),
             "audio_scale": 1.0 / 32768 if cfg.acoustics.dtype == "int16" else 1.0,

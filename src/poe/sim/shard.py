@@ -21,6 +21,7 @@ from .arm import ArmRunner
 from .camera import VirtualCamera
 from .config import SimConfig
 from .streams import ACOUSTIC_STREAMS, background_streams, trajectory_streams
+from .randomize import trajectory_config
 from .trajectories import plan_trajectory
 from .twin import FingerTwin
 
@@ -152,6 +153,9 @@ def _simulate_shard(cfg_json: str, shard_index: int) -> dict[str, np.ndarray]:
     out: dict[str, list] = {k: [] for k in _KEYS}
     spt = cfg.trajectory.samples_per_trajectory
     for tid in traj_ids:
+        if cfg.randomize:  # domain randomisation: this trajectory's own mechanics (poe.sim.randomize)
+            twin = FingerTwin(trajectory_config(cfg, tid))
+            arm = ArmRunner(twin)
         rs = trajectory_streams(cfg.seed, tid)   # one stream per subsystem (poe.sim.streams)
         audio_rngs = {k: rs[k] for k in ACOUSTIC_STREAMS}
         twin.reset()

@@ -15,7 +15,7 @@ import scipy.sparse as sp
 
 from .embedding import embed_points, smooth_weights
 
-__all__ = ["Cable", "block_diagonal"]
+__all__ = ["Cable", "block_diagonal", "tendon_preload"]
 
 
 def block_diagonal(blocks: np.ndarray) -> sp.csr_matrix:
@@ -90,3 +90,20 @@ class Cable:
         M = (np.eye(3)[None] - e[:, :, None] * e[:, None, :]) / s[:, None, None]
         H = self._DkT @ (block_diagonal(M) @ self._Dk)
         return grad, H.tocsr()
+
+
+def tendon_preload(config) -> np.ndarray:
+    """Each tendon's length offset (t,) mm at the centre pose, drawn from the dataset seed.
+
+    Negative: slack that the pulley must take up before the tendon carries load; positive: a
+    pretension of ``tendon_stiffness * offset`` N at the centre pose. ``config.servo.tendon_offsets``,
+    when given (a calibrated twin), replaces the draw.
+    """
+    n = config.finger.tendon_count
+    if config.servo.tendon_offsets is not None:
+        if len(config.servo.tendon_offsets) != n:
+            raise ValueError(f"TwinServoConfig.tendon_offsets: expected {n} values (one per tendon), "
+                             f"got {len(config.servo.tendon_offsets)}")
+        return np.asarray(config.servo.tendon_offsets, dtype=float)
+    rng = np.random.default_rng(np.random.SeedSequence([int(config.seed), 7003]))
+    return rng.uniform(*config.servo.tendon_preload, n)

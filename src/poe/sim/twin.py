@@ -15,28 +15,11 @@ from .embedding import embed_points
 from .equilibrium import EquilibriumResult, solve_equilibrium
 from .fem import ElasticBody
 from .servo import ServoModel
-from .tendons import Cable
+from .tendons import Cable, tendon_preload
 
 logger = logging.getLogger(__name__)
 
 __all__ = ["FingerTwin", "TwinState", "Probe", "tendon_preload", "element_moduli"]
-
-
-def tendon_preload(config: SimConfig) -> np.ndarray:
-    """Each tendon's length offset (t,) mm at the centre pose, drawn from the dataset seed.
-
-    Negative: slack that the pulley must take up before the tendon carries load; positive: a
-    pretension of ``tendon_stiffness * offset`` N at the centre pose. ``config.servo.tendon_offsets``,
-    when given (a calibrated twin), replaces the draw.
-    """
-    n = config.finger.tendon_count
-    if config.servo.tendon_offsets is not None:
-        if len(config.servo.tendon_offsets) != n:
-            raise ValueError(f"TwinServoConfig.tendon_offsets: expected {n} values (one per tendon), "
-                             f"got {len(config.servo.tendon_offsets)}")
-        return np.asarray(config.servo.tendon_offsets, dtype=float)
-    rng = np.random.default_rng(np.random.SeedSequence([int(config.seed), 7003]))
-    return rng.uniform(*config.servo.tendon_preload, n)
 
 
 def element_moduli(config: SimConfig, nodes: np.ndarray, tets: np.ndarray, length: float):
