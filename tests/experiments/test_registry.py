@@ -16,7 +16,7 @@ from poe.experiments import registry
 
 REPO = Path(__file__).resolve().parents[2]
 TASKS = ["table1", "arap_study", "table1_seeds", "beyond", "contact_table", "twin_sensitivity", "high_rate",
-         "gripper_table"]
+         "gripper_table", "transfer"]
 CONFIG = {"table1_seeds": "table1_seeds", "twin_sensitivity": "twin_sensitivity"}
 
 

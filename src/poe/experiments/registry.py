@@ -35,6 +35,7 @@ TASK_MODULES = {
     "twin_sensitivity": "poe.experiments.sensitivity",
     "high_rate": "poe.experiments.high_rate",
     "gripper_table": "poe.experiments.gripper_table",
+    "transfer": "poe.experiments.transfer",
 }
 
 _TASKS: dict[str, Task] = {}
