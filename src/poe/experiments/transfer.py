@@ -253,21 +253,59 @@ def _score(model, path: str, test, n_points) -> list[float]:
     return [float(v) for v in values]
 
 
+def _checkpoint_sha(run_dir) -> str | None:
+    from .cache import file_sha256
+
+    path = Path(run_dir) / "checkpoint.pt"
+    return file_sha256(path) if path.is_file() else None
+
+
+def _cached_score(model, model_sha, run_dir: Path, name: str, path: str, test, n_points) -> list[float]:
+    """The scores of ``model`` (the run in ``run_dir``) on stand-in ``name``: the stored ones when the
+    checkpoint, the file and the test indices are the same, computed (and stored) otherwise."""
+    import hashlib
+
+    from ..data import PoeDataset
+
+    with PoeDataset(path) as ds:
+        created = ds.created
+    key = {"checkpoint": model_sha, "data": str(path), "created": created, "n_points": n_points,
+           "test": hashlib.sha256(np.asarray(test, np.int64).tobytes()).hexdigest()}
+    store = run_dir / f"scores_{name}.json"
+    if store.is_file():
+        stored = json.loads(store.read_text())
+        if stored.get("key") == key:
+            return stored["values"]
+    values = _score(model, path, np.asarray(test, np.int64), n_points)
+    store.write_text(json.dumps({"key": key, "values": values}))
+    return values
+
+
 def train_job(job: dict) -> dict:
     """One run: train (or reuse) on ``job["data"]`` with ``job["split"]`` (None: the file's stored
-    split), then score on every ``job["score"]`` ``{standin: (path, test indices)}``."""
+    split), then score on every ``job["score"]`` ``{standin: (path, test indices)}`` (scores of an
+    unchanged checkpoint on the same test samples are reused). A fine-tuning run whose source run
+    changed (``job["source"]``: its checkpoint's sha256) is trained again."""
     from ..data import PoeDataset
     from .config import TableRow
     from .table1 import train_or_reuse
 
     tic = time.perf_counter()
+    run_dir = Path(job["run_dir"])
+    source = _checkpoint_sha(job["source"]) if job.get("source") else None
+    src_file = run_dir / "source.json"
+    if source is not None and (not src_file.is_file() or json.loads(src_file.read_text()).get("sha256") != source):
+        (run_dir / "summary.json").unlink(missing_ok=True)   # trained from another source: retrain
     row = TableRow(job["label"], job["model"], overrides=list(job["overrides"]))
     with PoeDataset(job["data"]) as ds:
         if job["split"] is not None:
             ds.split = {"train": np.asarray(job["split"][0], np.int64), "test": np.asarray(job["split"][1], np.int64)}
-        model, summary, reused = train_or_reuse(row, [], ds, Path(job["run_dir"]), progress=False)
+        model, summary, reused = train_or_reuse(row, [], ds, run_dir, progress=False)
+    if source is not None:
+        src_file.write_text(json.dumps({"run": str(job["source"]), "sha256": source}))
     t_train = time.perf_counter() - tic
-    scores = {name: _score(model, path, np.asarray(test, np.int64), job["n_points"])
+    sha = _checkpoint_sha(run_dir)
+    scores = {name: _cached_score(model, sha, run_dir, name, path, test, job["n_points"])
               for name, (path, test) in job["score"].items()}
     keep = ("n_fit", "n_val", "epochs", "best_epoch", "stopped", "train_seconds", "init_from_run", "init_freeze")
     return {"label": job["label"], "run_dir": job["run_dir"], "reused": reused, "scores": scores,
@@ -298,6 +336,7 @@ def _jobs(cfg, robots: dict, twins: dict, out: Path) -> tuple[list[dict], list[d
                     continue
                 src = out / "models" / f"twin_{tname}"
                 runs.append({**one, "label": f"{name} {t['label']} + fine-tuning N={n}", "start": t["label"],
+                             "source": str(src),
                              "overrides": [*tr.train_overrides, *tr.finetune_overrides, f"init.from_run={src}"],
                              "run_dir": str(out / "models" / f"{name}_{tname}_ft_n{n}")})
     return sources, runs
