@@ -50,7 +50,8 @@ class StandIn:
     """A robot: a twin config to simulate (``sim_config`` + ``robot_samples``) or a recording (``path``).
 
     ``calibrated_config`` (optional): a finished ``poe-calibrate`` output YAML to use instead of
-    calibrating here; ``calibrated_data`` (optional): the calibrated twin's dataset file.
+    calibrating here; ``calibrated_data`` (optional): the calibrated twin's dataset file;
+    ``calibrate: false``: no calibrated twin for this stand-in.
     """
 
     name: str
@@ -58,6 +59,7 @@ class StandIn:
     path: str | None = None
     calibrated_config: str | None = None
     calibrated_data: str | None = None
+    calibrate: bool = True
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name:
@@ -372,7 +374,7 @@ def _prepare(cfg, out: Path, progress: bool) -> tuple[dict, dict, dict]:
                                        tr.sim_workers, progress), "label": t.name, "standins": list(robots)}
              for t in tr.twins}
     if tr.calibration.enabled:
-        for s in tr.standins:
+        for s in (s for s in tr.standins if s.calibrate):
             path, info = _calibrated_twin(cfg, s, robots[s.name]["path"], out, progress)
             twins[f"calibrated_{s.name}"] = {"path": path, "label": "calibrated", "standins": [s.name]}
             calibrations[s.name] = info
