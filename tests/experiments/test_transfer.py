@@ -102,6 +102,10 @@ def test_tiny_grid_dispatches_and_scores_what_it_trained(tiny_files, tmp_path, c
     assert ft["init_from_run"] == str(out / "models" / "twin_calibrated_robot") and ft["n_fit"] + ft["n_val"] == 40
     assert set(res["targets"]["robot"]) >= {"reference", "zero-shot from the calibrated twin within 2x of robot-only"}
     assert "| robot-only |" in (out / "table.md").read_text()
+    comp = {(c["n"], c["b"]): c for c in res["comparisons"]}
+    assert set(comp) == {(None, "default"), (20, "default"), (40, "default")}
+    cal = next(p["values"] for p in res["per_sample"] if p["start"] == "calibrated" and p["n"] is None)
+    assert comp[(None, "default")]["difference"] == pytest.approx(np.mean(cal) - np.mean(want))
     # a second run reuses every model run
     assert evaluate.main(["--config", str(path), "--no-progress"]) == 0
     again = json.loads((out / "results.json").read_text())

@@ -83,6 +83,21 @@ def _targets(cfg, values: dict) -> dict:
     return out
 
 
+def _comparisons(cfg, values: dict) -> list[dict]:
+    """The calibrated twin against each other start at every N (zero-shot included): paired bootstrap
+    of the difference of means on the same test samples; "holds" = the calibrated start is lower."""
+    tr, out = cfg.transfer, []
+    for (standin, start, n), a in values.items():
+        if start != "calibrated":
+            continue
+        for (s2, other, n2), b in values.items():
+            if s2 == standin and n2 == n and other not in ("calibrated", "robot-only"):
+                res = paired_bootstrap(a, b, "mean", n_resamples=tr.bootstrap_resamples, seed=cfg.seed)
+                out.append({"standin": standin, "n": n, "a": "calibrated", "b": other, "difference": res.difference,
+                            "ci95": list(res.ci95), "verdict": verdict(res.ci95, "less")})
+    return out
+
+
 def _floors(cfg, robots: dict, rows: list[dict]) -> dict:
     """Per stand-in, the mean floor (the true shape in the model's representation) on its test split."""
     from ..data import PoeDataset
@@ -132,6 +147,12 @@ def transfer_markdown(results: dict) -> str:
                 continue
             ci = t["ratio_ci95"]
             lines.append(f"| {name} | {t['ratio']:.2f} [{ci[0]:.2f}, {ci[1]:.2f}] | {t['verdict']} |")
+        comp = [c for c in results.get("comparisons", []) if c["standin"] == s]
+        if comp:
+            lines += ["", "Calibrated twin against the other twins (difference of means, mm [95 %]; holds: the "
+                      "calibrated start is lower):", "", "| N | against | difference | verdict |", "|---|---|---|---|"]
+            lines += [f"| {'zero-shot' if c['n'] is None else c['n']} | {c['b']} twin | {c['difference']:+.2f} "
+                      f"[{c['ci95'][0]:+.2f}, {c['ci95'][1]:+.2f}] | {c['verdict']} |" for c in comp]
         lines.append("")
     return "\n".join(lines) + "\n"
 
@@ -182,6 +203,7 @@ def report(cfg, out: Path, robots: dict, twins: dict, calibrations: dict, jobs: 
                "twins": {k: {"path": str(t["path"]), "label": t["label"], "standins": t["standins"]}
                          for k, t in twins.items()},
                "calibrations": calibrations, "rows": rows, "targets": _targets(cfg, values),
+               "comparisons": _comparisons(cfg, values),
                "floors": _floors(cfg, robots, rows) if cfg.transfer.floors else {},
                "bootstrap_resamples": cfg.transfer.bootstrap_resamples, "bootstrap_seed": cfg.seed, "timing": timing,
                "per_sample": [{"standin": k[0], "start": k[1], "n": k[2], "values": v.tolist()}
