@@ -221,7 +221,8 @@ def _calibrated_twin(cfg, standin: StandIn, robot: Path, out: Path, progress: bo
     info: dict = {"max_samples": step.max_samples, "overrides": list(step.overrides), "config": step.config}
     yaml_path = Path(standin.calibrated_config) if standin.calibrated_config else None
     if yaml_path is None:
-        ccfg = load_config(CalibrateConfig, step.config, [*step.overrides, f"max_samples={step.max_samples}"])
+        workers = [] if tr.sim_workers is None else [f"workers={tr.sim_workers}"]
+        ccfg = load_config(CalibrateConfig, step.config, [*workers, *step.overrides, f"max_samples={step.max_samples}"])
         cal_dir = out / standin.name / "calibration"
         stamp = {"config": config_hash(ccfg, length=64), "recording": file_sha256(robot)}
         done = cal_dir / "stamp.json"
