@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     from ..hardware.microphones import DuplexAudio
     from ..models import load
 
-    try:
+    def run():
         model = load(cfg.run)
         if getattr(model.input, "kind", "") != "audio":
             raise ValueError(f"{cfg.run}: {type(model).__name__} does not take audio input; poe-live needs an "
@@ -138,12 +138,21 @@ def main(argv: list[str] | None = None) -> int:
             needs = model.input.config.kind if model.input.needs_reference else ""
             factory = replay_factory(args.replay, cfg.audio.input_channels, cfg.audio.channel_map,
                                      cfg.audio.reference_channels, require_reference=needs)
-        stats = run_live(cfg, model, audio=DuplexAudio(cfg.audio, stream_factory=factory))
+        return run_live(cfg, model, audio=DuplexAudio(cfg.audio, stream_factory=factory))
+
+    return _run_reported(run, args.verbose)
+
+
+def _run_reported(run, verbose: bool) -> int:
+    """Exit status of ``run()`` (returns live stats): 0 with its summary logged, 130 on Ctrl-C, 1 on
+    an error (one line; the traceback with ``-v``)."""
+    try:
+        stats = run()
     except KeyboardInterrupt:
         return 130
     except Exception as exc:
         logger.error("poe-live failed: %s", exc)
-        if args.verbose:
+        if verbose:
             raise
         return 1
     logger.info("poe-live: %s", stats.summary())
@@ -198,23 +207,17 @@ def _gripper_main(args) -> int:
     except (OSError, ValueError) as exc:
         print(f"poe-live: {exc}", file=sys.stderr)
         return 2
-    try:
+
+    def run():
         factory = None
         if args.replay:
             logger.warning("REPLAY: audio comes from gripper dataset %s (a FAKE stream), not from the arrays",
                            args.replay)
             factory = gripper_replay_factory(args.replay, cfg.audio)
             cfg.audio.output_devices = ()
-        stats = run_gripper_live(cfg, audio=GripperAudio(cfg.audio, stream_factory=factory))
-    except KeyboardInterrupt:
-        return 130
-    except Exception as exc:
-        logger.error("poe-live failed: %s", exc)
-        if args.verbose:
-            raise
-        return 1
-    logger.info("poe-live: %s", stats.summary())
-    return 0
+        return run_gripper_live(cfg, audio=GripperAudio(cfg.audio, stream_factory=factory))
+
+    return _run_reported(run, args.verbose)
 
 
 if __name__ == "__main__":  # pragma: no cover
