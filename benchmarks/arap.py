@@ -141,6 +141,7 @@ def kernel_floor(V, F, ids, repeats, iters=50, lam=5e-4):
     plus ``iters`` times one iteration's unavoidable work, the two sparse products (right-hand
     sides ``B @ R`` and local-step matrices ``G @ X``), the solve with 3 right-hand sides and the
     rotation fit of the ``n`` cells (no energy, no acceleration, no start-up)."""
+    from poe.arap.operators import sparse_times_rows
     from poe.arap.polar import RotationFitter
 
     with warnings.catch_warnings():
@@ -148,17 +149,18 @@ def kernel_floor(V, F, ids, repeats, iters=50, lam=5e-4):
         solver = SmoothedARAP(V, F, ids, lam=lam)
         setup = interleaved({"s": lambda: SmoothedARAP(V, F, ids, lam=lam)}, repeats)["s"].min()
     ops, n, nf = solver.operators, solver.n, solver.operators.nf
-    X = ops.new_buffer()
-    X[:n] = ops.rest
-    ops.rotations_view(X)[...] = np.eye(3)[:, :, None]
+    # the single-frame path's own kernels: the buffer held by rows, one csr_matvec per coordinate
+    XT = np.zeros((3, ops.new_buffer().shape[0]))
+    XT[:, :n] = ops.rest.T
+    XT[:, n:].reshape(3, 3, n)[...] = np.eye(3)[:, :, None]
     fitter = RotationFitter(n)
-    M = ops.local_view(solver.local_operator @ X).copy()
+    M = sparse_times_rows(solver.local_operator, XT).reshape(3, 3, n).copy()
     b = np.zeros((nf, 3))
 
     def one_iteration():
-        ops.B @ X[n:]
+        sparse_times_rows(ops.B, XT[:, n:])
         solver.solve_free(b)
-        solver.local_operator @ X
+        sparse_times_rows(solver.local_operator, XT)
         fitter.fit(M)
 
     per_iter = interleaved({"i": lambda: [one_iteration() for _ in range(10)]}, repeats)["i"].min() / 10
