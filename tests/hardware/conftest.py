@@ -7,6 +7,29 @@ import pytest
 from poe.hardware.emulator import ServoEmulator
 
 
+def train_tiny_poem(directory, finger, *, clip_s: float | None = None):
+    """A POE-M trained for two epochs on a 16-sample synthetic dataset in ``directory`` (the live
+    loop only needs a real model); ``clip_s``: clips and feature windows of that length (default:
+    the synthetic dataset's and the features' own)."""
+    from poe.data import PoeDataset
+    from poe.models import POEM, RunConfig, TrainConfig
+
+    from ..conftest import make_synthetic_dataset
+
+    path = directory / "synthetic.h5"
+    clip = {} if clip_s is None else {"n_clip": int(round(clip_s * 16000))}
+    make_synthetic_dataset(path, finger, n=16, **clip)
+    cfg = RunConfig(model="poem", train=TrainConfig(epochs=2, progress=False, device="cpu", val_chamfer=False))
+    cfg.poem.eval_anchors = 2
+    cfg.poem.anchor_iters = 10
+    if clip_s is not None:
+        cfg.features.clip_s = clip_s
+    with PoeDataset(path) as ds:
+        model = POEM(cfg, ds.finger)
+        model.fit(ds, ds.split["train"][:8], ds.split["train"][8:])
+    return model
+
+
 @pytest.fixture
 def emulator():
     """Two XC330 servos (ids 1, 2) at 2048 on a pty, served by a child process."""

@@ -8,7 +8,9 @@ import pytest
 from poe.hardware.config import AudioConfig, LiveConfig
 from poe.hardware.live import FrameWriter, run_live
 from poe.hardware.microphones import DuplexAudio, ReplayStream
-from poe.models import POEM, Proprioceptor, RunConfig, ShapeStream, TrainConfig
+from poe.models import Proprioceptor, RunConfig, ShapeStream, TrainConfig
+
+from .conftest import train_tiny_poem
 
 # a hung device must fail the test, not the CI run
 pytestmark = pytest.mark.timeout(120)
@@ -26,19 +28,7 @@ def recording(seconds=4.0, sr=16000, seed=0):
 @pytest.fixture(scope="module")
 def poem(tmp_path_factory, finger):
     """A POE-M trained for two epochs on a small synthetic dataset (the live loop only needs a real model)."""
-    from poe.data import PoeDataset
-
-    from ..conftest import make_synthetic_dataset
-
-    path = tmp_path_factory.mktemp("live") / "synthetic.h5"
-    make_synthetic_dataset(path, finger, n=16)
-    cfg = RunConfig(model="poem", train=TrainConfig(epochs=2, progress=False, device="cpu", val_chamfer=False))
-    cfg.poem.eval_anchors = 2
-    cfg.poem.anchor_iters = 10
-    with PoeDataset(path) as ds:
-        model = POEM(cfg, ds.finger)
-        model.fit(ds, ds.split["train"][:8], ds.split["train"][8:])
-    return model
+    return train_tiny_poem(tmp_path_factory.mktemp("live"), finger)
 
 
 def test_live_on_recorded_stream_keeps_up_with_the_windows(tmp_path, poem, finger):

@@ -12,7 +12,8 @@ from poe.data.stream import StreamData, write_stream
 from poe.hardware.config import AudioConfig, LiveConfig
 from poe.hardware.live import run_live
 from poe.hardware.microphones import DuplexAudio
-from poe.models import POEM, RunConfig, TrainConfig
+
+from .conftest import train_tiny_poem
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -34,20 +35,7 @@ def stream_file(tmp_path_factory, finger):
 
 @pytest.fixture(scope="module")
 def poem(tmp_path_factory, finger):
-    from poe.data import PoeDataset
-
-    from ..conftest import make_synthetic_dataset
-
-    path = tmp_path_factory.mktemp("live") / "synthetic.h5"
-    make_synthetic_dataset(path, finger, n=16, n_clip=800)          # 50 ms windows
-    cfg = RunConfig(model="poem", train=TrainConfig(epochs=2, progress=False, device="cpu", val_chamfer=False))
-    cfg.poem.eval_anchors = 2
-    cfg.poem.anchor_iters = 10
-    cfg.features.clip_s = 0.05
-    with PoeDataset(path) as ds:
-        model = POEM(cfg, ds.finger)
-        model.fit(ds, ds.split["train"][:8], ds.split["train"][8:])
-    return model
+    return train_tiny_poem(tmp_path_factory.mktemp("live"), finger, clip_s=0.05)   # 50 ms windows
 
 
 def _first_frames(factory, n):
