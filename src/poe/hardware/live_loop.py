@@ -271,12 +271,19 @@ class _LiveLoop:
         cpu = {**self.cpu, **self.shapes.cpu_s}
         return {k: 1000 * cpu[k] / n for k in CPU_STAGES if cpu[k] > 0 or k in ("features", "keypoints", "arap")}
 
-    def report(self) -> None:
+    def _update_stats(self) -> LiveStats:
+        """The running numbers (duration, latencies, CPU per stage, overflows) into :attr:`stats`."""
         stats = self.stats
-        stats.duration_s, stats.latency_ms = self.t_last - self.t_first, _latency(self.timings)
+        if self.t_first is not None:
+            stats.duration_s = self.t_last - self.t_first
+        stats.latency_ms = _latency(self.timings)
         stats.newest_to_mesh_ms = self._newest_to_mesh()
         stats.cpu_ms = self._cpu_ms()
         stats.overflows = self.audio.input_overflows
+        return stats
+
+    def report(self) -> None:
+        stats = self._update_stats()
         stats.mic_health = _clip_health(self.shapes.proprioceptor, self.recent, stats.mic_health)
         logger.info("live: %s", stats.summary())
         if self.on_report is not None:
@@ -290,13 +297,7 @@ class _LiveLoop:
 
     def finish(self) -> LiveStats:
         self.restore()
-        if self.t_first is not None:
-            self.stats.duration_s = self.t_last - self.t_first
-        self.stats.latency_ms = _latency(self.timings)
-        self.stats.newest_to_mesh_ms = self._newest_to_mesh()
-        self.stats.cpu_ms = self._cpu_ms()
-        self.stats.overflows = self.audio.input_overflows
-        return self.stats
+        return self._update_stats()
 
 
 def _lean_runtime():
