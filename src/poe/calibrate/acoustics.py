@@ -27,7 +27,8 @@ from ..sim.streams import ACOUSTIC_STREAMS, trajectory_streams
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["band_frequencies", "recorded_spectra", "twin_spectra", "signal_bins", "fit_device", "device_db"]
+__all__ = ["band_frequencies", "recorded_spectra", "twin_spectra", "signal_bins", "fit_device", "device_db",
+           "DeviceModel"]
 
 _FRONT = {"n_fft": 168, "hop_length": 84, "window": ("tukey", 0.25)}
 
@@ -57,7 +58,7 @@ def twin_spectra(cfg: SimConfig, finger, surfaces: np.ndarray, trajectory: np.nd
     the config's trajectory streams (the recording's own drive is unknown; a chirp is the same).
     """
     ac = dataclasses.replace(cfg.acoustics, mic_gain_db=(0.0,) * finger.n_mics,
-                             mic_ripple_db=((0.0,) * 6,) * finger.n_mics)
+                             mic_ripple_db=((0.0,) * 6,) * finger.n_mics, speaker_response_db=None)
     acoustic = AcousticModel(finger, ac, seed=cfg.seed)
     out, current, rngs = [], None, None
     for V, tid, T in zip(surfaces, trajectory, tensions):
@@ -116,3 +117,71 @@ def fit_device(d: np.ndarray, freqs: np.ndarray, ripple: bool = True, bins: np.n
 
     return {"gain": gain, "ripple": rip, "rms_before": rms(d), "rms_after": rms(e),
             "spread": np.array([e[:, k, bins[k]].std(axis=0).mean() for k in range(m)]), "bins": bins}
+
+
+class DeviceModel:
+    """The closed-form part of the acoustic fit: per-mic gain, ripple and a common speaker response.
+
+    ``d[i, m, f] ~ g_m + B(f)^T c_m + B(f)^T s`` over the bins ``bins`` (m, f) bool, ``B`` the ripple
+    basis (6, f) (no constant term, so the level stays the gains'). A speaker curve common to all
+    mics is exactly the mean of the per-mic ripples: with both, the gauge ``sum_m c_m = 0`` fixes
+    it (the speaker response is what the mics share, each ripple the mic's own deviation). Linear
+    in ``d``: :meth:`coefficients` is one matrix product (the pseudo-inverse of the design on the
+    sample mean), :meth:`residual` the projection that the nonlinear fit's residual uses.
+    """
+
+    def __init__(self, freqs: np.ndarray, bins: np.ndarray, ripple: bool = True, speaker: bool = False):
+        bins = np.asarray(bins, bool)
+        m, nf = bins.shape
+        if nf != len(freqs):
+            raise ValueError(f"bins: expected shape (m, {len(freqs)}), got {bins.shape}")
+        B = AcousticModel.ripple_basis(freqs).T                              # (f, 6)
+        self.m, self.ripple, self.speaker, self.bins = m, bool(ripple), bool(speaker), bins
+        n_full = m + 6 * m * self.ripple + 6 * self.speaker
+        G = np.zeros((m, nf, n_full))
+        for k in range(m):
+            G[k, :, k] = 1.0
+            if self.ripple:
+                G[k, :, m + 6 * k:m + 6 * k + 6] = B
+        if self.speaker:
+            G[:, :, n_full - 6:] = B[None]
+        T = np.eye(n_full)
+        if self.ripple and self.speaker:                                     # gauge: the last mic's ripple = -sum of the others'
+            last = slice(m + 6 * (m - 1), m + 6 * m)
+            T[last, m:m + 6 * (m - 1)] = -np.tile(np.eye(6), (1, m - 1))
+            T = np.delete(T, np.arange(last.start, last.stop), axis=1)
+        self.G, self.T = G, T
+        X = np.concatenate([G[k][bins[k]] @ T for k in range(m)])
+        per_mic = 1 + 6 * self.ripple
+        for k in range(m):
+            if bins[k].sum() < per_mic:
+                raise ValueError(f"mic{k + 1}: {int(bins[k].sum())} usable bins, fewer than the {per_mic} unknowns")
+        if np.linalg.matrix_rank(X) < X.shape[1]:
+            raise ValueError(f"device model: the design has rank {np.linalg.matrix_rank(X)} < {X.shape[1]} unknowns")
+        self.X = X
+        self._pinv = np.linalg.pinv(X)
+
+    def coefficients(self, d: np.ndarray) -> np.ndarray:
+        """All coefficients (gain m, ripple 6m if fitted, speaker 6 if fitted) from ``d`` (n, m, f) dB."""
+        mean = np.asarray(d, float).mean(axis=0)
+        y = np.concatenate([mean[k, self.bins[k]] for k in range(self.m)])
+        return self.T @ (self._pinv @ y)
+
+    def device(self, coef: np.ndarray) -> np.ndarray:
+        """The device's dB (m, f) of coefficients ``coef``."""
+        return np.einsum("kfc,c->kf", self.G, coef)
+
+    def residual(self, d: np.ndarray) -> np.ndarray:
+        """``d`` (n, m, f) minus its closed-form device fit (linear in ``d``)."""
+        return np.asarray(d, float) - self.device(self.coefficients(d))[None]
+
+    def unpack(self, coef: np.ndarray) -> dict:
+        """``gain`` (m,), ``ripple`` (m, 6) (zeros if not fitted), ``speaker`` (6,) or None."""
+        m = self.m
+        rip = coef[m:m + 6 * m].reshape(m, 6) if self.ripple else np.zeros((m, 6))
+        return {"gain": coef[:m], "ripple": rip, "speaker": coef[-6:] if self.speaker else None}
+
+    def covariance(self, residual_variance: float, n_samples: int) -> np.ndarray:
+        """Covariance of :meth:`coefficients` for i.i.d. per-(sample, bin) errors: ``s^2 T (n X^T X)^-1 T^T``."""
+        cov = float(residual_variance) * np.linalg.inv(self.X.T @ self.X) / max(int(n_samples), 1)
+        return self.T @ cov @ self.T.T

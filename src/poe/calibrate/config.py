@@ -44,8 +44,24 @@ class AcousticFitConfig:
     fmin: float = 200.0            # Hz: band of bins compared (the speaker's and the codec's pass band)
     fmax: float = 7000.0
     max_noise_excess_db: float = 0.5   # bins compared: where the twin's noise adds at most this (signal-dominated)
+    # the nonlinear acoustic parameters (mic heights, duct / wall loss, structure level, temperature):
+    # scipy.optimize.least_squares at the simulated shapes, on at most nonlinear_samples compared samples
+    nonlinear_samples: int | None = 40
+    max_nfev: int = 30             # residual evaluations (renders of those samples); + p per Jacobian
+    diff_step: float = 0.02        # finite-difference step, share of each bound range
+    loss: Literal["linear", "soft_l1"] = "linear"
+    f_scale: float = 3.0           # dB, where soft_l1 turns linear
+    xtol: float = 1e-3
+    ftol: float = 1e-4
 
     def __post_init__(self) -> None:
+        if self.nonlinear_samples is not None:
+            check_int("acoustics.nonlinear_samples", self.nonlinear_samples, minimum=1)
+        check_int("acoustics.max_nfev", self.max_nfev, minimum=1)
+        for name in ("diff_step", "f_scale", "xtol", "ftol"):
+            check_float(f"acoustics.{name}", getattr(self, name), minimum=0.0)
+        if self.loss not in ("linear", "soft_l1"):
+            raise ValueError(f"acoustics.loss: expected 'linear' or 'soft_l1', got {self.loss!r}")
         check_float("acoustics.fmin", self.fmin, minimum=0.0, strict=False)
         if not self.fmax > self.fmin:
             raise ValueError(f"acoustics.fmax: expected > fmin = {self.fmin}, got {self.fmax}")
@@ -61,7 +77,8 @@ class CalibrateConfig:
         SimConfig YAML of the twin to start from (its values are the starting point; its name and
         seed name the calibrated twin's). Never the stand-in's own config.
     parameters : list of str
-        Mechanical parameters to fit (:data:`poe.calibrate.parameters.PARAMETERS`).
+        Parameters to fit (:data:`poe.calibrate.parameters.PARAMETERS`): mechanical ones (FEM) and
+        acoustic ones (no FEM; per-mic gain and ripple are fitted whenever ``acoustics.enabled``).
     bounds : dict
         ``{name: [lo, hi]}`` replacing a parameter's default bounds (checked against its physical range).
     max_samples : int or None
@@ -103,4 +120,7 @@ class CalibrateConfig:
             raise ValueError(f"backend: expected 'process' or 'ray', got {self.backend!r}")
         from .parameters import resolve_parameters
 
-        resolve_parameters(self.parameters, self.bounds)   # raises on unknown names and bad bounds
+        params = resolve_parameters(self.parameters, self.bounds)   # raises on unknown names and bad bounds
+        acoustic = [p.name for p in params if p.stage == "acoustics"]
+        if acoustic and not self.acoustics.enabled:
+            raise ValueError(f"parameters {acoustic} need the acoustic stage, but acoustics.enabled is false")

@@ -2,8 +2,9 @@
 
 Each :class:`Parameter` names a field of :class:`poe.sim.SimConfig` (dotted, with ``[k]`` for one
 entry of a per-tendon / per-microphone tuple), its unit, its bounds and its stage: ``"mechanics"``
-(needs FEM solves, fitted by :mod:`poe.calibrate.mechanics`) or ``"acoustics"`` (linear in dB,
-fitted in closed form by :mod:`poe.calibrate.acoustics`). The bounds are argued in
+(needs FEM solves, fitted by :mod:`poe.calibrate.mechanics`) or ``"acoustics"`` (no FEM: those
+``linear`` in dB fitted in closed form by :mod:`poe.calibrate.acoustics`, the others by bounded
+least squares at the simulated shapes, :mod:`poe.calibrate.acoustic_fit`). The bounds are argued in
 docs/calibration.md ("Parameters and bounds").
 """
 
@@ -36,6 +37,7 @@ class Parameter:
     bounds: tuple[float, float]
     hard: tuple[float, float]
     stage: str = "mechanics"
+    linear: bool = False           # acoustics: linear in dB (closed form), else bounded least squares
 
     @property
     def span(self) -> float:
@@ -47,6 +49,12 @@ def _tendons(n: int = 4) -> dict[str, Parameter]:
                                                    (-1.5, 0.5), (-5.0, 5.0)) for k in range(n)}
 
 
+def _mics(n: int = 6) -> dict[str, Parameter]:
+    return {f"acoustics.mic_height_offset[{k}]": Parameter(f"acoustics.mic_height_offset[{k}]",
+                                                          f"acoustics.mic_height_offset[{k}]", "mm", (-5.0, 5.0),
+                                                          (-15.0, 15.0), stage="acoustics") for k in range(n)}
+
+
 #: name -> Parameter: the default bounds (docs/calibration.md argues each)
 PARAMETERS: dict[str, Parameter] = {
     "fem.youngs_modulus": Parameter("fem.youngs_modulus", "fem.youngs_modulus", "MPa", (0.30, 0.80), (1e-3, 50.0)),
@@ -56,10 +64,25 @@ PARAMETERS: dict[str, Parameter] = {
     **_tendons(),
     # acoustics, linear in dB: fitted in closed form, the bounds only clip and flag
     "acoustics.mic_gain_db": Parameter("acoustics.mic_gain_db", "acoustics.mic_gain_db", "dB", (-10.0, 10.0),
-                                       (-40.0, 40.0), stage="acoustics"),
+                                       (-40.0, 40.0), stage="acoustics", linear=True),
     "acoustics.mic_ripple_db": Parameter("acoustics.mic_ripple_db", "acoustics.mic_ripple_db", "dB", (-4.0, 4.0),
-                                         (-20.0, 20.0), stage="acoustics"),
+                                         (-20.0, 20.0), stage="acoustics", linear=True),
+    "acoustics.speaker_response_db": Parameter("acoustics.speaker_response_db", "acoustics.speaker_response_db", "dB",
+                                               (-6.0, 6.0), (-30.0, 30.0), stage="acoustics", linear=True),
+    # acoustics, nonlinear: bounded least squares at the simulated shapes, no FEM (poe.calibrate.acoustic_fit)
+    **_mics(),
+    "acoustics.duct_loss": Parameter("acoustics.duct_loss", "acoustics.duct_loss", "x Kirchhoff", (0.7, 4.0),
+                                     (0.0, 20.0), stage="acoustics"),
+    "acoustics.wall_loss": Parameter("acoustics.wall_loss", "acoustics.wall_loss", "1/mm", (0.02, 0.25), (0.0, 2.0),
+                                     stage="acoustics"),
+    "acoustics.structure_level": Parameter("acoustics.structure_level", "acoustics.structure_level", "-", (0.05, 0.8),
+                                           (0.0, 5.0), stage="acoustics"),
+    "acoustics.temperature": Parameter("acoustics.temperature", "acoustics.temperature", "deg C", (15.0, 32.0),
+                                       (-20.0, 60.0), stage="acoustics"),
 }
+
+#: names that expand to one parameter per entry (``name[k]``)
+_EXPANDED = ("servo.tendon_offsets", "acoustics.mic_height_offset")
 
 _INDEXED = re.compile(r"^(?P<base>[a-z_.]+)\[(?P<k>\d+)\]$")
 
@@ -67,14 +90,14 @@ _INDEXED = re.compile(r"^(?P<base>[a-z_.]+)\[(?P<k>\d+)\]$")
 def resolve_parameters(names, bounds: dict | None = None) -> list[Parameter]:
     """The :class:`Parameter` of each name in ``names`` with ``bounds`` overrides ``{name: [lo, hi]}``.
 
-    ``"servo.tendon_offsets"`` expands to its four tendons. Raises ValueError on an unknown name, a
+    ``"servo.tendon_offsets"`` expands to its four tendons, ``"acoustics.mic_height_offset"`` to its six mics. Raises ValueError on an unknown name, a
     duplicate, bounds that are not ``lo < hi`` or that leave the parameter's physical range.
     """
     if isinstance(names, str) or not all(isinstance(n, str) for n in names):
         raise TypeError(f"parameters: expected a list of names, got {names!r}")
     expanded: list[str] = []
     for n in names:
-        expanded += [k for k in PARAMETERS if k.startswith(n + "[")] if n == "servo.tendon_offsets" else [n]
+        expanded += [k for k in PARAMETERS if k.startswith(n + "[")] if n in _EXPANDED else [n]
     unknown = [n for n in expanded if n not in PARAMETERS]
     if unknown:
         raise ValueError(f"unknown calibration parameter(s) {unknown}; known: {', '.join(PARAMETERS)}")

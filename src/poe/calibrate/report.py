@@ -44,6 +44,47 @@ def _mechanics_rows(mech: dict | None) -> list[dict]:
     return rows
 
 
+def _acoustic_extra(acoustic: dict) -> dict:
+    """The acoustic stage's additions: speaker response, closed-form Fisher sds, the nonlinear fit's rows."""
+    out = {k: acoustic[k] for k in ("speaker", "rms_linear_only", "gain_fisher_sd", "ripple_fisher_sd",
+                                    "speaker_fisher_sd", "speaker_identifiable") if acoustic.get(k) is not None}
+    nl = acoustic.get("nonlinear")
+    if nl is not None:
+        ident, known = nl["identifiability"], nl["identifiability_known_device"]
+        out["nonlinear"] = {"n_renders": nl["n_renders"], "n_samples": nl["n_samples"], "cost_start": nl["cost_start"],
+                            "cost": nl["cost"], "message": nl["message"], "identifiability": ident,
+                            "identifiability_known_device": known}
+        out["parameters"] = [{"name": p.name, "unit": p.unit, "bounds": list(p.bounds), "start": nl["start"][k],
+                              "estimate": nl["estimate"][k], "fisher_sd": ident["sd_scaled"][k] * p.span,
+                              "halfwidth95": 1.96 * ident["sd_scaled"][k] * p.span,
+                              "halfwidth95_known_device": 1.96 * known["sd_scaled"][k] * p.span,
+                              "identifiable": ident["identifiable"][k],
+                              "at_bound": bool(min(nl["u"][k], 1 - nl["u"][k]) < 1e-3)}
+                             for k, p in enumerate(nl["params"])]
+    return out
+
+
+def _acoustic_md(a: dict) -> list[str]:
+    lines = []
+    if a.get("speaker") is not None:
+        lines += ["Speaker response (dB on the ripple basis c1, s1, c2, s2, c3, s3; gauge: the mics' ripples sum "
+                  f"to 0): {', '.join(f'{v:+.2f}' for v in a['speaker'])}.", ""]
+    if "parameters" in a:
+        nl = a["nonlinear"]
+        lines += [f"Acoustic parameters (bounded least squares, {nl['n_renders']} renders of {nl['n_samples']} "
+                  f"samples, no FEM; Jacobian rank {nl['identifiability']['rank']} of "
+                  f"{nl['identifiability']['n_parameters']} with gains / ripple / speaker free):", "",
+                  "| parameter | bounds | start | estimate | 95 % half-width (Fisher) | same, device known | identifiable |",
+                  "|---|---|---|---|---|---|---|"]
+        for p in a["parameters"]:
+            lines.append(f"| {p['name']} ({p['unit']}) | [{p['bounds'][0]:g}, {p['bounds'][1]:g}] | {p['start']:.3g} | "
+                         f"{p['estimate']:.3g}{' (at bound)' if p['at_bound'] else ''} | {p['halfwidth95']:.2g} | "
+                         f"{p['halfwidth95_known_device']:.2g} | {'yes' if p['identifiable'] else 'no'} |")
+        lines += ["", "RMS residual per mic with the closed form alone at the start values: "
+                  + ", ".join(f"{v:.2f}" for v in a["rms_linear_only"]) + " dB.", ""]
+    return lines
+
+
 def _results(config, data, base, calibrated, mech, acoustic, summary, left, timing) -> dict:
     res = {"data": str(data), "base": config.base, "calibrated_config": f"{config.name}.yaml",
            "calibrate_config": config_to_dict(config), "samples": left, "timing": timing,
@@ -59,6 +100,7 @@ def _results(config, data, base, calibrated, mech, acoustic, summary, left, timi
     if acoustic is not None:
         res["acoustics"] = {k: acoustic[k] for k in ("gain", "ripple", "rms_base", "rms_before", "rms_after", "spread", "n_bins")}
         res["acoustics"]["band_hz"] = [float(acoustic["freqs"][0]), float(acoustic["freqs"][-1])]
+        res["acoustics"].update(_acoustic_extra(acoustic))
     return _jsonable(res)
 
 
@@ -96,6 +138,7 @@ def _report_md(res: dict) -> str:
             lines.append(f"| mic{m + 1} | {a['gain'][m]:+.2f} | {a['n_bins'][m]} | {a['rms_base'][m]:.2f} | {a['rms_before'][m]:.2f} | "
                          f"{a['rms_after'][m]:.2f} | {a['spread'][m]:.2f} |")
         lines.append("")
+        lines += _acoustic_md(a)
     if "noise" in res:
         n, s, t = res["noise"]["levels"], res["noise"]["feature_snr"], res["noise"]["calibrated_twin_feature_snr"]
         lines += [f"Noise model (repeatability recording): self-noise {n['self_noise']:.4g}, room noise "
@@ -104,8 +147,8 @@ def _report_md(res: dict) -> str:
                   f"{s['snr']:.2f}, calibrated twin {t['snr']:.2f}.", ""]
     else:
         lines += ["Noise model not fitted (no repeatability recording given): the base twin's levels are kept.", ""]
-    lines += ["Not fitted here: microphone positions, wall coupling, structure-borne level, speaker response, "
-              "temperature drift, camera extrinsics (docs/calibration.md).", ""]
+    lines += ["Never fitted: the temperature drift, the camera extrinsics (docs/calibration.md); the acoustic "
+              "parameters only where the config's `parameters` names them.", ""]
     return "\n".join(lines)
 
 

@@ -5,8 +5,9 @@
 2. Mechanics (:mod:`poe.calibrate.mechanics`): FEM replays of the recording's servo sequence,
    bounded least squares against its markers and clouds; outliers flagged after the fit;
    identifiability (Jacobian rank, local Fisher) and a bootstrap over trajectories.
-3. Acoustics at the calibrated shapes (:mod:`poe.calibrate.acoustics`): per-mic gain and ripple in
-   closed form.
+3. Acoustics at the calibrated shapes (:mod:`poe.calibrate.acoustic_fit`): per-mic gain, ripple and
+   speaker response in closed form, mic heights, duct / wall loss, structure level and temperature
+   by bounded least squares (no FEM).
 4. The calibrated :class:`poe.sim.SimConfig` (YAML), ``results.json``, ``report.md``, figures
    (:mod:`poe.calibrate.report`).
 
@@ -25,9 +26,8 @@ import numpy as np
 
 from ..config import load_config
 from ..data import PoeDataset
-from ..sim.acoustics import AcousticModel
 from ..sim.config import SimConfig
-from .acoustics import band_frequencies, device_db, fit_device, recorded_spectra, signal_bins, twin_spectra
+from .acoustic_fit import acoustic_stage
 from .config import CalibrateConfig
 from .mechanics import Observations, bootstrap_intervals, fit_mechanics, identifiability, per_sample_errors
 from .parameters import PARAMETERS, apply_parameters, parameter_values, resolve_parameters
@@ -110,23 +110,8 @@ def _mechanics(cfg: CalibrateConfig, base: SimConfig, obs: Observations, progres
 
 def _acoustics(cfg: CalibrateConfig, ds: PoeDataset, base: SimConfig, calibrated: SimConfig, surface: np.ndarray,
                tensions: np.ndarray, mask: np.ndarray) -> dict:
-    ac = cfg.acoustics
-    idx = np.flatnonzero(mask)
-    freqs = band_frequencies(ds.sr, ac.fmin, ac.fmax)
-    rec = recorded_spectra(ds, idx, ac.fmin, ac.fmax)
-    args = (ds.finger, surface[idx], np.asarray(ds.trajectory)[idx], tensions[idx], ds.n_clip, ac.fmin, ac.fmax)
-    sim = twin_spectra(calibrated, *args)
-    bins = signal_bins(sim, twin_spectra(calibrated, *args, noisy=True), ac.max_noise_excess_db)
-    d = rec - sim
-    fit = fit_device(d, freqs, ripple=ac.ripple, bins=bins)
-    prior = AcousticModel(ds.finger, base.acoustics, seed=base.seed)
-    e0 = d - device_db(prior.gain_db, prior._ripple.reshape(len(prior.gain_db), 6), freqs)[None]
-    fit["rms_base"] = np.array([np.sqrt(np.mean(e0[:, k, bins[k]] ** 2)) for k in range(len(bins))])
-    fit["n_bins"] = bins.sum(axis=1)
-    fit["freqs"] = freqs
-    fit["mean_residual_before"] = e0.mean(axis=0)
-    fit["mean_residual_after"] = (d - device_db(fit["gain"], fit["ripple"], freqs)[None]).mean(axis=0)
-    return fit
+    """Stage 3 (:func:`poe.calibrate.acoustic_fit.acoustic_stage`); its ``config`` has the fitted values stated."""
+    return acoustic_stage(cfg, ds, base, calibrated, surface, tensions, mask)
 
 
 def _noise(config: CalibrateConfig, calibrated: SimConfig) -> dict:
@@ -179,9 +164,7 @@ def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) 
         acoustic = None
         if config.acoustics.enabled:
             acoustic = _acoustics(config, ds, base, calibrated, after["surface"], after["tensions"], inliers)
-            calibrated = dataclasses.replace(calibrated, acoustics=dataclasses.replace(
-                calibrated.acoustics, mic_gain_db=tuple(float(v) for v in acoustic["gain"]),
-                mic_ripple_db=tuple(tuple(float(v) for v in row) for row in acoustic["ripple"])))
+            calibrated = acoustic.pop("config")
         noise = _noise(config, calibrated) if config.repeatability else None
         if noise is not None:
             scale = calibrated.acoustics.nuisance_scale or 1.0

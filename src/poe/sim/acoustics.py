@@ -273,7 +273,7 @@ class AcousticModel:
             lf = np.log2(np.maximum(f, 50.0) / 125.0)[None, :]   # constant below the microphones' roll-off
             ripple = sum(self._ripple[:, q, 0:1] * np.cos((q + 1) * lf) + self._ripple[:, q, 1:2] * np.sin((q + 1) * lf)
                          for q in range(3))
-            H = H * 10 ** ((self.gain_db[:, None] + ripple) / 20)
+            H = H * 10 ** ((self.gain_db[:, None] + ripple + self._speaker_db(f)) / 20)
         H = H * (speaker_volume_velocity(f_true, cfg.speaker_f0, cfg.speaker_q) * adc_response(f_true, cfg))[None, :]
         if self._scale is not None:
             H = H * self._scale
@@ -285,7 +285,13 @@ class AcousticModel:
         lf = np.log2(np.maximum(f, 50.0) / 125.0)[None, :]
         ripple = sum(self._ripple[:, q, 0:1] * np.cos((q + 1) * lf) + self._ripple[:, q, 1:2] * np.sin((q + 1) * lf)
                      for q in range(3))
-        return 10 ** ((self.gain_db[:, None] + ripple) / 20)
+        return 10 ** ((self.gain_db[:, None] + ripple + self._speaker_db(f)) / 20)
+
+    def _speaker_db(self, freqs: np.ndarray) -> np.ndarray | float:
+        """The opt-in speaker response (1, f) dB (``speaker_response_db`` on :meth:`ripple_basis`), or 0."""
+        if self.config.speaker_response_db is None:
+            return 0.0
+        return (np.asarray(self.config.speaker_response_db, dtype=float) @ self.ripple_basis(freqs))[None, :]
 
     def _reference_scale(self, rest_vertices: np.ndarray) -> float:
         f = np.fft.rfftfreq(2048, 1 / self.config.sr)

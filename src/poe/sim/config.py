@@ -265,6 +265,10 @@ class AcousticsConfig:
     # Opt-in physical difference (the out-of-family stand-in): each microphone sits this far (mm, one
     # per mic) above its nominal height along the wall; the file's finger keeps the nominal heights.
     mic_height_offset: tuple[float, ...] | None = _opt_in(None)
+    # Opt-in speaker response (a calibrated twin, docs/calibration.md "Acoustic parameters"): a smooth dB curve
+    # common to every microphone, [c1, s1, c2, s2, c3, s3] on the ripple basis (AcousticModel.ripple_basis, no
+    # constant term: the level is the gains'), applied with the device constants. None (default): none.
+    speaker_response_db: tuple[float, ...] | None = _opt_in(None)
 
     def __post_init__(self) -> None:
         for old, new in (("clip_seconds", "clip_s"), ("background_seconds", "background_s")):
@@ -286,6 +290,11 @@ class AcousticsConfig:
             if getattr(self, name) is not None:
                 setattr(self, name, tuple(float(v) for v in getattr(self, name)))
                 _check_optional_tuple(self, name)
+        if self.speaker_response_db is not None:
+            self.speaker_response_db = tuple(float(v) for v in self.speaker_response_db)
+            if len(self.speaker_response_db) != 6:
+                raise ValueError(f"AcousticsConfig.speaker_response_db: expected 6 values [c1, s1, c2, s2, c3, s3], "
+                                 f"got {len(self.speaker_response_db)}")
         if self.mic_ripple_db is not None:
             self.mic_ripple_db = tuple(tuple(float(v) for v in row) for row in self.mic_ripple_db)
             _check_optional_tuple(self, "mic_ripple_db", width=6)

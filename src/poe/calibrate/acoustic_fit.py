@@ -1,0 +1,231 @@
+"""Stage 3 in full: the acoustic parameters at the simulated shapes, no FEM.
+
+Two kinds of parameters (:data:`poe.calibrate.parameters.PARAMETERS`, stage ``"acoustics"``):
+
+- **linear in dB** (closed form, :class:`poe.calibrate.acoustics.DeviceModel`): per-mic gain and
+  ripple, the speaker response (a curve common to every mic, gauge ``sum_m ripple_m = 0``);
+- **nonlinear** (bounded least squares, ``scipy.optimize.least_squares``): the microphones' heights
+  along the wall (``acoustics.mic_height_offset[k]``), the duct's wall loss (``duct_loss``), the
+  wall coupling (``wall_loss``), the structure-borne level (``structure_level``) and the
+  temperature (``temperature``: the speed of sound). Each residual evaluation re-renders the
+  compared clips at the fixed simulated shapes (:func:`poe.calibrate.acoustics.twin_spectra`);
+  the linear part is projected out in closed form at every evaluation (variable projection), so
+  the optimiser only sees the nonlinear parameters and their Jacobian is the *marginal* one
+  (the gains, ripple and speaker curve free), the identifiability analysis' input.
+
+Identifiability: the same rule as the mechanics (:func:`poe.calibrate.mechanics.identifiability`):
+rank of the projected Jacobian in [0, 1]-scaled coordinates, ``cov = s^2 (J^T J)^+``, identifiable
+when the 95 % half-width is below 10 % of the bound range. The unprojected Jacobian gives the
+half-width with the device known (``halfwidth_known_device``): their ratio says how much a
+parameter is confounded with the closed-form part.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..sim.acoustics import AcousticModel
+from ..sim.config import SimConfig
+from .acoustics import DeviceModel, band_frequencies, device_db, recorded_spectra, signal_bins, twin_spectra
+from .parameters import Parameter, resolve_parameters
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["acoustic_values", "apply_acoustic", "fit_nonlinear", "fit_acoustics_at", "acoustic_stage"]
+
+_SPEAKER = "acoustics.speaker_response_db"
+
+
+def _field(p: Parameter) -> tuple[str, int | None]:
+    rest = p.path.partition(".")[2]
+    if "[" in rest:
+        return rest[:rest.index("[")], int(rest[rest.index("[") + 1:-1])
+    return rest, None
+
+
+def acoustic_values(cfg: SimConfig, params: list[Parameter]) -> np.ndarray:
+    """Current values (p,) of the nonlinear acoustic ``params`` in ``cfg`` (unset mic offsets: 0 mm)."""
+    out = []
+    for p in params:
+        name, k = _field(p)
+        v = getattr(cfg.acoustics, name)
+        out.append(0.0 if (k is not None and v is None) else float(v[k] if k is not None else v))
+    return np.asarray(out)
+
+
+def apply_acoustic(cfg: SimConfig, params: list[Parameter], values) -> SimConfig:
+    """A copy of ``cfg`` with the nonlinear acoustic ``params`` set to ``values`` (p,)."""
+    values = np.asarray(values, dtype=float)
+    if values.shape != (len(params),):
+        raise ValueError(f"values: expected shape ({len(params)},), got {values.shape}")
+    changes: dict = {}
+    offsets = list(cfg.acoustics.mic_height_offset or (0.0,) * cfg.finger.n_mics)
+    for p, v in zip(params, values):
+        if p.stage != "acoustics" or p.linear:
+            raise ValueError(f"apply_acoustic: {p.name} is not a nonlinear acoustic parameter")
+        name, k = _field(p)
+        if k is not None:
+            offsets[k] = float(v)
+            changes[name] = tuple(offsets)
+        else:
+            changes[name] = float(v)
+    return dataclasses.replace(cfg, acoustics=dataclasses.replace(cfg.acoustics, **changes))
+
+
+def _identifiability(J: np.ndarray, r: np.ndarray, rel_tol: float = 1e-3, share: float = 0.1) -> dict:
+    n, p = J.shape
+    _, s, Vt = np.linalg.svd(J, full_matrices=False)
+    keep = s > rel_tol * max(s[0], 1e-300)
+    null = Vt[~keep]
+    in_null = np.sum(null**2, axis=0) if len(null) else np.zeros(p)
+    s2 = float(r @ r) / max(n - p, 1)
+    sd = np.sqrt(np.maximum(np.diag(s2 * np.linalg.pinv(J.T @ J)), 0.0))
+    return {"singular_values": s.tolist(), "rank": int(keep.sum()), "n_parameters": p, "sd_scaled": sd.tolist(),
+            "null_weight": in_null.tolist(), "identifiable": ((in_null < 0.5) & (1.96 * sd < share)).tolist(),
+            "residual_variance": s2}
+
+
+def fit_nonlinear(cfg: SimConfig, params: list[Parameter], rec: np.ndarray, render, dev: DeviceModel, *,
+                  max_nfev: int = 30, diff_step: float = 0.02, loss: str = "linear", f_scale: float = 3.0,
+                  xtol: float = 1e-3, ftol: float = 1e-4) -> dict:
+    """Bounded least squares of the nonlinear acoustic ``params`` against ``rec`` (n, m, f) dB.
+
+    ``render(cfg) -> (n, m, f)`` dB is the twin's spectra at the fixed shapes; the residual is
+    ``dev.residual(rec - render(cfg))`` on ``dev.bins`` (the closed-form part projected out). In
+    [0, 1]-scaled coordinates over the bounds, from the values in ``cfg``. Returns ``estimate``
+    (p,), ``start``, ``u`` (scaled), ``n_renders``, ``cost_start`` / ``cost``, ``message``, the
+    projected and unprojected Jacobians' identifiability (``identifiability``,
+    ``identifiability_known_device``).
+    """
+    lo = np.array([p.bounds[0] for p in params])
+    span = np.array([p.span for p in params])
+    start = acoustic_values(cfg, params)
+    u0 = np.clip((start - lo) / span, 0.0, 1.0)
+    count = [0]
+
+    def raw(u):
+        count[0] += 1
+        return rec - render(apply_acoustic(cfg, params, lo + np.asarray(u) * span))
+
+    def resid(u):
+        return dev.residual(raw(u))[:, dev.bins].ravel()
+
+    r0 = resid(u0)
+    res = least_squares(resid, u0, bounds=(0.0, 1.0), diff_step=diff_step, loss=loss, f_scale=f_scale,
+                        max_nfev=max_nfev, xtol=xtol, ftol=ftol, method="trf")
+    d_hat = raw(res.x)
+    J_raw = np.empty((int(dev.bins.sum()) * rec.shape[0], len(params)))
+    J_proj = np.empty_like(J_raw)
+    for j in range(len(params)):                     # forward differences inward from the bounds
+        h = diff_step if res.x[j] + diff_step <= 1.0 else -diff_step
+        u = res.x.copy()
+        u[j] += h
+        dd = (raw(u) - d_hat) / h
+        J_raw[:, j] = dd[:, dev.bins].ravel()
+        J_proj[:, j] = dev.residual(dd)[:, dev.bins].ravel()
+    e = dev.residual(d_hat)[:, dev.bins].ravel()
+    ident = _identifiability(J_proj, e)
+    known = _identifiability(J_raw, e)           # the same residual, the device held at its fit
+    logger.info("acoustic fit: %d renders, cost %.4g -> %.4g (%s)", count[0], 0.5 * float(r0.ravel() @ r0.ravel()),
+                res.cost, res.message)
+    return {"params": params, "estimate": lo + res.x * span, "start": start, "u": res.x, "n_renders": count[0],
+            "cost_start": 0.5 * float(r0.ravel() @ r0.ravel()), "cost": float(res.cost), "message": str(res.message),
+            "identifiability": ident, "identifiability_known_device": known, "d": d_hat}
+
+
+def _rms(x: np.ndarray, bins: np.ndarray) -> np.ndarray:
+    return np.array([np.sqrt(np.mean(x[:, k, bins[k]] ** 2)) for k in range(len(bins))])
+
+
+def _linear_rows(dev: DeviceModel, coef: np.ndarray, e: np.ndarray, n: int, speaker_param: Parameter | None) -> dict:
+    """Fisher sds of the closed-form coefficients (i.i.d. residual errors) and the speaker rows."""
+    s2 = float(np.sum(e[:, dev.bins] ** 2)) / max(e.shape[0] * int(dev.bins.sum()) - dev.X.shape[1], 1)
+    sd = np.sqrt(np.maximum(np.diag(dev.covariance(s2, n)), 0.0))
+    out = {"gain_fisher_sd": sd[:dev.m], "residual_variance": s2}
+    if dev.ripple:
+        out["ripple_fisher_sd"] = sd[dev.m:dev.m + 6 * dev.m].reshape(dev.m, 6)
+    if speaker_param is not None:
+        out["speaker_fisher_sd"] = sd[-6:]
+        out["speaker_identifiable"] = (1.96 * sd[-6:] < 0.1 * speaker_param.span).tolist()
+    return out
+
+
+def fit_acoustics_at(fit_cfg, calibrated: SimConfig, params: list[Parameter], rec: np.ndarray, args: tuple,
+                     freqs: np.ndarray, prior: AcousticModel | None = None) -> dict:
+    """The acoustic fit at fixed shapes: ``params`` (acoustic stage) against ``rec`` (n, m, f) dB.
+
+    ``fit_cfg``: :class:`poe.calibrate.config.AcousticFitConfig`; ``args``: ``(finger, surfaces (n, v, 3),
+    trajectory (n,), tensions (n, t), n_clip, fmin, fmax)`` of :func:`twin_spectra`; ``prior``: the
+    base twin's acoustic model (its drawn device constants give ``rms_base``). Returns the closed-form
+    results (``gain``, ``ripple``, ``speaker``, RMS residuals per mic: ``rms_before`` no device,
+    ``rms_linear_only`` the closed form at the start values, ``rms_after``), ``nonlinear`` (the fit of
+    :func:`fit_nonlinear`, or None) and ``config``: ``calibrated`` with every fitted value stated.
+    """
+    nonlin = [p for p in params if not p.linear]
+    speaker = next((p for p in params if p.name == _SPEAKER), None)
+    sim0 = twin_spectra(calibrated, *args)
+    bins = signal_bins(sim0, twin_spectra(calibrated, *args, noisy=True), fit_cfg.max_noise_excess_db)
+    dev = DeviceModel(freqs, bins, ripple=fit_cfg.ripple, speaker=speaker is not None)
+    d0 = rec - sim0
+    out = {"freqs": freqs, "bins": bins, "n_bins": bins.sum(axis=1), "rms_linear_only": _rms(dev.residual(d0), bins),
+           "nonlinear": None}
+    cfg = calibrated
+    d = d0
+    if nonlin:
+        sub = _subset(len(rec), fit_cfg.nonlinear_samples)
+        sub_args = (args[0], args[1][sub], args[2][sub], args[3][sub], *args[4:])
+        dev_sub = dev if len(sub) == len(rec) else DeviceModel(freqs, bins, ripple=fit_cfg.ripple,
+                                                                speaker=speaker is not None)
+        nl = fit_nonlinear(calibrated, nonlin, rec[sub], lambda c: twin_spectra(c, *sub_args), dev_sub,
+                           max_nfev=fit_cfg.max_nfev, diff_step=fit_cfg.diff_step, loss=fit_cfg.loss,
+                           f_scale=fit_cfg.f_scale, xtol=fit_cfg.xtol, ftol=fit_cfg.ftol)
+        nl.pop("d")
+        nl["n_samples"] = len(sub)
+        cfg = apply_acoustic(calibrated, nonlin, nl["estimate"])
+        d = rec - twin_spectra(cfg, *args)
+        out["nonlinear"] = nl
+    coef = dev.coefficients(d)
+    e = dev.residual(d)
+    out.update(dev.unpack(coef))
+    out.update({"rms_before": _rms(d, bins), "rms_after": _rms(e, bins),
+                "spread": np.array([e[:, k, bins[k]].std(axis=0).mean() for k in range(len(bins))]),
+                "mean_residual_after": e.mean(axis=0)})
+    out.update(_linear_rows(dev, coef, e, len(rec), speaker))
+    if prior is not None:
+        e0 = d0 - device_db(prior.gain_db, prior._ripple.reshape(len(prior.gain_db), 6), freqs)[None]
+        out["rms_base"] = _rms(e0, bins)
+        out["mean_residual_before"] = e0.mean(axis=0)
+    stated = {"mic_gain_db": tuple(float(v) for v in out["gain"]),
+              "mic_ripple_db": tuple(tuple(float(v) for v in row) for row in out["ripple"])}
+    if speaker is not None:
+        stated["speaker_response_db"] = tuple(float(v) for v in out["speaker"])
+    out["config"] = dataclasses.replace(cfg, acoustics=dataclasses.replace(cfg.acoustics, **stated))
+    return out
+
+
+def _subset(n: int, k: int | None) -> np.ndarray:
+    """``k`` indices spread evenly over ``range(n)`` (all when ``k`` is None or >= n)."""
+    if k is None or k >= n:
+        return np.arange(n)
+    return np.unique(np.linspace(0, n - 1, k).round().astype(int))
+
+
+def acoustic_stage(config, ds, base: SimConfig, calibrated: SimConfig, surface: np.ndarray, tensions: np.ndarray,
+                   mask: np.ndarray) -> dict:
+    """Stage 3 of :func:`poe.calibrate.calibrate`: the acoustic parameters at the calibrated shapes.
+
+    ``config``: the :class:`poe.calibrate.CalibrateConfig`; ``surface`` (N, v, 3) and ``tensions``
+    (N, t) the replayed states of every sample of ``ds``; ``mask`` (N,) the compared inliers.
+    """
+    ac = config.acoustics
+    params = [p for p in resolve_parameters(config.parameters, config.bounds) if p.stage == "acoustics"]
+    idx = np.flatnonzero(mask)
+    freqs = band_frequencies(ds.sr, ac.fmin, ac.fmax)
+    rec = recorded_spectra(ds, idx, ac.fmin, ac.fmax)
+    args = (ds.finger, surface[idx], np.asarray(ds.trajectory)[idx], tensions[idx], ds.n_clip, ac.fmin, ac.fmax)
+    prior = AcousticModel(ds.finger, base.acoustics, seed=base.seed)
+    return fit_acoustics_at(ac, calibrated, params, rec, args, freqs, prior=prior)
