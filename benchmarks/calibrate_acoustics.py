@@ -104,14 +104,16 @@ def main() -> None:
                 t = acoustic_values(truth, nl["params"]) if truth else [np.nan] * len(nl["params"])
                 hw = np.array(nl["identifiability"]["sd_scaled"]) * 1.96
                 hk = np.array(nl["identifiability_known_device"]["sd_scaled"]) * 1.96
+                hs = np.array(nl["identifiability"]["sd_sandwich_scaled"]) * 1.96
                 row["nonlinear"] = []
                 for k, p in enumerate(nl["params"]):
                     print(f"  {p.name:34s} est {nl['estimate'][k]:+8.3f}  true {t[k]:+8.3f}  95% half-width "
-                          f"{hw[k] * p.span:.3f} (device known {hk[k] * p.span:.3f})  identifiable "
+                          f"{hw[k] * p.span:.3f} (device known {hk[k] * p.span:.3f}, robust {hs[k] * p.span:.3f})  identifiable "
                           f"{nl['identifiability']['identifiable'][k]}")
                     row["nonlinear"].append({"name": p.name, "estimate": float(nl["estimate"][k]), "true": float(t[k]),
                                              "halfwidth95": float(hw[k] * p.span),
                                              "halfwidth95_known_device": float(hk[k] * p.span),
+                                             "halfwidth95_sandwich": float(hs[k] * p.span),
                                              "identifiable": bool(nl["identifiability"]["identifiable"][k])})
                 row["n_renders"], row["rank"] = nl["n_renders"], nl["identifiability"]["rank"]
                 print(f"  {nl['n_renders']} renders of {nl['n_samples']} samples; rank {row['rank']} of {len(nl['params'])}")

@@ -30,7 +30,8 @@ from scipy.optimize import least_squares
 
 from ..sim.acoustics import AcousticModel
 from ..sim.config import SimConfig
-from .acoustics import DeviceModel, band_frequencies, device_db, recorded_spectra, signal_bins, twin_spectra
+from .acoustics import (DeviceModel, band_frequencies, device_db, recorded_spectra, signal_bins, twin_spectra,
+                        with_noise)
 from .parameters import Parameter, resolve_parameters
 
 logger = logging.getLogger(__name__)
@@ -76,17 +77,26 @@ def apply_acoustic(cfg: SimConfig, params: list[Parameter], values) -> SimConfig
     return dataclasses.replace(cfg, acoustics=dataclasses.replace(cfg.acoustics, **changes))
 
 
-def _identifiability(J: np.ndarray, r: np.ndarray, rel_tol: float = 1e-3, share: float = 0.1) -> dict:
+def _identifiability(J: np.ndarray, r: np.ndarray, n_samples: int, rel_tol: float = 1e-3, share: float = 0.1) -> dict:
+    """Fisher analysis of ``J`` (rows, p) at residual ``r`` (rows,), rows sample-major (``n_samples`` blocks).
+
+    ``sd_scaled``: the i.i.d. Fisher sd, ``s^2 (J^T J)^+`` (the mechanics' rule decides ``identifiable``);
+    ``sd_sandwich``: the cluster-robust sd with one cluster per sample,
+    ``(J^T J)^+ (sum_i J_i^T r_i r_i^T J_i) (J^T J)^+``, which allows errors shared by a clip's bins.
+    """
     n, p = J.shape
     _, s, Vt = np.linalg.svd(J, full_matrices=False)
     keep = s > rel_tol * max(s[0], 1e-300)
     null = Vt[~keep]
     in_null = np.sum(null**2, axis=0) if len(null) else np.zeros(p)
     s2 = float(r @ r) / max(n - p, 1)
-    sd = np.sqrt(np.maximum(np.diag(s2 * np.linalg.pinv(J.T @ J)), 0.0))
+    inv = np.linalg.pinv(J.T @ J)
+    sd = np.sqrt(np.maximum(np.diag(s2 * inv), 0.0))
+    g = np.einsum("ikp,ik->ip", J.reshape(n_samples, -1, p), r.reshape(n_samples, -1))    # per-sample scores
+    sand = np.sqrt(np.maximum(np.diag(inv @ (g.T @ g) @ inv), 0.0))
     return {"singular_values": s.tolist(), "rank": int(keep.sum()), "n_parameters": p, "sd_scaled": sd.tolist(),
-            "null_weight": in_null.tolist(), "identifiable": ((in_null < 0.5) & (1.96 * sd < share)).tolist(),
-            "residual_variance": s2}
+            "sd_sandwich_scaled": sand.tolist(), "null_weight": in_null.tolist(),
+            "identifiable": ((in_null < 0.5) & (1.96 * sd < share)).tolist(), "residual_variance": s2}
 
 
 def fit_nonlinear(cfg: SimConfig, params: list[Parameter], rec: np.ndarray, render, dev: DeviceModel, *,
@@ -128,8 +138,8 @@ def fit_nonlinear(cfg: SimConfig, params: list[Parameter], rec: np.ndarray, rend
         J_raw[:, j] = dd[:, dev.bins].ravel()
         J_proj[:, j] = dev.residual(dd)[:, dev.bins].ravel()
     e = dev.residual(d_hat)[:, dev.bins].ravel()
-    ident = _identifiability(J_proj, e)
-    known = _identifiability(J_raw, e)           # the same residual, the device held at its fit
+    ident = _identifiability(J_proj, e, rec.shape[0])
+    known = _identifiability(J_raw, e, rec.shape[0])     # the same residual, the device held at its fit
     logger.info("acoustic fit: %d renders, cost %.4g -> %.4g (%s)", count[0], 0.5 * float(r0.ravel() @ r0.ravel()),
                 res.cost, res.message)
     return {"params": params, "estimate": lo + res.x * span, "start": start, "u": res.x, "n_renders": count[0],
@@ -167,8 +177,10 @@ def fit_acoustics_at(fit_cfg, calibrated: SimConfig, params: list[Parameter], re
     """
     nonlin = [p for p in params if not p.linear]
     speaker = next((p for p in params if p.name == _SPEAKER), None)
-    sim0 = twin_spectra(calibrated, *args)
-    bins = signal_bins(sim0, twin_spectra(calibrated, *args, noisy=True), fit_cfg.max_noise_excess_db)
+    noise = twin_spectra(calibrated, *args, noisy=True, speaker=False) if fit_cfg.noise_in_model else None
+    clean0 = twin_spectra(calibrated, *args)
+    bins = signal_bins(clean0, twin_spectra(calibrated, *args, noisy=True), fit_cfg.max_noise_excess_db)
+    sim0 = with_noise(clean0, noise)
     dev = DeviceModel(freqs, bins, ripple=fit_cfg.ripple, speaker=speaker is not None)
     d0 = rec - sim0
     out = {"freqs": freqs, "bins": bins, "n_bins": bins.sum(axis=1), "rms_linear_only": _rms(dev.residual(d0), bins),
@@ -180,13 +192,14 @@ def fit_acoustics_at(fit_cfg, calibrated: SimConfig, params: list[Parameter], re
         sub_args = (args[0], args[1][sub], args[2][sub], args[3][sub], *args[4:])
         dev_sub = dev if len(sub) == len(rec) else DeviceModel(freqs, bins, ripple=fit_cfg.ripple,
                                                                 speaker=speaker is not None)
-        nl = fit_nonlinear(calibrated, nonlin, rec[sub], lambda c: twin_spectra(c, *sub_args), dev_sub,
+        noise_sub = None if noise is None else noise[sub]
+        nl = fit_nonlinear(calibrated, nonlin, rec[sub], lambda c: with_noise(twin_spectra(c, *sub_args), noise_sub), dev_sub,
                            max_nfev=fit_cfg.max_nfev, diff_step=fit_cfg.diff_step, loss=fit_cfg.loss,
                            f_scale=fit_cfg.f_scale, xtol=fit_cfg.xtol, ftol=fit_cfg.ftol)
         nl.pop("d")
         nl["n_samples"] = len(sub)
         cfg = apply_acoustic(calibrated, nonlin, nl["estimate"])
-        d = rec - twin_spectra(cfg, *args)
+        d = rec - with_noise(twin_spectra(cfg, *args), noise)
         out["nonlinear"] = nl
     coef = dev.coefficients(d)
     e = dev.residual(d)

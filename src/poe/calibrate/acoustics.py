@@ -28,7 +28,7 @@ from ..sim.streams import ACOUSTIC_STREAMS, trajectory_streams
 logger = logging.getLogger(__name__)
 
 __all__ = ["band_frequencies", "recorded_spectra", "twin_spectra", "signal_bins", "fit_device", "device_db",
-           "DeviceModel"]
+           "DeviceModel", "with_noise"]
 
 _FRONT = {"n_fft": 168, "hop_length": 84, "window": ("tukey", 0.25)}
 
@@ -49,13 +49,14 @@ def recorded_spectra(ds, indices, fmin: float, fmax: float) -> np.ndarray:
 
 
 def twin_spectra(cfg: SimConfig, finger, surfaces: np.ndarray, trajectory: np.ndarray, tensions: np.ndarray,
-                 n_clip: int, fmin: float, fmax: float, noisy: bool = False) -> np.ndarray:
+                 n_clip: int, fmin: float, fmax: float, noisy: bool = False, speaker: bool = True) -> np.ndarray:
     """The twin's clips' time-averaged power (n, m, f) dB at ``surfaces`` (n, v, 3).
 
     No device constants (gain 0 dB, no ripple). ``noisy=False``: no noise either
     (``record(nuisances=False)``); ``noisy=True``: the config's noise levels (self, room, servo whine
     from ``tensions`` (n, t) N), to tell which bins the signal dominates. The excitation is drawn from
     the config's trajectory streams (the recording's own drive is unknown; a chirp is the same).
+    ``speaker=False`` (with ``noisy=True``): the noise alone (:func:`with_noise`).
     """
     ac = dataclasses.replace(cfg.acoustics, mic_gain_db=(0.0,) * finger.n_mics,
                              mic_ripple_db=((0.0,) * 6,) * finger.n_mics, speaker_response_db=None)
@@ -67,9 +68,21 @@ def twin_spectra(cfg: SimConfig, finger, surfaces: np.ndarray, trajectory: np.nd
             s = trajectory_streams(cfg.seed, int(tid))
             rngs = {k: s[k] for k in ACOUSTIC_STREAMS}
         y = acoustic.record(np.asarray(V, np.float64), n_clip, rngs, nuisances=noisy, servo_load=float(np.sum(T)),
-                            temperature=ac.temperature)
+                            temperature=ac.temperature, speaker=speaker)
         out.append(_db(acoustic.to_dtype(y), ac.sr, fmin, fmax))
     return np.stack(out)
+
+
+def with_noise(clean: np.ndarray, noise: np.ndarray | None) -> np.ndarray:
+    """Expected power (dB) of signal plus independent noise: ``10 log10(10^(clean/10) + 10^(noise/10))``.
+
+    ``clean``, ``noise`` (n, m, f) dB (``noise`` from ``twin_spectra(..., noisy=True, speaker=False)``);
+    None: ``clean``. Independent sources add in power, so the model's mean matches a noisy recording's
+    where the noise floor lifts a bin, which a clean model misses (it pulls nonlinear fits off).
+    """
+    if noise is None:
+        return clean
+    return 10.0 * np.log10(10.0 ** (clean / 10.0) + 10.0 ** (noise / 10.0))
 
 
 def signal_bins(clean: np.ndarray, noisy: np.ndarray, max_excess_db: float = 0.5) -> np.ndarray:

@@ -44,6 +44,7 @@ class AcousticFitConfig:
     fmin: float = 200.0            # Hz: band of bins compared (the speaker's and the codec's pass band)
     fmax: float = 7000.0
     max_noise_excess_db: float = 0.5   # bins compared: where the twin's noise adds at most this (signal-dominated)
+    noise_in_model: bool = True    # the twin's spectra include its noise floor (expected power), not the clean signal
     # the nonlinear acoustic parameters (mic heights, duct / wall loss, structure level, temperature):
     # scipy.optimize.least_squares at the simulated shapes, on at most nonlinear_samples compared samples
     nonlinear_samples: int | None = 40

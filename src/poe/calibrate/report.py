@@ -57,6 +57,7 @@ def _acoustic_extra(acoustic: dict) -> dict:
         out["parameters"] = [{"name": p.name, "unit": p.unit, "bounds": list(p.bounds), "start": nl["start"][k],
                               "estimate": nl["estimate"][k], "fisher_sd": ident["sd_scaled"][k] * p.span,
                               "halfwidth95": 1.96 * ident["sd_scaled"][k] * p.span,
+                              "halfwidth95_sandwich": 1.96 * ident["sd_sandwich_scaled"][k] * p.span,
                               "halfwidth95_known_device": 1.96 * known["sd_scaled"][k] * p.span,
                               "identifiable": ident["identifiable"][k],
                               "at_bound": bool(min(nl["u"][k], 1 - nl["u"][k]) < 1e-3)}
@@ -74,12 +75,13 @@ def _acoustic_md(a: dict) -> list[str]:
         lines += [f"Acoustic parameters (bounded least squares, {nl['n_renders']} renders of {nl['n_samples']} "
                   f"samples, no FEM; Jacobian rank {nl['identifiability']['rank']} of "
                   f"{nl['identifiability']['n_parameters']} with gains / ripple / speaker free):", "",
-                  "| parameter | bounds | start | estimate | 95 % half-width (Fisher) | same, device known | identifiable |",
-                  "|---|---|---|---|---|---|---|"]
+                  "| parameter | bounds | start | estimate | 95 % half-width (Fisher) | same, device known | "
+                  "same, robust (per clip) | identifiable |", "|---|---|---|---|---|---|---|---|"]
         for p in a["parameters"]:
             lines.append(f"| {p['name']} ({p['unit']}) | [{p['bounds'][0]:g}, {p['bounds'][1]:g}] | {p['start']:.3g} | "
                          f"{p['estimate']:.3g}{' (at bound)' if p['at_bound'] else ''} | {p['halfwidth95']:.2g} | "
-                         f"{p['halfwidth95_known_device']:.2g} | {'yes' if p['identifiable'] else 'no'} |")
+                         f"{p['halfwidth95_known_device']:.2g} | {p['halfwidth95_sandwich']:.2g} | "
+                         f"{'yes' if p['identifiable'] else 'no'} |")
         lines += ["", "RMS residual per mic with the closed form alone at the start values: "
                   + ", ".join(f"{v:.2f}" for v in a["rms_linear_only"]) + " dB.", ""]
     return lines
