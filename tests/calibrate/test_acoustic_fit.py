@@ -117,7 +117,7 @@ def robot(tmp_path_factory):
 
 
 def test_noise_free_fit_is_exact(robot):
-    """No noise, the twin's own drive: mic 3's height, the duct loss, a speaker curve and gains come back exactly."""
+    """No noise, the twin's own drive: mic 3's height, duct and wall loss, a speaker curve, gains come back exactly."""
     from poe.sim.streams import ACOUSTIC_STREAMS, trajectory_streams
 
     finger, V, traj, ten, n_clip = robot["args"][:5]
@@ -125,21 +125,23 @@ def test_noise_free_fit_is_exact(robot):
     n_clip, keep = int(quiet.sr * quiet.clip_s), slice(0, 6)
     spk = (1.0, -0.6, 0.4, 0.3, -0.3, 0.2)
     truth = dataclasses.replace(quiet, mic_height_offset=(0.0, 0.0, 3.0, 0.0, 0.0, 0.0), duct_loss=1.8,
-                                speaker_response_db=spk, mic_gain_db=(1.0, -1.0, 0.5, 0.0, 2.0, -0.5))
+                                wall_loss=0.12, speaker_response_db=spk, mic_gain_db=(1.0, -1.0, 0.5, 0.0, 2.0, -0.5))
     am = AcousticModel(finger, truth, seed=5)
     s = trajectory_streams(robot["base"].seed, int(traj[0]))     # the drive twin_spectra draws (white)
     rngs = {k: s[k] for k in ACOUSTIC_STREAMS}
     rec = np.stack([_db(am.to_dtype(am.record(v, n_clip, rngs, temperature=truth.temperature)), quiet.sr, FMIN, FMAX)
                     for v in V[keep]])
     base = dataclasses.replace(robot["base"], acoustics=quiet)
-    params = resolve_parameters(["acoustics.mic_height_offset[2]", "acoustics.duct_loss", "acoustics.speaker_response_db"])
+    params = resolve_parameters(["acoustics.mic_height_offset[2]", "acoustics.duct_loss", "acoustics.wall_loss",
+                                 "acoustics.speaker_response_db"])
     args = (finger, V[keep], traj[keep], ten[keep], n_clip, FMIN, FMAX)
     out = fit_acoustics_at(AcousticFitConfig(ripple=False, max_nfev=20), base, params, rec, args, robot["freqs"])
     est = out["nonlinear"]["estimate"]
-    assert abs(est[0] - 3.0) < 0.01 and abs(est[1] - 1.8) < 0.01, est
+    assert abs(est[0] - 3.0) < 0.01 and abs(est[1] - 1.8) < 0.01 and abs(est[2] - 0.12) < 0.01, est
     # the dB curves multiply the transfer function, but a bin averages power over its 95 Hz, where the
-    # q = 3 terms turn by up to 1.7 rad (at 200 Hz): up to ~0.1 dB of the curves' coefficients is smoothed away
-    assert np.allclose(out["speaker"], spk, atol=0.1) and np.allclose(out["gain"], truth.mic_gain_db, atol=0.1)
+    # q = 3 terms turn by up to 1.7 rad (at 200 Hz): ~0.05 dB of the curves is smoothed away, and the wall
+    # loss, nearly confounded with gain + speaker curve, turns that into ~0.005 /mm and ~0.15 dB of the curve
+    assert np.allclose(out["speaker"], spk, atol=0.2) and np.allclose(out["gain"], truth.mic_gain_db, atol=0.1)
     assert np.all(out["rms_after"] < 0.1) and out["rms_linear_only"][2] > 0.3
     assert out["config"].acoustics.mic_height_offset[2] == pytest.approx(est[0])
     assert out["config"].acoustics.speaker_response_db == pytest.approx(out["speaker"])
@@ -151,7 +153,7 @@ def test_noisy_twin_recovers_mic_height_within_interval(robot):
     out = fit_acoustics_at(AcousticFitConfig(max_nfev=12, nonlinear_samples=None), robot["base"], params,
                            robot["rec"], robot["args"], robot["freqs"])
     nl = out["nonlinear"]
-    half = 1.96 * nl["identifiability"]["sd_scaled"][0] * params[0].span
+    half = 1.96 * max(nl["identifiability"]["sd_scaled"][0], nl["identifiability"]["sd_sandwich_scaled"][0]) * params[0].span
     assert abs(nl["estimate"][0] - 4.0) < max(half, 0.15) and half < 0.1 * params[0].span
     assert nl["identifiability"]["identifiable"] == [True]
     assert out["rms_after"][2] < out["rms_linear_only"][2] - 0.3

@@ -15,7 +15,8 @@ Two kinds of parameters (:data:`poe.calibrate.parameters.PARAMETERS`, stage ``"a
 
 Identifiability: the same rule as the mechanics (:func:`poe.calibrate.mechanics.identifiability`):
 rank of the projected Jacobian in [0, 1]-scaled coordinates, ``cov = s^2 (J^T J)^+``, identifiable
-when the 95 % half-width is below 10 % of the bound range. The unprojected Jacobian gives the
+when the 95 % half-width is below 10 % of the bound range; here the half-width is the larger of
+that Fisher one and a cluster-robust (per clip) sandwich one, since a clip's bins share errors. The unprojected Jacobian gives the
 half-width with the device known (``halfwidth_known_device``): their ratio says how much a
 parameter is confounded with the closed-form part.
 """
@@ -80,9 +81,10 @@ def apply_acoustic(cfg: SimConfig, params: list[Parameter], values) -> SimConfig
 def _identifiability(J: np.ndarray, r: np.ndarray, n_samples: int, rel_tol: float = 1e-3, share: float = 0.1) -> dict:
     """Fisher analysis of ``J`` (rows, p) at residual ``r`` (rows,), rows sample-major (``n_samples`` blocks).
 
-    ``sd_scaled``: the i.i.d. Fisher sd, ``s^2 (J^T J)^+`` (the mechanics' rule decides ``identifiable``);
-    ``sd_sandwich``: the cluster-robust sd with one cluster per sample,
-    ``(J^T J)^+ (sum_i J_i^T r_i r_i^T J_i) (J^T J)^+``, which allows errors shared by a clip's bins.
+    ``sd_scaled``: the i.i.d. Fisher sd, ``s^2 (J^T J)^+``; ``sd_sandwich``: the cluster-robust sd
+    with one cluster per sample, ``(J^T J)^+ (sum_i J_i^T r_i r_i^T J_i) (J^T J)^+``, which allows
+    errors shared by a clip's bins. The mechanics' rule decides ``identifiable`` on the larger of
+    the two (not in the null space, 95 % half-width below ``share`` of the bound range).
     """
     n, p = J.shape
     _, s, Vt = np.linalg.svd(J, full_matrices=False)
@@ -96,7 +98,7 @@ def _identifiability(J: np.ndarray, r: np.ndarray, n_samples: int, rel_tol: floa
     sand = np.sqrt(np.maximum(np.diag(inv @ (g.T @ g) @ inv), 0.0))
     return {"singular_values": s.tolist(), "rank": int(keep.sum()), "n_parameters": p, "sd_scaled": sd.tolist(),
             "sd_sandwich_scaled": sand.tolist(), "null_weight": in_null.tolist(),
-            "identifiable": ((in_null < 0.5) & (1.96 * sd < share)).tolist(), "residual_variance": s2}
+            "identifiable": ((in_null < 0.5) & (1.96 * np.maximum(sd, sand) < share)).tolist(), "residual_variance": s2}
 
 
 def fit_nonlinear(cfg: SimConfig, params: list[Parameter], rec: np.ndarray, render, dev: DeviceModel, *,
