@@ -2,8 +2,10 @@
 
 Staged: the twin replays the recording's servo sequence; the mechanical parameters (modulus,
 tendon offsets, play, channel friction) are fitted against its markers and clouds by bounded
-least squares over FEM replays (:mod:`poe.calibrate.mechanics`); the per-microphone gain and
-ripple then in closed form at the calibrated shapes (:mod:`poe.calibrate.acoustics`).
+least squares over FEM replays (:mod:`poe.calibrate.mechanics`); the acoustics then at the
+calibrated shapes without FEM (:mod:`poe.calibrate.acoustic_fit`): per-microphone gain, ripple and
+the speaker response in closed form, microphone heights, duct / wall loss, structure-borne level
+and temperature by bounded least squares.
 """
 
 from .config import AcousticFitConfig, CalibrateConfig, OptimiserConfig
