@@ -59,7 +59,8 @@ def _run(names, ds, base, idx, n_nonlinear, max_nfev):
             fc.fmin, fc.fmax)
     params = [p for p in resolve_parameters(names) if p.stage == "acoustics"] if names else []
     w, c = time.perf_counter(), _cpu()
-    out = fit_acoustics_at(fc, base, params, rec, args, freqs, prior=AcousticModel(ds.finger, base.acoustics, seed=base.seed))
+    prior = AcousticModel(ds.finger, base.acoustics, seed=base.seed)
+    out = fit_acoustics_at(fc, base, params, rec, args, freqs, prior=prior)
     out["wall_s"], out["cpu_s"] = time.perf_counter() - w, _cpu() - c
     return out
 

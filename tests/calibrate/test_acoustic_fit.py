@@ -113,7 +113,8 @@ def robot(tmp_path_factory):
         V = np.stack([ds.mesh_vertices(int(i)) for i in idx]).astype(np.float64)
         args = (ds.finger, V, np.asarray(ds.trajectory)[idx], np.asarray(ds.tendon_tension)[idx], ds.n_clip, FMIN, FMAX)
         base = SimConfig(name="base", seed=0, finger=ds.finger.config)   # not the robot's seed: other noise draws
-        yield {"root": root, "path": path, "rec": rec, "args": args, "base": base, "freqs": band_frequencies(ds.sr, FMIN, FMAX)}
+        yield {"root": root, "path": path, "rec": rec, "args": args, "base": base,
+               "freqs": band_frequencies(ds.sr, FMIN, FMAX)}
 
 
 def test_noise_free_fit_is_exact(robot):
@@ -153,7 +154,8 @@ def test_noisy_twin_recovers_mic_height_within_interval(robot):
     out = fit_acoustics_at(AcousticFitConfig(max_nfev=12, nonlinear_samples=None), robot["base"], params,
                            robot["rec"], robot["args"], robot["freqs"])
     nl = out["nonlinear"]
-    half = 1.96 * max(nl["identifiability"]["sd_scaled"][0], nl["identifiability"]["sd_sandwich_scaled"][0]) * params[0].span
+    ident = nl["identifiability"]
+    half = 1.96 * max(ident["sd_scaled"][0], ident["sd_sandwich_scaled"][0]) * params[0].span
     assert abs(nl["estimate"][0] - 4.0) < max(half, 0.15) and half < 0.1 * params[0].span
     assert nl["identifiability"]["identifiable"] == [True]
     assert out["rms_after"][2] < out["rms_linear_only"][2] - 0.3
@@ -166,7 +168,8 @@ def test_calibrate_writes_acoustic_fields(robot, tmp_path):
     base = dict(ROBOT, name="base")
     base["acoustics"] = {}
     (tmp_path / "base.yaml").write_text(yaml.safe_dump(base))
-    cfg = CalibrateConfig(base=str(tmp_path / "base.yaml"), parameters=["acoustics.mic_height_offset[2]"], max_samples=10,
+    cfg = CalibrateConfig(base=str(tmp_path / "base.yaml"), parameters=["acoustics.mic_height_offset[2]"],
+                          max_samples=10,
                           bootstrap=0, acoustics=AcousticFitConfig(max_nfev=6, nonlinear_samples=6))
     res = calibrate(cfg, robot["path"], tmp_path / "out", progress=False)
     (row,) = res["acoustics"]["parameters"]

@@ -16,8 +16,8 @@ Two kinds of parameters (:data:`poe.calibrate.parameters.PARAMETERS`, stage ``"a
 Identifiability: the same rule as the mechanics (:func:`poe.calibrate.mechanics.identifiability`):
 rank of the projected Jacobian in [0, 1]-scaled coordinates, ``cov = s^2 (J^T J)^+``, identifiable
 when the 95 % half-width is below 10 % of the bound range; here the half-width is the larger of
-that Fisher one and a cluster-robust (per clip) sandwich one, since a clip's bins share errors. The unprojected Jacobian gives the
-half-width with the device known (``halfwidth_known_device``): their ratio says how much a
+that Fisher one and a cluster-robust (per clip) sandwich one, since a clip's bins share errors.
+The unprojected Jacobian gives the half-width with the device known (``halfwidth_known_device``): their ratio says how much a
 parameter is confounded with the closed-form part.
 """
 
@@ -195,7 +195,8 @@ def fit_acoustics_at(fit_cfg, calibrated: SimConfig, params: list[Parameter], re
         dev_sub = dev if len(sub) == len(rec) else DeviceModel(freqs, bins, ripple=fit_cfg.ripple,
                                                                 speaker=speaker is not None)
         noise_sub = None if noise is None else noise[sub]
-        nl = fit_nonlinear(calibrated, nonlin, rec[sub], lambda c: with_noise(twin_spectra(c, *sub_args), noise_sub), dev_sub,
+        nl = fit_nonlinear(calibrated, nonlin, rec[sub], lambda c: with_noise(twin_spectra(c, *sub_args), noise_sub),
+                           dev_sub,
                            max_nfev=fit_cfg.max_nfev, diff_step=fit_cfg.diff_step, loss=fit_cfg.loss,
                            f_scale=fit_cfg.f_scale, xtol=fit_cfg.xtol, ftol=fit_cfg.ftol)
         nl.pop("d")

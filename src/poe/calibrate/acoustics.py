@@ -159,7 +159,7 @@ class DeviceModel:
         if self.speaker:
             G[:, :, n_full - 6:] = B[None]
         T = np.eye(n_full)
-        if self.ripple and self.speaker:                                     # gauge: the last mic's ripple = -sum of the others'
+        if self.ripple and self.speaker:          # gauge: the last mic's ripple = -sum of the others'
             last = slice(m + 6 * (m - 1), m + 6 * m)
             T[last, m:m + 6 * (m - 1)] = -np.tile(np.eye(6), (1, m - 1))
             T = np.delete(T, np.arange(last.start, last.stop), axis=1)

@@ -90,8 +90,9 @@ _INDEXED = re.compile(r"^(?P<base>[a-z_.]+)\[(?P<k>\d+)\]$")
 def resolve_parameters(names, bounds: dict | None = None) -> list[Parameter]:
     """The :class:`Parameter` of each name in ``names`` with ``bounds`` overrides ``{name: [lo, hi]}``.
 
-    ``"servo.tendon_offsets"`` expands to its four tendons, ``"acoustics.mic_height_offset"`` to its six mics. Raises ValueError on an unknown name, a
-    duplicate, bounds that are not ``lo < hi`` or that leave the parameter's physical range.
+    ``"servo.tendon_offsets"`` expands to its four tendons, ``"acoustics.mic_height_offset"`` to its
+    six mics. Raises ValueError on an unknown name, a duplicate, bounds that are not ``lo < hi`` or
+    that leave the parameter's physical range.
     """
     if isinstance(names, str) or not all(isinstance(n, str) for n in names):
         raise TypeError(f"parameters: expected a list of names, got {names!r}")
