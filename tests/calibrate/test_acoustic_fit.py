@@ -152,8 +152,10 @@ def test_noisy_twin_recovers_mic_height_within_interval(robot):
     """Default noise, white drive, 20 samples: mic 3's +4 mm within its 95 % Fisher half-width, residual down."""
     params = resolve_parameters(["acoustics.mic_height_offset[2]"])
     out = fit_acoustics_at(AcousticFitConfig(max_nfev=12, nonlinear_samples=None), robot["base"], params,
-                           robot["rec"], robot["args"], robot["freqs"])
+                           robot["rec"], robot["args"], robot["freqs"], n_boot=50)
     nl = out["nonlinear"]
+    (lo, hi), = nl["interval95"]                      # bootstrap over the 2 trajectories: brackets the estimate
+    assert lo <= nl["estimate"][0] + 1e-9 and nl["estimate"][0] <= hi + 1e-9
     ident = nl["identifiability"]
     half = 1.96 * max(ident["sd_scaled"][0], ident["sd_sandwich_scaled"][0]) * params[0].span
     assert abs(nl["estimate"][0] - 4.0) < max(half, 0.15) and half < 0.1 * params[0].span

@@ -37,7 +37,8 @@ from .parameters import Parameter, resolve_parameters
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["acoustic_values", "apply_acoustic", "fit_nonlinear", "fit_acoustics_at", "acoustic_stage"]
+__all__ = ["acoustic_values", "apply_acoustic", "fit_nonlinear", "bootstrap_intervals", "fit_acoustics_at",
+           "acoustic_stage"]
 
 _SPEAKER = "acoustics.speaker_response_db"
 
@@ -146,7 +147,29 @@ def fit_nonlinear(cfg: SimConfig, params: list[Parameter], rec: np.ndarray, rend
                 res.cost, res.message)
     return {"params": params, "estimate": lo + res.x * span, "start": start, "u": res.x, "n_renders": count[0],
             "cost_start": 0.5 * float(r0.ravel() @ r0.ravel()), "cost": float(res.cost), "message": str(res.message),
-            "identifiability": ident, "identifiability_known_device": known, "d": d_hat}
+            "identifiability": ident, "identifiability_known_device": known, "d": d_hat, "jacobian": J_proj,
+            "residual": e}
+
+
+def bootstrap_intervals(nl: dict, groups: np.ndarray, n_boot: int = 200, seed: int = 0) -> np.ndarray:
+    """95 % intervals (p, 2) of the nonlinear estimates from a bootstrap over ``groups`` (rows,).
+
+    As the mechanics' (:func:`poe.calibrate.mechanics.bootstrap_intervals`): resample the groups
+    (trajectories) with replacement, one weighted Gauss-Newton step ``-(J^T W J)^+ J^T W r`` from the
+    full-data optimum on the projected Jacobian, clipped to the bounds; the 2.5 / 97.5 % quantiles.
+    """
+    J, r, u = nl["jacobian"], nl["residual"], nl["u"]
+    ids, inv = np.unique(groups, return_inverse=True)
+    rng = np.random.default_rng(seed)
+    draws = []
+    for _ in range(int(n_boot)):
+        w = np.bincount(rng.integers(0, len(ids), len(ids)), minlength=len(ids))[inv].astype(float)
+        JW = J * w[:, None]
+        draws.append(np.clip(u - np.linalg.pinv(JW.T @ J) @ (JW.T @ r), 0.0, 1.0))
+    lo = np.array([p.bounds[0] for p in nl["params"]])
+    span = np.array([p.span for p in nl["params"]])
+    q = np.quantile(np.asarray(draws), [0.025, 0.975], axis=0).T
+    return lo[:, None] + q * span[:, None]
 
 
 def _rms(x: np.ndarray, bins: np.ndarray) -> np.ndarray:
@@ -167,12 +190,13 @@ def _linear_rows(dev: DeviceModel, coef: np.ndarray, e: np.ndarray, n: int, spea
 
 
 def fit_acoustics_at(fit_cfg, calibrated: SimConfig, params: list[Parameter], rec: np.ndarray, args: tuple,
-                     freqs: np.ndarray, prior: AcousticModel | None = None) -> dict:
+                     freqs: np.ndarray, prior: AcousticModel | None = None, n_boot: int = 0, seed: int = 0) -> dict:
     """The acoustic fit at fixed shapes: ``params`` (acoustic stage) against ``rec`` (n, m, f) dB.
 
     ``fit_cfg``: :class:`poe.calibrate.config.AcousticFitConfig`; ``args``: ``(finger, surfaces (n, v, 3),
     trajectory (n,), tensions (n, t), n_clip, fmin, fmax)`` of :func:`twin_spectra`; ``prior``: the
-    base twin's acoustic model (its drawn device constants give ``rms_base``). Returns the closed-form
+    base twin's acoustic model (its drawn device constants give ``rms_base``); ``n_boot`` > 0: bootstrap
+    intervals over trajectories of the nonlinear estimates (``nonlinear["interval95"]``). Returns the closed-form
     results (``gain``, ``ripple``, ``speaker``, RMS residuals per mic: ``rms_before`` no device,
     ``rms_linear_only`` the closed form at the start values, ``rms_after``), ``nonlinear`` (the fit of
     :func:`fit_nonlinear`, or None) and ``config``: ``calibrated`` with every fitted value stated.
@@ -201,6 +225,10 @@ def fit_acoustics_at(fit_cfg, calibrated: SimConfig, params: list[Parameter], re
                            f_scale=fit_cfg.f_scale, xtol=fit_cfg.xtol, ftol=fit_cfg.ftol)
         nl.pop("d")
         nl["n_samples"] = len(sub)
+        if n_boot:
+            groups = np.repeat(np.asarray(args[2])[sub], int(bins.sum()))
+            nl["interval95"] = bootstrap_intervals(nl, groups, n_boot, seed)
+        nl.pop("jacobian"), nl.pop("residual")
         cfg = apply_acoustic(calibrated, nonlin, nl["estimate"])
         d = rec - with_noise(twin_spectra(cfg, *args), noise)
         out["nonlinear"] = nl
@@ -244,4 +272,5 @@ def acoustic_stage(config, ds, base: SimConfig, calibrated: SimConfig, surface: 
     rec = recorded_spectra(ds, idx, ac.fmin, ac.fmax)
     args = (ds.finger, surface[idx], np.asarray(ds.trajectory)[idx], tensions[idx], ds.n_clip, ac.fmin, ac.fmax)
     prior = AcousticModel(ds.finger, base.acoustics, seed=base.seed)
-    return fit_acoustics_at(ac, calibrated, params, rec, args, freqs, prior=prior)
+    return fit_acoustics_at(ac, calibrated, params, rec, args, freqs, prior=prior, n_boot=config.bootstrap,
+                            seed=config.seed)

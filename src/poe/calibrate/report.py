@@ -60,9 +60,14 @@ def _acoustic_extra(acoustic: dict) -> dict:
                               "halfwidth95_sandwich": 1.96 * ident["sd_sandwich_scaled"][k] * p.span,
                               "halfwidth95_known_device": 1.96 * known["sd_scaled"][k] * p.span,
                               "identifiable": ident["identifiable"][k],
+                              "interval95": None if "interval95" not in nl else list(nl["interval95"][k]),
                               "at_bound": bool(min(nl["u"][k], 1 - nl["u"][k]) < 1e-3)}
                              for k, p in enumerate(nl["params"])]
     return out
+
+
+def _iv(iv) -> str:
+    return "-" if iv is None else f"[{iv[0]:.3g}, {iv[1]:.3g}]"
 
 
 def _acoustic_md(a: dict) -> list[str]:
@@ -75,11 +80,12 @@ def _acoustic_md(a: dict) -> list[str]:
         lines += [f"Acoustic parameters (bounded least squares, {nl['n_renders']} renders of {nl['n_samples']} "
                   f"samples, no FEM; Jacobian rank {nl['identifiability']['rank']} of "
                   f"{nl['identifiability']['n_parameters']} with gains / ripple / speaker free):", "",
-                  "| parameter | bounds | start | estimate | 95 % half-width (Fisher) | same, device known | "
-                  "same, robust (per clip) | identifiable |", "|---|---|---|---|---|---|---|---|"]
+                  "| parameter | bounds | start | estimate | 95 % interval (bootstrap) | 95 % half-width (Fisher) | "
+                  "same, device known | same, robust (per clip) | identifiable |", "|---|---|---|---|---|---|---|---|---|"]
         for p in a["parameters"]:
             lines.append(f"| {p['name']} ({p['unit']}) | [{p['bounds'][0]:g}, {p['bounds'][1]:g}] | {p['start']:.3g} | "
-                         f"{p['estimate']:.3g}{' (at bound)' if p['at_bound'] else ''} | {p['halfwidth95']:.2g} | "
+                         f"{p['estimate']:.3g}{' (at bound)' if p['at_bound'] else ''} | {_iv(p['interval95'])} | "
+                         f"{p['halfwidth95']:.2g} | "
                          f"{p['halfwidth95_known_device']:.2g} | {p['halfwidth95_sandwich']:.2g} | "
                          f"{'yes' if p['identifiable'] else 'no'} |")
         lines += ["", "RMS residual per mic with the closed form alone at the start values: "
