@@ -121,6 +121,12 @@ def main() -> None:
             if r.get("speaker") is not None:
                 row["speaker"] = r["speaker"].round(3).tolist()
                 print("  speaker response coefficients:", " ".join(f"{v:+.2f}" for v in r["speaker"]))
+                if r.get("speaker_sd_joint") is not None:
+                    row["speaker_halfwidth95_joint"] = (1.96 * r["speaker_sd_joint"]).round(3).tolist()
+                    row["speaker_identifiable"] = r["speaker_identifiable"]
+                    print("  95% half-widths, joint with the nonlinear parameters:",
+                          " ".join(f"{v:.2f}" for v in row["speaker_halfwidth95_joint"]),
+                          "identifiable", r["speaker_identifiable"])
             report[label] = row
     report["load_after"] = os.getloadavg()
     print(f"\nload average {report['load_before'][0]:.2f} -> {report['load_after'][0]:.2f}")

@@ -146,6 +146,8 @@ def test_noise_free_fit_is_exact(robot):
     assert np.all(out["rms_after"] < 0.1) and out["rms_linear_only"][2] > 0.3
     assert out["config"].acoustics.mic_height_offset[2] == pytest.approx(est[0])
     assert out["config"].acoustics.speaker_response_db == pytest.approx(out["speaker"])
+    # marginal over the nonlinear parameters (joint Jacobian) is never tighter than conditional on them
+    assert np.all(out["speaker_sd_joint"] >= out["speaker_fisher_sd"] - 1e-12)
 
 
 def test_noisy_twin_recovers_mic_height_within_interval(robot):

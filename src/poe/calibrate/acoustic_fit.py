@@ -148,7 +148,7 @@ def fit_nonlinear(cfg: SimConfig, params: list[Parameter], rec: np.ndarray, rend
     return {"params": params, "estimate": lo + res.x * span, "start": start, "u": res.x, "n_renders": count[0],
             "cost_start": 0.5 * float(r0.ravel() @ r0.ravel()), "cost": float(res.cost), "message": str(res.message),
             "identifiability": ident, "identifiability_known_device": known, "d": d_hat, "jacobian": J_proj,
-            "residual": e}
+            "jacobian_raw": J_raw, "residual": e}
 
 
 def bootstrap_intervals(nl: dict, groups: np.ndarray, n_boot: int = 200, seed: int = 0) -> np.ndarray:
@@ -187,6 +187,20 @@ def _linear_rows(dev: DeviceModel, coef: np.ndarray, e: np.ndarray, n: int, spea
         out["speaker_fisher_sd"] = sd[-6:]
         out["speaker_identifiable"] = (1.96 * sd[-6:] < 0.1 * speaker_param.span).tolist()
     return out
+
+
+def _joint_linear_sd(J_raw: np.ndarray, dev: DeviceModel, r: np.ndarray, n: int, speaker_param: Parameter) -> dict:
+    """Gain and speaker sds *marginal* over the nonlinear parameters: the joint Jacobian ``[J_raw, X]``.
+
+    The closed-form sds (:func:`_linear_rows`) hold the nonlinear estimates fixed; a speaker curve
+    confounded with, e.g., the wall loss is only identifiable jointly. The larger of the Fisher and
+    the per-clip sandwich sd decides ``speaker_identifiable`` (95 % half-width < 10 % of the range).
+    """
+    A = np.hstack([J_raw, np.tile(dev.X, (n, 1))])     # rows sample-major, each clip's bins in dev.X's order
+    ident = _identifiability(A, r, n)
+    sd = np.maximum(ident["sd_scaled"], ident["sd_sandwich_scaled"])[J_raw.shape[1]:]
+    return {"gain_sd_joint": sd[:dev.m], "speaker_sd_joint": sd[-6:],
+            "speaker_identifiable": (1.96 * sd[-6:] < 0.1 * speaker_param.span).tolist()}
 
 
 def fit_acoustics_at(fit_cfg, calibrated: SimConfig, params: list[Parameter], rec: np.ndarray, args: tuple,
@@ -228,7 +242,10 @@ def fit_acoustics_at(fit_cfg, calibrated: SimConfig, params: list[Parameter], re
         if n_boot:
             groups = np.repeat(np.asarray(args[2])[sub], int(bins.sum()))
             nl["interval95"] = bootstrap_intervals(nl, groups, n_boot, seed)
-        nl.pop("jacobian"), nl.pop("residual")
+        if speaker is not None:
+            out.update(_joint_linear_sd(nl["jacobian_raw"], dev_sub, nl["residual"], len(sub), speaker))
+        for key in ("jacobian", "jacobian_raw", "residual"):
+            nl.pop(key)
         cfg = apply_acoustic(calibrated, nonlin, nl["estimate"])
         d = rec - with_noise(twin_spectra(cfg, *args), noise)
         out["nonlinear"] = nl
@@ -238,7 +255,10 @@ def fit_acoustics_at(fit_cfg, calibrated: SimConfig, params: list[Parameter], re
     out.update({"rms_before": _rms(d, bins), "rms_after": _rms(e, bins),
                 "spread": np.array([e[:, k, bins[k]].std(axis=0).mean() for k in range(len(bins))]),
                 "mean_residual_after": e.mean(axis=0)})
+    joint = out.get("speaker_identifiable")
     out.update(_linear_rows(dev, coef, e, len(rec), speaker))
+    if joint is not None:                      # the speaker curve judged jointly with the nonlinear parameters
+        out["speaker_identifiable"] = joint
     if prior is not None:
         e0 = d0 - device_db(prior.gain_db, prior._ripple.reshape(len(prior.gain_db), 6), freqs)[None]
         out["rms_base"] = _rms(e0, bins)

@@ -47,7 +47,8 @@ def _mechanics_rows(mech: dict | None) -> list[dict]:
 def _acoustic_extra(acoustic: dict) -> dict:
     """The acoustic stage's additions: speaker response, closed-form Fisher sds, the nonlinear fit's rows."""
     out = {k: acoustic[k] for k in ("speaker", "rms_linear_only", "gain_fisher_sd", "ripple_fisher_sd",
-                                    "speaker_fisher_sd", "speaker_identifiable") if acoustic.get(k) is not None}
+                                    "speaker_fisher_sd", "speaker_identifiable", "gain_sd_joint", "speaker_sd_joint")
+           if acoustic.get(k) is not None}
     nl = acoustic.get("nonlinear")
     if nl is not None:
         ident, known = nl["identifiability"], nl["identifiability_known_device"]
@@ -74,7 +75,8 @@ def _acoustic_md(a: dict) -> list[str]:
     lines = []
     if a.get("speaker") is not None:
         lines += ["Speaker response (dB on the ripple basis c1, s1, c2, s2, c3, s3; gauge: the mics' ripples sum "
-                  f"to 0): {', '.join(f'{v:+.2f}' for v in a['speaker'])}.", ""]
+                  f"to 0): {', '.join(f'{v:+.2f}' for v in a['speaker'])}; identifiable: "
+                  f"{a.get('speaker_identifiable')}.", ""]
     if "parameters" in a:
         nl = a["nonlinear"]
         lines += [f"Acoustic parameters (bounded least squares, {nl['n_renders']} renders of {nl['n_samples']} "
