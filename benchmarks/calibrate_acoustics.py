@@ -2,6 +2,7 @@
 
     python benchmarks/calibrate_acoustics.py --data rb40.h5 --standin configs/sim/robot_b.yaml
     python benchmarks/calibrate_acoustics.py --data rb40.h5 --quick        # mic heights only, 12 samples
+    python benchmarks/calibrate_acoustics.py --data rb40.h5 --acoustic-change --sets full   # known acoustic changes
 
 Makes the recording if ``--data`` does not exist (``poe-simulate`` of ``--standin`` with 40
 samples, 10 per trajectory, 800 cloud points). Runs the closed-form fit alone (per-mic gain and
@@ -28,6 +29,9 @@ from pathlib import Path
 import numpy as np
 
 MICS = "acoustics.mic_height_offset"
+#: --acoustic-change: the stand-in's acoustics changed within the bounds (mic 5 too, losses, level, temperature, speaker)
+ACOUSTIC_CHANGE = {"mic_height_offset": (0.0, 0.0, 4.0, 0.0, -2.0, 0.0), "duct_loss": 1.6, "wall_loss": 0.12,
+                   "structure_level": 0.4, "temperature": 25.0, "speaker_response_db": (1.0, -0.5, 0.5, 0.3, -0.3, 0.2)}
 FULL = [MICS, "acoustics.duct_loss", "acoustics.wall_loss", "acoustics.structure_level", "acoustics.temperature",
         "acoustics.speaker_response_db"]
 
@@ -74,6 +78,9 @@ def main() -> None:
     ap.add_argument("--max-nfev", type=int, default=30)
     ap.add_argument("--sets", default="mics,full", help="comma list of: mics, full")
     ap.add_argument("--quick", action="store_true", help="mic heights only, on 12 samples (about a minute)")
+    ap.add_argument("--acoustic-change", action="store_true",
+                    help="fit a copy of --data re-synthesised (no FEM) with the stand-in's acoustics changed by "
+                         "ACOUSTIC_CHANGE: an acoustic in-family check with known values")
     ap.add_argument("--out", default="calibrate_acoustics.json")
     a = ap.parse_args()
     from threadpoolctl import threadpool_limits
@@ -86,6 +93,12 @@ def main() -> None:
     data = Path(a.data)
     if not data.is_file():
         _make(data, a.standin)
+    if a.acoustic_change:
+        from poe.sim.resynthesize import resynthesize
+
+        base_truth = load_config(SimConfig, a.standin)
+        changed = dataclasses.replace(base_truth.acoustics, **ACOUSTIC_CHANGE)
+        data = resynthesize(data, changed, data.with_name(data.stem + "_acoustic.h5"), overwrite=True)
     sets = {"mics": [MICS], "full": FULL}
     chosen = ["mics"] if a.quick else a.sets.split(",")
     n_nl = 12 if a.quick else a.nonlinear_samples
@@ -94,6 +107,9 @@ def main() -> None:
         base = dataclasses.replace(load_config(SimConfig, a.base), finger=ds.finger.config)
         idx = np.flatnonzero(~np.asarray(ds.contact, bool))
         truth = load_config(SimConfig, a.standin) if a.standin else None
+        if a.acoustic_change:
+            truth = dataclasses.replace(truth, acoustics=dataclasses.replace(truth.acoustics, **ACOUSTIC_CHANGE))
+            report["acoustic_change"] = ACOUSTIC_CHANGE
         for label, names in [("closed form only", [])] + [(s, sets[s]) for s in chosen]:
             r = _run(names, ds, base, idx, n_nl, a.max_nfev)
             row = {"rms_after": r["rms_after"].round(3).tolist(), "rms_before": r["rms_before"].round(3).tolist(),
