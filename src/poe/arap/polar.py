@@ -40,13 +40,6 @@ _SQRT3 = float(np.sqrt(3.0))
 _TINY = float(np.finfo(np.float64).tiny)
 # below this |(a + b)(a + c)(b + c)| / |M|_F^3 the closed form loses digits: SVD instead
 _DENOM_MIN = 1e-2
-# rows of the flattened (9, n) matrix used by the cofactors: cof[i, j] = M[i+1, j+1] M[i+2, j+2]
-# - M[i+1, j+2] M[i+2, j+1] (indices mod 3)
-_COF_ROWS = [(3 * ((i + 1) % 3) + (j + 1) % 3, 3 * ((i + 2) % 3) + (j + 2) % 3,
-              3 * ((i + 1) % 3) + (j + 2) % 3, 3 * ((i + 2) % 3) + (j + 1) % 3)
-             for i in range(3) for j in range(3)]
-
-
 def fit_rotations_svd(M: np.ndarray) -> np.ndarray:
     """Reference implementation with one SVD per matrix.
 
@@ -143,9 +136,17 @@ class RotationFitter:
         self.newton_tol = float(newton_tol)
         self.max_newton = int(max_newton)
         self._m = np.empty((3, 3, n))  # normalised copy of M
-        self._lam = np.empty(n)
+        # the copy with columns 0, 1 repeated after 2: m[i+1, j+1] (indices mod 3) for j = 0, 1, 2
+        # is the slice [i+1, 1:4], so a row of cofactors is two products of slices
+        self._mx = np.empty((3, 5, n))
         self._w9 = [np.empty((3, 3, n)) for _ in range(4)]  # cof, tmp, mmt, num
         self._w1 = [np.empty(n) for _ in range(9)]
+        # Newton's method on stacked rows: z = (c1, lam, 4), y = (c0, c1), s = (p, p')
+        self._z = np.empty((3, n))
+        self._z[2] = 4.0
+        self._y = np.empty((2, n))
+        self._s = np.empty((2, n))
+        self._lam = self._z[1]
 
     def fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Rotations ``(3, 3, n)`` maximising ``trace(R.T @ M)`` for ``M (3, 3, n)`` (any strides),
@@ -196,12 +197,16 @@ class RotationFitter:
         np.divide(1.0, t, out=t)
         m *= t  # |m|_F = 1
         # cofactors cof[i, j] = m[i+1, j+1] m[i+2, j+2] - m[i+1, j+2] m[i+2, j+1] (indices mod 3)
-        cf, tf = cof.reshape(9, n), tmp.reshape(9, n)
-        for k, (r, q, u, v) in enumerate(_COF_ROWS):
-            np.multiply(mf[r], mf[q], out=cf[k])
-            np.multiply(mf[u], mf[v], out=tf[k])
+        mx = self._mx
+        mx[:, :3] = m
+        mx[:, 3:] = m[:, :2]
+        for i in range(3):
+            a, b = mx[(i + 1) % 3], mx[(i + 2) % 3]
+            np.multiply(a[1:4], b[2:5], out=cof[i])
+            np.multiply(a[2:5], b[1:4], out=tmp[i])
         cof -= tmp
         np.einsum("an,an->n", m[0], cof[0], out=det)
+        cf = cof.reshape(9, n)
         np.einsum("an,an->n", cf, cf, out=cof2)  # ab^2 + ac^2 + bc^2 (singular values a, b, c)
         return zero if has_zero else None
 
@@ -209,30 +214,37 @@ class RotationFitter:
         """``lam``: the largest root of Horn's quartic ``l^4 - 2 l^2 - 8 det l + (1 - 4 cof2)``
         (``|m|_F = 1``) by Newton's method from an upper bound; True when every matrix converged
         (else the last step ``p`` tells which did not)."""
-        lam, tol = self._lam, self.newton_tol
-        det, cof2, c1, c0, b, dp, p = (self._w1[i] for i in (1, 2, 3, 4, 5, 6, 7))
+        lam, tol, z, y, s = self._lam, self.newton_tol, self._z, self._y, self._s
+        det, cof2, b, t = self._w1[1], self._w1[2], self._w1[5], self._w1[6]
+        p, dp = s  # p: the last step, read by _polar_factor
+        c1 = z[0]
         np.multiply(det, -8.0, out=c1)
-        np.multiply(cof2, -4.0, out=c0)
-        c0 += 1.0
+        y[1] = c1
+        np.multiply(cof2, -4.0, out=y[0])
+        y[0] += 1.0  # c0
         # start: (ab + ac + bc)^2 = cof2 + 2 det lam with 1/sqrt(3) <= lam <= sqrt(3), and
         # lam^2 = 1 + 2 (ab + ac + bc), give an upper bound; one refinement with it
         w = np.where(det > 0.0, _SQRT3, 1.0 / _SQRT3)
-        lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * w, 0.0)))
-        lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * np.minimum(w, lam), 0.0)))
+        det2 = 2.0 * det
+        np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + det2 * w, 0.0)), out=lam)
+        np.minimum(w, lam, out=t)
+        t *= det2
+        t += cof2
+        np.maximum(t, 0.0, out=t)
+        np.sqrt(t, out=t)
+        np.sqrt(1.0 + 2.0 * t, out=lam)
         # Newton on p(l) = l^4 - 2 l^2 + c1 l + c0 from above: monotone. Every matrix of a frame
         # takes the same steps, until the frame's largest step is <= tol; each frame of a batch
-        # stops on its own (its later steps are zeroed), so it gets what it gets alone
+        # stops on its own (its later steps are zeroed), so it gets what it gets alone. p and p'
+        # are evaluated on stacked rows: s = ((b + c1) l + c0, (b + l) 4 + c1), b = l^3 - 2 l
         running = np.ones(frames, dtype=bool) if frames > 1 else None
         for it in range(self.max_newton):
             np.multiply(lam, lam, out=b)
             b -= 2.0
-            b *= lam  # l^3 - 2 l
-            np.add(b, lam, out=dp)
-            dp *= 4.0
-            dp += c1  # p'(l) > 0 right of a simple largest root
-            np.add(b, c1, out=p)
-            p *= lam
-            p += c0
+            b *= lam
+            np.add(b, z[0:2], out=s)
+            s *= z[1:3]
+            s += y  # p'(l) > 0 right of a simple largest root
             # a (nearly) repeated root makes p' ~ 0: such steps are damped, never overshoot, and
             # the matrices concerned go to the SVD fallback in fit
             np.maximum(dp, 1e-6, out=dp)
@@ -257,7 +269,7 @@ class RotationFitter:
         ``bad`` the mask of matrices for the SVD fallback (None if there is none)."""
         m, lam = self._m, self._lam
         cof, _, mmt, num = self._w9
-        det, p, l2, e2, inv = self._w1[1], self._w1[7], self._w1[5], self._w1[6], self._w1[8]
+        det, p, l2, e2, inv = self._w1[1], self._s[0], self._w1[5], self._w1[6], self._w1[8]
         np.multiply(lam, lam, out=l2)
         np.subtract(l2, 1.0, out=e2)
         e2 *= 0.5
@@ -274,8 +286,7 @@ class RotationFitter:
         np.divide(1.0, inv, out=inv)
         np.einsum("ian,jan->ijn", m, m, out=mmt)
         e2 -= l2  # alpha = e2 - lam^2
-        for i in range(3):
-            mmt[i, i] += e2
+        mmt.reshape(9, -1)[::4] += e2  # the diagonal
         mmt *= inv
         np.einsum("ijn,jbn->ibn", mmt, m, out=num)
         inv *= lam
