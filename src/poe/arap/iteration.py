@@ -177,7 +177,7 @@ def solve_single(kern: IterationKernels, XT, q, LPhT, chh: float, max_iters: int
         if cand is not None:
             cand = cand.reshape(4, -1)
             norm = np.sqrt(np.einsum("an,an->n", cand, cand))
-            if (norm > 1e-8).all():
+            if norm.min() > 1e-8:  # (norm > 1e-8).all(), NaN included, in one reduction
                 is_cand = True
             else:
                 accel.reset()

@@ -197,7 +197,7 @@ FACTORIZATIONS = ("auto", "splu", "banded", "cholmod")
 # LAPACK's blocked banded factorisation (bandwidth >= 32) calls multi-threaded level-3 BLAS, which
 # on the loaded machine took 2.7 s instead of 11 ms (one thread) for a 2k capsule (bandwidth 70).
 _BANDED_MAX_BANDWIDTH = 16
-def factorize(A: sp.spmatrix, kind: str = "auto"):
+def factorize(A: sp.spmatrix, kind: str = "auto", *, background: bool = False):
     """Factorise the SPD matrix ``A`` once; return ``(solve, name)``.
 
     Parameters
@@ -210,6 +210,10 @@ def factorize(A: sp.spmatrix, kind: str = "auto"):
         pivoting); ``"banded"``: LAPACK's banded Cholesky (``scipy.linalg.cholesky_banded``) in the
         given order; ``"cholmod"``: CHOLMOD from the optional scikit-sparse; ``"auto"``: banded
         for a bandwidth below 16, else SuperLU (see ``_BANDED_MAX_BANDWIDTH``).
+    background : bool
+        SuperLU only: factorise in a thread (SuperLU releases the GIL) while the caller goes on;
+        the first ``solve`` waits for it, and raises the singular-matrix ``ValueError`` if there
+        is one (the one-shot :func:`poe.arap.deform` overlaps it with the solve's start).
 
     Returns
     -------
@@ -226,16 +230,46 @@ def factorize(A: sp.spmatrix, kind: str = "auto"):
     m = A.shape[0]
     if m == 0:  # every vertex is a handle
         return (lambda b: np.empty((0,) + np.shape(b)[1:])), "none"
-    coo = sp.coo_matrix(A)
-    bandwidth = int(np.max(np.abs(coo.row - coo.col))) if coo.nnz else 0
+    A = sp.csc_matrix(A)  # no copy for the csc the solver passes
+    rows = A.indices
+    cols = np.repeat(np.arange(m), np.diff(A.indptr))
+    bandwidth = int(np.max(np.abs(rows - cols))) if A.nnz else 0
     if kind == "banded" or (kind == "auto" and bandwidth < _BANDED_MAX_BANDWIDTH):
-        return _banded_cholesky(coo, m, bandwidth), "banded"
+        return _banded_cholesky(sp.coo_matrix((A.data, (rows, cols)), shape=A.shape), m, bandwidth), "banded"
+    if background:
+        return _chunked(_BackgroundSplu(A).solve), "splu"
+    return _chunked(_splu(A).solve), "splu"
+
+
+def _splu(A: sp.csc_matrix):
+    """SuperLU of the SPD ``A`` (the options of :func:`factorize`); ValueError if singular."""
     try:
-        lu = spla.splu(sp.csc_matrix(A), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
+        return spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     except RuntimeError as exc:  # exactly singular
         raise ValueError(f"the free-vertex Laplacian is singular ({exc}); every part of the mesh needs a handle") from exc
-    return _chunked(lu.solve), "splu"
+
+
+class _BackgroundSplu:
+    """:func:`_splu` computed in a thread; :meth:`solve` waits for it (measured: SuperLU's
+    factorisation holds no GIL, so it runs beside the caller's Python work on another core)."""
+
+    def __init__(self, A: sp.csc_matrix):
+        self._lu, self._exc = None, None
+        self._thread = threading.Thread(target=self._run, args=(A,), name="poe.arap-splu", daemon=True)
+        self._thread.start()
+
+    def _run(self, A) -> None:
+        try:
+            self._lu = _splu(A)
+        except BaseException as exc:  # handed to the first solve
+            self._exc = exc
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        if self._lu is None:
+            self._thread.join()
+            if self._exc is not None:
+                raise self._exc
+        return self._lu.solve(b)
 
 
 # SuperLU solves several right-hand sides with level-3 BLAS, which calls OpenBLAS's threads:

@@ -111,7 +111,9 @@ class ARAPOperators:
         The sparsity structure they share.
     """
 
-    def __init__(self, V, edges, weights, free_ids, handle_ids, coupling, lamA):
+    def __init__(self, V, edges, weights, free_ids, handle_ids, coupling, lamA, *, defer: bool = False):
+        # defer=True: only the order and the pattern now (enough for laplacian_blocks); the
+        # operators when build() is called (the solver factorises in between)
         n = V.shape[0]
         free = np.asarray(free_ids, dtype=np.int64)
         self.perm = np.concatenate([free, np.asarray(handle_ids, dtype=np.int64)])
@@ -122,10 +124,20 @@ class ARAPOperators:
         ep = self.iperm[edges]
         src = np.concatenate([ep[:, 0], ep[:, 1]])
         dst = np.concatenate([ep[:, 1], ep[:, 0]])
+        self._dst = dst
         wd = np.concatenate([weights, weights])
         # every operator has the pattern of "neighbours and the vertex itself" (per vertex row)
         pat = OperatorPattern(n, src, dst)
         self.pattern = pat
+        self._args = (wd, coupling, lamA)
+        self._adjacency = None
+        if not defer:
+            self.build()
+
+    def build(self) -> None:
+        """The operators ``K``, ``B``, ``G`` (done by the constructor unless ``defer``)."""
+        wd, coupling, lamA = self._args
+        pat, n, src, dst = self.pattern, self.n, self.pattern.src, self._dst
         e = self.rest[src] - self.rest[dst]  # rest edge of cell src towards dst
         we = wd[:, None] * e
         # K: (K @ P)[b * n + k, a] = sum_j w_kj (p_k - p_j)[a] e_kj[b]; block b has the pattern's
@@ -144,7 +156,7 @@ class ARAPOperators:
             self.coupling_sum = float(d.sum())
             q_vals = pat.values(2.0 * lamA * coupling, 2.0 * lamA * d)
             self.G = pat.with_coupling(k_blocks, q_vals)
-        self._adjacency = None
+        self._args = None
 
     @property
     def adjacency(self) -> sp.csr_matrix:

@@ -327,8 +327,8 @@ def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
     np.subtract(R[2, 1], R[1, 2], out=q[1])
     np.subtract(R[0, 2], R[2, 0], out=q[2])
     np.subtract(R[1, 0], R[0, 1], out=q[3])
-    large = ~(q[0] >= 0.5)
-    if large.any():
+    if n and not q[0].min() >= 0.5:  # one reduction (NaN included) instead of a mask and any()
+        large = ~(q[0] >= 0.5)
         q[:, large] = _quaternions_largest_component(R[:, :, large])
     q /= np.sqrt(np.einsum("an,an->n", q, q))
     return q

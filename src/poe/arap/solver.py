@@ -143,7 +143,10 @@ class SmoothedARAP:
     """
 
     def __init__(self, vertices, faces, handle_ids, *, lam: float = 5e-4, compat: str | None = None,
-                 rotation_weights: str = "valence", factorization: str = "auto", weight_floor: float = 1e-4):
+                 rotation_weights: str = "valence", factorization: str = "auto", weight_floor: float = 1e-4,
+                 _background_factorization: bool = False):
+        # (_background_factorization: private, for deform: SuperLU factorises in a thread while
+        # the rest of the set-up and the solve's start run; the first solve waits for it)
         check_options(compat, rotation_weights, factorization)
         lam, weight_floor = float(lam), float(weight_floor)
         if not np.isfinite(lam) or lam < 0:
@@ -171,7 +174,7 @@ class SmoothedARAP:
         is_fixed[constrained] = True
         self.free_ids = np.flatnonzero(~is_fixed)
         self.valence = np.bincount(edges.ravel(), minlength=n).astype(np.float64)
-        self._setup_operators(V, edges, w, constrained, factorization)
+        self._setup_operators(V, edges, w, constrained, factorization, _background_factorization)
         # previous solution: the buffer X (positions, rotations; new vertex order), quaternions (4, n)
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self._prev_q: np.ndarray | None = None
@@ -192,7 +195,7 @@ class SmoothedARAP:
                 UserWarning, stacklevel=3)
         return ids
 
-    def _setup_operators(self, V, edges, w, constrained, factorization) -> None:
+    def _setup_operators(self, V, edges, w, constrained, factorization, background=False) -> None:
         n, lam = self.n, self.lam
         src = np.concatenate([edges[:, 0], edges[:, 1]])
         dst = np.concatenate([edges[:, 1], edges[:, 0]])
@@ -213,11 +216,12 @@ class SmoothedARAP:
         le = le[(le >= 0).all(axis=1)]
         graph = edge_graph(len(free), le)  # sorted columns: RCM's tie-breaks
         order = csgraph.reverse_cuthill_mckee(graph, symmetric_mode=True) if len(free) else free
-        ops = ARAPOperators(V, edges, w, free[order], constrained, cw if lam > 0 else None, lamA)
+        ops = ARAPOperators(V, edges, w, free[order], constrained, cw if lam > 0 else None, lamA, defer=True)
         self.operators = ops
         L_ff, self.L_fh, self.L_hh = ops.laplacian_blocks(w)  # in the solver's vertex order
         # L_ff is symmetric: its csr arrays are also its csc arrays
-        factor_solve, self.factorization = factorize(L_ff.T, factorization)
+        factor_solve, self.factorization = factorize(L_ff.T, factorization, background=background)
+        ops.build()  # K, B, G (beside the factorisation when it runs in the background)
         self.local_operator = ops.compat_G(lamA, self.valence) if self.compat == "open3d" else ops.G
         d = V[edges[:, 0]] - V[edges[:, 1]]
         rest_term = 2.0 * float(np.einsum("e,ei,ei->", w, d, d))  # 2 <V, L V>
@@ -432,5 +436,5 @@ def deform(vertices, faces, handle_ids, handle_positions, *, lam: float = 5e-4, 
         ``unconstrained_ids`` lists the vertices of parts without a handle (left at rest).
     """
     solver = SmoothedARAP(vertices, faces, handle_ids, lam=lam, compat=compat, rotation_weights=rotation_weights,
-                          factorization=factorization, weight_floor=weight_floor)
+                          factorization=factorization, weight_floor=weight_floor, _background_factorization=True)
     return solver.solve(handle_positions, max_iters=max_iters, tol=tol, anderson=anderson)
