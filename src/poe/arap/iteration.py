@@ -16,7 +16,7 @@ import numpy as np
 
 from .kernels import IterationKernels, frame_columns, frame_dot
 from .operators import sparse_times_dense
-from .polar import quaternions_to_rotations, rotations_to_quaternions
+from .polar import _MIN, _einsum, quaternions_to_rotations, rotations_to_quaternions
 
 __all__ = ["solve_default", "solve_open3d", "solve_single"]
 
@@ -171,13 +171,13 @@ def solve_single(kern: IterationKernels, XT, q, LPhT, chh: float, max_iters: int
             continue
         R_default = kern.fit(M)
         q_default = rotations_to_quaternions(R_default)
-        np.negative(q_default, out=q_default, where=np.einsum("an,an->n", q_default, q) < 0)
+        np.negative(q_default, out=q_default, where=_einsum("an,an->n", q_default, q) < 0)
         cand = accel.step_single(q.reshape(-1), q_default.reshape(-1))
         is_cand = False
         if cand is not None:
             cand = cand.reshape(4, -1)
-            norm = np.sqrt(np.einsum("an,an->n", cand, cand))
-            if norm.min() > 1e-8:  # (norm > 1e-8).all(), NaN included, in one reduction
+            norm = np.sqrt(_einsum("an,an->n", cand, cand))
+            if _MIN(norm) > 1e-8:  # (norm > 1e-8).all(), NaN included, in one reduction
                 is_cand = True
             else:
                 accel.reset()
@@ -208,10 +208,10 @@ def _local_step(kern: IterationKernels, act: _Batch, Mo: np.ndarray, q, accel):
         return None, None, q, np.zeros(B, dtype=bool)
     R_default = kern.fit(kern.local_view(Mo)).reshape(3, 3, -1)
     q_default = rotations_to_quaternions(R_default)
-    q_default *= np.where(np.einsum("an,an->n", q_default, q) < 0, -1.0, 1.0)
+    q_default *= np.where(_einsum("an,an->n", q_default, q) < 0, -1.0, 1.0)
     cand, ok = accel.step(_per_frame(q, B), _per_frame(q_default, B))
     cand = _per_cell(cand, B)
-    norm = np.sqrt(np.einsum("an,an->n", cand, cand))
+    norm = np.sqrt(_einsum("an,an->n", cand, cand))
     good_norm = (norm > 1e-8).reshape(B, n).all(axis=1)
     if (ok & ~good_norm).any():
         accel.reset(ok & ~good_norm)

@@ -36,6 +36,14 @@ __all__ = [
     "rotations_to_quaternions",
 ]
 
+try:  # numpy's einsum kernel, without the Python wrapper around it (about 2 us per call; the same
+    # function np.einsum calls when optimize=False, so the same bits)
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:  # pragma: no cover - another numpy layout
+    _einsum = np.einsum
+
+# ndarray.max() / min() / any() go through numpy's Python wrappers (about 1 us each at this size)
+_MAX, _MIN, _ANY = np.maximum.reduce, np.minimum.reduce, np.logical_or.reduce
 _SQRT3 = float(np.sqrt(3.0))
 _TINY = float(np.finfo(np.float64).tiny)
 # below this |(a + b)(a + c)(b + c)| / |M|_F^3 the closed form loses digits: SVD instead
@@ -188,9 +196,9 @@ class RotationFitter:
         else:
             m.reshape(M.shape)[...] = M
         mf = m.reshape(9, n)
-        np.einsum("an,an->n", mf, mf, out=s2)
+        _einsum("an,an->n", mf, mf, out=s2)
         zero = s2 <= _TINY
-        has_zero = bool(zero.any())
+        has_zero = bool(_ANY(zero))
         np.sqrt(s2, out=t)
         if has_zero:
             t[zero] = 1.0
@@ -205,9 +213,9 @@ class RotationFitter:
             np.multiply(a[1:4], b[2:5], out=cof[i])
             np.multiply(a[2:5], b[1:4], out=tmp[i])
         cof -= tmp
-        np.einsum("an,an->n", m[0], cof[0], out=det)
+        _einsum("an,an->n", m[0], cof[0], out=det)
         cf = cof.reshape(9, n)
-        np.einsum("an,an->n", cf, cf, out=cof2)  # ab^2 + ac^2 + bc^2 (singular values a, b, c)
+        _einsum("an,an->n", cf, cf, out=cof2)  # ab^2 + ac^2 + bc^2 (singular values a, b, c)
         return zero if has_zero else None
 
     def _largest_root(self, frames: int = 1) -> bool:
@@ -251,7 +259,7 @@ class RotationFitter:
             p /= dp
             if running is None:  # one frame
                 lam -= p
-                if p.max() <= tol:
+                if _MAX(p) <= tol:  # p.max() without its Python wrapper
                     return True
                 continue
             pf = p.reshape(frames, -1)
@@ -280,15 +288,15 @@ class RotationFitter:
             bad |= ~(p <= self.newton_tol)
         if zero is not None:
             bad |= zero
-        has_bad = bool(bad.any())
+        has_bad = bool(_ANY(bad))
         if has_bad:
             inv[bad] = 1.0
         np.divide(1.0, inv, out=inv)
-        np.einsum("ian,jan->ijn", m, m, out=mmt)
+        _einsum("ian,jan->ijn", m, m, out=mmt)
         e2 -= l2  # alpha = e2 - lam^2
         mmt.reshape(9, -1)[::4] += e2  # the diagonal
         mmt *= inv
-        np.einsum("ijn,jbn->ibn", mmt, m, out=num)
+        _einsum("ijn,jbn->ibn", mmt, m, out=num)
         inv *= lam
         cof *= inv
         return np.subtract(num, cof, out=out), (bad if has_bad else None)
@@ -327,10 +335,10 @@ def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
     np.subtract(R[2, 1], R[1, 2], out=q[1])
     np.subtract(R[0, 2], R[2, 0], out=q[2])
     np.subtract(R[1, 0], R[0, 1], out=q[3])
-    if n and not q[0].min() >= 0.5:  # one reduction (NaN included) instead of a mask and any()
+    if n and not _MIN(q[0]) >= 0.5:  # one reduction (NaN included) instead of a mask and any()
         large = ~(q[0] >= 0.5)
         q[:, large] = _quaternions_largest_component(R[:, :, large])
-    q /= np.sqrt(np.einsum("an,an->n", q, q))
+    q /= np.sqrt(_einsum("an,an->n", q, q))
     return q
 
 
