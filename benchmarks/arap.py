@@ -6,13 +6,15 @@ Run from the repository root::
     python benchmarks/arap.py --quick      # meshes below 3k vertices, smaller batch check
     python benchmarks/arap.py --only batch-threads --only whole --quick   # some parts only
     python benchmarks/arap.py --only small --only streaming --baseline /tmp/arap_main   # against an older copy
+    python benchmarks/arap.py --quick --baseline 2f239b6   # the same, the package of a git revision
 
 0. **Small meshes** (issue 23 section 6): the whole 50-iteration ``deform`` call (``tol=0`` and the
    default tol) on icosphere(3) (642 vertices) and capsules of 486 and 678 vertices against Open3D's
    call, wall and CPU time (``time.process_time``), interleaved, in a fresh process with
    ``OMP_NUM_THREADS`` unset (Open3D on every core) and one with ``OMP_NUM_THREADS=1`` (both on one);
    ``--baseline DIR`` also times an older copy of the ``poe.arap`` package (its files, e.g. from
-   ``git show main:src/poe/arap/<file>``, in ``DIR``) and gives the largest difference of its results.
+   ``git show main:src/poe/arap/<file>``, in ``DIR``; or ``--baseline REV``, a git revision, extracted
+   here) and gives the largest difference of its results.
 1. **Whole calls**, as a notebook user makes them: ``poe.arap.deform(V, F, ids, targets, lam=5e-4,
    max_iters=50, tol=0)`` (validation, weights, factorisation and 50 iterations) against Open3D's
    ``mesh.deform_as_rigid_as_possible(ids, targets, 50, energy=Smoothed, smoothed_alpha=5e-4)``
@@ -205,9 +207,31 @@ def small_problems():
     return [(name, V, F, *_handles(V, shift=np.array([6.0, 0.0, -3.0]))) for name, V, F in probs]
 
 
+def baseline_folder(spec):
+    """``spec`` as a folder holding an older copy of the ``poe.arap`` package: a folder as given,
+    or else a git revision of this repository (e.g. ``main`` or a commit), whose
+    ``src/poe/arap/*.py`` are written into a temporary folder (kept for the child processes)."""
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    if not spec or Path(spec).is_dir():
+        return spec
+    repo = Path(__file__).resolve().parents[1]
+    names = subprocess.run(["git", "ls-tree", "--name-only", f"{spec}:src/poe/arap"], cwd=repo, check=True,
+                           capture_output=True, text=True).stdout.split()
+    folder = Path(tempfile.mkdtemp(prefix="arap_baseline_"))
+    for name in names:
+        if name.endswith(".py"):
+            text = subprocess.run(["git", "show", f"{spec}:src/poe/arap/{name}"], cwd=repo, check=True,
+                                  capture_output=True, text=True).stdout
+            (folder / name).write_text(text)
+    return str(folder)
+
+
 def load_baseline(path):
-    """An older copy of the ``poe.arap`` package in the folder ``path`` (e.g. written with ``git show
-    main:src/poe/arap/<file>`` for each file), imported as ``arap_baseline``; or None."""
+    """An older copy of the ``poe.arap`` package in the folder ``path`` (see :func:`baseline_folder`),
+    imported as ``arap_baseline``; or None."""
     import importlib.util
     import sys
     from pathlib import Path
@@ -417,8 +441,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--only", choices=["small", "whole", "batch", "batch-threads", "streaming"], action="append",
                     help="run only these parts (repeatable)")
-    ap.add_argument("--baseline", help="folder with an older copy of the poe.arap package to time against "
-                                       "(small meshes and streaming)")
+    ap.add_argument("--baseline", help="an older poe.arap to time against (small meshes and streaming): a folder "
+                                       "with a copy of the package, or a git revision (e.g. main)")
     ap.add_argument("--batch-threads-child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--small-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -429,6 +453,7 @@ def main(argv=None):
     if args.small_child:
         bench_small(args.repeats, load_baseline(args.baseline))
         return
+    args.baseline = baseline_folder(args.baseline)
     parts = set(args.only or ["small", "whole", "batch", "batch-threads", "streaming"])
     print("poe.arap benchmark,", time.strftime("%Y-%m-%d %H:%M"))
     if "small" in parts:

@@ -201,7 +201,15 @@ def connected_parts(n: int, edges: np.ndarray, connects: np.ndarray | None = Non
     those where ``connects (e,) bool`` is true, when given); returns ``(count, labels (n,))``.
     A vertex on no such edge is a part of its own."""
     e = edges if connects is None else edges[connects]
-    count, labels = csgraph.connected_components(edge_graph(n, e), directed=False)
+    rows, cols = e[:, 0], e[:, 1]
+    if len(rows) > 1 and not np.all(rows[1:] >= rows[:-1]):  # mesh_edges gives them sorted
+        order = np.argsort(rows, kind="stable")
+        rows, cols = rows[order], cols[order]
+    # one direction of each edge is enough for undirected parts; csr rows need only be grouped
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=n), out=indptr[1:])
+    graph = sp.csr_matrix((np.ones(len(rows)), cols, indptr), shape=(n, n))
+    count, labels = csgraph.connected_components(graph, directed=False)
     return int(count), labels
 
 
