@@ -54,7 +54,12 @@ import warnings
 
 import numpy as np
 
-from poe.arap import SmoothedARAP, deform
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # arap_baseline, beside this script
+from arap_baseline import baseline_folder, load_baseline  # noqa: E402
+from poe.arap import SmoothedARAP, deform  # noqa: E402
 
 
 # ---------------------------------------------------------------------------------------- meshes
@@ -205,45 +210,6 @@ def small_problems():
     """The small public meshes of issue 23: icosphere(3) (642 vertices), capsules of 486 and 678."""
     probs = [("icosphere 3", *icosphere(3)), ("capsule 22", *capsule(22)), ("capsule 26", *capsule(26))]
     return [(name, V, F, *_handles(V, shift=np.array([6.0, 0.0, -3.0]))) for name, V, F in probs]
-
-
-def baseline_folder(spec):
-    """``spec`` as a folder holding an older copy of the ``poe.arap`` package: a folder as given,
-    or else a git revision of this repository (e.g. ``main`` or a commit), whose
-    ``src/poe/arap/*.py`` are written into a temporary folder (kept for the child processes)."""
-    import subprocess
-    import tempfile
-    from pathlib import Path
-
-    if not spec or Path(spec).is_dir():
-        return spec
-    repo = Path(__file__).resolve().parents[1]
-    names = subprocess.run(["git", "ls-tree", "--name-only", f"{spec}:src/poe/arap"], cwd=repo, check=True,
-                           capture_output=True, text=True).stdout.split()
-    folder = Path(tempfile.mkdtemp(prefix="arap_baseline_"))
-    for name in names:
-        if name.endswith(".py"):
-            text = subprocess.run(["git", "show", f"{spec}:src/poe/arap/{name}"], cwd=repo, check=True,
-                                  capture_output=True, text=True).stdout
-            (folder / name).write_text(text)
-    return str(folder)
-
-
-def load_baseline(path):
-    """An older copy of the ``poe.arap`` package in the folder ``path`` (see :func:`baseline_folder`),
-    imported as ``arap_baseline``; or None."""
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    if not path:
-        return None
-    spec = importlib.util.spec_from_file_location("arap_baseline", Path(path) / "__init__.py",
-                                                  submodule_search_locations=[str(path)])
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["arap_baseline"] = mod
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def bench_small(repeats, baseline=None, iters=50, lam=5e-4):
