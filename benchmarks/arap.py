@@ -247,8 +247,9 @@ def bench_small(repeats, baseline=None, iters=50, lam=5e-4):
         if diff is not None:
             wr, cr = (f"{d['tol=0'] / d['base tol=0']:.2f} / {d['default'] / d['base default']:.2f}" for d in (w, c))
             extra = f"; new/base wall {wr}, CPU {cr} (tol=0 / default); max |new - base| {diff:.1e} mm"
-        print(f"   {name} ({len(V)} vertices, default tol: {its} iterations): {row}\n      ratios: {ratios}{extra}",
-              flush=True)
+        floor = kernel_floor(V, F, ids, repeats, iters, lam)  # the kernels alone (see the module docstring)
+        print(f"   {name} ({len(V)} vertices, default tol: {its} iterations): {row}\n      ratios: {ratios}{extra}"
+              f"\n      floor {floor * 1e3:.1f} ms wall, {floor / w['o3d']:.2f} of Open3D's wall", flush=True)
 
 
 def bench_small_threads(repeats, baseline=None, threads=("unset", "1")):

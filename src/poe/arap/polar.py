@@ -148,6 +148,7 @@ class RotationFitter:
         # is the slice [i+1, 1:4], so a row of cofactors is two products of slices
         self._mx = np.empty((3, 5, n))
         self._w9 = [np.empty((3, 3, n)) for _ in range(4)]  # cof, tmp, mmt, num
+        self._mmt_diag = self._w9[2].reshape(9, n)[::4]
         self._w1 = [np.empty(n) for _ in range(9)]
         # Newton's method on stacked rows: z = (c1, lam, 4), y = (c0, c1), s = (p, p')
         self._z = np.empty((3, n))
@@ -294,7 +295,8 @@ class RotationFitter:
         np.divide(1.0, inv, out=inv)
         _einsum("ian,jan->ijn", m, m, out=mmt)
         e2 -= l2  # alpha = e2 - lam^2
-        mmt.reshape(9, -1)[::4] += e2  # the diagonal
+        diag = self._mmt_diag
+        diag += e2  # the diagonal of mmt (a view: no copy back)
         mmt *= inv
         _einsum("ijn,jbn->ibn", mmt, m, out=num)
         inv *= lam
@@ -304,20 +306,27 @@ class RotationFitter:
 
 def quaternions_to_rotations(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Rotation matrices ``(3, 3, n)`` of unit quaternions ``q (4, n)`` (order w, x, y, z), written
-    into ``out`` (any strides) when given."""
-    w, x, y, z = q
-    R = np.empty((3, 3, q.shape[1])) if out is None else out
-    ww, xx, yy, zz = w * w, x * x, y * y, z * z
-    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    R[0, 0] = ww + xx - yy - zz
-    R[0, 1] = 2.0 * (xy - wz)
-    R[0, 2] = 2.0 * (xz + wy)
-    R[1, 0] = 2.0 * (xy + wz)
-    R[1, 1] = ww - xx + yy - zz
-    R[1, 2] = 2.0 * (yz - wx)
-    R[2, 0] = 2.0 * (xz - wy)
-    R[2, 1] = 2.0 * (yz + wx)
-    R[2, 2] = ww - xx - yy + zz
+    into ``out`` (any strides) when given. (``q`` may also be ``(4, B, n)``, ``out (3, 3, B, n)``.)
+
+    ``R[0, 0] = ((ww + xx) - yy) - zz``, ``R[0, 1] = 2 (xy - wz)``, ...: the ten products come from
+    one outer product and every entry is written in place (22 whole-array operations instead of
+    40; the same floating-point operations, so the same bits).
+    """
+    R = np.empty((3, 3) + q.shape[1:]) if out is None else out
+    qq = q[:, None] * q[None, :]  # qq[i, j] = q_i q_j
+    ww, xx, yy, zz = qq[0, 0], qq[1, 1], qq[2, 2], qq[3, 3]
+    xy, xz, yz, wx, wy, wz = qq[1, 2], qq[1, 3], qq[2, 3], qq[0, 1], qq[0, 2], qq[0, 3]
+    add, sub = np.add, np.subtract
+    r = R[0, 0]
+    add(ww, xx, out=r), sub(r, yy, out=r), sub(r, zz, out=r)
+    r = R[1, 1]
+    sub(ww, xx, out=r), add(r, yy, out=r), sub(r, zz, out=r)
+    r = R[2, 2]
+    sub(ww, xx, out=r), sub(r, yy, out=r), add(r, zz, out=r)
+    for r, op, a, b in ((R[0, 1], sub, xy, wz), (R[1, 0], add, xy, wz), (R[0, 2], add, xz, wy),
+                        (R[2, 0], sub, xz, wy), (R[1, 2], sub, yz, wx), (R[2, 1], add, yz, wx)):
+        op(a, b, out=r)
+        r *= 2.0
     return R
 
 
