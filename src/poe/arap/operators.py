@@ -236,6 +236,10 @@ class OperatorPattern:
         self.indptr = np.zeros(n + 1, dtype=np.int64)
         np.cumsum(np.bincount(self.rows, minlength=n), out=self.indptr[1:])
         self.transpose = np.searchsorted(key, self.cols * n + self.rows)
+        # the operators' index arrays are made in scipy's own index type (int32 when it fits):
+        # given int64, csr_matrix scans and converts them (119 against 35 us at 27k entries)
+        self.index_dtype = np.int32 if 6 * self.nnz + 4 * n < np.iinfo(np.int32).max else np.int64
+        self._cols_idx = self.cols.astype(self.index_dtype)
 
     def values(self, off: np.ndarray, diag: np.ndarray) -> np.ndarray:
         """Entry values ``(nnz,)`` from per-ordered-edge values ``off (2e,)`` and ``diag (n,)``."""
@@ -256,8 +260,8 @@ class OperatorPattern:
     def stacked(self, blocks: list) -> sp.csr_matrix:
         """``(3n, n)`` csr: the three blocks (entry values each) one above the other."""
         n, nnz = self.n, self.nnz
-        indptr = np.concatenate([self.indptr[:-1] + b * nnz for b in range(3)] + [[3 * nnz]])
-        return sp.csr_matrix((np.concatenate(blocks), np.tile(self.cols, 3), indptr), shape=(3 * n, n))
+        indptr = np.concatenate([self.indptr[:-1] + b * nnz for b in range(3)] + [[3 * nnz]]).astype(self.index_dtype)
+        return sp.csr_matrix((np.concatenate(blocks), np.tile(self._cols_idx, 3), indptr), shape=(3 * n, n))
 
     def transposed_side_by_side(self, blocks: list) -> sp.csr_matrix:
         """``(n, 3n)`` csr ``[A_0^T | A_1^T | A_2^T]`` of the three blocks (entry values each)."""
@@ -265,22 +269,22 @@ class OperatorPattern:
         r = self.rows
         rowlen = np.diff(self.indptr)[r]
         within = np.arange(nnz) - self.indptr[r]
-        data, indices = np.empty(3 * nnz), np.empty(3 * nnz, dtype=np.int64)
+        data, indices = np.empty(3 * nnz), np.empty(3 * nnz, dtype=self.index_dtype)
         for b, vals in enumerate(blocks):
             pos = 3 * self.indptr[r] + b * rowlen + within
             data[pos] = vals[self.transpose]
             indices[pos] = b * n + self.cols
-        return sp.csr_matrix((data, indices, 3 * self.indptr), shape=(n, 3 * n))
+        return sp.csr_matrix((data, indices, (3 * self.indptr).astype(self.index_dtype)), shape=(n, 3 * n))
 
     def with_coupling(self, k_blocks: list, q_vals: np.ndarray) -> sp.csr_matrix:
         """``(3n, 4n)`` csr ``[K | I_3 (x) Q]`` from the three blocks of ``K`` and ``Q``'s values."""
         n, nnz = self.n, self.nnz
         t = np.arange(nnz)
         pos_k, pos_q = self.indptr[self.rows] + t, self.indptr[self.rows + 1] + t
-        data, indices = np.empty(6 * nnz), np.empty(6 * nnz, dtype=np.int64)
+        data, indices = np.empty(6 * nnz), np.empty(6 * nnz, dtype=self.index_dtype)
         for b, vals in enumerate(k_blocks):
             off = 2 * b * nnz
             data[off + pos_k], indices[off + pos_k] = vals, self.cols
             data[off + pos_q], indices[off + pos_q] = q_vals, (b + 1) * n + self.cols
         indptr = np.concatenate([2 * self.indptr[:-1] + 2 * b * nnz for b in range(3)] + [[6 * nnz]])
-        return sp.csr_matrix((data, indices, indptr), shape=(3 * n, 4 * n))
+        return sp.csr_matrix((data, indices, indptr.astype(self.index_dtype)), shape=(3 * n, 4 * n))
