@@ -105,3 +105,22 @@ def test_connected_parts_against_scipy_on_the_symmetric_graph():
     # the same partition (label numbers may differ): a bijection between the labels
     pairs = set(zip(labels.tolist(), ref_labels.tolist()))
     assert len(pairs) == count
+
+
+def test_quaternions_to_rotations_against_scipy_and_in_batch_layout():
+    from scipy.spatial.transform import Rotation
+
+    from poe.arap.polar import quaternions_to_rotations
+
+    rng = np.random.default_rng(5)
+    q = rng.normal(size=(4, 24))
+    q /= np.linalg.norm(q, axis=0)
+    R = quaternions_to_rotations(q)
+    ref = Rotation.from_quat(np.roll(q.T, -1, axis=1)).as_matrix()  # scipy: (x, y, z, w)
+    np.testing.assert_allclose(R.transpose(2, 0, 1), ref, atol=1e-14)
+    # a batch (4, B, n) into a strided (3, 3, B, n) view: the same bits entry by entry
+    buf = np.zeros((3, 3, 2, 12, 2))
+    out = quaternions_to_rotations(q.reshape(4, 2, 12), out=buf[..., 0])
+    assert out is not None
+    np.testing.assert_array_equal(buf[..., 0].reshape(3, 3, 24), R)
+    assert not buf[..., 1].any()
