@@ -250,8 +250,9 @@ def _splu(A: sp.csc_matrix):
 
 
 class _BackgroundSplu:
-    """:func:`_splu` computed in a thread; :meth:`solve` waits for it (measured: SuperLU's
-    factorisation holds no GIL, so it runs beside the caller's Python work on another core)."""
+    """:func:`_splu` computed in a thread; :meth:`solve` waits for it (SuperLU's factorisation
+    releases the GIL, ``SLU_BEGIN_THREADS`` in scipy's ``_superluobject.c``, so on an idle core
+    it runs beside the caller's Python work)."""
 
     def __init__(self, A: sp.csc_matrix):
         self._lu, self._exc = None, None
