@@ -253,9 +253,9 @@ class OperatorPattern:
         """The ``[r0, r1) x [c0, c1)`` block of :meth:`matrix` ``(vals)`` as csr."""
         r, c = self.rows, self.cols
         sel = (r >= r0) & (r < r1) & (c >= c0) & (c < c1)
-        indptr = np.zeros(r1 - r0 + 1, dtype=np.int64)
+        indptr = np.zeros(r1 - r0 + 1, dtype=self.index_dtype)
         np.cumsum(np.bincount(r[sel] - r0, minlength=r1 - r0), out=indptr[1:])
-        return sp.csr_matrix((vals[sel], c[sel] - c0, indptr), shape=(r1 - r0, c1 - c0))
+        return sp.csr_matrix((vals[sel], self._cols_idx[sel] - c0, indptr), shape=(r1 - r0, c1 - c0))
 
     def stacked(self, blocks: list) -> sp.csr_matrix:
         """``(3n, n)`` csr: the three blocks (entry values each) one above the other."""
