@@ -6,13 +6,15 @@ Run from the repository root::
     python benchmarks/arap.py --quick      # meshes below 3k vertices, smaller batch check
     python benchmarks/arap.py --only batch-threads --only whole --quick   # some parts only
     python benchmarks/arap.py --only small --only streaming --baseline /tmp/arap_main   # against an older copy
+    python benchmarks/arap.py --quick --baseline 2f239b6   # the same, the package of a git revision
 
 0. **Small meshes** (issue 23 section 6): the whole 50-iteration ``deform`` call (``tol=0`` and the
    default tol) on icosphere(3) (642 vertices) and capsules of 486 and 678 vertices against Open3D's
    call, wall and CPU time (``time.process_time``), interleaved, in a fresh process with
    ``OMP_NUM_THREADS`` unset (Open3D on every core) and one with ``OMP_NUM_THREADS=1`` (both on one);
    ``--baseline DIR`` also times an older copy of the ``poe.arap`` package (its files, e.g. from
-   ``git show main:src/poe/arap/<file>``, in ``DIR``) and gives the largest difference of its results.
+   ``git show main:src/poe/arap/<file>``, in ``DIR``; or ``--baseline REV``, a git revision, extracted
+   here) and gives the largest difference of its results.
 1. **Whole calls**, as a notebook user makes them: ``poe.arap.deform(V, F, ids, targets, lam=5e-4,
    max_iters=50, tol=0)`` (validation, weights, factorisation and 50 iterations) against Open3D's
    ``mesh.deform_as_rigid_as_possible(ids, targets, 50, energy=Smoothed, smoothed_alpha=5e-4)``
@@ -52,7 +54,12 @@ import warnings
 
 import numpy as np
 
-from poe.arap import SmoothedARAP, deform
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # arap_baseline, beside this script
+from arap_baseline import baseline_folder, load_baseline  # noqa: E402
+from poe.arap import SmoothedARAP, deform  # noqa: E402
 
 
 # ---------------------------------------------------------------------------------------- meshes
@@ -205,23 +212,6 @@ def small_problems():
     return [(name, V, F, *_handles(V, shift=np.array([6.0, 0.0, -3.0]))) for name, V, F in probs]
 
 
-def load_baseline(path):
-    """An older copy of the ``poe.arap`` package in the folder ``path`` (e.g. written with ``git show
-    main:src/poe/arap/<file>`` for each file), imported as ``arap_baseline``; or None."""
-    import importlib.util
-    import sys
-    from pathlib import Path
-
-    if not path:
-        return None
-    spec = importlib.util.spec_from_file_location("arap_baseline", Path(path) / "__init__.py",
-                                                  submodule_search_locations=[str(path)])
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["arap_baseline"] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def bench_small(repeats, baseline=None, iters=50, lam=5e-4):
     """Whole ``deform`` calls (tol=0 and the default tol) on the small meshes against Open3D, wall
     and CPU time (``time.process_time``), interleaved; with ``baseline``, the older package too."""
@@ -257,8 +247,9 @@ def bench_small(repeats, baseline=None, iters=50, lam=5e-4):
         if diff is not None:
             wr, cr = (f"{d['tol=0'] / d['base tol=0']:.2f} / {d['default'] / d['base default']:.2f}" for d in (w, c))
             extra = f"; new/base wall {wr}, CPU {cr} (tol=0 / default); max |new - base| {diff:.1e} mm"
-        print(f"   {name} ({len(V)} vertices, default tol: {its} iterations): {row}\n      ratios: {ratios}{extra}",
-              flush=True)
+        floor = kernel_floor(V, F, ids, repeats, iters, lam)  # the kernels alone (see the module docstring)
+        print(f"   {name} ({len(V)} vertices, default tol: {its} iterations): {row}\n      ratios: {ratios}{extra}"
+              f"\n      floor {floor * 1e3:.1f} ms wall, {floor / w['o3d']:.2f} of Open3D's wall", flush=True)
 
 
 def bench_small_threads(repeats, baseline=None, threads=("unset", "1")):
@@ -417,8 +408,8 @@ def main(argv=None):
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--only", choices=["small", "whole", "batch", "batch-threads", "streaming"], action="append",
                     help="run only these parts (repeatable)")
-    ap.add_argument("--baseline", help="folder with an older copy of the poe.arap package to time against "
-                                       "(small meshes and streaming)")
+    ap.add_argument("--baseline", help="an older poe.arap to time against (small meshes and streaming): a folder "
+                                       "with a copy of the package, or a git revision (e.g. main)")
     ap.add_argument("--batch-threads-child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--small-child", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -429,6 +420,7 @@ def main(argv=None):
     if args.small_child:
         bench_small(args.repeats, load_baseline(args.baseline))
         return
+    args.baseline = baseline_folder(args.baseline)
     parts = set(args.only or ["small", "whole", "batch", "batch-threads", "streaming"])
     print("poe.arap benchmark,", time.strftime("%Y-%m-%d %H:%M"))
     if "small" in parts:

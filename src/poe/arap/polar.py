@@ -36,17 +36,18 @@ __all__ = [
     "rotations_to_quaternions",
 ]
 
+try:  # numpy's einsum kernel, without the Python wrapper around it (about 2 us per call; the same
+    # function np.einsum calls when optimize=False, so the same bits)
+    from numpy._core.multiarray import c_einsum as _einsum
+except ImportError:  # pragma: no cover - another numpy layout
+    _einsum = np.einsum
+
+# ndarray.max() / min() / any() go through numpy's Python wrappers (about 1 us each at this size)
+_MAX, _MIN, _ANY = np.maximum.reduce, np.minimum.reduce, np.logical_or.reduce
 _SQRT3 = float(np.sqrt(3.0))
 _TINY = float(np.finfo(np.float64).tiny)
 # below this |(a + b)(a + c)(b + c)| / |M|_F^3 the closed form loses digits: SVD instead
 _DENOM_MIN = 1e-2
-# rows of the flattened (9, n) matrix used by the cofactors: cof[i, j] = M[i+1, j+1] M[i+2, j+2]
-# - M[i+1, j+2] M[i+2, j+1] (indices mod 3)
-_COF_ROWS = [(3 * ((i + 1) % 3) + (j + 1) % 3, 3 * ((i + 2) % 3) + (j + 2) % 3,
-              3 * ((i + 1) % 3) + (j + 2) % 3, 3 * ((i + 2) % 3) + (j + 1) % 3)
-             for i in range(3) for j in range(3)]
-
-
 def fit_rotations_svd(M: np.ndarray) -> np.ndarray:
     """Reference implementation with one SVD per matrix.
 
@@ -143,9 +144,18 @@ class RotationFitter:
         self.newton_tol = float(newton_tol)
         self.max_newton = int(max_newton)
         self._m = np.empty((3, 3, n))  # normalised copy of M
-        self._lam = np.empty(n)
+        # the copy with columns 0, 1 repeated after 2: m[i+1, j+1] (indices mod 3) for j = 0, 1, 2
+        # is the slice [i+1, 1:4], so a row of cofactors is two products of slices
+        self._mx = np.empty((3, 5, n))
         self._w9 = [np.empty((3, 3, n)) for _ in range(4)]  # cof, tmp, mmt, num
+        self._mmt_diag = self._w9[2].reshape(9, n)[::4]
         self._w1 = [np.empty(n) for _ in range(9)]
+        # Newton's method on stacked rows: z = (c1, lam, 4), y = (c0, c1), s = (p, p')
+        self._z = np.empty((3, n))
+        self._z[2] = 4.0
+        self._y = np.empty((2, n))
+        self._s = np.empty((2, n))
+        self._lam = self._z[1]
 
     def fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Rotations ``(3, 3, n)`` maximising ``trace(R.T @ M)`` for ``M (3, 3, n)`` (any strides),
@@ -187,59 +197,70 @@ class RotationFitter:
         else:
             m.reshape(M.shape)[...] = M
         mf = m.reshape(9, n)
-        np.einsum("an,an->n", mf, mf, out=s2)
+        _einsum("an,an->n", mf, mf, out=s2)
         zero = s2 <= _TINY
-        has_zero = bool(zero.any())
+        has_zero = bool(_ANY(zero))
         np.sqrt(s2, out=t)
         if has_zero:
             t[zero] = 1.0
         np.divide(1.0, t, out=t)
         m *= t  # |m|_F = 1
         # cofactors cof[i, j] = m[i+1, j+1] m[i+2, j+2] - m[i+1, j+2] m[i+2, j+1] (indices mod 3)
-        cf, tf = cof.reshape(9, n), tmp.reshape(9, n)
-        for k, (r, q, u, v) in enumerate(_COF_ROWS):
-            np.multiply(mf[r], mf[q], out=cf[k])
-            np.multiply(mf[u], mf[v], out=tf[k])
+        mx = self._mx
+        mx[:, :3] = m
+        mx[:, 3:] = m[:, :2]
+        for i in range(3):
+            a, b = mx[(i + 1) % 3], mx[(i + 2) % 3]
+            np.multiply(a[1:4], b[2:5], out=cof[i])
+            np.multiply(a[2:5], b[1:4], out=tmp[i])
         cof -= tmp
-        np.einsum("an,an->n", m[0], cof[0], out=det)
-        np.einsum("an,an->n", cf, cf, out=cof2)  # ab^2 + ac^2 + bc^2 (singular values a, b, c)
+        _einsum("an,an->n", m[0], cof[0], out=det)
+        cf = cof.reshape(9, n)
+        _einsum("an,an->n", cf, cf, out=cof2)  # ab^2 + ac^2 + bc^2 (singular values a, b, c)
         return zero if has_zero else None
 
     def _largest_root(self, frames: int = 1) -> bool:
         """``lam``: the largest root of Horn's quartic ``l^4 - 2 l^2 - 8 det l + (1 - 4 cof2)``
         (``|m|_F = 1``) by Newton's method from an upper bound; True when every matrix converged
         (else the last step ``p`` tells which did not)."""
-        lam, tol = self._lam, self.newton_tol
-        det, cof2, c1, c0, b, dp, p = (self._w1[i] for i in (1, 2, 3, 4, 5, 6, 7))
+        lam, tol, z, y, s = self._lam, self.newton_tol, self._z, self._y, self._s
+        det, cof2, b, t = self._w1[1], self._w1[2], self._w1[5], self._w1[6]
+        p, dp = s  # p: the last step, read by _polar_factor
+        c1 = z[0]
         np.multiply(det, -8.0, out=c1)
-        np.multiply(cof2, -4.0, out=c0)
-        c0 += 1.0
+        y[1] = c1
+        np.multiply(cof2, -4.0, out=y[0])
+        y[0] += 1.0  # c0
         # start: (ab + ac + bc)^2 = cof2 + 2 det lam with 1/sqrt(3) <= lam <= sqrt(3), and
         # lam^2 = 1 + 2 (ab + ac + bc), give an upper bound; one refinement with it
         w = np.where(det > 0.0, _SQRT3, 1.0 / _SQRT3)
-        lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * w, 0.0)))
-        lam[...] = np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + 2.0 * det * np.minimum(w, lam), 0.0)))
+        det2 = 2.0 * det
+        np.sqrt(1.0 + 2.0 * np.sqrt(np.maximum(cof2 + det2 * w, 0.0)), out=lam)
+        np.minimum(w, lam, out=t)
+        t *= det2
+        t += cof2
+        np.maximum(t, 0.0, out=t)
+        np.sqrt(t, out=t)
+        np.sqrt(1.0 + 2.0 * t, out=lam)
         # Newton on p(l) = l^4 - 2 l^2 + c1 l + c0 from above: monotone. Every matrix of a frame
         # takes the same steps, until the frame's largest step is <= tol; each frame of a batch
-        # stops on its own (its later steps are zeroed), so it gets what it gets alone
+        # stops on its own (its later steps are zeroed), so it gets what it gets alone. p and p'
+        # are evaluated on stacked rows: s = ((b + c1) l + c0, (b + l) 4 + c1), b = l^3 - 2 l
         running = np.ones(frames, dtype=bool) if frames > 1 else None
         for it in range(self.max_newton):
             np.multiply(lam, lam, out=b)
             b -= 2.0
-            b *= lam  # l^3 - 2 l
-            np.add(b, lam, out=dp)
-            dp *= 4.0
-            dp += c1  # p'(l) > 0 right of a simple largest root
-            np.add(b, c1, out=p)
-            p *= lam
-            p += c0
+            b *= lam
+            np.add(b, z[0:2], out=s)
+            s *= z[1:3]
+            s += y  # p'(l) > 0 right of a simple largest root
             # a (nearly) repeated root makes p' ~ 0: such steps are damped, never overshoot, and
             # the matrices concerned go to the SVD fallback in fit
             np.maximum(dp, 1e-6, out=dp)
             p /= dp
             if running is None:  # one frame
                 lam -= p
-                if p.max() <= tol:
+                if _MAX(p) <= tol:  # p.max() without its Python wrapper
                     return True
                 continue
             pf = p.reshape(frames, -1)
@@ -257,7 +278,7 @@ class RotationFitter:
         ``bad`` the mask of matrices for the SVD fallback (None if there is none)."""
         m, lam = self._m, self._lam
         cof, _, mmt, num = self._w9
-        det, p, l2, e2, inv = self._w1[1], self._w1[7], self._w1[5], self._w1[6], self._w1[8]
+        det, p, l2, e2, inv = self._w1[1], self._s[0], self._w1[5], self._w1[6], self._w1[8]
         np.multiply(lam, lam, out=l2)
         np.subtract(l2, 1.0, out=e2)
         e2 *= 0.5
@@ -268,16 +289,16 @@ class RotationFitter:
             bad |= ~(p <= self.newton_tol)
         if zero is not None:
             bad |= zero
-        has_bad = bool(bad.any())
+        has_bad = bool(_ANY(bad))
         if has_bad:
             inv[bad] = 1.0
         np.divide(1.0, inv, out=inv)
-        np.einsum("ian,jan->ijn", m, m, out=mmt)
+        _einsum("ian,jan->ijn", m, m, out=mmt)
         e2 -= l2  # alpha = e2 - lam^2
-        for i in range(3):
-            mmt[i, i] += e2
+        diag = self._mmt_diag
+        diag += e2  # the diagonal of mmt (a view: no copy back)
         mmt *= inv
-        np.einsum("ijn,jbn->ibn", mmt, m, out=num)
+        _einsum("ijn,jbn->ibn", mmt, m, out=num)
         inv *= lam
         cof *= inv
         return np.subtract(num, cof, out=out), (bad if has_bad else None)
@@ -285,20 +306,27 @@ class RotationFitter:
 
 def quaternions_to_rotations(q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """Rotation matrices ``(3, 3, n)`` of unit quaternions ``q (4, n)`` (order w, x, y, z), written
-    into ``out`` (any strides) when given."""
-    w, x, y, z = q
-    R = np.empty((3, 3, q.shape[1])) if out is None else out
-    ww, xx, yy, zz = w * w, x * x, y * y, z * z
-    xy, xz, yz, wx, wy, wz = x * y, x * z, y * z, w * x, w * y, w * z
-    R[0, 0] = ww + xx - yy - zz
-    R[0, 1] = 2.0 * (xy - wz)
-    R[0, 2] = 2.0 * (xz + wy)
-    R[1, 0] = 2.0 * (xy + wz)
-    R[1, 1] = ww - xx + yy - zz
-    R[1, 2] = 2.0 * (yz - wx)
-    R[2, 0] = 2.0 * (xz - wy)
-    R[2, 1] = 2.0 * (yz + wx)
-    R[2, 2] = ww - xx - yy + zz
+    into ``out`` (any strides) when given. (``q`` may also be ``(4, B, n)``, ``out (3, 3, B, n)``.)
+
+    ``R[0, 0] = ((ww + xx) - yy) - zz``, ``R[0, 1] = 2 (xy - wz)``, ...: the ten products come from
+    one outer product and every entry is written in place (22 whole-array operations instead of
+    40; the same floating-point operations, so the same bits).
+    """
+    R = np.empty((3, 3) + q.shape[1:]) if out is None else out
+    qq = q[:, None] * q[None, :]  # qq[i, j] = q_i q_j
+    ww, xx, yy, zz = qq[0, 0], qq[1, 1], qq[2, 2], qq[3, 3]
+    xy, xz, yz, wx, wy, wz = qq[1, 2], qq[1, 3], qq[2, 3], qq[0, 1], qq[0, 2], qq[0, 3]
+    add, sub = np.add, np.subtract
+    r = R[0, 0]
+    add(ww, xx, out=r), sub(r, yy, out=r), sub(r, zz, out=r)
+    r = R[1, 1]
+    sub(ww, xx, out=r), add(r, yy, out=r), sub(r, zz, out=r)
+    r = R[2, 2]
+    sub(ww, xx, out=r), sub(r, yy, out=r), add(r, zz, out=r)
+    for r, op, a, b in ((R[0, 1], sub, xy, wz), (R[1, 0], add, xy, wz), (R[0, 2], add, xz, wy),
+                        (R[2, 0], sub, xz, wy), (R[1, 2], sub, yz, wx), (R[2, 1], add, yz, wx)):
+        op(a, b, out=r)
+        r *= 2.0
     return R
 
 
@@ -316,10 +344,10 @@ def rotations_to_quaternions(R: np.ndarray) -> np.ndarray:
     np.subtract(R[2, 1], R[1, 2], out=q[1])
     np.subtract(R[0, 2], R[2, 0], out=q[2])
     np.subtract(R[1, 0], R[0, 1], out=q[3])
-    large = ~(q[0] >= 0.5)
-    if large.any():
+    if n and not _MIN(q[0]) >= 0.5:  # one reduction (NaN included) instead of a mask and any()
+        large = ~(q[0] >= 0.5)
         q[:, large] = _quaternions_largest_component(R[:, :, large])
-    q /= np.sqrt(np.einsum("an,an->n", q, q))
+    q /= np.sqrt(_einsum("an,an->n", q, q))
     return q
 
 
