@@ -3,8 +3,9 @@
 Each finger is the single-finger twin (:class:`poe.sim.twin.FingerTwin`: its FEM, tendons, servo
 play) with its own dataset seed ``seed + 1000 i`` (tendon preload, device scatter, random streams)
 and its own servo trajectory; the arm's probe is replaced by the trajectory's grasped object
-(:mod:`poe.sim.grasp`), seen by every finger through its mounting pose. Finger-finger contact and
-the object's occlusion of the camera are not modelled (docs/gripper.md). The audio of finger i is
+(:mod:`poe.sim.grasp`), seen by every finger through its mounting pose. Finger-finger contact is
+opt-in (``finger_contact``, :mod:`poe.sim.gripper_contact`); the object's occlusion of the camera is
+not modelled (docs/gripper.md). The audio of finger i is
 its own speaker through the single-finger acoustics plus every other speaker through
 :mod:`poe.sim.crosstalk`; what the speakers play is the excitation scheme (:mod:`poe.audio.excitation`).
 """
@@ -17,12 +18,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..audio.excitation import ExcitationConfig, drives
+from ..config import OMIT_IF_DEFAULT
 from ..finger.gripper import GripperConfig
 from .acoustics import AcousticModel
 from .config import SimConfig
 from .crosstalk import CrossTalkConfig, cross_impulse_responses
 from .equilibrium import solve_equilibrium
 from .grasp import GraspConfig, GraspObject, ObjectContact
+from .gripper_contact import FingerContactConfig, FingerPairContact, solve_coupled, touching_groups
 from .twin import FingerTwin
 
 __all__ = ["GripperSimConfig", "finger_seed", "finger_sim_config", "GripperTwin", "FingerAudioState",
@@ -35,6 +38,8 @@ class GripperSimConfig:
 
     ``sim.n_samples`` and ``sim.trajectory`` set the run size (one gripper sample = one sample of
     every finger); ``sim.contact`` (the arm) is unused: a gripper has its grasped object instead.
+    ``finger_contact.enabled``: the touching fingers are solved together with a penalty contact
+    between them (:mod:`poe.sim.gripper_contact`); off (the default), each finger alone.
     """
 
     name: str = "gripper"
@@ -43,6 +48,10 @@ class GripperSimConfig:
     grasp: GraspConfig = field(default_factory=GraspConfig)
     crosstalk: CrossTalkConfig = field(default_factory=CrossTalkConfig)
     excitation: ExcitationConfig = field(default_factory=ExcitationConfig)
+    # opt-in finger-finger contact (poe.sim.gripper_contact); left out of the config (and its hash)
+    # while off, so existing gripper datasets keep theirs
+    finger_contact: FingerContactConfig = field(default_factory=FingerContactConfig,
+                                                metadata={OMIT_IF_DEFAULT: True})
 
     def __post_init__(self) -> None:
         if not self.name or any(c in self.name for c in "/\\ "):
@@ -97,6 +106,13 @@ class GripperTwin:
         self.finger_configs = [finger_sim_config(cfg, i) for i in range(cfg.gripper.n_fingers)]
         self.twins = [FingerTwin(c) for c in self.finger_configs]
         self.acoustics = [AcousticModel(t.finger, c.acoustics, seed=c.seed) for t, c in zip(self.twins, self.finger_configs)]
+        self._touching: set[int] = set()
+
+    def reset(self) -> None:
+        """Every finger at rest (:meth:`FingerTwin.reset`), no finger touching another."""
+        for t in self.twins:
+            t.reset()
+        self._touching = set()
 
     @property
     def n_fingers(self) -> int:
@@ -124,6 +140,63 @@ class GripperTwin:
                 "servo_positions": twin.servo.encoder_readings(goal, twin.tensions, rng), "force": force,
                 "penetration": contact.penetration(twin.x) if contact is not None else 0.0,
                 "point": point}
+
+    def step_fingers(self, goals, rngs, obj: GraspObject | None) -> list[dict]:
+        """Every finger's servo command (``goals[i]`` (2,) ticks, ``rngs[i]`` its encoder stream): a
+        list of :meth:`step_finger` dicts. With ``finger_contact.enabled`` the fingers that touch
+        (at the previous step, or after solving them alone) are solved together (:func:`solve_coupled`,
+        from their previous state) and each dict has ``finger_force`` (N) and ``finger_penetration``
+        (mm, the deepest outer point inside another finger); else exactly :meth:`step_finger` per finger."""
+        fc = self.config.finger_contact
+        if not fc.enabled:
+            return [self.step_finger(i, goals[i], rngs[i], obj) for i in range(self.n_fingers)]
+        N, g = self.n_fingers, self.config.grasp
+        goals = [np.round(np.asarray(q, dtype=float)) for q in goals]
+        targets = [t.servo.tendon_targets(q, t.tensions, t.bends()) + t.preload for t, q in zip(self.twins, goals)]
+        objs = [None if obj is None else ObjectContact(t.W_outer, obj.in_finger_frame(p), g.stiffness)
+                for t, p in zip(self.twins, self.poses)]
+        x_prev = [t.x.copy() for t in self.twins]
+        group, alone, results = set(self._touching), set(), [None] * N
+        everyone = FingerPairContact(self.twins, self.poses, fc.stiffness, fc.margin)
+        for _ in range(fc.max_groups):
+            for i in sorted(set(range(N)) - group - alone):
+                results[i] = self._solve_alone(i, x_prev[i], targets[i], objs[i])
+                alone.add(i)
+            if len(group) >= 2:
+                G = sorted(group)
+                xs, Ts, res, _ = solve_coupled([self.twins[i] for i in G], [self.poses[i] for i in G],
+                                               [x_prev[i] for i in G], [targets[i] for i in G], [objs[i] for i in G], fc)
+                for i, x, T in zip(G, xs, Ts):
+                    self.twins[i].x, self.twins[i].tensions, results[i] = x, T, res
+            touching = {i for c in touching_groups(everyone, self._stacked(), range(N)) for i in c}
+            if touching <= group:
+                break
+            group |= touching
+            alone -= group
+        X = self._stacked()
+        self._touching = {i for c in touching_groups(everyone, X, range(N)) for i in c}
+        D, F = everyone.penetration(X), everyone.force(X)
+        out = []
+        for i, (t, c) in enumerate(zip(self.twins, objs)):
+            force = c.force(t.x) if c is not None else 0.0
+            out.append({"surface": t.surface(), "tensions": t.tensions.copy(), "result": results[i],
+                        "servo_positions": t.servo.encoder_readings(goals[i], t.tensions, rngs[i]), "force": force,
+                        "penetration": c.penetration(t.x) if c is not None else 0.0,
+                        "point": c.deepest_point(t.x) if c is not None and force > 0 else None,
+                        "finger_force": float(F[i]), "finger_penetration": float(D[i].max())})
+        return out
+
+    def _stacked(self) -> np.ndarray:
+        return np.concatenate([t.x for t in self.twins])
+
+    def _solve_alone(self, i: int, x0: np.ndarray, targets: np.ndarray, contact):
+        twin = self.twins[i]
+        fe, sv = twin.config.fem, twin.config.servo
+        res = solve_equilibrium(twin.body, x0, twin.free, twin.cables, targets=targets,
+                                cable_stiffness=sv.tendon_stiffness, contacts=[] if contact is None else [contact],
+                                tol_force=fe.tol_force, tol_length=fe.tol_length, max_iter=fe.max_iter)
+        twin.x, twin.tensions = res.x, res.tensions
+        return res
 
 
 def gripper_record(twin: GripperTwin, states: list[FingerAudioState], n: int, rngs: list[dict], *,

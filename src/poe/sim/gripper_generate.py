@@ -76,22 +76,23 @@ def simulate_gripper_trajectory(cfg_json: str, tid: int) -> dict:
                  for c, s in zip(twin.finger_configs, streams)]
         ac = cfg.sim.acoustics
         temps = [ac.temperature + ac.nuisance_scale * s["temperature"].normal(0.0, 0.5) for s in streams]
-        for t in twin.twins:
-            t.reset()
+        twin.reset()
         t0 = tid * (cfg.sim.trajectory.samples_per_trajectory * cfg.sim.trajectory.dt + _GAP)
-        out = {"fingers": [[] for _ in range(N)], "object": [], "seconds": []}
+        out = {"fingers": [[] for _ in range(N)], "object": [], "seconds": [], "finger_contact": []}
         for k in range(lengths[tid]):
             tic = time.perf_counter()
-            states, mech = [], []
-            for i in range(N):
-                st = twin.step_finger(i, plans[i][k].goal_ticks, streams[i]["encoder"], obj)
+            states = []
+            mech = twin.step_fingers([p[k].goal_ticks for p in plans], [s["encoder"] for s in streams], obj)
+            for i in range(N):   # each finger's own streams: the same draws as finger by finger
+                st = mech[i]
                 temps[i] += ac.nuisance("temperature_drift") * streams[i]["temperature"].standard_normal()
                 touching = st["force"] > 0
                 mesh32 = st["surface"].astype(np.float32)
                 cp = st["point"] if touching else np.full(3, np.nan)
                 states.append(FingerAudioState(mesh32, touching, cp, st["penetration"] if touching else 0.0,
                                                st["tensions"], temps[i]))
-                mech.append(st)
+            if cfg.finger_contact.enabled:
+                out["finger_contact"].append([[m["finger_force"], m["finger_penetration"]] for m in mech])
             ys, refs = _audio_of(twin, states, [{q: s[q] for q in ACOUSTIC_STREAMS} for s in streams], ac.n_clip)
             for i in range(N):
                 st, s = mech[i], states[i]
@@ -175,7 +176,7 @@ def simulate_gripper(cfg: GripperSimConfig, out_dir, *, workers: int = 1, backen
         from tqdm.auto import tqdm
 
         bar = tqdm(total=cfg.sim.n_samples, unit="sample", desc=f"gripper {cfg.name}")
-    done, rows, seconds, depths = {}, [], [], []
+    done, rows, seconds, depths, fcs = {}, [], [], [], []
     env = twin.twins[0].finger.envelope if cfg.grasp.report_interpenetration else None
     nxt = 0
     try:
@@ -189,6 +190,7 @@ def simulate_gripper(cfg: GripperSimConfig, out_dir, *, workers: int = 1, backen
                     for s in r["fingers"][i]:
                         w.append(s)
                 rows += r["object"]
+                fcs += r["finger_contact"]
                 seconds += r["seconds"]
                 if env is not None:
                     depths += _depths(r, twin.poses, env)
@@ -205,7 +207,9 @@ def simulate_gripper(cfg: GripperSimConfig, out_dir, *, workers: int = 1, backen
         from .finger_contact import summarise_depths
 
         extra["interpenetration"] = np.asarray(depths).reshape(len(rows), twin.n_fingers, twin.n_fingers)
-        logger.info("finger-finger interpenetration (not modelled): %s", summarise_depths(extra["interpenetration"]))
+        logger.info("finger-finger interpenetration: %s", summarise_depths(extra["interpenetration"]))
+    if cfg.finger_contact.enabled:   # (S, N, 2): contact force of the other fingers (N), deepest point (mm)
+        extra["finger_contact"] = np.asarray(fcs, dtype=np.float64).reshape(len(rows), twin.n_fingers, 2)
     np.savez(out / GRASP_FILE, object=np.asarray(rows), seconds=np.asarray(seconds), **extra)
     man.write_text(json.dumps(_manifest(cfg, twin, h), indent=1))
     logger.info("wrote gripper dataset %s (%d samples x %d fingers) in %.1f s", out, len(rows), twin.n_fingers,
