@@ -23,7 +23,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..audio.excitation import ExcitationConfig, gate_slot
-from .gripper_batch import BatchedMeshes, shared_solver
+from .gripper_batch import BatchedMeshes, FastKeypoints, shared_solver
 from .proprioceptor import Proprioceptor
 
 __all__ = ["GripperProprioceptor"]
@@ -96,6 +96,7 @@ class GripperProprioceptor:
         self.batched = None if solver is None else BatchedMeshes(fingers, solver, stream=mesh_stream,
                                                                  stream_iters=stream_iters)
         self.streams = [p.stream() for p in fingers] if stream and not mesh_stream else None
+        self._keypoints: FastKeypoints | None = None
 
     @property
     def n_fingers(self) -> int:
@@ -127,10 +128,11 @@ class GripperProprioceptor:
         return [p.usable_features(c, r if p.needs_reference else None) for p, (c, r) in zip(self.fingers, parts)]
 
     def keypoints(self, features: Sequence[np.ndarray]) -> list[np.ndarray]:
-        """Finger i's key points (7, 3) mm from its features (POE-M)."""
-        for p in self.fingers:
-            p._require_mesh()
-        return [p.model.predict_keypoints(np.asarray(x)[None])[0] for p, x in zip(self.fingers, features)]
+        """Finger i's key points (7, 3) mm from its features (POE-M; :class:`FastKeypoints`: the
+        bits of each finger's ``model.predict_keypoints``, its checks done once)."""
+        if self._keypoints is None:
+            self._keypoints = FastKeypoints(self.fingers)
+        return self._keypoints(features)
 
     def meshes_from_features(self, features: Sequence[np.ndarray]) -> list[np.ndarray]:
         """One mesh (n, 3) mm per finger from its feature vector (the live loop's path)."""

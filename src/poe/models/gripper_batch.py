@@ -9,6 +9,11 @@ as one batch, each finger's mesh equal (bit for bit) to its own solve alone.
   (a fork of finger 0's: the same factorisation), which gives frame by frame what separate solves
   give. Frames are grouped by (iterations, tolerance) when the fingers' settings differ.
 
+* **Key points** (:class:`FastKeypoints`): each finger's own network on its own standardised
+  features, the same operations as :meth:`poe.models.poem.POEM.predict_keypoints` (the same bits,
+  tested), with the model checks done once instead of every frame (fitted, the feature dimension
+  recomputed from the feature config, the mesh-model test).
+
 Streaming (``stream=True``) starts every frame after the first from each finger's previous mesh
 (``initial=previous``, ``poem.stream_max_iters`` iterations). A batch cannot carry the previous
 rotations (``warm_start`` is single-frame only in :mod:`poe.arap`), so this is the *previous-mesh*
@@ -25,7 +30,7 @@ import numpy as np
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["shared_solver", "BatchedMeshes"]
+__all__ = ["shared_solver", "BatchedMeshes", "FastKeypoints"]
 
 
 def shared_solver(fingers):
@@ -109,3 +114,72 @@ class BatchedMeshes:
         if self.stream:
             self.previous = out
         return out
+
+
+class FastKeypoints:
+    """Every finger's key points (7, 3) from its feature vector, bit for bit
+    :meth:`POEM.predict_keypoints <poe.models.poem.POEM.predict_keypoints>`, the checks hoisted.
+
+    Parameters
+    ----------
+    fingers : list of Proprioceptor
+        POE-M predictors (fitted; checked here once).
+    """
+
+    def __init__(self, fingers):
+        self.specs = []
+        for p in fingers:
+            p._require_mesh()
+            m = p.model
+            m._check_fitted()
+            judge = m.handles_dead_mics and m.input.config.db
+            self.specs.append((m, int(m.input_dim), len(m.input.config.mic_indices), judge,
+                               float(m.config.poem.dead_mic_db), np.asarray(m.finger.keypoint_positions)[None],
+                               ~np.asarray(m.keypoints_used)))
+
+    def __call__(self, features) -> list[np.ndarray]:
+        """Key points (7, 3) float64 mm per finger from its features (input_dim,) (NaN: unused key points)."""
+        import torch
+
+        out = []
+        with torch.no_grad():
+            for (m, dim, n_mics, judge, thr, rest, unused), x in zip(self.specs, features):
+                x = np.asarray(x, np.float32)
+                x = x[None] if x.ndim == 1 else x
+                if x.shape != (1, dim):
+                    raise ValueError(f"inputs: expected shape (k, {dim}), got {np.shape(x)}"
+                                     f" (feature dimension {np.shape(x)[-1] if np.ndim(x) else 0} does not match the model)")
+                reg = m.regressor
+                dead = np.zeros((1, reg.n_groups), np.float32)
+                if judge:
+                    d = x.reshape(1, n_mics, -1).mean(axis=2) < thr
+                    if d.any():
+                        logger.debug("POE-M: leaving out dead microphone(s) %s", sorted(set(np.nonzero(d)[1].tolist())))
+                    dead = d.astype(np.float32)
+                z = reg.x_norm.transform(x)
+                if reg.masked and not dead.any():   # z * 1 is z: the input is [z, 0] (net_input's bits)
+                    inp = torch.from_numpy(np.concatenate([z, dead], axis=1))
+                else:
+                    inp = reg.net_input(torch.as_tensor(z), torch.as_tensor(dead))
+                y = _forward(reg.net, inp).numpy()
+                kp = rest + reg.y_norm.inverse(y).astype(np.float64).reshape(1, reg.n_keypoints, 3)
+                kp[:, unused] = np.nan
+                out.append(kp[0])
+        return out
+
+
+def _forward(net, x):
+    """``net(x)`` for an eval-mode ``Sequential`` of Linear / ReLU / Dropout layers through the same
+    kernels without the module-call machinery (any other network: ``net(x)``)."""
+    import torch
+
+    if net.training or not isinstance(net, torch.nn.Sequential):
+        return net(x)
+    for layer in net:
+        if isinstance(layer, torch.nn.Linear):
+            x = torch.nn.functional.linear(x, layer.weight, layer.bias)
+        elif isinstance(layer, torch.nn.ReLU):
+            x = torch.relu(x)
+        elif not isinstance(layer, torch.nn.Dropout):
+            x = layer(x)
+    return x
