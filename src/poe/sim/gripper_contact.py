@@ -25,7 +25,7 @@ import scipy.sparse as sp
 from ..validation import check_float
 from .equilibrium import solve_equilibrium
 
-__all__ = ["FingerContactConfig", "FingerPairContact", "solve_coupled", "touching_groups"]
+__all__ = ["FingerContactConfig", "FingerPairContact", "envelope_embedding", "solve_coupled", "touching_groups"]
 
 _RAYS = 5   # rays per inside / outside vote (as poe.sim.finger_contact)
 
@@ -60,6 +60,22 @@ def _expand(W: sp.csr_matrix, dirs: np.ndarray, node_offset: int, n_dof: int) ->
     return sp.csr_matrix((vals.ravel(), (rows, cols.ravel())), shape=(W.shape[0], n_dof))
 
 
+def envelope_embedding(twin) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Finger ``twin``'s envelope vertices as ``W x + v0``: ``W`` (ne, p) csr (the full mesh's
+    embedding rows; zero rows for the base disk) and ``v0`` (ne, 3) (the clamped base disk's rest
+    vertices, zero elsewhere). Built once per twin (remembered on it)."""
+    cached = getattr(twin, "_envelope_embedding", None)
+    if cached is not None:
+        return cached
+    env = twin.finger.envelope
+    shared = np.flatnonzero(env.full_ids >= 0)
+    S = sp.csr_matrix((np.ones(len(shared)), (shared, np.arange(len(shared)))), shape=(len(env.vertices), len(shared)))
+    W = (S @ twin.W_surface[env.full_ids[shared]]).tocsr()
+    v0 = np.where((env.full_ids >= 0)[:, None], 0.0, env.vertices)
+    twin._envelope_embedding = (W, v0)
+    return W, v0
+
+
 class FingerPairContact:
     """Penalty contact between every ordered pair of a group of fingers, on their stacked nodes.
 
@@ -77,15 +93,8 @@ class FingerPairContact:
         self.twins, self.poses = list(twins), list(poses)
         self.stiffness, self.margin = float(stiffness), float(margin)
         self.offsets = np.concatenate([[0], np.cumsum([len(t.nodes) for t in self.twins])]).astype(int)
-        env = self.twins[0].finger.envelope
-        self.faces = np.asarray(env.faces, dtype=np.int64)
-        shared = env.full_ids >= 0
-        self._env_rows = []
-        for t in self.twins:   # the envelope as W_env x + v0 (base-disk rows constant)
-            W = sp.lil_matrix((len(env.vertices), len(t.nodes)))
-            W[np.flatnonzero(shared)] = t.W_surface[env.full_ids[shared]]
-            v0 = np.where(shared[:, None], 0.0, env.vertices)
-            self._env_rows.append((W.tocsr(), v0))
+        self.faces = np.asarray(self.twins[0].finger.envelope.faces, dtype=np.int64)
+        self._env_rows = [envelope_embedding(t) for t in self.twins]
         self._cache = None
 
     def _palm(self, k: int, x: np.ndarray):
@@ -226,9 +235,7 @@ class _Slice:
 
     def __init__(self, term, offsets, k):
         self.term, self.lo, self.hi = term, int(offsets[k]), int(offsets[k + 1])
-        n = 3 * int(offsets[-1])
-        m = 3 * (self.hi - self.lo)
-        self._P = sp.csr_matrix((np.ones(m), (np.arange(m), np.arange(3 * self.lo, 3 * self.hi))), shape=(m, n))
+        self.n = 3 * int(offsets[-1])
         self.rest_length = getattr(term, "rest_length", None)
 
     def _x(self, x):
@@ -242,7 +249,12 @@ class _Slice:
 
     def gradient_hessian(self, x):
         g, H = self.term.gradient_hessian(self._x(x))
-        return self._P.T @ g, (self._P.T @ H @ self._P).tocsr()
+        a, n = 3 * self.lo, self.n
+        G = np.zeros(n)
+        G[a:a + len(g)] = g
+        H = sp.csr_matrix(H)   # shifted by a rows and columns into the (n, n) stacked matrix
+        indptr = np.concatenate([np.zeros(a, H.indptr.dtype), H.indptr, np.full(n - a - H.shape[0], H.indptr[-1])])
+        return G, sp.csr_matrix((H.data, H.indices + a, indptr), shape=(n, n))
 
 
 def solve_coupled(twins, poses, x0s, targets, object_contacts, cfg: FingerContactConfig):
