@@ -12,7 +12,10 @@ machine) next to the wall time:
 - ``stream_rotations``: warm-started frames (live use), one ShapeStream per finger (the single
   finger's rotation warm start, ``poem.stream_max_iters`` iterations; the path before batching);
 - ``stream_mesh``: one ARAP batch of N frames, each from its finger's previous mesh
-  (``warm_start="mesh"``), the same iterations; ``stream_mesh_2iters``: that with 2 iterations.
+  (``warm_start="mesh"``), the same iterations; ``stream_mesh_2iters``: that with 2 iterations;
+- ``stream_rotations_checked_kp``: ``stream_rotations`` with the key points through each finger's
+  ``model.predict_keypoints`` (every check per call: the path before ``FastKeypoints``; the same
+  meshes, asserted).
 
 ``stream_*_mm_to_converged`` is the mean distance (mm) of a streamed mesh to the converged solve
 (200 iterations) of the same key points. The settings take turns frame by frame, so that a drifting
@@ -59,6 +62,14 @@ def _tiny_runs(tmp: Path) -> tuple[Path, Path]:
     return out / "independent_transfer", out / "data" / "crosstalk_independent"
 
 
+def _checked_keypoints(gp):
+    def keypoints(features):
+        for p in gp.fingers:
+            p._require_mesh()
+        return [p.model.predict_keypoints(np.asarray(x)[None])[0] for p, x in zip(gp.fingers, features)]
+    return keypoints
+
+
 def measure(runs: Path, data: Path, frames: int, scheme: str) -> dict:
     import torch
     from threadpoolctl import threadpool_limits
@@ -77,12 +88,14 @@ def measure(runs: Path, data: Path, frames: int, scheme: str) -> dict:
         out = {"fingers": g.n_fingers, "frames": n, "loadavg_before": list(os.getloadavg())}
         settings = [("cold", "before", False, None, "rotations"), ("cold", "after", True, None, "rotations"),
                     ("stream", "rotations", True, None, "rotations"), ("stream", "mesh", True, None, "mesh"),
-                    ("stream", "mesh_2iters", True, 2, "mesh")]
+                    ("stream", "mesh_2iters", True, 2, "mesh"), ("stream", "rotations_checked_kp", True, None, "rotations")]
         gps, meshes, wall, cpu = {}, {}, {}, {}
         for mode, label, batch, iters, warm in settings:
             gp = GripperProprioceptor(fingers, excitation=ex, stream=mode == "stream", batch=batch, warm_start=warm,
                                       stream_iters=iters)
             gp.warm_up()
+            if label == "rotations_checked_kp":   # the key points as before FastKeypoints (every check per call)
+                gp.keypoints = _checked_keypoints(gp)
             key = (mode, label)
             gps[key], meshes[key], wall[key], cpu[key] = gp, [gp.meshes(*clips[0])], 0.0, 0.0   # first frame: untimed
         for clip, ref in clips[1:]:   # the settings take turns frame by frame
@@ -94,6 +107,8 @@ def measure(runs: Path, data: Path, frames: int, scheme: str) -> dict:
         for (mode, label) in gps:
             out[f"{mode}_{label}_cpu_ms"] = round(1000 * cpu[mode, label] / (n - 1), 2)
             out[f"{mode}_{label}_wall_ms"] = round(1000 * wall[mode, label] / (n - 1), 2)
+        for a, b in zip(meshes["stream", "rotations"], meshes["stream", "rotations_checked_kp"]):
+            assert all(np.array_equal(x, y) for x, y in zip(a, b)), "FastKeypoints changed the streamed meshes"
         for a, b in zip(meshes["cold", "before"], meshes["cold", "after"]):   # stateless: the same bits
             assert all(np.array_equal(x, y) for x, y in zip(a, b)), "cold: batched meshes differ from per-finger"
         gp = GripperProprioceptor(fingers, excitation=ex)

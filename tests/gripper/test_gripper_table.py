@@ -196,3 +196,27 @@ def test_gripper_live_ctrl_c_keeps_the_frames(run, tmp_path):
     with pytest.raises(FileNotFoundError, match=r"run: no model for finger\(s\)"):
         run_gripper_live(load_config(GripperLiveConfig, REPO / "configs/gripper_live.yaml",
                                      [*over[:-1], f"run={tmp_path}"]))
+
+
+def test_fast_keypoints_equal_predict_keypoints(run):
+    """GripperProprioceptor.keypoints (FastKeypoints, the checks hoisted) gives every finger the bits
+    of its own model.predict_keypoints, with and without a dead microphone's features."""
+    fingers, g = _fingers_and_data(run)
+    from poe.audio.excitation import ExcitationConfig
+    from poe.models.gripper import GripperProprioceptor
+
+    with g:
+        gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"))
+        feats = gp.features(g.audio(4), g.reference(4))
+        assert fingers[0].model.handles_dead_mics      # the table trains with microphone dropout
+        dead = [f.copy() for f in feats]
+        n = len(fingers[0].model.input.config.mic_indices)
+        dead[1].reshape(n, -1)[2] = -120.0             # finger 1's mic 2: far below the background
+        assert fingers[1].model.dead_mics(dead[1][None])[0, 2]
+        for fs in (feats, dead):
+            got = gp.keypoints(fs)
+            for p, x, kp in zip(fingers, fs, got):
+                np.testing.assert_array_equal(kp, p.model.predict_keypoints(np.asarray(x)[None])[0])
+        assert not np.array_equal(got[1], gp.keypoints(feats)[1])
+        with pytest.raises(ValueError, match=r"inputs: expected shape \(k, \d+\), got \(1, 3\)"):
+            gp.keypoints([np.zeros(3), feats[1]])

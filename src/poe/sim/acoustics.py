@@ -182,6 +182,9 @@ class AcousticModel:
         self._set_device_constants(config, n_mics)
         self.rest_geometry = self.geometry(V)
         self._duct_ref: float | None = None
+        # the last duct solve (its inputs' bytes, pressures): a gripper's cross-talk asks for the same
+        # deformed duct as the finger's own recording; the same inputs give the same bits
+        self._duct_memo: tuple | None = None
         self._scale: float | None = None
         self._scale = self._reference_scale(V)
 
@@ -234,6 +237,17 @@ class AcousticModel:
                 "thickness": thickness, "stretch": stretch, "path": path_len, "mic_outer": mic_o}
 
     # -- transfer functions -----------------------------------------------------------------
+    def _duct(self, lengths, areas, f, c) -> np.ndarray:
+        """:func:`duct_pressures` of the deformed duct, remembered for the last inputs (read-only)."""
+        cfg = self.config
+        key = (np.shape(lengths), np.asarray(lengths, np.float64).tobytes(), np.asarray(areas, np.float64).tobytes(),
+               np.asarray(f, np.float64).tobytes(), float(c), float(cfg.duct_loss), cfg.radiation_end)
+        if self._duct_memo is not None and self._duct_memo[0] == key:
+            return self._duct_memo[1]
+        p = duct_pressures(lengths, areas, f, c, loss=cfg.duct_loss, far_end=cfg.radiation_end)
+        self._duct_memo = (key, p)
+        return p
+
     def transfer(self, vertices: np.ndarray, freqs: np.ndarray, temperature: float | None = None,
                  contact_point: np.ndarray | None = None, contact_depth: float = 0.0,
                  device: bool = True) -> np.ndarray:
@@ -250,7 +264,7 @@ class AcousticModel:
         c = speed_of_sound(cfg.temperature if temperature is None else temperature)
         f_true = np.asarray(freqs, dtype=float)
         f = np.maximum(f_true, 1.0)   # the paths below are evaluated from 1 Hz; the filters vanish at DC
-        p = duct_pressures(g["lengths"], g["areas"], f, c, loss=cfg.duct_loss, far_end=cfg.radiation_end)
+        p = self._duct(g["lengths"], g["areas"], f, c)
         st = self.mic_station
         i0 = np.clip(np.floor(st).astype(int), 0, len(p) - 2)
         t = (st - i0)[:, None]
