@@ -94,3 +94,7 @@ def test_config_validation():
         FingerContactConfig(enabled="yes")
     on = load_config(GripperSimConfig, TINY, ["finger_contact.enabled=true"])
     assert config_hash(on) != config_hash(load_config(GripperSimConfig, TINY))
+    shipped = load_config(GripperSimConfig, "configs/sim/gripper_contact.yaml")
+    plain = load_config(GripperSimConfig, "configs/sim/gripper.yaml")
+    assert shipped.finger_contact.enabled and shipped.grasp.report_interpenetration
+    assert config_to_dict(shipped)["sim"] == config_to_dict(plain)["sim"]    # the same twin otherwise
