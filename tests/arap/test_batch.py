@@ -119,7 +119,9 @@ def test_single_solves_are_stateless(icosphere, bend):
 
 _THREADS_SCRIPT = """
 import hashlib, json, numpy as np, trimesh
+import poe.arap.solver
 from poe.arap import SmoothedARAP
+poe.arap.solver._FRAME_BY_FRAME_VERTICES = 10**9  # the batch path itself (else frame by frame at this size)
 m = trimesh.creation.icosphere(subdivisions=4)  # 2,562 vertices: SuperLU (not banded), several groups
 V, F = np.asarray(m.vertices), np.asarray(m.faces)
 rng = np.random.default_rng(0)
@@ -160,3 +162,33 @@ def test_batch_equals_separate_solves_at_any_thread_setting():
         assert r["identical"] and r["max_diff"] == 0.0
     assert runs["1"]["sha"] == runs[None]["sha"]
     assert runs["1"]["batch_iterations"] == runs[None]["batch_iterations"]
+
+
+@pytest.mark.parametrize("with_initial", [False, True])
+def test_large_frames_solved_one_by_one_equal_the_batch_path(icosphere, bend, monkeypatch, with_initial):
+    """From ``_FRAME_BY_FRAME_VERTICES`` on, a batch runs its frames on the single-frame path: the
+    same result, field by field, as the batch path, and the warm-start state is left alone."""
+    import poe.arap.solver as S
+
+    V, F = icosphere
+    ids, targets = bend(V, shift=(0.5, 0.1, -0.2))
+    solver = SmoothedARAP(V, F, ids, lam=5e-4)
+    frames = _frames(targets, 4, 0.05, seed=3) * np.linspace(0.2, 1.0, 4)[:, None, None]
+    initial = np.stack([V + 0.01 * b for b in range(4)]) if with_initial else None
+    monkeypatch.setattr(S, "_FRAME_BY_FRAME_VERTICES", 10**9)
+    ref = solver.solve(frames, initial=initial, max_iters=30)
+    first = solver.solve(frames[0], warm_start=True, max_iters=30)
+    monkeypatch.setattr(S, "_FRAME_BY_FRAME_VERTICES", 1)
+    got = solver.solve(frames, initial=initial, max_iters=30)
+    assert np.array_equal(got.iterations, ref.iterations) and (got.iterations < 30).any()
+    for name in ("vertices", "rotations", "energies", "converged"):
+        assert np.array_equal(getattr(got, name), getattr(ref, name), equal_nan=name == "energies"), name
+    assert np.array_equal(got.extra["anderson_rejected"], ref.extra["anderson_rejected"])
+    # the stream continues from `first`, as if the batch had not been solved in between
+    solver2 = SmoothedARAP(V, F, ids, lam=5e-4)
+    solver2.solve(frames[0], warm_start=True, max_iters=30)
+    assert np.array_equal(solver.solve(frames[1], warm_start=True, max_iters=30).vertices,
+                          solver2.solve(frames[1], warm_start=True, max_iters=30).vertices)
+    assert first.iterations > 0
+    with pytest.raises(ValueError, match=r"initial: expected shape \(4, %d, 3\)" % len(V)):
+        solver.solve(frames, initial=V)

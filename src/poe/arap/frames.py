@@ -12,8 +12,8 @@ import numpy as np
 from .linalg import FACTORIZATIONS
 from .mesh import validate_positions
 
-__all__ = ["ARAPResult", "pack_targets", "unpack_result", "unpack_single", "concatenate", "check_options",
-           "check_solve_args"]
+__all__ = ["ARAPResult", "pack_targets", "unpack_result", "unpack_single", "concatenate", "stack_frames",
+           "check_options", "check_solve_args"]
 
 _COMPAT = (None, "open3d")
 _ROTATION_WEIGHTS = ("valence", "cotangent", "uniform")
@@ -126,6 +126,19 @@ def concatenate(parts: list[ARAPResult]) -> ARAPResult:
                       iterations=np.concatenate([p.iterations for p in parts]),
                       converged=np.concatenate([p.converged for p in parts]),
                       unconstrained_ids=parts[0].unconstrained_ids, extra=extra)
+
+
+def stack_frames(parts: list[ARAPResult]) -> ARAPResult:
+    """One batch result from single-frame results (energies padded with NaN after a frame stopped)."""
+    width = max(len(p.energies) for p in parts)
+    energies = np.stack([np.pad(p.energies, (0, width - len(p.energies)), constant_values=np.nan) for p in parts])
+    extra = {}
+    if "anderson_rejected" in parts[0].extra:
+        extra["anderson_rejected"] = np.array([p.extra["anderson_rejected"] for p in parts], dtype=np.int64)
+    return ARAPResult(vertices=np.stack([p.vertices for p in parts]), rotations=np.stack([p.rotations for p in parts]),
+                      energies=energies, iterations=np.array([p.iterations for p in parts]),
+                      converged=np.array([p.converged for p in parts]), unconstrained_ids=parts[0].unconstrained_ids,
+                      extra=extra)
 
 
 def check_options(compat, rotation_weights, factorization) -> None:

@@ -44,8 +44,8 @@ import warnings
 import numpy as np
 import scipy.sparse.csgraph as csgraph
 
-from .frames import (ARAPResult, check_options, check_solve_args, concatenate, pack_targets, unpack_result,
-                     unpack_single)
+from .frames import (ARAPResult, check_options, check_solve_args, concatenate, pack_targets, stack_frames,
+                     unpack_result, unpack_single)
 from .iteration import solve_default, solve_open3d, solve_single
 from .kernels import IterationKernels, frame_dot
 from .linalg import factorize, one_blas_thread
@@ -61,6 +61,10 @@ __all__ = ["ARAPResult", "SmoothedARAP", "deform"]
 # a batch is solved in groups of about this many cells (frames x vertices): measured here, the
 # rotation fit of 64 frames x 2k cells in one go took 2.4x as long per cell as in groups of 4 frames
 _BATCH_CELLS = 16384
+# from this many vertices a batch is solved frame by frame on the single-frame path (the same bits):
+# there the batch bookkeeping costs more than the per-call overhead it saves (8 frames, default tol,
+# 1 thread: batch / separate CPU 1.05-1.13 at 2,562 vertices, 1.02 at 2,118, 0.90-0.98 at 1,991)
+_FRAME_BY_FRAME_VERTICES = 2048
 
 
 class SmoothedARAP:
@@ -331,6 +335,8 @@ class SmoothedARAP:
             raise ValueError("warm_start: not available for a batch (each frame starts from the rest pose or initial)")
         if batched and callback is not None:
             raise ValueError("callback: not available for a batch")
+        if batched and self.n >= _FRAME_BY_FRAME_VERTICES and self.compat != "open3d":
+            return self._solve_frames(np.asarray(handle_positions), initial, max_iters, tol, anderson)
         chunk = max(1, _BATCH_CELLS // self.n)
         if batched and B > chunk:  # frames are independent: solve cache-sized groups of them
             hp = np.asarray(handle_positions)
@@ -340,6 +346,20 @@ class SmoothedARAP:
             return concatenate(parts)
         with one_blas_thread:  # SuperLU's multi-column kernels: threads slow them down (linalg)
             return self._solve(T, B, batched, initial, warm_start, max_iters, tol, anderson, callback)
+
+    def _solve_frames(self, hp, initial, max_iters, tol, anderson) -> ARAPResult:
+        """A batch ``hp (B, k, 3)`` of large frames, one by one on the single-frame path; the
+        warm-start state is left as it was (a batch never changes it)."""
+        B = len(hp)
+        if initial is not None and np.shape(initial) != (B, self.n, 3):
+            raise ValueError(f"initial: expected shape ({B}, {self.n}, 3), got {np.shape(initial)}")
+        saved = self._last, self._prev_q
+        try:
+            parts = [self.solve(hp[b], max_iters=max_iters, tol=tol, anderson=anderson,
+                                initial=None if initial is None else np.asarray(initial)[b]) for b in range(B)]
+        finally:
+            self._last, self._prev_q = saved
+        return stack_frames(parts)
 
     def _solve(self, T, B, batched, initial, warm_start, max_iters, tol, anderson, callback) -> ARAPResult:
         ops, kern = self.operators, self._kernels
