@@ -28,7 +28,8 @@ from .replay import replay
 logger = logging.getLogger(__name__)
 
 __all__ = ["Observations", "MechanicalFit", "residuals", "per_sample_errors", "fit_mechanics", "identifiability",
-           "bootstrap_intervals"]
+           "bootstrap_intervals", "parameter_intervals", "scaled_intervals", "sandwich_covariance",
+           "interval_methods", "robust_residual_scale", "INTERVAL_METHODS"]
 
 
 @dataclass
@@ -100,6 +101,21 @@ def _scaled(params: list[Parameter]):
     return lo, hi
 
 
+def robust_residual_scale(f: np.ndarray, loss: str, f_scale: float) -> np.ndarray:
+    """Factor (rows,) turning residuals ``f`` into the robust loss's scaled residuals (those of ``res.jac``).
+
+    scipy scales a row's Jacobian by ``sqrt(rho' + 2 rho'' z)`` and its residual by ``rho' / sqrt(rho' + 2 rho'' z)``
+    (``z = (f / f_scale)^2``), so that ``J_s^T f_s = J^T rho' f`` is the gradient; for ``soft_l1``,
+    ``rho' = (1 + z)^-1/2`` and the residual factor is ``(1 + z)^1/4``. ``linear``: ones.
+    """
+    f = np.asarray(f, float)
+    if loss == "linear":
+        return np.ones_like(f)
+    if loss != "soft_l1":
+        raise ValueError(f"loss: expected 'linear' or 'soft_l1', got {loss!r}")
+    return (1.0 + (f / f_scale) ** 2) ** 0.25
+
+
 def fit_mechanics(base: SimConfig, params: list[Parameter], start: np.ndarray, obs: Observations, *,
                   marker_sigma: float = 0.5, cloud_sigma: float = 0.5, max_nfev: int = 40, diff_step: float = 0.03,
                   loss: str = "soft_l1", f_scale: float = 3.0, xtol: float = 1e-2, ftol: float = 1e-3,
@@ -123,8 +139,9 @@ def fit_mechanics(base: SimConfig, params: list[Parameter], start: np.ndarray, o
     res = least_squares(fun, u0, bounds=(0.0, 1.0), method="trf", loss=loss, f_scale=f_scale, x_scale=1.0,
                         diff_step=diff_step, max_nfev=max_nfev, xtol=xtol, ftol=ftol)
     est = lo + res.x * (hi - lo)
-    # res.jac is the loss-weighted Jacobian (J^T J ~ the cost's Hessian); weight the residual alike
-    weight = (1 + (res.fun / f_scale) ** 2) ** -0.25 if loss == "soft_l1" else np.ones_like(res.fun)
+    # res.jac is the loss-weighted Jacobian (J^T J ~ the cost's Hessian); scale the residual as scipy does, so
+    # that J^T r is the robust cost's gradient (scipy.optimize._lsq.common.scale_for_robust_loss_function)
+    weight = robust_residual_scale(res.fun, loss, f_scale)
     logger.info("mechanics: %d replays, cost %.4g -> %.4g (%s)", count["n"], 0.5 * float(r0 @ r0),
                 0.5 * float(res.fun @ res.fun), res.message)
     return MechanicalFit(params=params, start=lo + u0 * (hi - lo), estimate=est, u=res.x, jacobian=res.jac,
@@ -156,24 +173,97 @@ def identifiability(fit: MechanicalFit, rel_tol: float = 1e-3, share: float = 0.
             "residual_variance": s2}
 
 
+#: interval methods of :func:`scaled_intervals` (docs/calibration.md, "Identifiability and intervals")
+INTERVAL_METHODS = ("cluster", "fisher", "bootstrap")
+
+
+def interval_methods() -> tuple[str, ...]:
+    """The interval methods :func:`scaled_intervals` knows."""
+    return INTERVAL_METHODS
+
+
+def _check_rows(u, J, r, groups):
+    u, J, r = np.asarray(u, float), np.asarray(J, float), np.asarray(r, float)
+    if J.ndim != 2 or J.shape != (len(r), len(u)):
+        raise ValueError(f"jacobian: expected shape (rows, p) = ({len(r)}, {len(u)}), got {J.shape}")
+    groups = np.asarray(groups)
+    if groups.shape != r.shape:
+        raise ValueError(f"groups: expected shape (rows,) = ({len(r)},), got {groups.shape}")
+    return u, J, r, groups
+
+
+def sandwich_covariance(J: np.ndarray, r: np.ndarray, groups: np.ndarray) -> tuple[np.ndarray, int]:
+    """Cluster-robust covariance (p, p) of a least-squares estimate, and the number of clusters G.
+
+    ``J`` (rows, p), ``r`` (rows,) at the estimate, ``groups`` (rows,) the cluster of each row.
+    ``A (sum_g s_g s_g^T) A`` with the bread ``A = (J^T J)^+`` and each cluster's score
+    ``s_g = J_g^T r_g``, times the small-sample factor ``G / (G - 1) * (rows - 1) / (rows - p)`` (CR1):
+    valid whatever the correlation of the rows *within* a cluster and whatever their variances, as
+    long as the clusters are independent.
+    """
+    n, p = J.shape
+    ids, inv = np.unique(groups, return_inverse=True)
+    G = len(ids)
+    scores = np.zeros((G, p))
+    np.add.at(scores, inv, J * r[:, None])
+    A = np.linalg.pinv(J.T @ J)
+    c = G / max(G - 1, 1) * (n - 1) / max(n - p, 1)
+    return c * A @ (scores.T @ scores) @ A, G
+
+
+def scaled_intervals(u, J, r, groups, *, method: str = "cluster", level: float = 0.95, n_boot: int = 200,
+                     seed: int = 0) -> np.ndarray:
+    """Intervals (p, 2) in the coordinates of ``u`` (p,), clipped to [0, 1] (the scaled bounds).
+
+    ``J`` (rows, p) and ``r`` (rows,): Jacobian and residual at the estimate ``u``; ``groups``
+    (rows,): the cluster (trajectory or sample) of each row. Methods:
+
+    - ``fisher``: ``u +- t_{rows-p} sd``, ``cov = s^2 (J^T J)^+``, ``s^2 = RSS / (rows - p)``: the
+      textbook interval of linear least squares with independent, equal-variance rows;
+    - ``cluster``: ``u +- t_{G-1} sd`` with the cluster-robust :func:`sandwich_covariance` (G clusters);
+    - ``bootstrap``: the linearised bootstrap over clusters: each resample moves ``u`` by one
+      weighted Gauss-Newton step ``-(J^T W J)^+ J^T W r``; the percentile interval of the steps.
+    """
+    from scipy.stats import t as student_t
+
+    u, J, r, groups = _check_rows(u, J, r, groups)
+    if method not in INTERVAL_METHODS:
+        raise ValueError(f"method: expected one of {list(INTERVAL_METHODS)}, got {method!r}")
+    if not 0 < level < 1:
+        raise ValueError(f"level: expected in (0, 1), got {level}")
+    n, p = J.shape
+    if method == "bootstrap":
+        ids, inv = np.unique(groups, return_inverse=True)
+        rng = np.random.default_rng(seed)
+        draws = []
+        for _ in range(int(n_boot)):
+            w = np.bincount(rng.integers(0, len(ids), len(ids)), minlength=len(ids))[inv].astype(float)
+            JW = J * w[:, None]
+            draws.append(u - np.linalg.pinv(JW.T @ J) @ (JW.T @ r))
+        q = np.quantile(np.asarray(draws), [(1 - level) / 2, (1 + level) / 2], axis=0).T
+        return np.clip(q, 0.0, 1.0)
+    if method == "fisher":
+        cov, dof = float(r @ r) / max(n - p, 1) * np.linalg.pinv(J.T @ J), max(n - p, 1)
+    else:
+        cov, G = sandwich_covariance(J, r, groups)
+        dof = max(G - 1, 1)
+    half = student_t.ppf((1 + level) / 2, dof) * np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return np.clip(np.stack([u - half, u + half], axis=1), 0.0, 1.0)
+
+
+def parameter_intervals(fit: MechanicalFit, groups: np.ndarray, *, method: str = "cluster", n_boot: int = 200,
+                        seed: int = 0, level: float = 0.95) -> np.ndarray:
+    """95 % intervals (p, 2) in units of ``fit.params`` (:func:`scaled_intervals` of the fit, clipped to the bounds).
+
+    ``groups`` (rows,): the cluster of each residual row (the calibration passes each row's trajectory).
+    """
+    lo, hi = _scaled(fit.params)
+    q = scaled_intervals(fit.u, fit.jacobian, fit.residual, groups, method=method, level=level, n_boot=n_boot,
+                         seed=seed)
+    return lo[:, None] + q * (hi - lo)[:, None]
+
+
 def bootstrap_intervals(fit: MechanicalFit, groups: np.ndarray, n_boot: int = 200, seed: int = 0,
                         level: float = 0.95) -> np.ndarray:
-    """95 % intervals (p, 2) in units from a bootstrap over trajectories (one Gauss-Newton step each).
-
-    ``groups`` (rows,): the trajectory of each residual row. Each resample draws trajectories with
-    replacement and moves the estimate by the weighted Gauss-Newton step
-    ``-(J^T W J)^+ J^T W r`` from the full-data optimum (a linearised bootstrap: one step instead of
-    a full refit per resample, which would cost n_boot times the FEM replays), clipped to the bounds.
-    """
-    J, r = np.asarray(fit.jacobian, float), np.asarray(fit.residual, float)
-    lo, hi = _scaled(fit.params)
-    ids, inv = np.unique(groups, return_inverse=True)
-    rng = np.random.default_rng(seed)
-    draws = []
-    for _ in range(int(n_boot)):
-        w = np.bincount(rng.integers(0, len(ids), len(ids)), minlength=len(ids))[inv].astype(float)
-        JW = J * w[:, None]
-        step = -np.linalg.pinv(JW.T @ J) @ (JW.T @ r)
-        draws.append(np.clip(fit.u + step, 0.0, 1.0))
-    q = np.quantile(np.asarray(draws), [(1 - level) / 2, (1 + level) / 2], axis=0).T
-    return lo[:, None] + q * (hi - lo)[:, None]
+    """The linearised bootstrap's intervals (p, 2) in units (``parameter_intervals(method="bootstrap")``)."""
+    return parameter_intervals(fit, groups, method="bootstrap", n_boot=n_boot, seed=seed, level=level)

@@ -213,6 +213,9 @@ class DuplexAudio:
     ----------
     input_overflows, output_underflows : int
         Counts since :meth:`start`.
+    speaker_on : bool
+        True (default): the output plays the excitation; False: it plays zeros (room silence, the
+        repeatability protocol), the excitation's phase running on.
     """
 
     def __init__(self, config: AudioConfig, buffer_s: float = 4.0, stream_factory=None) -> None:
@@ -227,6 +230,7 @@ class DuplexAudio:
         self.output_underflows = 0
         self._excitation = make_excitation(config)
         self._out_pos = 0
+        self.speaker_on = True   # False: the output is silent (room silence); the excitation's phase runs on
         self._cond = threading.Condition()
         self._factory = stream_factory
         self._stream = None
@@ -247,7 +251,7 @@ class DuplexAudio:
             out = exc[idx]
             if outdata.dtype == np.int16:
                 out = np.round(out * 32767).astype(np.int16)
-            outdata[:] = out[:, : outdata.shape[1]]
+            outdata[:] = out[:, : outdata.shape[1]] if self.speaker_on else 0
             self._out_pos = (self._out_pos + frames) % len(exc)
             mics = np.asarray(indata)[:, self._map]
             with self._cond:
