@@ -93,6 +93,9 @@ def test_recovers_modulus_and_gains(recording, tmp_path):
     res = calibrate(cfg, path, tmp_path / "out", progress=False)
     (p,) = res["parameters"]
     assert abs(p["estimate"] - TRUE_E) < 0.02            # start 0.5, truth 0.40
+    assert res["mechanics"]["interval_method"] == "cluster"
+    assert set(p["interval95_by_method"]) == {"cluster", "fisher", "bootstrap"}
+    assert p["interval95"] == p["interval95_by_method"]["cluster"] and p["interval95"][0] <= p["estimate"] <= p["interval95"][1]
     r = res["residuals"]
     assert r["after"]["marker_rms_mm"] < r["before"]["marker_rms_mm"] - 0.05   # floor: 0.3 mm marker noise per axis
     assert np.allclose(res["acoustics"]["gain"], TRUE_GAIN, atol=0.1)
@@ -138,4 +141,6 @@ def test_observations_leave_out_contact_and_limit_whole_trajectories():
 
     obs, left = observations(Fake(), max_samples=3)
     assert obs.use.tolist() == [True, False, True, True, True, False, False, False]
-    assert left["contact_left_out"] == [1, 5] and left["n_trajectories"] == 2 and left["not_replayed"] == 2
+    assert left["contact_left_out"] == [1, 5] and left["n_trajectories"] == 2 and left["not_replayed"] == 3
+    # the trailing contact sample 5 is not replayed (nothing compared follows it); the inner one 1 is
+    assert [r.tolist() for r in obs.runs] == [[0, 1, 2], [3, 4]] and left["n_replayed"] == 5

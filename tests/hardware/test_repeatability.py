@@ -117,3 +117,24 @@ def test_speaker_off_plays_zeros():
     audio.speaker_on = False
     audio._callback(indata, out, 256, None, 0)
     assert np.all(out == 0)
+
+
+def test_cli_dry_run_writes_what_poe_calibrate_reads(tmp_path, capsys):
+    from pathlib import Path
+
+    from poe.calibrate.noise import protocol_groups
+    from poe.cli import collect as collect_cli
+    from poe.data import PoeDataset
+
+    config = str(Path(__file__).resolve().parents[2] / "configs" / "collect.yaml")
+    out = tmp_path / "rep.h5"
+    args = ["--config", config, "--dry-run", "--no-progress", "--protocol", "repeatability", "--poses", "2",
+            "--clips", "2", "--rest-s", "0", f"output={out}", "trajectory.dwell_s=0", "servo.profile_velocity=0",
+            "audio.background_s=0.3"]
+    assert collect_cli.main(args) == 0
+    with PoeDataset(out) as ds:
+        assert {k: len(v) for k, v in protocol_groups(ds).items()} == {"holding": 4, "torque_off": 2, "silence": 2}
+    bad = [a if a != "2" else "1" for a in args]
+    bad[bad.index("--poses") + 1] = "1"
+    assert collect_cli.main(bad) == 2
+    assert capsys.readouterr().err.strip().endswith("protocol: expected n_poses >= 2 and n_clips >= 2, got 1, 1")

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from ..config import OMIT_IF_DEFAULT
 from ..validation import check_float, check_int
 
 __all__ = ["CalibrateConfig", "OptimiserConfig", "AcousticFitConfig"]
@@ -70,7 +71,12 @@ class CalibrateConfig:
         A compared sample whose marker RMS after the fit exceeds the median by this many robust
         sds (1.4826 MAD) is flagged as an outlier and reported.
     bootstrap : int
-        Resamples of trajectories for the intervals.
+        Resamples of trajectories for ``intervals: bootstrap``.
+    intervals : str
+        How the mechanical parameters' 95 % intervals are computed
+        (:func:`poe.calibrate.mechanics.scaled_intervals`): ``cluster`` (cluster-robust sandwich over
+        trajectories with t(G-1) quantiles, the default: docs/calibration.md measures its coverage),
+        ``fisher`` (the textbook least-squares interval) or ``bootstrap`` (the linearised bootstrap).
     workers, backend : FEM replays in parallel (:func:`poe.parallel.run_jobs`).
     name : str
         Name of the calibrated SimConfig.
@@ -85,6 +91,8 @@ class CalibrateConfig:
     max_samples: int | None = None
     outlier_sigma: float = 5.0
     bootstrap: int = 200
+    # left out of the config's dict and hash at its default: a calibration cached by its config hash stays valid
+    intervals: Literal["cluster", "fisher", "bootstrap"] = field(default="cluster", metadata={OMIT_IF_DEFAULT: True})
     seed: int = 0
     workers: int = 1
     backend: Literal["process", "ray"] = "process"
@@ -98,6 +106,8 @@ class CalibrateConfig:
             check_int("max_samples", self.max_samples, minimum=1)
         check_float("outlier_sigma", self.outlier_sigma, minimum=0.0)
         check_int("bootstrap", self.bootstrap, minimum=0)
+        if self.intervals not in ("cluster", "fisher", "bootstrap"):
+            raise ValueError(f"intervals: expected 'cluster', 'fisher' or 'bootstrap', got {self.intervals!r}")
         check_int("workers", self.workers, minimum=1)
         if self.backend not in ("process", "ray"):
             raise ValueError(f"backend: expected 'process' or 'ray', got {self.backend!r}")

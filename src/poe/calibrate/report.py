@@ -40,7 +40,8 @@ def _mechanics_rows(mech: dict | None) -> list[dict]:
         rows.append({"name": p.name, "unit": p.unit, "bounds": list(p.bounds), "start": fit.start[k],
                      "estimate": fit.estimate[k], "interval95": None if iv is None else list(iv[k]),
                      "fisher_sd": ident["sd_scaled"][k] * p.span, "identifiable": ident["identifiable"][k],
-                     "at_bound": bool(min(fit.u[k], 1 - fit.u[k]) < 1e-3)})
+                     "at_bound": bool(min(fit.u[k], 1 - fit.u[k]) < 1e-3),
+                     "interval95_by_method": {m: list(v[k]) for m, v in mech.get("intervals_by_method", {}).items()}})
     return rows
 
 
@@ -55,7 +56,8 @@ def _results(config, data, base, calibrated, mech, acoustic, summary, left, timi
     if mech is not None:
         fit = mech["fit"]
         res["mechanics"] = {"n_replays": fit.n_replays, "cost_start": fit.cost_start, "cost": fit.cost,
-                            "message": fit.message, "identifiability": mech["identifiability"]}
+                            "message": fit.message, "identifiability": mech["identifiability"],
+                            "interval_method": mech.get("interval_method", "bootstrap")}
     if acoustic is not None:
         res["acoustics"] = {k: acoustic[k] for k in ("gain", "ripple", "rms_base", "rms_before", "rms_after", "spread", "n_bins")}
         res["acoustics"]["band_hz"] = [float(acoustic["freqs"][0]), float(acoustic["freqs"][-1])]
@@ -78,7 +80,8 @@ def _report_md(res: dict) -> str:
         ident = res["mechanics"]["identifiability"]
         lines += [f"Mechanics: {res['mechanics']['n_replays']} FEM replays; Jacobian rank {ident['rank']} of "
                   f"{ident['n_parameters']} (singular values {', '.join(f'{v:.3g}' for v in ident['singular_values'])}).", "",
-                  "| parameter | bounds | start | estimate | 95 % interval (bootstrap) | Fisher sd | identifiable |",
+                  "| parameter | bounds | start | estimate | 95 % interval "
+                  f"({res['mechanics']['interval_method']}) | Fisher sd | identifiable |",
                   "|---|---|---|---|---|---|---|"]
         for p in res["parameters"]:
             iv = "-" if p["interval95"] is None else f"[{p['interval95'][0]:.3g}, {p['interval95'][1]:.3g}]"
@@ -140,7 +143,7 @@ def _figures(out: Path, mech, summary, acoustic) -> list[str]:
             ax.plot(scale(fit.start[k]), k, "x", color="C3")
             ax.plot(scale(fit.estimate[k]), k, "o", color="C0")
         ax.set_yticks(range(len(fit.params)), [p.name for p in fit.params])
-        ax.set_xlabel("position within the bounds (x start, o estimate, bar 95 % bootstrap)")
+        ax.set_xlabel(f"position within the bounds (x start, o estimate, bar 95 % {mech.get('interval_method', '')})")
         fig.tight_layout()
         fig.savefig(out / "parameters.png", dpi=120)
         plt.close(fig)

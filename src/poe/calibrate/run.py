@@ -4,7 +4,8 @@
    ``max_samples``; the replay still steps every sample of those trajectories.
 2. Mechanics (:mod:`poe.calibrate.mechanics`): FEM replays of the recording's servo sequence,
    bounded least squares against its markers and clouds; outliers flagged after the fit;
-   identifiability (Jacobian rank, local Fisher) and a bootstrap over trajectories.
+   identifiability (Jacobian rank, local Fisher) and 95 % intervals (``intervals``: cluster-robust
+   over trajectories by default).
 3. Acoustics at the calibrated shapes (:mod:`poe.calibrate.acoustics`): per-mic gain and ripple in
    closed form.
 4. The calibrated :class:`poe.sim.SimConfig` (YAML), ``results.json``, ``report.md``, figures
@@ -29,7 +30,8 @@ from ..sim.acoustics import AcousticModel
 from ..sim.config import SimConfig
 from .acoustics import band_frequencies, device_db, fit_device, recorded_spectra, signal_bins, twin_spectra
 from .config import CalibrateConfig
-from .mechanics import Observations, bootstrap_intervals, fit_mechanics, identifiability, per_sample_errors
+from .mechanics import (INTERVAL_METHODS, Observations, fit_mechanics, identifiability, parameter_intervals,
+                        per_sample_errors)
 from .parameters import PARAMETERS, apply_parameters, parameter_values, resolve_parameters
 from .replay import replay, trajectory_runs
 
@@ -54,14 +56,18 @@ def observations(ds: PoeDataset, max_samples: int | None = None) -> tuple[Observ
         use[idx] = ~contact[idx]
     if not use.any():
         raise ValueError(f"{ds.path}: no contact-free sample to calibrate against")
-    replayed = np.concatenate(chosen)
+    chosen_all = np.concatenate(chosen)
+    # a trajectory's samples after its last compared one cannot change a compared sample: not replayed
+    # (the twin's contact episodes end its trajectories, so these are mostly contact samples)
+    runs = [idx[: int(np.flatnonzero(use[idx])[-1]) + 1] for idx in chosen if use[idx].any()]
+    replayed = np.concatenate(runs)
     clouds = [ds.cloud(int(i)).astype(np.float64) if use[i] else np.zeros((0, 3)) for i in range(n)]
-    obs = Observations(readings=np.asarray(ds.servo_positions, float), runs=chosen, use=use,
+    obs = Observations(readings=np.asarray(ds.servo_positions, float), runs=runs, use=use,
                        keypoints=np.where(ds.keypoint_visible[..., None], ds.keypoints, np.nan).astype(np.float64),
                        clouds=clouds, keypoint_ids=np.asarray(ds.finger.keypoint_ids),
                        outer_ids=np.asarray(ds.finger.outer_ids), trajectory=np.asarray(ds.trajectory))
     left = {"n_samples": n, "n_replayed": int(len(replayed)), "n_compared": int(use.sum()),
-            "n_trajectories": len(chosen), "contact_left_out": [int(i) for i in replayed if contact[i]],
+            "n_trajectories": len(runs), "contact_left_out": [int(i) for i in chosen_all if contact[i]],
             "not_replayed": int(n - len(replayed))}
     return obs, left
 
@@ -103,8 +109,10 @@ def _mechanics(cfg: CalibrateConfig, base: SimConfig, obs: Observations, progres
             bar.close()
     groups = np.repeat(obs.trajectory[obs.use], 22)     # 21 marker coordinates + 1 cloud row per sample
     ident = identifiability(fit)
-    intervals = bootstrap_intervals(fit, groups, n_boot=cfg.bootstrap, seed=cfg.seed) if cfg.bootstrap else None
-    return {"fit": fit, "identifiability": ident, "intervals": intervals,
+    every = {m: parameter_intervals(fit, groups, method=m, n_boot=cfg.bootstrap, seed=cfg.seed)
+             for m in INTERVAL_METHODS if m != "bootstrap" or cfg.bootstrap}
+    return {"fit": fit, "identifiability": ident, "intervals": every.get(cfg.intervals), "interval_method": cfg.intervals,
+            "intervals_by_method": every,
             "config": apply_parameters(base, params, fit.estimate)}
 
 

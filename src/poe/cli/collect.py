@@ -7,6 +7,7 @@ Examples
     poe-collect --config configs/collect.yaml
     poe-collect --config configs/collect.yaml servo.port=/dev/ttyUSB1 trajectory.samples=2000
     poe-collect --config configs/collect.yaml --dry-run output=data/dry.h5
+    poe-collect --config configs/collect.yaml --protocol repeatability --poses 5 --clips 10 output=data/rep.h5
 
 Ctrl-C (or a crash, or an unplugged servo) keeps every completed sample and switches the
 servos' torque off (the final message says, servo by servo, whether that was confirmed by reading
@@ -56,6 +57,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="resume even if the file was recorded with other settings (same as force_resume=true)")
     p.add_argument("--allow-bad-mics", action="store_true",
                    help="collect although a microphone is dead in the background (same as allow_bad_mics=true)")
+    p.add_argument("--protocol", choices=("trajectory", "repeatability"), default="trajectory",
+                   help="trajectory (default): the configured random-waypoint collection; repeatability: --clips "
+                        "clips at each of --poses fixed poses holding, with torque off and of room silence "
+                        "(the noise-model recording of poe-calibrate --repeatability, docs/calibration.md)")
+    p.add_argument("--poses", type=int, default=5, help="repeatability: fixed poses (default 5)")
+    p.add_argument("--clips", type=int, default=10, help="repeatability: clips per pose and condition (default 10)")
+    p.add_argument("--rest-s", type=float, default=2.0,
+                   help="repeatability: seconds the finger relaxes after torque off (default 2)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("-v", "--verbose", action="count", default=0)
     return p
@@ -135,8 +144,13 @@ def main(argv: list[str] | None = None) -> int:
 
     emulator = None
     kwargs = {}
+    total = cfg.trajectory.samples
     if gripper:
         from ..hardware.gripper_collect import collect_gripper as collect
+    if args.protocol == "repeatability":
+        collect, total = _repeatability(args, gripper, cfg.trajectory.seed)
+        if collect is None:
+            return 2
     try:
         if args.dry_run:
             kwargs, emulator = (_dry_run_gripper if gripper else _dry_run)(cfg)
@@ -144,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         if cfg.progress and not args.no_progress:
             from tqdm import tqdm
 
-            bar = tqdm(total=cfg.trajectory.samples, unit="sample", desc="poe-collect", dynamic_ncols=True)
+            bar = tqdm(total=total, unit="sample", desc="poe-collect", dynamic_ncols=True)
 
             def progress(done, total, info):
                 bar.n = done
@@ -191,6 +205,24 @@ def main(argv: list[str] | None = None) -> int:
         if emulator is not None:
             _report_emulator(emulator, emulator.ids)
             emulator.stop()
+
+
+def _repeatability(args, gripper: bool, seed: int):
+    """``(collect(cfg, **kwargs), samples)`` of the repeatability protocol; ``(None, 0)`` after a one-line error."""
+    import functools
+
+    from ..hardware.repeatability import RepeatabilityProtocol, collect_repeatability
+
+    if gripper:
+        print("poe-collect: error: --protocol repeatability: a finger config (configs/collect.yaml), not a gripper "
+              "config", file=sys.stderr)
+        return None, 0
+    try:
+        proto = RepeatabilityProtocol(n_poses=args.poses, n_clips=args.clips, seed=int(seed), rest_s=args.rest_s)
+    except (TypeError, ValueError) as exc:
+        print(f"poe-collect: error: {exc}", file=sys.stderr)
+        return None, 0
+    return functools.partial(collect_repeatability, protocol=proto), proto.n_samples
 
 
 def _torque_summary(exc: BaseException) -> str:
