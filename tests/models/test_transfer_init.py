@@ -55,7 +55,7 @@ def test_freeze_hidden_trains_only_the_output_layer(learnable, source_run):
     path, _ = learnable
     src_dir, src = source_run
     cfg = fast_config("poem", epochs=3, lr=1e-2)
-    cfg.init = InitConfig(from_run=str(src_dir), freeze="hidden")
+    cfg.init = InitConfig(from_run=str(src_dir), freeze="hidden", keep_start=False)   # what trains, not the start
     with PoeDataset(path) as ds:
         model, _ = train_run(cfg, ds)
     before, after = _weights(src), _weights(model)
@@ -143,7 +143,7 @@ def test_deepsoro_freezing_keeps_frozen_weights_bit_identical(learnable, deepsor
     path, _ = learnable
     src_dir, src = deepsoro_source
     cfg = _deepsoro(epochs=3, lr=1e-2)
-    cfg.init = InitConfig(from_run=str(src_dir), freeze=freeze)
+    cfg.init = InitConfig(from_run=str(src_dir), freeze=freeze, keep_start=False)   # what trains, not the start
     with PoeDataset(path) as ds:
         model, _ = train_run(cfg, ds)
     before, after = _net(src), _net(model)
@@ -171,4 +171,6 @@ def test_fine_tuning_early_stops_on_the_new_datas_validation_split(learnable, de
     lines = [json.loads(x) for x in (tmp_path / "ft" / "metrics.jsonl").read_text().splitlines()]
     vals = [r["val_loss"] for r in lines]
     assert summary["stopped"] == "early" and len(lines) < 200 and summary["n_val"] == len(val)
-    assert summary["best_val_loss"] == min(vals) and summary["best_epoch"] == 1 + int(np.argmin(vals))
+    # epoch 0 is the loaded weights (init.keep_start): the best may be any row, that one included
+    assert lines[0]["epoch"] == 0 and [r["epoch"] for r in lines] == list(range(len(lines)))
+    assert summary["best_val_loss"] == min(vals) and summary["best_epoch"] == int(np.argmin(vals))

@@ -298,11 +298,16 @@ class InitConfig:
     keep_normalization : bool
         Keep the source's input / target standardisation (True) instead of refitting it on the
         new (robot) samples, which would change what the source's weights mean.
+    keep_start : bool
+        Early stopping counts the loaded weights as epoch 0 (True, default): their validation loss
+        on the new samples is the one to beat, and if no epoch beats it the loaded weights are kept
+        bit-identically, so fine-tuning is never worse than its start on the validation split.
     """
 
     from_run: str | None = None
     freeze: Literal["none", "hidden", "encoder", "decoder"] = "none"
     keep_normalization: bool = True
+    keep_start: bool = True
 
     def __post_init__(self) -> None:
         if self.freeze not in ("none", "hidden", "encoder", "decoder"):

@@ -176,7 +176,7 @@ class POEDeepSoRo(ShapeModel):
             return total / len(XV) * self.scale**2  # mm^2
 
         info = train_loop(self.net, len(X), batch_loss, val_loss, self.config.train, metrics=metrics,
-                          desc="deepsoro")
+                          desc="deepsoro", keep_start=init.from_run is not None and init.keep_start)
         info["loss"] = "squared bidirectional chamfer (train: network units; val: mm^2)"
         if init.from_run is not None:
             info["init_from_run"], info["init_freeze"] = str(init.from_run), init.freeze

@@ -116,11 +116,12 @@ class KeypointRegressor:
 
     # -- training --------------------------------------------------------------------------
     def fit(self, x, disp, vis, x_val, disp_val, vis_val, train: TrainConfig, *, device=None,
-            metrics=None, refit_normalization: bool = True) -> dict:
+            metrics=None, refit_normalization: bool = True, keep_start: bool = False) -> dict:
         """Fit on (x (n, d), disp (n, 7, 3) mm, vis (n, 7) bool); early-stop on the validation set.
 
         ``refit_normalization=False`` keeps the current input / target standardisation (fine-tuning
-        a network loaded from another run).
+        a network loaded from another run); ``keep_start`` counts the current weights as epoch 0 of
+        the early stopping (:func:`~poe.models.loop.train_loop`).
 
         Returns the :func:`~poe.models.loop.train_loop` summary, plus ``val_rmse_mm`` (the
         root-mean-square error of visible validation markers, per coordinate).
@@ -163,7 +164,8 @@ class KeypointRegressor:
                 pred = self.net(self.net_input(XV, clean_val)) * std + mean
                 return float((((pred - YV) ** 2) * MV).sum() / MV.sum().clamp_min(1.0))
 
-        info = train_loop(self.net, len(X), batch_loss, val_loss, train, metrics=metrics, desc="poem keypoints")
+        info = train_loop(self.net, len(X), batch_loss, val_loss, train, metrics=metrics, desc="poem keypoints",
+                          keep_start=keep_start)
         info["val_rmse_mm"] = float(np.sqrt(info["best_val_loss"])) if np.isfinite(info["best_val_loss"]) else None
         self.net.to("cpu")
         self._device = None

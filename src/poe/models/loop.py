@@ -68,7 +68,7 @@ class MetricsLog:
 
 
 def train_loop(module, n_train: int, batch_loss: Callable, val_loss: Callable, cfg: TrainConfig, *,
-               metrics: Callable | None = None, desc: str = "train") -> dict:
+               metrics: Callable | None = None, desc: str = "train", keep_start: bool = False) -> dict:
     """Adam with minibatches, early stopping on the validation loss, best state restored.
 
     Parameters
@@ -85,6 +85,10 @@ def train_loop(module, n_train: int, batch_loss: Callable, val_loss: Callable, c
     cfg : TrainConfig
     metrics : callable(dict), optional
         Receives ``{"epoch", "train_loss", "val_loss", "best_val_loss", "time_s"}`` per epoch.
+    keep_start : bool
+        Count the module's starting state as epoch 0 (fine-tuning from loaded weights): its
+        validation loss is the first best, and when no epoch beats it the starting state is
+        restored (``best_epoch`` 0).
 
     Returns
     -------
@@ -101,6 +105,13 @@ def train_loop(module, n_train: int, batch_loss: Callable, val_loss: Callable, c
     best, best_epoch, best_state, stale = math.inf, 0, None, 0
     stopped, train_l, epoch = "epochs", math.nan, 0
     t0 = time.perf_counter()
+    if keep_start:
+        module.eval()
+        val0 = float(val_loss())
+        if not math.isnan(val0):
+            best, best_state = val0, copy.deepcopy(module.state_dict())
+            if metrics is not None:
+                metrics({"epoch": 0, "train_loss": math.nan, "val_loss": val0, "best_val_loss": val0, "time_s": 0.0})
     bar = tqdm(range(1, cfg.epochs + 1), desc=desc, disable=not cfg.progress, leave=False, dynamic_ncols=True)
     for epoch in bar:
         module.train()

@@ -158,7 +158,8 @@ class POEM(ShapeModel):
 
             start_from_run(self, init)
         info = self.regressor.fit(x, disp, vis, xv, dv, vv, self.config.train, metrics=metrics,
-                                  refit_normalization=init.from_run is None or not init.keep_normalization)
+                                  refit_normalization=init.from_run is None or not init.keep_normalization,
+                                  keep_start=init.from_run is not None and init.keep_start)
         self.finish_fit(x)
         if init.from_run is not None:
             info["init_from_run"], info["init_freeze"] = str(init.from_run), init.freeze

@@ -5,6 +5,9 @@ POE-M (its key-point network) and POE-DeepSoRo (encoder and folding decoder). Th
 ``init.keep_normalization``, its input (and, for POE-M, target) standardisation; the new run then
 trains on the robot samples with the usual early stopping on the validation part of their training
 split (``train.patience``, :func:`poe.models.loop.train_loop`: best validation state restored).
+With ``init.keep_start`` (default) the loaded weights are epoch 0 of that early stopping: when no
+epoch beats their validation loss on the new samples, they are kept bit-identically, so fine-tuning
+is never worse than its start on the validation split.
 
 ``init.freeze`` (docs/calibration.md, "Transfer"):
 
