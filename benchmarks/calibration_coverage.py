@@ -97,6 +97,11 @@ def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
     return lo, hi
 
 
+def _cov(z) -> np.ndarray:
+    J, r = z["jacobian"], z["residual"]
+    return float(r @ r) / (len(r) - J.shape[1]) * np.linalg.pinv(J.T @ J)
+
+
 def summarise(out: Path) -> dict:
     from poe.calibrate.mechanics import interval_methods, scaled_intervals
 
@@ -104,10 +109,12 @@ def summarise(out: Path) -> dict:
     if not fits:
         raise SystemExit(f"no fit_*.npz in {out}")
     table: dict[str, dict] = {}
-    errors = []
+    errors, steps = [], []
     for f in fits:
         z = np.load(f)
         errors.append((z["u"] - z["truth"]).tolist())
+        J, r = z["jacobian"], z["residual"]
+        steps.append(np.abs(np.linalg.pinv(J.T @ J) @ (J.T @ r)).tolist())   # the Gauss-Newton step left at the stop
         for method in interval_methods():
             for cluster in ("trajectory", "sample"):
                 if method in ("fisher",) and cluster == "sample":
@@ -125,6 +132,10 @@ def summarise(out: Path) -> dict:
     e = np.asarray(errors)
     for k, name in enumerate(names):
         print(f"  {name:28s} mean {e[:, k].mean():+.4f}  sd {e[:, k].std(ddof=1) if len(e) > 1 else 0:.4f}")
+    print(f"  Gauss-Newton step left at the stop (share of range): mean {np.mean(steps):.4f}, max {np.max(steps):.4f}")
+    z_all = np.asarray(errors) / np.asarray([[np.sqrt(np.diag(_cov(np.load(f))))[k] for k in range(len(names))]
+                                             for f in fits])
+    print(f"  error / Fisher sd over all (seed, parameter): rms {np.sqrt(np.mean(z_all ** 2)):.2f} (1 if calibrated)")
     print("| method / cluster | covered | coverage [95 % CP] | mean half-width (share of range) | per parameter |")
     print("|---|---|---|---|---|")
     for key, row in table.items():
@@ -134,7 +145,8 @@ def summarise(out: Path) -> dict:
         row["mean_half_width"] = float(np.mean(row.pop("half_width")))
         print(f"| {key} | {row['covered']}/{row['n']} | {row['coverage']:.2f} [{lo:.2f}, {hi:.2f}] | "
               f"{row['mean_half_width']:.4f} | {row['per_parameter']} |")
-    res = {"fits": [f.name for f in fits], "parameters": names, "errors_scaled": errors, "methods": table}
+    res = {"fits": [f.name for f in fits], "parameters": names, "errors_scaled": errors, "gn_step_left": steps,
+           "error_over_fisher_sd_rms": float(np.sqrt(np.mean(z_all ** 2))), "methods": table}
     (out / "coverage.json").write_text(json.dumps(res, indent=2))
     return res
 

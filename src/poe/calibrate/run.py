@@ -158,6 +158,14 @@ def _noise(config: CalibrateConfig, calibrated: SimConfig) -> dict:
     return {"levels": levels, "feature_snr": snr, "calibrated_twin_feature_snr": twin_snr}
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children (the replay workers)."""
+    import resource
+
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) -> dict:
     """Calibrate the twin of ``config.base`` to recording ``data``; writes into ``out_dir``.
 
@@ -168,7 +176,7 @@ def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) 
 
     if not isinstance(config, CalibrateConfig):
         raise TypeError(f"config: expected a CalibrateConfig, got {type(config).__name__}")
-    tic = time.perf_counter()
+    tic, cpu0 = time.perf_counter(), _cpu()
     base = load_config(SimConfig, config.base)
     with PoeDataset(data) as ds:
         base = dataclasses.replace(base, finger=ds.finger.config)
@@ -177,7 +185,7 @@ def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) 
         mech = _mechanics(config, base, obs, progress) if any(PARAMETERS[n].stage == "mechanics" for n in names) \
             else None
         calibrated = mech["config"] if mech else base
-        t_mech = time.perf_counter() - tic
+        t_mech, cpu_mech = time.perf_counter() - tic, _cpu() - cpu0
         before = replay(base, obs.readings, obs.runs, workers=config.workers, backend=config.backend)["surface"]
         after = replay(calibrated, obs.readings, obs.runs, workers=config.workers, backend=config.backend)
         rms_after = _summary(obs, after["surface"], obs.use)["per_sample_marker_rms"]
@@ -197,6 +205,7 @@ def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) 
                 calibrated.acoustics, **{k: noise["levels"][k] / scale for k in ("self_noise", "room_noise", "servo_noise")}))
         calibrated = dataclasses.replace(calibrated, name=config.name)
         left["outliers"] = [int(i) for i in np.flatnonzero(outliers)]
-        timing = {"mechanics_s": t_mech, "total_s": time.perf_counter() - tic}
+        timing = {"mechanics_s": t_mech, "total_s": time.perf_counter() - tic, "mechanics_cpu_s": cpu_mech,
+                  "total_cpu_s": _cpu() - cpu0}
         return write_outputs(Path(out_dir), config, data, base, calibrated, mech, acoustic, summary, left, timing,
                              noise)
