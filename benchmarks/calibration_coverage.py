@@ -127,6 +127,20 @@ def summarise(out: Path) -> dict:
                 row["n"] += len(cover)
                 row["half_width"].append(float(np.mean((iv[:, 1] - iv[:, 0]) / 2)))
                 row["per_parameter"] = (np.asarray(row["per_parameter"]) + cover.astype(int)).tolist()
+        # the code before the interval work: percentile bootstrap, residual weighted by (1 + z)^-1/4 instead of
+        # scipy's (1 + z)^+1/4 (soft_l1, f_scale 3): the old rows of docs/calibration.md
+        f = z["residual"].copy()
+        for _ in range(50):
+            f = z["residual"] / (1 + (f / 3.0) ** 2) ** 0.25
+        old = f * (1 + (f / 3.0) ** 2) ** -0.25
+        iv = scaled_intervals(z["u"], z["jacobian"], old, z["trajectory"], method="bootstrap")
+        cover = (iv[:, 0] <= z["truth"]) & (z["truth"] <= iv[:, 1])
+        row = table.setdefault("bootstrap/trajectory, old weights", {"covered": 0, "n": 0, "half_width": [],
+                                                                     "per_parameter": 0})
+        row["covered"] += int(cover.sum())
+        row["n"] += len(cover)
+        row["half_width"].append(float(np.mean((iv[:, 1] - iv[:, 0]) / 2)))
+        row["per_parameter"] = (np.asarray(row["per_parameter"]) + cover.astype(int)).tolist()
     names = [str(s) for s in np.load(fits[0])["names"]]
     print(f"{len(fits)} fits; error / bound range (mean, sd over seeds) per parameter:")
     e = np.asarray(errors)

@@ -61,6 +61,13 @@ def test_cluster_interval_covers_where_fisher_does_not():
     assert _coverage("fisher", 20) < 0.8         # rows within a cluster are correlated: far too narrow
 
 
+def test_wider_is_the_union_of_cluster_and_fisher():
+    _, _, X, beta, r = _line(n=40, seed=2)
+    g = np.repeat(np.arange(8), 5)
+    w, c, f = (scaled_intervals(beta, X, r, g, method=m) for m in ("wider", "cluster", "fisher"))
+    np.testing.assert_allclose(w, np.stack([np.minimum(c[:, 0], f[:, 0]), np.maximum(c[:, 1], f[:, 1])], axis=1))
+
+
 def test_bootstrap_interval_matches_the_sandwich_on_many_clusters():
     _, _, X, beta, r = _line(n=400, seed=5)
     g = np.arange(len(r))
@@ -84,7 +91,7 @@ def test_robust_scale_gives_the_soft_l1_gradient():
 
 def test_interval_argument_errors():
     _, _, X, beta, r = _line()
-    with pytest.raises(ValueError, match=r"method: expected one of \['cluster', 'fisher', 'bootstrap'\], got 'x'"):
+    with pytest.raises(ValueError, match=r"method: expected one of \['cluster', 'fisher', 'wider', 'bootstrap'\], got 'x'"):
         scaled_intervals(beta, X, r, np.arange(len(r)), method="x")
     with pytest.raises(ValueError, match=r"groups: expected shape \(rows,\) = \(30,\), got \(29,\)"):
         scaled_intervals(beta, X, r, np.arange(29))

@@ -76,7 +76,8 @@ class CalibrateConfig:
         How the mechanical parameters' 95 % intervals are computed
         (:func:`poe.calibrate.mechanics.scaled_intervals`): ``cluster`` (cluster-robust sandwich over
         trajectories with t(G-1) quantiles, the default: docs/calibration.md measures its coverage),
-        ``fisher`` (the textbook least-squares interval) or ``bootstrap`` (the linearised bootstrap).
+        ``fisher`` (the textbook least-squares interval), ``wider`` (per parameter the wider of the two)
+        or ``bootstrap`` (the linearised bootstrap).
     workers, backend : FEM replays in parallel (:func:`poe.parallel.run_jobs`).
     name : str
         Name of the calibrated SimConfig.
@@ -92,7 +93,7 @@ class CalibrateConfig:
     outlier_sigma: float = 5.0
     bootstrap: int = 200
     # left out of the config's dict and hash at its default: a calibration cached by its config hash stays valid
-    intervals: Literal["cluster", "fisher", "bootstrap"] = field(default="cluster", metadata={OMIT_IF_DEFAULT: True})
+    intervals: Literal["cluster", "fisher", "wider", "bootstrap"] = field(default="cluster", metadata={OMIT_IF_DEFAULT: True})
     seed: int = 0
     workers: int = 1
     backend: Literal["process", "ray"] = "process"
@@ -106,8 +107,8 @@ class CalibrateConfig:
             check_int("max_samples", self.max_samples, minimum=1)
         check_float("outlier_sigma", self.outlier_sigma, minimum=0.0)
         check_int("bootstrap", self.bootstrap, minimum=0)
-        if self.intervals not in ("cluster", "fisher", "bootstrap"):
-            raise ValueError(f"intervals: expected 'cluster', 'fisher' or 'bootstrap', got {self.intervals!r}")
+        if self.intervals not in ("cluster", "fisher", "wider", "bootstrap"):
+            raise ValueError(f"intervals: expected 'cluster', 'fisher', 'wider' or 'bootstrap', got {self.intervals!r}")
         check_int("workers", self.workers, minimum=1)
         if self.backend not in ("process", "ray"):
             raise ValueError(f"backend: expected 'process' or 'ray', got {self.backend!r}")

@@ -174,7 +174,7 @@ def identifiability(fit: MechanicalFit, rel_tol: float = 1e-3, share: float = 0.
 
 
 #: interval methods of :func:`scaled_intervals` (docs/calibration.md, "Identifiability and intervals")
-INTERVAL_METHODS = ("cluster", "fisher", "bootstrap")
+INTERVAL_METHODS = ("cluster", "fisher", "wider", "bootstrap")
 
 
 def interval_methods() -> tuple[str, ...]:
@@ -221,6 +221,8 @@ def scaled_intervals(u, J, r, groups, *, method: str = "cluster", level: float =
     - ``fisher``: ``u +- t_{rows-p} sd``, ``cov = s^2 (J^T J)^+``, ``s^2 = RSS / (rows - p)``: the
       textbook interval of linear least squares with independent, equal-variance rows;
     - ``cluster``: ``u +- t_{G-1} sd`` with the cluster-robust :func:`sandwich_covariance` (G clusters);
+    - ``wider``: per parameter the wider of the ``cluster`` and ``fisher`` half-widths (with few
+      clusters the sandwich itself is noisy and can come out far below the textbook interval);
     - ``bootstrap``: the linearised bootstrap over clusters: each resample moves ``u`` by one
       weighted Gauss-Newton step ``-(J^T W J)^+ J^T W r``; the percentile interval of the steps.
     """
@@ -242,12 +244,13 @@ def scaled_intervals(u, J, r, groups, *, method: str = "cluster", level: float =
             draws.append(u - np.linalg.pinv(JW.T @ J) @ (JW.T @ r))
         q = np.quantile(np.asarray(draws), [(1 - level) / 2, (1 + level) / 2], axis=0).T
         return np.clip(q, 0.0, 1.0)
-    if method == "fisher":
-        cov, dof = float(r @ r) / max(n - p, 1) * np.linalg.pinv(J.T @ J), max(n - p, 1)
-    else:
+    half = np.zeros(p)
+    if method in ("fisher", "wider"):
+        cov = float(r @ r) / max(n - p, 1) * np.linalg.pinv(J.T @ J)
+        half = student_t.ppf((1 + level) / 2, max(n - p, 1)) * np.sqrt(np.maximum(np.diag(cov), 0.0))
+    if method in ("cluster", "wider"):
         cov, G = sandwich_covariance(J, r, groups)
-        dof = max(G - 1, 1)
-    half = student_t.ppf((1 + level) / 2, dof) * np.sqrt(np.maximum(np.diag(cov), 0.0))
+        half = np.maximum(half, student_t.ppf((1 + level) / 2, max(G - 1, 1)) * np.sqrt(np.maximum(np.diag(cov), 0.0)))
     return np.clip(np.stack([u - half, u + half], axis=1), 0.0, 1.0)
 
 
