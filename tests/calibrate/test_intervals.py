@@ -97,3 +97,20 @@ def test_interval_argument_errors():
         scaled_intervals(beta, X, r, np.arange(29))
     with pytest.raises(ValueError, match=r"jacobian: expected shape \(rows, p\) = \(30, 2\), got \(30, 3\)"):
         scaled_intervals(beta, np.ones((30, 3)), r, np.arange(30))
+
+
+def test_replay_tolerance_only_tightens_the_replays():
+    from poe.calibrate import CalibrateConfig
+    from poe.calibrate.replay import replay_config
+    from poe.config import config_to_dict
+    from poe.sim.config import SimConfig
+
+    cfg = SimConfig()
+    assert replay_config(cfg, 1.0) is cfg
+    tight = replay_config(cfg, 0.1)
+    assert (tight.fem.tol_force, tight.fem.tol_length) == pytest.approx((0.1 * cfg.fem.tol_force, 0.1 * cfg.fem.tol_length))
+    assert tight.fem.youngs_modulus == cfg.fem.youngs_modulus and cfg.fem.tol_force == 2e-3   # the input is unchanged
+    with pytest.raises(ValueError, match=r"tolerance: expected > 0, got 0"):
+        replay_config(cfg, 0)
+    assert "replay_tolerance" not in config_to_dict(CalibrateConfig())       # opt-in: hashes stay put
+    assert config_to_dict(CalibrateConfig(replay_tolerance=0.1))["replay_tolerance"] == 0.1

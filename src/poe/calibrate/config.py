@@ -78,6 +78,9 @@ class CalibrateConfig:
         trajectories with t(G-1) quantiles, the default: docs/calibration.md measures its coverage),
         ``fisher`` (the textbook least-squares interval), ``wider`` (per parameter the wider of the two)
         or ``bootstrap`` (the linearised bootstrap).
+    replay_tolerance : float
+        Factor on the FEM's force and length tolerances in the calibration's replays (1.0: the twin's;
+        0.1: ~10x closer to the equilibrium for ~5-8 % more Newton iterations, docs/calibration.md).
     workers, backend : FEM replays in parallel (:func:`poe.parallel.run_jobs`).
     name : str
         Name of the calibrated SimConfig.
@@ -92,6 +95,9 @@ class CalibrateConfig:
     max_samples: int | None = None
     outlier_sigma: float = 5.0
     bootstrap: int = 200
+    # factor on the FEM's force / length tolerances in the replays only (the calibrated twin keeps its own);
+    # left out of the config's dict and hash at its default, as intervals
+    replay_tolerance: float = field(default=1.0, metadata={OMIT_IF_DEFAULT: True})
     # left out of the config's dict and hash at its default: a calibration cached by its config hash stays valid
     intervals: Literal["cluster", "fisher", "wider", "bootstrap"] = field(default="cluster", metadata={OMIT_IF_DEFAULT: True})
     seed: int = 0
@@ -107,6 +113,7 @@ class CalibrateConfig:
             check_int("max_samples", self.max_samples, minimum=1)
         check_float("outlier_sigma", self.outlier_sigma, minimum=0.0)
         check_int("bootstrap", self.bootstrap, minimum=0)
+        check_float("replay_tolerance", self.replay_tolerance, minimum=0.0)
         if self.intervals not in ("cluster", "fisher", "wider", "bootstrap"):
             raise ValueError(f"intervals: expected 'cluster', 'fisher', 'wider' or 'bootstrap', got {self.intervals!r}")
         check_int("workers", self.workers, minimum=1)

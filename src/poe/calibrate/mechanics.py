@@ -23,7 +23,7 @@ from scipy.spatial import cKDTree
 
 from ..sim.config import SimConfig
 from .parameters import Parameter, apply_parameters
-from .replay import replay
+from .replay import replay, replay_config
 
 logger = logging.getLogger(__name__)
 
@@ -119,14 +119,18 @@ def robust_residual_scale(f: np.ndarray, loss: str, f_scale: float) -> np.ndarra
 def fit_mechanics(base: SimConfig, params: list[Parameter], start: np.ndarray, obs: Observations, *,
                   marker_sigma: float = 0.5, cloud_sigma: float = 0.5, max_nfev: int = 40, diff_step: float = 0.03,
                   loss: str = "soft_l1", f_scale: float = 3.0, xtol: float = 1e-2, ftol: float = 1e-3,
-                  workers: int = 1, backend: str = "process", progress=None) -> MechanicalFit:
-    """Bounded least squares of :func:`residuals` over the mechanical ``params`` from ``start`` (p,)."""
+                  workers: int = 1, backend: str = "process", progress=None,
+                  replay_tolerance: float = 1.0) -> MechanicalFit:
+    """Bounded least squares of :func:`residuals` over the mechanical ``params`` from ``start`` (p,).
+
+    ``replay_tolerance``: factor on the FEM's tolerances in the replays (:func:`~poe.calibrate.replay.replay_config`).
+    """
     lo, hi = _scaled(params)
     u0 = np.clip((np.asarray(start, float) - lo) / (hi - lo), 0.0, 1.0)
     count = {"n": 0}
 
     def fun(u):
-        cfg = apply_parameters(base, params, lo + np.asarray(u) * (hi - lo))
+        cfg = replay_config(apply_parameters(base, params, lo + np.asarray(u) * (hi - lo)), replay_tolerance)
         out = replay(cfg, obs.readings, obs.runs, workers=workers, backend=backend)
         count["n"] += 1
         if progress is not None:

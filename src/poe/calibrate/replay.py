@@ -10,6 +10,7 @@ samples the calibration compares see the same servo history as the recording.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 
@@ -21,7 +22,24 @@ from ..sim.config import SimConfig
 from ..sim.shard import single_threaded
 from ..sim.twin import FingerTwin
 
-__all__ = ["replay_trajectory", "replay", "trajectory_runs"]
+__all__ = ["replay_trajectory", "replay", "trajectory_runs", "replay_config"]
+
+
+def replay_config(cfg: SimConfig, tolerance: float = 1.0) -> SimConfig:
+    """``cfg`` with the FEM's force and length tolerances times ``tolerance`` (the replays' solver only).
+
+    At the twin's tolerances (2e-3 N, 2e-3 mm) a solve can stop up to ~0.3 mm from the equilibrium
+    at single samples (against a 1000x tighter solve; the median sample 0.002 mm): as much as a
+    finite-difference step of the modulus moves the surface. ``tolerance`` 0.1 brings that below
+    0.02 mm for about 5-8 % more Newton iterations (docs/calibration.md). 1.0 returns ``cfg`` itself.
+    """
+    if tolerance == 1.0:
+        return cfg
+    if not tolerance > 0:
+        raise ValueError(f"tolerance: expected > 0, got {tolerance}")
+    fem = cfg.fem
+    return dataclasses.replace(cfg, fem=dataclasses.replace(fem, tol_force=fem.tol_force * tolerance,
+                                                            tol_length=fem.tol_length * tolerance))
 
 
 @functools.lru_cache(maxsize=2)

@@ -33,7 +33,7 @@ from .config import CalibrateConfig
 from .mechanics import (INTERVAL_METHODS, Observations, fit_mechanics, identifiability, parameter_intervals,
                         per_sample_errors)
 from .parameters import PARAMETERS, apply_parameters, parameter_values, resolve_parameters
-from .replay import replay, trajectory_runs
+from .replay import replay, replay_config, trajectory_runs
 
 logger = logging.getLogger(__name__)
 
@@ -102,7 +102,7 @@ def _mechanics(cfg: CalibrateConfig, base: SimConfig, obs: Observations, progres
     try:
         fit = fit_mechanics(base, params, start, obs, marker_sigma=oc.marker_sigma, cloud_sigma=oc.cloud_sigma,
                             max_nfev=oc.max_nfev, diff_step=oc.diff_step, loss=oc.loss, f_scale=oc.f_scale,
-                            xtol=oc.xtol, ftol=oc.ftol,
+                            xtol=oc.xtol, ftol=oc.ftol, replay_tolerance=cfg.replay_tolerance,
                             workers=cfg.workers, backend=cfg.backend, progress=bar)
     finally:
         if bar is not None:
@@ -186,8 +186,11 @@ def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) 
             else None
         calibrated = mech["config"] if mech else base
         t_mech, cpu_mech = time.perf_counter() - tic, _cpu() - cpu0
-        before = replay(base, obs.readings, obs.runs, workers=config.workers, backend=config.backend)["surface"]
-        after = replay(calibrated, obs.readings, obs.runs, workers=config.workers, backend=config.backend)
+        tol = config.replay_tolerance
+        before = replay(replay_config(base, tol), obs.readings, obs.runs, workers=config.workers,
+                        backend=config.backend)["surface"]
+        after = replay(replay_config(calibrated, tol), obs.readings, obs.runs, workers=config.workers,
+                       backend=config.backend)
         rms_after = _summary(obs, after["surface"], obs.use)["per_sample_marker_rms"]
         outliers = _outliers(rms_after, obs.use, config.outlier_sigma)
         inliers = obs.use & ~outliers
