@@ -93,9 +93,9 @@ def test_recovers_modulus_and_gains(recording, tmp_path):
     res = calibrate(cfg, path, tmp_path / "out", progress=False)
     (p,) = res["parameters"]
     assert abs(p["estimate"] - TRUE_E) < 0.02            # start 0.5, truth 0.40
-    assert res["mechanics"]["interval_method"] == "cluster"
+    assert res["mechanics"]["interval_method"] == "wider"
     assert set(p["interval95_by_method"]) == {"cluster", "fisher", "wider", "bootstrap"}
-    assert p["interval95"] == p["interval95_by_method"]["cluster"] and p["interval95"][0] <= p["estimate"] <= p["interval95"][1]
+    assert p["interval95"] == p["interval95_by_method"]["wider"] and p["interval95"][0] <= p["estimate"] <= p["interval95"][1]
     r = res["residuals"]
     assert r["after"]["marker_rms_mm"] < r["before"]["marker_rms_mm"] - 0.05   # floor: 0.3 mm marker noise per axis
     assert np.allclose(res["acoustics"]["gain"], TRUE_GAIN, atol=0.1)

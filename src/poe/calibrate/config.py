@@ -75,8 +75,9 @@ class CalibrateConfig:
     intervals : str
         How the mechanical parameters' 95 % intervals are computed
         (:func:`poe.calibrate.mechanics.scaled_intervals`): ``cluster`` (cluster-robust sandwich over
-        trajectories with t(G-1) quantiles, the default: docs/calibration.md measures its coverage),
-        ``fisher`` (the textbook least-squares interval), ``wider`` (per parameter the wider of the two)
+        trajectories with t(G-1) quantiles), ``fisher`` (the textbook least-squares interval),
+        ``wider`` (default: per parameter the wider of the two; docs/calibration.md measures the
+        coverage of each on the twin)
         or ``bootstrap`` (the linearised bootstrap).
     replay_tolerance : float
         Factor on the FEM's force and length tolerances in the calibration's replays (1.0: the twin's;
@@ -99,7 +100,7 @@ class CalibrateConfig:
     # left out of the config's dict and hash at its default, as intervals
     replay_tolerance: float = field(default=1.0, metadata={OMIT_IF_DEFAULT: True})
     # left out of the config's dict and hash at its default: a calibration cached by its config hash stays valid
-    intervals: Literal["cluster", "fisher", "wider", "bootstrap"] = field(default="cluster", metadata={OMIT_IF_DEFAULT: True})
+    intervals: Literal["cluster", "fisher", "wider", "bootstrap"] = field(default="wider", metadata={OMIT_IF_DEFAULT: True})
     seed: int = 0
     workers: int = 1
     backend: Literal["process", "ray"] = "process"

@@ -4,8 +4,8 @@
    ``max_samples``; the replay still steps every sample of those trajectories.
 2. Mechanics (:mod:`poe.calibrate.mechanics`): FEM replays of the recording's servo sequence,
    bounded least squares against its markers and clouds; outliers flagged after the fit;
-   identifiability (Jacobian rank, local Fisher) and 95 % intervals (``intervals``: cluster-robust
-   over trajectories by default).
+   identifiability (Jacobian rank, local Fisher) and 95 % intervals (``intervals``: by default the wider
+   of the cluster-robust one over trajectories and the textbook one).
 3. Acoustics at the calibrated shapes (:mod:`poe.calibrate.acoustics`): per-mic gain and ripple in
    closed form.
 4. The calibrated :class:`poe.sim.SimConfig` (YAML), ``results.json``, ``report.md``, figures
