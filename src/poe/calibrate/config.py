@@ -82,6 +82,10 @@ class CalibrateConfig:
     replay_tolerance : float
         Factor on the FEM's force and length tolerances in the calibration's replays (1.0: the twin's;
         0.1: ~10x closer to the equilibrium for ~5-8 % more Newton iterations, docs/calibration.md).
+    replay_droop_iterations : int
+        0 (default): the replays' droop compensation uses the previous sample's load; n > 0: the
+        sample's own, by n fixed-point iterations (n + 1 solves per sample; removes most of the
+        replay's systematic error, :func:`poe.calibrate.replay.replay_trajectory`).
     workers, backend : FEM replays in parallel (:func:`poe.parallel.run_jobs`).
     name : str
         Name of the calibrated SimConfig.
@@ -99,6 +103,7 @@ class CalibrateConfig:
     # factor on the FEM's force / length tolerances in the replays only (the calibrated twin keeps its own);
     # left out of the config's dict and hash at its default, as intervals
     replay_tolerance: float = field(default=1.0, metadata={OMIT_IF_DEFAULT: True})
+    replay_droop_iterations: int = field(default=0, metadata={OMIT_IF_DEFAULT: True})
     # left out of the config's dict and hash at its default: a calibration cached by its config hash stays valid
     intervals: Literal["cluster", "fisher", "wider", "bootstrap"] = field(default="wider", metadata={OMIT_IF_DEFAULT: True})
     seed: int = 0
@@ -115,6 +120,7 @@ class CalibrateConfig:
         check_float("outlier_sigma", self.outlier_sigma, minimum=0.0)
         check_int("bootstrap", self.bootstrap, minimum=0)
         check_float("replay_tolerance", self.replay_tolerance, minimum=0.0)
+        check_int("replay_droop_iterations", self.replay_droop_iterations, minimum=0)
         if self.intervals not in ("cluster", "fisher", "wider", "bootstrap"):
             raise ValueError(f"intervals: expected 'cluster', 'fisher', 'wider' or 'bootstrap', got {self.intervals!r}")
         check_int("workers", self.workers, minimum=1)

@@ -120,10 +120,11 @@ def fit_mechanics(base: SimConfig, params: list[Parameter], start: np.ndarray, o
                   marker_sigma: float = 0.5, cloud_sigma: float = 0.5, max_nfev: int = 40, diff_step: float = 0.03,
                   loss: str = "soft_l1", f_scale: float = 3.0, xtol: float = 1e-2, ftol: float = 1e-3,
                   workers: int = 1, backend: str = "process", progress=None,
-                  replay_tolerance: float = 1.0) -> MechanicalFit:
+                  replay_tolerance: float = 1.0, droop_iterations: int = 0) -> MechanicalFit:
     """Bounded least squares of :func:`residuals` over the mechanical ``params`` from ``start`` (p,).
 
-    ``replay_tolerance``: factor on the FEM's tolerances in the replays (:func:`~poe.calibrate.replay.replay_config`).
+    ``replay_tolerance``: factor on the FEM's tolerances in the replays (:func:`~poe.calibrate.replay.replay_config`);
+    ``droop_iterations``: the replays' droop compensation (:func:`~poe.calibrate.replay.replay_trajectory`).
     """
     lo, hi = _scaled(params)
     u0 = np.clip((np.asarray(start, float) - lo) / (hi - lo), 0.0, 1.0)
@@ -131,7 +132,7 @@ def fit_mechanics(base: SimConfig, params: list[Parameter], start: np.ndarray, o
 
     def fun(u):
         cfg = replay_config(apply_parameters(base, params, lo + np.asarray(u) * (hi - lo)), replay_tolerance)
-        out = replay(cfg, obs.readings, obs.runs, workers=workers, backend=backend)
+        out = replay(cfg, obs.readings, obs.runs, workers=workers, backend=backend, droop_iterations=droop_iterations)
         count["n"] += 1
         if progress is not None:
             progress.update(1)

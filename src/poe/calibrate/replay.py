@@ -10,6 +10,7 @@ samples the calibration compares see the same servo history as the recording.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import json
@@ -47,8 +48,14 @@ def _twin(cfg_json: str) -> FingerTwin:
     return FingerTwin(config_from_dict(SimConfig, json.loads(cfg_json)))
 
 
-def replay_trajectory(cfg_json: str, readings: np.ndarray) -> dict[str, np.ndarray]:
+def replay_trajectory(cfg_json: str, readings: np.ndarray, droop_iterations: int = 0) -> dict[str, np.ndarray]:
     """Replay encoder ``readings`` (k, 2) of one trajectory from rest.
+
+    ``droop_iterations`` > 0: the droop compensation uses the sample's *own* load, by fixed-point
+    iteration (each iteration one trial step from the saved state, then restored) instead of the
+    previous sample's: at robot_a's true parameters the replayed surface then differs from the
+    recorded one by about 0.010 instead of 0.029-0.039 mm RMS, for ``1 + droop_iterations`` solves
+    per sample (docs/calibration.md, "Interval coverage").
 
     Returns ``surface`` (k, n, 3) float32 (deformed rest-mesh vertices), ``tensions`` (k, t) and
     ``converged`` (k,) bool.
@@ -60,12 +67,22 @@ def replay_trajectory(cfg_json: str, readings: np.ndarray) -> dict[str, np.ndarr
         rng = np.random.default_rng(0)   # encoder noise of the replay's own readings: unused
         surf, ten, conv = [], [], []
         for r in np.asarray(readings, dtype=float):
-            load = np.array([twin.tensions[a] - twin.tensions[b] for a, b in twin.servo.servo_tendons])
+            load = _load(twin)
+            for _ in range(int(droop_iterations)):
+                saved = (copy.deepcopy(twin.servo), twin.x.copy(), twin.tensions.copy())
+                twin.step(r + cfg.servo_compliance * load, rng)
+                load = _load(twin)
+                twin.servo, twin.x, twin.tensions = saved
             state = twin.step(r + cfg.servo_compliance * load, rng)
             surf.append(state.surface.astype(np.float32))
             ten.append(state.tensions)
             conv.append(state.result.converged)
     return {"surface": np.stack(surf), "tensions": np.stack(ten), "converged": np.asarray(conv)}
+
+
+def _load(twin: FingerTwin) -> np.ndarray:
+    """Per servo, the tension difference of its tendon pair (N): what droops its encoder."""
+    return np.array([twin.tensions[a] - twin.tensions[b] for a, b in twin.servo.servo_tendons])
 
 
 def trajectory_runs(trajectory: np.ndarray) -> list[np.ndarray]:
@@ -76,7 +93,7 @@ def trajectory_runs(trajectory: np.ndarray) -> list[np.ndarray]:
 
 
 def replay(cfg: SimConfig, readings: np.ndarray, runs: list[np.ndarray], *, workers: int = 1,
-           backend: str = "process") -> dict[str, np.ndarray]:
+           backend: str = "process", droop_iterations: int = 0) -> dict[str, np.ndarray]:
     """Replay every trajectory of ``runs`` (sample indices into ``readings`` (N, 2)); FEM in parallel.
 
     The trajectories are jobs of :func:`poe.parallel.run_jobs` (the simulator's process / Ray
@@ -84,7 +101,7 @@ def replay(cfg: SimConfig, readings: np.ndarray, runs: list[np.ndarray], *, work
     for the samples of trajectories not in ``runs``).
     """
     cfg_json = json.dumps(config_to_dict(cfg), sort_keys=True)
-    jobs = [(cfg_json, np.asarray(readings)[idx]) for idx in runs]
+    jobs = [(cfg_json, np.asarray(readings)[idx], int(droop_iterations)) for idx in runs]
     parts: dict[int, dict] = {}
     for k, out in run_jobs(replay_trajectory, jobs, backend=backend, workers=workers, threads=1,
                            purpose="replaying trajectories for poe-calibrate"):

@@ -103,6 +103,7 @@ def _mechanics(cfg: CalibrateConfig, base: SimConfig, obs: Observations, progres
         fit = fit_mechanics(base, params, start, obs, marker_sigma=oc.marker_sigma, cloud_sigma=oc.cloud_sigma,
                             max_nfev=oc.max_nfev, diff_step=oc.diff_step, loss=oc.loss, f_scale=oc.f_scale,
                             xtol=oc.xtol, ftol=oc.ftol, replay_tolerance=cfg.replay_tolerance,
+                            droop_iterations=cfg.replay_droop_iterations,
                             workers=cfg.workers, backend=cfg.backend, progress=bar)
     finally:
         if bar is not None:
@@ -186,11 +187,10 @@ def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) 
             else None
         calibrated = mech["config"] if mech else base
         t_mech, cpu_mech = time.perf_counter() - tic, _cpu() - cpu0
+        kw = {"workers": config.workers, "backend": config.backend, "droop_iterations": config.replay_droop_iterations}
         tol = config.replay_tolerance
-        before = replay(replay_config(base, tol), obs.readings, obs.runs, workers=config.workers,
-                        backend=config.backend)["surface"]
-        after = replay(replay_config(calibrated, tol), obs.readings, obs.runs, workers=config.workers,
-                       backend=config.backend)
+        before = replay(replay_config(base, tol), obs.readings, obs.runs, **kw)["surface"]
+        after = replay(replay_config(calibrated, tol), obs.readings, obs.runs, **kw)
         rms_after = _summary(obs, after["surface"], obs.use)["per_sample_marker_rms"]
         outliers = _outliers(rms_after, obs.use, config.outlier_sigma)
         inliers = obs.use & ~outliers
