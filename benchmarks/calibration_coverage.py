@@ -51,7 +51,7 @@ def _simulate(seed: int, n: int, spt: int, path: Path) -> None:
     subprocess.run(cmd, check=True, env={**os.environ, "PYTHONPATH": str(ROOT / "src")})
 
 
-def _fit(path: Path, out: Path, seed: int, max_nfev: int) -> dict:
+def _fit(path: Path, out: Path, seed: int, max_nfev: int, droop_iterations: int = 0) -> dict:
     from poe.calibrate import CalibrateConfig, parameter_values, resolve_parameters
     from poe.calibrate.mechanics import fit_mechanics
     from poe.calibrate.run import observations
@@ -70,7 +70,7 @@ def _fit(path: Path, out: Path, seed: int, max_nfev: int) -> dict:
     c0, k0 = time.process_time(), _children_cpu()
     fit = fit_mechanics(base, params, parameter_values(base, params), obs, marker_sigma=oc.marker_sigma,
                         cloud_sigma=oc.cloud_sigma, max_nfev=max_nfev, diff_step=oc.diff_step, loss=oc.loss,
-                        f_scale=oc.f_scale, xtol=oc.xtol, ftol=oc.ftol)
+                        f_scale=oc.f_scale, xtol=oc.xtol, ftol=oc.ftol, droop_iterations=droop_iterations)
     cpu = time.process_time() - c0 + _children_cpu() - k0
     lo = np.array([q.bounds[0] for q in params])
     span = np.array([q.span for q in params])
@@ -173,6 +173,8 @@ def main() -> None:
     p.add_argument("--max-nfev", type=int, default=8)
     p.add_argument("--out", default="/tmp/poe_coverage")
     p.add_argument("--quick", action="store_true", help="2 seeds x 20 samples, max_nfev 3")
+    p.add_argument("--droop-iterations", type=int, default=0, help="replay_droop_iterations of the fits")
+    p.add_argument("--recordings", help="folder of existing ra_<seed>.h5 (default: --out)")
     p.add_argument("--summarise", metavar="DIR", help="only the table, from the fits saved in DIR")
     args = p.parse_args()
     sys.path.insert(0, str(ROOT / "src"))
@@ -186,10 +188,10 @@ def main() -> None:
     load0, w0 = os.getloadavg(), time.perf_counter()
     runs = []
     for seed in _seeds(args.seeds):
-        data = out / f"ra_{seed}.h5"
+        data = Path(args.recordings or out) / f"ra_{seed}.h5"
         _simulate(seed, args.n_samples, args.samples_per_trajectory, data)
         if not (out / f"fit_{seed}.npz").exists():
-            runs.append(_fit(data, out, seed, args.max_nfev))
+            runs.append(_fit(data, out, seed, args.max_nfev, args.droop_iterations))
             print(json.dumps(runs[-1]), flush=True)
     summarise(out)
     print(f"wall {time.perf_counter() - w0:.0f} s, load average {load0[0]:.2f} -> {os.getloadavg()[0]:.2f}; "

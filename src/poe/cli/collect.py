@@ -21,6 +21,11 @@ changes to dead, clipped or noisy.
 ``--dry-run`` replaces the hardware by the servo emulator on a pseudo-terminal, a synthetic
 camera and a replayed noise recording (a FAKE audio stream), to check the whole chain.
 
+``--protocol repeatability`` records the noise-model recording instead of the trajectory
+(:mod:`poe.hardware.repeatability`): ``--clips`` clips at each of ``--poses`` fixed poses with the
+servos holding, the same number with torque off (read back) and of room silence (speaker off),
+in the twin's layout (``protocol`` attribute) for ``poe-calibrate --repeatability``.
+
 A config with a top-level ``gripper:`` section (``configs/gripper_collect.yaml``) collects a
 gripper dataset instead (:mod:`poe.hardware.gripper_collect`: one bus of 2N servos, N arrays, N
 cameras; a directory of per-finger files); ``--dry-run`` then emulates the 2N servos, N synthetic
