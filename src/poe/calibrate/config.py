@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from ..config import OMIT_IF_DEFAULT
 from ..validation import check_float, check_int
 
 __all__ = ["CalibrateConfig", "OptimiserConfig", "AcousticFitConfig"]
@@ -88,7 +89,21 @@ class CalibrateConfig:
         A compared sample whose marker RMS after the fit exceeds the median by this many robust
         sds (1.4826 MAD) is flagged as an outlier and reported.
     bootstrap : int
-        Resamples of trajectories for the intervals.
+        Resamples of trajectories for ``intervals: bootstrap``.
+    intervals : str
+        How the mechanical parameters' 95 % intervals are computed
+        (:func:`poe.calibrate.mechanics.scaled_intervals`): ``cluster`` (cluster-robust sandwich over
+        trajectories with t(G-1) quantiles), ``fisher`` (the textbook least-squares interval),
+        ``wider`` (default: per parameter the wider of the two; docs/calibration.md measures the
+        coverage of each on the twin)
+        or ``bootstrap`` (the linearised bootstrap).
+    replay_tolerance : float
+        Factor on the FEM's force and length tolerances in the calibration's replays (1.0: the twin's;
+        0.1: ~10x closer to the equilibrium for ~5-8 % more Newton iterations, docs/calibration.md).
+    replay_droop_iterations : int
+        0 (default): the replays' droop compensation uses the previous sample's load; n > 0: the
+        sample's own, by n fixed-point iterations (n + 1 solves per sample; removes most of the
+        replay's systematic error, :func:`poe.calibrate.replay.replay_trajectory`).
     workers, backend : FEM replays in parallel (:func:`poe.parallel.run_jobs`).
     name : str
         Name of the calibrated SimConfig.
@@ -103,6 +118,12 @@ class CalibrateConfig:
     max_samples: int | None = None
     outlier_sigma: float = 5.0
     bootstrap: int = 200
+    # factor on the FEM's force / length tolerances in the replays only (the calibrated twin keeps its own);
+    # left out of the config's dict and hash at its default, as intervals
+    replay_tolerance: float = field(default=1.0, metadata={OMIT_IF_DEFAULT: True})
+    replay_droop_iterations: int = field(default=0, metadata={OMIT_IF_DEFAULT: True})
+    # left out of the config's dict and hash at its default: a calibration cached by its config hash stays valid
+    intervals: Literal["cluster", "fisher", "wider", "bootstrap"] = field(default="wider", metadata={OMIT_IF_DEFAULT: True})
     seed: int = 0
     workers: int = 1
     backend: Literal["process", "ray"] = "process"
@@ -116,6 +137,10 @@ class CalibrateConfig:
             check_int("max_samples", self.max_samples, minimum=1)
         check_float("outlier_sigma", self.outlier_sigma, minimum=0.0)
         check_int("bootstrap", self.bootstrap, minimum=0)
+        check_float("replay_tolerance", self.replay_tolerance, minimum=0.0)
+        check_int("replay_droop_iterations", self.replay_droop_iterations, minimum=0)
+        if self.intervals not in ("cluster", "fisher", "wider", "bootstrap"):
+            raise ValueError(f"intervals: expected 'cluster', 'fisher', 'wider' or 'bootstrap', got {self.intervals!r}")
         check_int("workers", self.workers, minimum=1)
         if self.backend not in ("process", "ray"):
             raise ValueError(f"backend: expected 'process' or 'ray', got {self.backend!r}")

@@ -4,7 +4,8 @@
    ``max_samples``; the replay still steps every sample of those trajectories.
 2. Mechanics (:mod:`poe.calibrate.mechanics`): FEM replays of the recording's servo sequence,
    bounded least squares against its markers and clouds; outliers flagged after the fit;
-   identifiability (Jacobian rank, local Fisher) and a bootstrap over trajectories.
+   identifiability (Jacobian rank, local Fisher) and 95 % intervals (``intervals``: by default the wider
+   of the cluster-robust one over trajectories and the textbook one).
 3. Acoustics at the calibrated shapes (:mod:`poe.calibrate.acoustic_fit`): per-mic gain, ripple and
    speaker response in closed form, mic heights, duct / wall loss, structure level and temperature
    by bounded least squares (no FEM).
@@ -29,9 +30,10 @@ from ..data import PoeDataset
 from ..sim.config import SimConfig
 from .acoustic_fit import acoustic_stage
 from .config import CalibrateConfig
-from .mechanics import Observations, bootstrap_intervals, fit_mechanics, identifiability, per_sample_errors
+from .mechanics import (INTERVAL_METHODS, Observations, fit_mechanics, identifiability, parameter_intervals,
+                        per_sample_errors)
 from .parameters import PARAMETERS, apply_parameters, parameter_values, resolve_parameters
-from .replay import replay, trajectory_runs
+from .replay import replay, replay_config, trajectory_runs
 
 logger = logging.getLogger(__name__)
 
@@ -54,14 +56,18 @@ def observations(ds: PoeDataset, max_samples: int | None = None) -> tuple[Observ
         use[idx] = ~contact[idx]
     if not use.any():
         raise ValueError(f"{ds.path}: no contact-free sample to calibrate against")
-    replayed = np.concatenate(chosen)
+    chosen_all = np.concatenate(chosen)
+    # a trajectory's samples after its last compared one cannot change a compared sample: not replayed
+    # (the twin's contact episodes end its trajectories, so these are mostly contact samples)
+    runs = [idx[: int(np.flatnonzero(use[idx])[-1]) + 1] for idx in chosen if use[idx].any()]
+    replayed = np.concatenate(runs)
     clouds = [ds.cloud(int(i)).astype(np.float64) if use[i] else np.zeros((0, 3)) for i in range(n)]
-    obs = Observations(readings=np.asarray(ds.servo_positions, float), runs=chosen, use=use,
+    obs = Observations(readings=np.asarray(ds.servo_positions, float), runs=runs, use=use,
                        keypoints=np.where(ds.keypoint_visible[..., None], ds.keypoints, np.nan).astype(np.float64),
                        clouds=clouds, keypoint_ids=np.asarray(ds.finger.keypoint_ids),
                        outer_ids=np.asarray(ds.finger.outer_ids), trajectory=np.asarray(ds.trajectory))
     left = {"n_samples": n, "n_replayed": int(len(replayed)), "n_compared": int(use.sum()),
-            "n_trajectories": len(chosen), "contact_left_out": [int(i) for i in replayed if contact[i]],
+            "n_trajectories": len(runs), "contact_left_out": [int(i) for i in chosen_all if contact[i]],
             "not_replayed": int(n - len(replayed))}
     return obs, left
 
@@ -96,15 +102,18 @@ def _mechanics(cfg: CalibrateConfig, base: SimConfig, obs: Observations, progres
     try:
         fit = fit_mechanics(base, params, start, obs, marker_sigma=oc.marker_sigma, cloud_sigma=oc.cloud_sigma,
                             max_nfev=oc.max_nfev, diff_step=oc.diff_step, loss=oc.loss, f_scale=oc.f_scale,
-                            xtol=oc.xtol, ftol=oc.ftol,
+                            xtol=oc.xtol, ftol=oc.ftol, replay_tolerance=cfg.replay_tolerance,
+                            droop_iterations=cfg.replay_droop_iterations,
                             workers=cfg.workers, backend=cfg.backend, progress=bar)
     finally:
         if bar is not None:
             bar.close()
     groups = np.repeat(obs.trajectory[obs.use], 22)     # 21 marker coordinates + 1 cloud row per sample
     ident = identifiability(fit)
-    intervals = bootstrap_intervals(fit, groups, n_boot=cfg.bootstrap, seed=cfg.seed) if cfg.bootstrap else None
-    return {"fit": fit, "identifiability": ident, "intervals": intervals,
+    every = {m: parameter_intervals(fit, groups, method=m, n_boot=cfg.bootstrap, seed=cfg.seed)
+             for m in INTERVAL_METHODS if m != "bootstrap" or cfg.bootstrap}
+    return {"fit": fit, "identifiability": ident, "intervals": every.get(cfg.intervals), "interval_method": cfg.intervals,
+            "intervals_by_method": every,
             "config": apply_parameters(base, params, fit.estimate)}
 
 
@@ -135,6 +144,14 @@ def _noise(config: CalibrateConfig, calibrated: SimConfig) -> dict:
     return {"levels": levels, "feature_snr": snr, "calibrated_twin_feature_snr": twin_snr}
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and its finished children (the replay workers)."""
+    import resource
+
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) -> dict:
     """Calibrate the twin of ``config.base`` to recording ``data``; writes into ``out_dir``.
 
@@ -145,7 +162,7 @@ def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) 
 
     if not isinstance(config, CalibrateConfig):
         raise TypeError(f"config: expected a CalibrateConfig, got {type(config).__name__}")
-    tic = time.perf_counter()
+    tic, cpu0 = time.perf_counter(), _cpu()
     base = load_config(SimConfig, config.base)
     with PoeDataset(data) as ds:
         base = dataclasses.replace(base, finger=ds.finger.config)
@@ -154,9 +171,11 @@ def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) 
         mech = _mechanics(config, base, obs, progress) if any(PARAMETERS[n].stage == "mechanics" for n in names) \
             else None
         calibrated = mech["config"] if mech else base
-        t_mech = time.perf_counter() - tic
-        before = replay(base, obs.readings, obs.runs, workers=config.workers, backend=config.backend)["surface"]
-        after = replay(calibrated, obs.readings, obs.runs, workers=config.workers, backend=config.backend)
+        t_mech, cpu_mech = time.perf_counter() - tic, _cpu() - cpu0
+        kw = {"workers": config.workers, "backend": config.backend, "droop_iterations": config.replay_droop_iterations}
+        tol = config.replay_tolerance
+        before = replay(replay_config(base, tol), obs.readings, obs.runs, **kw)["surface"]
+        after = replay(replay_config(calibrated, tol), obs.readings, obs.runs, **kw)
         rms_after = _summary(obs, after["surface"], obs.use)["per_sample_marker_rms"]
         outliers = _outliers(rms_after, obs.use, config.outlier_sigma)
         inliers = obs.use & ~outliers
@@ -172,6 +191,7 @@ def calibrate(config: CalibrateConfig, data, out_dir, *, progress: bool = True) 
                 calibrated.acoustics, **{k: noise["levels"][k] / scale for k in ("self_noise", "room_noise", "servo_noise")}))
         calibrated = dataclasses.replace(calibrated, name=config.name)
         left["outliers"] = [int(i) for i in np.flatnonzero(outliers)]
-        timing = {"mechanics_s": t_mech, "total_s": time.perf_counter() - tic}
+        timing = {"mechanics_s": t_mech, "total_s": time.perf_counter() - tic, "mechanics_cpu_s": cpu_mech,
+                  "total_cpu_s": _cpu() - cpu0}
         return write_outputs(Path(out_dir), config, data, base, calibrated, mech, acoustic, summary, left, timing,
                              noise)
