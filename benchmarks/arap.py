@@ -14,7 +14,8 @@ Run from the repository root::
    ``OMP_NUM_THREADS`` unset (Open3D on every core) and one with ``OMP_NUM_THREADS=1`` (both on one);
    ``--baseline DIR`` also times an older copy of the ``poe.arap`` package (its files, e.g. from
    ``git show main:src/poe/arap/<file>``, in ``DIR``; or ``--baseline REV``, a git revision, extracted
-   here) and gives the largest difference of its results.
+   here) and gives the largest difference of its results. ``plain tol=0``: ``anderson=0`` (Open3D's
+   kind of iteration); the accelerated ones reach its 50-iteration energy at the iteration printed.
 1. **Whole calls**, as a notebook user makes them: ``poe.arap.deform(V, F, ids, targets, lam=5e-4,
    max_iters=50, tol=0)`` (validation, weights, factorisation and 50 iterations) against Open3D's
    ``mesh.deform_as_rigid_as_possible(ids, targets, 50, energy=Smoothed, smoothed_alpha=5e-4)``
@@ -232,6 +233,9 @@ def bench_small(repeats, baseline=None, iters=50, lam=5e-4):
         for tag, fn in impls:
             fns[tag + "tol=0"] = lambda fn=fn: fn(V, F, ids, targets, lam=lam, max_iters=iters, tol=0)
             fns[tag + "default"] = lambda fn=fn: fn(V, F, ids, targets, lam=lam, max_iters=iters)
+        fns["plain tol=0"] = lambda: deform(V, F, ids, targets, lam=lam, max_iters=iters, tol=0, anderson=0)
+        e_plain = deform(V, F, ids, targets, lam=lam, max_iters=iters, tol=0, anderson=0).energies[-1]
+        reach = 1 + int(np.argmax(deform(V, F, ids, targets, lam=lam, max_iters=iters, tol=0).energies <= e_plain))
         its = deform(V, F, ids, targets, lam=lam, max_iters=iters).iterations
         diff = None
         if baseline is not None:
@@ -249,7 +253,8 @@ def bench_small(repeats, baseline=None, iters=50, lam=5e-4):
             extra = f"; new/base wall {wr}, CPU {cr} (tol=0 / default); max |new - base| {diff:.1e} mm"
         floor = kernel_floor(V, F, ids, repeats, iters, lam)  # the kernels alone (see the module docstring)
         print(f"   {name} ({len(V)} vertices, default tol: {its} iterations): {row}\n      ratios: {ratios}{extra}"
-              f"\n      floor {floor * 1e3:.1f} ms wall, {floor / w['o3d']:.2f} of Open3D's wall", flush=True)
+              f"\n      floor {floor * 1e3:.1f} ms wall, {floor / w['o3d']:.2f} of Open3D's wall; accelerated "
+              f"iterations reach the plain {iters}-iteration energy at iteration {reach}", flush=True)
 
 
 def bench_small_threads(repeats, baseline=None, threads=("unset", "1")):
