@@ -18,7 +18,7 @@ from .linalg import AndersonAccelerator
 from .operators import ARAPOperators, sparse_times_dense, sparse_times_rows
 from .polar import RotationFitter
 
-__all__ = ["IterationKernels", "frame_columns", "frame_dot"]
+__all__ = ["IterationKernels", "edge_energy", "frame_columns", "frame_dot"]
 
 
 def frame_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -210,3 +210,25 @@ class IterationKernels:
         """Give a single-frame accelerator back for reuse."""
         if acc.B == 1:
             self._single_accelerator = acc
+
+
+def edge_energy(P, R, rest, edges, weights, smooth_scale: float, rotation_weights: str, valence) -> float:
+    """Smoothed-ARAP energy of positions ``P (n, 3)`` with rotations ``R (n, 3, 3)``, edge by edge
+    over both directions of ``edges (m, 2)`` with cotangent ``weights (m,)`` (the reference formula,
+    independent of the solver's fast one). ``smooth_scale`` is ``lam * area`` (0: no smoothing term);
+    ``rotation_weights`` ``"uniform"``, ``"valence"`` (``valence (n,)``) or else the cotangent ones."""
+    i, j = edges[:, 0], edges[:, 1]
+    src, dst = np.concatenate([i, j]), np.concatenate([j, i])
+    wd = np.concatenate([weights, weights])
+    d = (P[src] - P[dst]) - np.einsum("eab,eb->ea", R[src], rest[src] - rest[dst])
+    arap = float(np.sum(wd * np.einsum("ea,ea->e", d, d)))
+    if smooth_scale == 0:
+        return arap
+    if rotation_weights == "uniform":
+        cw = np.ones(len(src))
+    elif rotation_weights == "valence":
+        cw = 0.5 * (1.0 / valence[src] + 1.0 / valence[dst])
+    else:
+        cw = wd
+    dr = R[src] - R[dst]
+    return arap + smooth_scale * float(np.sum(cw * np.einsum("eab,eab->e", dr, dr)))

@@ -47,7 +47,7 @@ import scipy.sparse.csgraph as csgraph
 from .frames import (ARAPResult, check_options, check_solve_args, concatenate, pack_targets, stack_frames,
                      unpack_result, unpack_single)
 from .iteration import solve_default, solve_open3d, solve_single
-from .kernels import IterationKernels, frame_dot
+from .kernels import IterationKernels, edge_energy, frame_dot
 from .linalg import factorize, one_blas_thread
 from .mesh import connected_parts, edge_graph, mesh_edges, prepare_mesh, validate_handles, validate_positions
 from .operators import ARAPOperators, sparse_times_dense
@@ -62,8 +62,7 @@ __all__ = ["ARAPResult", "SmoothedARAP", "deform"]
 # rotation fit of 64 frames x 2k cells in one go took 2.4x as long per cell as in groups of 4 frames
 _BATCH_CELLS = 16384
 # from this many vertices a batch is solved frame by frame on the single-frame path (the same bits):
-# there the batch bookkeeping costs more than the per-call overhead it saves (8 frames, default tol,
-# 1 thread: batch / separate CPU 1.05-1.13 at 2,562 vertices, 1.02 at 2,118, 0.90-0.98 at 1,991)
+# there the batch path cost more than separate solves (docs/arap.md, "Batches")
 _FRAME_BY_FRAME_VERTICES = 2048
 
 
@@ -275,21 +274,8 @@ class SmoothedARAP:
         R = np.asarray(rotations, dtype=np.float64)
         if R.shape != (self.n, 3, 3):
             raise ValueError(f"rotations: expected shape ({self.n}, 3, 3), got {R.shape}")
-        i, j = self.edges[:, 0], self.edges[:, 1]
-        src, dst = np.concatenate([i, j]), np.concatenate([j, i])
-        wd = np.concatenate([self.weights, self.weights])
-        d = (P[src] - P[dst]) - np.einsum("eab,eb->ea", R[src], self.rest[src] - self.rest[dst])
-        arap = float(np.sum(wd * np.einsum("ea,ea->e", d, d)))
-        if self.lam == 0:
-            return arap
-        if self.compat == "open3d" or self.rotation_weights == "uniform":
-            cw = np.ones(len(src))
-        elif self.rotation_weights == "valence":
-            cw = 0.5 * (1.0 / self.valence[src] + 1.0 / self.valence[dst])
-        else:
-            cw = wd
-        dr = R[src] - R[dst]
-        return arap + self.lam * self.area * float(np.sum(cw * np.einsum("eab,eab->e", dr, dr)))
+        kind = "uniform" if self.compat == "open3d" else self.rotation_weights
+        return edge_energy(P, R, self.rest, self.edges, self.weights, self.lam * self.area, kind, self.valence)
 
     def solve(self, handle_positions, *, max_iters: int = 50, tol: float = 1e-6, initial=None,
               warm_start: bool = False, anderson: int = 5, callback=None) -> ARAPResult:
