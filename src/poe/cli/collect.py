@@ -62,9 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="resume even if the file was recorded with other settings (same as force_resume=true)")
     p.add_argument("--allow-bad-mics", action="store_true",
                    help="collect although a microphone is dead in the background (same as allow_bad_mics=true)")
-    p.add_argument("--protocol", choices=("trajectory", "repeatability"), default="trajectory",
-                   help="trajectory (default): the configured random-waypoint collection; repeatability: --clips "
-                        "clips at each of --poses fixed poses holding, with torque off and of room silence "
+    p.add_argument("--protocol", choices=("trajectories", "repeatability"), default="trajectories",
+                   help="trajectories (default, as in poe-simulate): the configured random-waypoint collection; "
+                        "repeatability: --clips clips at each of --poses fixed poses holding, with torque off and of room silence "
                         "(the noise-model recording of poe-calibrate --repeatability, docs/calibration.md)")
     p.add_argument("--poses", type=int, default=5, help="repeatability: fixed poses (default 5)")
     p.add_argument("--clips", type=int, default=10, help="repeatability: clips per pose and condition (default 10)")
