@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, TypeVar
@@ -282,6 +283,27 @@ class _MicWatch:
         return health
 
 
+@contextmanager
+def torque_report_on_error(bus):
+    """Attach what switching the torque off did (``bus.torque_report``, read back servo by servo) to
+    any exception that leaves the block; wrap the ``with bus`` block, so that the bus has closed."""
+    try:
+        yield
+    except BaseException as exc:
+        try:
+            exc.torque_report = list(bus.torque_report)
+        except AttributeError:  # pragma: no cover - an exception type without attributes
+            pass
+        raise
+
+
+def record_background(audio: DuplexAudio):
+    """``(background (m, n), reference (1, n) or None)``: the start-up background, with the drive's
+    reference when the array records it."""
+    got = audio.background(with_reference=audio.has_reference)
+    return got if audio.has_reference else (got, None)
+
+
 def _check_setup(cfg: CollectConfig, finger) -> Path:
     if cfg.audio.n_mics != finger.n_mics:
         raise ValueError(f"audio.channel_map: expected {finger.n_mics} channels (one per microphone), "
@@ -411,33 +433,25 @@ def collect(config: CollectConfig, *, finger=None, camera=None, audio_stream_fac
     t_start = time.monotonic()
     audio = DuplexAudio(cfg.audio, stream_factory=audio_stream_factory)
     bus = ServoBus(cfg.servo)
-    try:
-        with audio, bus:
-            home = bus.move_to(cfg.servo.home_positions)
-            got = audio.background(with_reference=audio.has_reference)
-            background, background_reference = got if audio.has_reference else (got, None)
-            logger.info("background recorded at home pose %s", home.tolist())
-            monitor = check_background(background, cfg)
-            result.background_health = monitor.background_health
-            cam = camera(bus) if callable(camera) and not hasattr(camera, "capture") else camera
-            cam = DirectoryCamera(cfg.camera) if cam is None else cam
-            with DatasetWriter(path, finger=finger, sr=cfg.audio.sr, background=background,
-                               background_reference=background_reference,
-                               channel_map=list(cfg.audio.channel_map), source="hardware",
-                               attrs={"collect_config": _config_dict(cfg)}, resume=cfg.resume) as writer:
-                result.n_before = len(writer)
-                if result.n_before:
-                    logger.info("resuming %s after %d completed samples", path, result.n_before)
-                if result.n_before >= len(targets):
-                    logger.info("%s already holds %d samples; nothing to do", path, result.n_before)
-                _Session(cfg, audio, bus, cam, processor, writer, result, input if prompt is None else prompt,
-                         progress, t_offset, _MicWatch(monitor, result)).run(targets, waypoint)
-    except BaseException as exc:
-        try:
-            exc.torque_report = list(bus.torque_report)
-        except AttributeError:  # pragma: no cover - an exception type without attributes
-            pass
-        raise
+    with torque_report_on_error(bus), audio, bus:
+        home = bus.move_to(cfg.servo.home_positions)
+        background, background_reference = record_background(audio)
+        logger.info("background recorded at home pose %s", home.tolist())
+        monitor = check_background(background, cfg)
+        result.background_health = monitor.background_health
+        cam = camera(bus) if callable(camera) and not hasattr(camera, "capture") else camera
+        cam = DirectoryCamera(cfg.camera) if cam is None else cam
+        with DatasetWriter(path, finger=finger, sr=cfg.audio.sr, background=background,
+                           background_reference=background_reference,
+                           channel_map=list(cfg.audio.channel_map), source="hardware",
+                           attrs={"collect_config": _config_dict(cfg)}, resume=cfg.resume) as writer:
+            result.n_before = len(writer)
+            if result.n_before:
+                logger.info("resuming %s after %d completed samples", path, result.n_before)
+            if result.n_before >= len(targets):
+                logger.info("%s already holds %d samples; nothing to do", path, result.n_before)
+            _Session(cfg, audio, bus, cam, processor, writer, result, input if prompt is None else prompt,
+                     progress, t_offset, _MicWatch(monitor, result)).run(targets, waypoint)
     result.duration_s = time.monotonic() - t_start
     logger.info("collection: %d samples written (%d in file), %.2f samples/s", result.n_written, result.n_total,
                 result.rate_hz)

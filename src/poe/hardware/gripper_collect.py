@@ -34,7 +34,7 @@ import numpy as np
 from ..data.gripper import GRASP_FILE, MANIFEST, finger_file
 from ..finger.gripper import GripperConfig
 from .collect import MAX_RETRIES, CollectResult, ResumeMismatchError, _MicWatch, _with_retries, check_background
-from .collect import plan_trajectory, resume_differences
+from .collect import plan_trajectory, resume_differences, torque_report_on_error
 from .config import CollectTrajectoryConfig, PointCloudConfig, RGBDCameraConfig, ServoBusConfig
 from .gripper import GripperAudioConfig, GripperHardwareConfig
 from .microphones import AudioOverflowError
@@ -300,31 +300,24 @@ def collect_gripper(config: GripperCollectConfig, *, finger=None, camera=None, a
     t_start = time.monotonic()
     audio = GripperAudio(cfg.audio, stream_factory=audio_stream_factory, output_factory=output_factory)
     bus = ServoBus(bus_cfg)
-    try:
-        with audio, bus:
-            bus.move_to(bus_cfg.home_positions)
-            rec, refs = audio.background()
-            N = cfg.gripper.n_fingers
-            bgs, bg_refs = [rec[6 * i:6 * i + 6] for i in range(N)], [refs[i:i + 1] for i in range(N)]
-            check = SimpleNamespace(audio=SimpleNamespace(sr=cfg.audio.sr), allow_bad_mics=cfg.allow_bad_mics)
-            monitors = [check_background(b, check) for b in bgs]
-            result.background_health = monitors[0].background_health
-            cams = _cameras(cfg, camera, bus)
-            files = _GripperFiles(cfg, [finger] * N, bgs, bg_refs)
-            try:
-                result.n_before = len(files)
-                if result.n_before:
-                    logger.info("resuming %s after %d completed samples", cfg.output, result.n_before)
-                _Session(cfg, audio, bus, cams, processors, files, result, monitors, progress, t_offset).run(
-                    targets, waypoint)
-            finally:
-                files.close()
-    except BaseException as exc:
+    with torque_report_on_error(bus), audio, bus:
+        bus.move_to(bus_cfg.home_positions)
+        rec, refs = audio.background()
+        N = cfg.gripper.n_fingers
+        bgs, bg_refs = [rec[6 * i:6 * i + 6] for i in range(N)], [refs[i:i + 1] for i in range(N)]
+        check = SimpleNamespace(audio=SimpleNamespace(sr=cfg.audio.sr), allow_bad_mics=cfg.allow_bad_mics)
+        monitors = [check_background(b, check) for b in bgs]
+        result.background_health = monitors[0].background_health
+        cams = _cameras(cfg, camera, bus)
+        files = _GripperFiles(cfg, [finger] * N, bgs, bg_refs)
         try:
-            exc.torque_report = list(bus.torque_report)
-        except AttributeError:  # pragma: no cover
-            pass
-        raise
+            result.n_before = len(files)
+            if result.n_before:
+                logger.info("resuming %s after %d completed samples", cfg.output, result.n_before)
+            _Session(cfg, audio, bus, cams, processors, files, result, monitors, progress, t_offset).run(
+                targets, waypoint)
+        finally:
+            files.close()
     result.duration_s = time.monotonic() - t_start
     logger.info("gripper collection: %d samples written (%d in %s), %.2f samples/s", result.n_written, result.n_total,
                 cfg.output, result.rate_hz)

@@ -34,7 +34,7 @@ import numpy as np
 
 from .camera import DirectoryCamera
 from .collect import (CollectResult, ResumeMismatchError, _check_setup, _config_dict, _MicWatch, _resume_state,
-                      _with_retries, check_background)
+                      _with_retries, check_background, record_background, torque_report_on_error)
 from .config import CollectConfig, ServoBusConfig
 from .microphones import AudioOverflowError, DuplexAudio
 from .pointclouds import CloudProcessor
@@ -207,32 +207,24 @@ def collect_repeatability(config: CollectConfig, protocol: RepeatabilityProtocol
     t_start = time.monotonic()
     audio = DuplexAudio(cfg.audio, stream_factory=audio_stream_factory)
     bus = ServoBus(cfg.servo)
-    try:
-        with audio, bus:
-            bus.move_to(cfg.servo.home_positions)
-            got = audio.background(with_reference=audio.has_reference)
-            background, background_reference = got if audio.has_reference else (got, None)
-            monitor = check_background(background, cfg)
-            result.background_health = monitor.background_health
-            cam = camera(bus) if callable(camera) and not hasattr(camera, "capture") else camera
-            cam = DirectoryCamera(cfg.camera) if cam is None else cam
-            with DatasetWriter(path, finger=finger, sr=cfg.audio.sr, background=background,
-                               background_reference=background_reference, channel_map=list(cfg.audio.channel_map),
-                               source="hardware", attrs={"collect_config": _config_dict(cfg), "protocol": attr},
-                               resume=cfg.resume) as writer:
-                result.n_before = len(writer)
-                rec = _Recorder(cfg, audio, bus, cam, CloudProcessor(cfg.pointcloud, finger.keypoint_positions),
-                                _MicWatch(monitor, result), result, t_offset)
-                try:
-                    _run(rec, writer, protocol, poses, progress)
-                finally:
-                    audio.speaker_on = True
-    except BaseException as exc:
-        try:
-            exc.torque_report = list(bus.torque_report)
-        except AttributeError:  # pragma: no cover
-            pass
-        raise
+    with torque_report_on_error(bus), audio, bus:
+        bus.move_to(cfg.servo.home_positions)
+        background, background_reference = record_background(audio)
+        monitor = check_background(background, cfg)
+        result.background_health = monitor.background_health
+        cam = camera(bus) if callable(camera) and not hasattr(camera, "capture") else camera
+        cam = DirectoryCamera(cfg.camera) if cam is None else cam
+        with DatasetWriter(path, finger=finger, sr=cfg.audio.sr, background=background,
+                           background_reference=background_reference, channel_map=list(cfg.audio.channel_map),
+                           source="hardware", attrs={"collect_config": _config_dict(cfg), "protocol": attr},
+                           resume=cfg.resume) as writer:
+            result.n_before = len(writer)
+            rec = _Recorder(cfg, audio, bus, cam, CloudProcessor(cfg.pointcloud, finger.keypoint_positions),
+                            _MicWatch(monitor, result), result, t_offset)
+            try:
+                _run(rec, writer, protocol, poses, progress)
+            finally:
+                audio.speaker_on = True
     result.duration_s = time.monotonic() - t_start
     logger.info("repeatability: %d clips written (%d in file; %d poses x %d clips, torque off, silence)",
                 result.n_written, result.n_total, protocol.n_poses, protocol.n_clips)
