@@ -33,6 +33,7 @@ from ..sim.acoustics import AcousticModel
 from ..sim.config import SimConfig
 from .acoustics import (DeviceModel, band_frequencies, device_db, recorded_spectra, signal_bins, twin_spectra,
                         with_noise)
+from .mechanics import bootstrap_steps
 from .parameters import Parameter, resolve_parameters
 
 logger = logging.getLogger(__name__)
@@ -154,21 +155,14 @@ def fit_nonlinear(cfg: SimConfig, params: list[Parameter], rec: np.ndarray, rend
 def bootstrap_intervals(nl: dict, groups: np.ndarray, n_boot: int = 200, seed: int = 0) -> np.ndarray:
     """95 % intervals (p, 2) of the nonlinear estimates from a bootstrap over ``groups`` (rows,).
 
-    As the mechanics' (:func:`poe.calibrate.mechanics.bootstrap_intervals`): resample the groups
+    The mechanics' draws (:func:`poe.calibrate.mechanics.bootstrap_steps`): resample the groups
     (trajectories) with replacement, one weighted Gauss-Newton step ``-(J^T W J)^+ J^T W r`` from the
     full-data optimum on the projected Jacobian, clipped to the bounds; the 2.5 / 97.5 % quantiles.
     """
-    J, r, u = nl["jacobian"], nl["residual"], nl["u"]
-    ids, inv = np.unique(groups, return_inverse=True)
-    rng = np.random.default_rng(seed)
-    draws = []
-    for _ in range(int(n_boot)):
-        w = np.bincount(rng.integers(0, len(ids), len(ids)), minlength=len(ids))[inv].astype(float)
-        JW = J * w[:, None]
-        draws.append(np.clip(u - np.linalg.pinv(JW.T @ J) @ (JW.T @ r), 0.0, 1.0))
+    draws = np.clip(bootstrap_steps(nl["u"], nl["jacobian"], nl["residual"], groups, n_boot, seed), 0.0, 1.0)
     lo = np.array([p.bounds[0] for p in nl["params"]])
     span = np.array([p.span for p in nl["params"]])
-    q = np.quantile(np.asarray(draws), [0.025, 0.975], axis=0).T
+    q = np.quantile(draws, [0.025, 0.975], axis=0).T
     return lo[:, None] + q * span[:, None]
 
 

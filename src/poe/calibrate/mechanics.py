@@ -28,7 +28,7 @@ from .replay import replay, replay_config
 logger = logging.getLogger(__name__)
 
 __all__ = ["Observations", "MechanicalFit", "residuals", "per_sample_errors", "fit_mechanics", "identifiability",
-           "bootstrap_intervals", "parameter_intervals", "scaled_intervals", "sandwich_covariance",
+           "bootstrap_intervals", "bootstrap_steps", "parameter_intervals", "scaled_intervals", "sandwich_covariance",
            "interval_methods", "robust_residual_scale", "INTERVAL_METHODS"]
 
 
@@ -216,6 +216,19 @@ def sandwich_covariance(J: np.ndarray, r: np.ndarray, groups: np.ndarray) -> tup
     return c * A @ (scores.T @ scores) @ A, G
 
 
+def bootstrap_steps(u, J, r, groups, n_boot: int, seed: int) -> np.ndarray:
+    """(n_boot, p): the linearised bootstrap's draws: ``groups (rows,)`` resampled with replacement,
+    each draw ``u`` moved by one weighted Gauss-Newton step ``-(J^T W J)^+ J^T W r`` (not clipped)."""
+    ids, inv = np.unique(groups, return_inverse=True)
+    rng = np.random.default_rng(seed)
+    draws = []
+    for _ in range(int(n_boot)):
+        w = np.bincount(rng.integers(0, len(ids), len(ids)), minlength=len(ids))[inv].astype(float)
+        JW = J * w[:, None]
+        draws.append(u - np.linalg.pinv(JW.T @ J) @ (JW.T @ r))
+    return np.asarray(draws)
+
+
 def scaled_intervals(u, J, r, groups, *, method: str = "cluster", level: float = 0.95, n_boot: int = 200,
                      seed: int = 0) -> np.ndarray:
     """Intervals (p, 2) in the coordinates of ``u`` (p,), clipped to [0, 1] (the scaled bounds).
@@ -240,14 +253,8 @@ def scaled_intervals(u, J, r, groups, *, method: str = "cluster", level: float =
         raise ValueError(f"level: expected in (0, 1), got {level}")
     n, p = J.shape
     if method == "bootstrap":
-        ids, inv = np.unique(groups, return_inverse=True)
-        rng = np.random.default_rng(seed)
-        draws = []
-        for _ in range(int(n_boot)):
-            w = np.bincount(rng.integers(0, len(ids), len(ids)), minlength=len(ids))[inv].astype(float)
-            JW = J * w[:, None]
-            draws.append(u - np.linalg.pinv(JW.T @ J) @ (JW.T @ r))
-        q = np.quantile(np.asarray(draws), [(1 - level) / 2, (1 + level) / 2], axis=0).T
+        draws = bootstrap_steps(u, J, r, groups, n_boot, seed)
+        q = np.quantile(draws, [(1 - level) / 2, (1 + level) / 2], axis=0).T
         return np.clip(q, 0.0, 1.0)
     half = np.zeros(p)
     if method in ("fisher", "wider"):
