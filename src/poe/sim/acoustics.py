@@ -284,10 +284,7 @@ class AcousticModel:
             strength = cfg.contact_damping * (1 - np.exp(-contact_depth / 3.0)) * np.exp(-(d / cfg.contact_width) ** 2)
             H = H * (1 - strength[:, None] * (0.5 + 0.5 * np.minimum(fk / 8.0, 1.0)))
         if device:
-            lf = np.log2(np.maximum(f, 50.0) / 125.0)[None, :]   # constant below the microphones' roll-off
-            ripple = sum(self._ripple[:, q, 0:1] * np.cos((q + 1) * lf) + self._ripple[:, q, 1:2] * np.sin((q + 1) * lf)
-                         for q in range(3))
-            H = H * 10 ** ((self.gain_db[:, None] + ripple + self._speaker_db(f)) / 20)
+            H = H * self.device_gain(f)
         H = H * (speaker_volume_velocity(f_true, cfg.speaker_f0, cfg.speaker_q) * adc_response(f_true, cfg))[None, :]
         if self._scale is not None:
             H = H * self._scale
@@ -296,7 +293,7 @@ class AcousticModel:
     def device_gain(self, freqs: np.ndarray) -> np.ndarray:
         """The per-mic gain and response scatter (n_mics, f) real at ``freqs`` (as :meth:`transfer` applies it)."""
         f = np.maximum(np.asarray(freqs, dtype=float), 1.0)
-        lf = np.log2(np.maximum(f, 50.0) / 125.0)[None, :]
+        lf = np.log2(np.maximum(f, 50.0) / 125.0)[None, :]   # constant below the microphones' roll-off
         ripple = sum(self._ripple[:, q, 0:1] * np.cos((q + 1) * lf) + self._ripple[:, q, 1:2] * np.sin((q + 1) * lf)
                      for q in range(3))
         return 10 ** ((self.gain_db[:, None] + ripple + self._speaker_db(f)) / 20)
