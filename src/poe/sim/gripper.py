@@ -125,15 +125,16 @@ class GripperTwin:
     def step_finger(self, i: int, goal_ticks: np.ndarray, rng: np.random.Generator, obj: GraspObject | None):
         """Servo command of finger ``i`` with the object held: (state dict, contact)."""
         twin = self.twins[i]
-        fe, sv = twin.config.fem, twin.config.servo
         goal = np.round(np.asarray(goal_ticks, dtype=float))
         targets = twin.servo.tendon_targets(goal, twin.tensions, twin.bends())
         contact = None if obj is None else ObjectContact(twin.W_outer, obj.in_finger_frame(self.poses[i]),
                                                           self.config.grasp.stiffness)
-        res = solve_equilibrium(twin.body, twin.x, twin.free, twin.cables, targets=targets + twin.preload,
-                                cable_stiffness=sv.tendon_stiffness, contacts=[] if contact is None else [contact],
-                                tol_force=fe.tol_force, tol_length=fe.tol_length, max_iter=fe.max_iter)
-        twin.x, twin.tensions = res.x, res.tensions
+        res = self._solve_alone(i, twin.x, targets + twin.preload, contact)
+        return self._state(i, goal, rng, contact, res)
+
+    def _state(self, i: int, goal: np.ndarray, rng: np.random.Generator, contact, res) -> dict:
+        """Finger ``i``'s state dict after its solve ``res`` (its encoder readings drawn from ``rng``)."""
+        twin = self.twins[i]
         force = contact.force(twin.x) if contact is not None else 0.0
         point = contact.deepest_point(twin.x) if contact is not None and force > 0 else None
         return {"surface": twin.surface(), "tensions": twin.tensions.copy(), "result": res,
@@ -176,15 +177,8 @@ class GripperTwin:
         X = self._stacked()
         self._touching = {i for c in touching_groups(everyone, X, range(N)) for i in c}
         D, F = everyone.penetration(X), everyone.force(X)
-        out = []
-        for i, (t, c) in enumerate(zip(self.twins, objs)):
-            force = c.force(t.x) if c is not None else 0.0
-            out.append({"surface": t.surface(), "tensions": t.tensions.copy(), "result": results[i],
-                        "servo_positions": t.servo.encoder_readings(goals[i], t.tensions, rngs[i]), "force": force,
-                        "penetration": c.penetration(t.x) if c is not None else 0.0,
-                        "point": c.deepest_point(t.x) if c is not None and force > 0 else None,
-                        "finger_force": float(F[i]), "finger_penetration": float(D[i].max())})
-        return out
+        return [{**self._state(i, goals[i], rngs[i], objs[i], results[i]),
+                 "finger_force": float(F[i]), "finger_penetration": float(D[i].max())} for i in range(N)]
 
     def _stacked(self) -> np.ndarray:
         return np.concatenate([t.x for t in self.twins])
