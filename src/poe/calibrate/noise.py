@@ -24,6 +24,7 @@ from scipy.optimize import nnls
 from ..audio import FeatureConfig, FeatureExtractor
 from ..audio.spectrogram import average_spectrogram
 from ..config import config_to_dict
+from ..data.layout import REPEATABILITY_CONDITIONS
 from ..sim.acoustics import AcousticModel
 from ..sim.config import SimConfig
 from ..sim.streams import ACOUSTIC_STREAMS
@@ -43,7 +44,7 @@ def protocol_groups(ds) -> dict[str, np.ndarray]:
     cond = np.asarray(proto["condition"])
     if len(cond) != len(ds):
         raise ValueError(f"{ds.path}: protocol.condition has {len(cond)} entries for {len(ds)} samples")
-    return {c: np.flatnonzero(cond == c) for c in ("holding", "torque_off", "silence")}
+    return {c: np.flatnonzero(cond == c) for c in REPEATABILITY_CONDITIONS}
 
 
 def feature_snr(ds, holding: np.ndarray) -> dict:

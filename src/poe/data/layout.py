@@ -42,3 +42,13 @@ MIC_STATUS_CODES = ("ok", "dead", "clipped", "noisy")
 N_SAMPLES_ATTR = "n_samples"
 
 SPLIT_GROUP = "split"
+
+# the repeatability protocol's recording (attribute ``protocol``, docs/calibration.md): its conditions
+REPEATABILITY_CONDITIONS = ("holding", "torque_off", "silence")
+
+
+def repeatability_conditions(n_poses: int, n_clips: int) -> list[str]:
+    """Each sample's condition, in recording order: ``n_clips`` clips at each of ``n_poses`` poses
+    with the servos holding, then ``n_clips`` with torque off and ``n_clips`` of silence."""
+    holding, torque_off, silence = REPEATABILITY_CONDITIONS
+    return [holding] * (int(n_poses) * int(n_clips)) + [torque_off] * int(n_clips) + [silence] * int(n_clips)

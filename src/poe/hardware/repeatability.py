@@ -32,6 +32,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..data.layout import REPEATABILITY_CONDITIONS, repeatability_conditions
 from .camera import DirectoryCamera
 from .collect import (CollectResult, ResumeMismatchError, _check_setup, _config_dict, _MicWatch, _resume_state,
                       _with_retries, check_background, record_background, torque_report_on_error)
@@ -44,8 +45,8 @@ __all__ = ["RepeatabilityProtocol", "plan_poses", "plan_conditions", "collect_re
 
 logger = logging.getLogger(__name__)
 
-#: the conditions, in recording order (as :data:`poe.sim.repeatability.CONDITIONS`)
-CONDITIONS = ("holding", "torque_off", "silence")
+#: the conditions, in recording order (:data:`poe.data.layout.REPEATABILITY_CONDITIONS`)
+CONDITIONS = REPEATABILITY_CONDITIONS
 
 
 @dataclass
@@ -88,7 +89,7 @@ def plan_poses(servo: ServoBusConfig, protocol: RepeatabilityProtocol) -> np.nda
 def plan_conditions(protocol: RepeatabilityProtocol) -> tuple[list[str], np.ndarray]:
     """Each planned sample's condition (list of str) and group (n,) int64: pose, then M (torque off), M + 1."""
     M, N = protocol.n_poses, protocol.n_clips
-    conditions = ["holding"] * (M * N) + ["torque_off"] * N + ["silence"] * N
+    conditions = repeatability_conditions(M, N)
     groups = np.concatenate([np.repeat(np.arange(M), N), np.full(N, M), np.full(N, M + 1)]).astype(np.int64)
     return conditions, groups
 

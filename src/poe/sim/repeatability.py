@@ -22,6 +22,7 @@ import numpy as np
 
 from ..config import config_to_dict
 from ..data import DatasetWriter, Sample
+from ..data.layout import REPEATABILITY_CONDITIONS, repeatability_conditions
 from .config import SimConfig
 from .shard import _models, background_recording, single_threaded
 from .streams import ACOUSTIC_STREAMS
@@ -30,7 +31,7 @@ logger = logging.getLogger(__name__)
 
 __all__ = ["simulate_repeatability", "CONDITIONS"]
 
-CONDITIONS = ("holding", "torque_off", "silence")
+CONDITIONS = REPEATABILITY_CONDITIONS
 
 
 def _poses(cfg: SimConfig, n_poses: int) -> np.ndarray:
@@ -67,7 +68,7 @@ def simulate_repeatability(config: SimConfig, out_path, n_poses: int = 5, n_clip
         raise ValueError(f"n_poses and n_clips: expected >= 2 each, got {n_poses}, {n_clips}")
     cfg_json = json.dumps(config_to_dict(config), sort_keys=True)
     background, background_ref = background_recording(cfg_json)
-    conditions = ["holding"] * (n_poses * n_clips) + ["torque_off"] * n_clips + ["silence"] * n_clips
+    conditions = repeatability_conditions(n_poses, n_clips)
     attrs = {"config": config_to_dict(config), "generator": "poe.sim.repeatability",
              "protocol": {"kind": "repeatability", "condition": conditions, "n_poses": int(n_poses),
                           "n_clips": int(n_clips)}}
