@@ -65,6 +65,13 @@ class FeatureConfig:
         Length of one clip (0.25 s): the window of the streaming extractor.
     background_s : float
         Length of the background recording (1.0 s), for recorders.
+    other_drives : int
+        Other speakers whose drives follow the own one in the ``reference`` channels (0: only the
+        own speaker's; ``kind="transfer"`` only). The reference channels are then ``1 +
+        other_drives`` equal groups, the own speaker's first, and the transfer is the own drive's
+        entry of the multiple-input estimate ``H = S_xx^{-1} S_xy`` (:mod:`poe.audio.transfer`): a
+        gripper's microphones hear every speaker, and the others' sound is explained by their drives
+        instead of being averaged out (docs/gripper.md, "Separation").
     """
 
     #: Old YAML keys still accepted (saved runs of poe <= 0.1), see :mod:`poe.config`.
@@ -86,9 +93,14 @@ class FeatureConfig:
     clip_s: float = 0.25
     background_s: float = 1.0
     kind: Literal["power", "transfer", "transfer+coherence", "relative", "power_relative"] = "power"
+    other_drives: int = 0
 
     def __post_init__(self) -> None:
         check_choice("kind", self.kind, KINDS)
+        check_int("other_drives", self.other_drives, minimum=0)
+        if self.other_drives and self.kind != "transfer":
+            raise ValueError(f"other_drives: the multiple-input transfer is defined for kind='transfer'; "
+                             f"got other_drives={self.other_drives} with kind={self.kind!r}")
         check_int("sr", self.sr)
         check_int("n_fft", self.n_fft, minimum=2)
         check_int("hop_length", self.hop_length)
@@ -158,6 +170,11 @@ class FeatureConfig:
     def needs_reference(self) -> bool:
         """Whether this kind needs the speaker drive (the ``reference`` channels) next to every clip."""
         return needs_reference(self.kind)
+
+    @property
+    def drives(self) -> int:
+        """Drives in the reference channels: ``1 + other_drives`` (the own speaker's first)."""
+        return 1 + int(self.other_drives)
 
     @property
     def dim(self) -> int:

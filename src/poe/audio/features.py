@@ -90,8 +90,9 @@ class FeatureExtractor:
         drive = self.prepare_reference(background_reference, bg.shape[-1], "background_reference")
         avg = self.front_end.average(kinds.frame_moments(self.front_end, bg, drive, config.kind))
         n = len(config.mic_indices)
-        transfer = kinds.level_from_moments(config.kind, avg, n) if config.needs_reference else None
-        self._set_background(kinds.power_from_moments(config.kind, avg, n), transfer)
+        g = config.drives
+        transfer = kinds.level_from_moments(config.kind, avg, n, g) if config.needs_reference else None
+        self._set_background(kinds.power_from_moments(config.kind, avg, n, g), transfer)
 
     @classmethod
     def from_background_power(cls, config: FeatureConfig, power, transfer=None) -> "FeatureExtractor":
@@ -182,11 +183,14 @@ class FeatureExtractor:
         Parameters
         ----------
         reference : (r, samples) or, with ``batch=True``, (batch, r, samples) int16 or float, or None
-            The loopback channel(s), as many samples as the clip (``n_samples``).
+            The loopback channel(s), as many samples as the clip (``n_samples``); with
+            ``config.other_drives`` > 0, ``1 + other_drives`` equal groups of channels, the own
+            speaker's first.
 
         Returns
         -------
-        drive : (..., samples) float64, or None for the kinds that need no reference
+        drive : (..., samples) float64, (..., 1 + other_drives, samples) with other drives, or None
+            for the kinds that need no reference
 
         Raises
         ------
@@ -207,7 +211,13 @@ class FeatureExtractor:
         if ref.shape[-1] != n_samples or ref.shape[-2] < 1 or (batch and ref.shape[0] != batch_size):
             want = f"({batch_size}, r, {n_samples})" if batch else f"(r, {n_samples})"
             raise ValueError(f"{name}: expected shape {want} like the audio, got {ref.shape}")
-        return ref.mean(axis=-2)
+        g = self.config.drives
+        if g == 1:
+            return ref.mean(axis=-2)
+        if ref.shape[-2] % g:
+            raise ValueError(f"{name}: expected r a multiple of 1 + other_drives = {g} (the own speaker's "
+                             f"channels, then each other speaker's), got shape {ref.shape}")
+        return ref.reshape(*ref.shape[:-2], g, ref.shape[-2] // g, ref.shape[-1]).mean(axis=-2)
 
     def moments(self, x: np.ndarray, drive: np.ndarray | None) -> np.ndarray:
         """Time-averaged, scaled moments of prepared audio (:func:`poe.audio.transfer.frame_moments`)."""
@@ -216,7 +226,7 @@ class FeatureExtractor:
     def features_from_moments(self, avg) -> np.ndarray:
         """Feature vector(s) ``(..., dim)`` from time-averaged moments ``(..., rows, n_freqs)``."""
         return kinds.features_from_moments(self.config.kind, np.asarray(avg), self._bg_ref,
-                                           amin=self.config.amin, db=self.config.db)
+                                           amin=self.config.amin, db=self.config.db, drives=self.config.drives)
 
     def features_from_power(self, power) -> np.ndarray:
         """Feature vector(s) from time-averaged clip power of the used mics (the power kinds).

@@ -130,7 +130,8 @@ class StreamingFeatureExtractor:
             self._first_emit = self.window_samples
         self._n_mics = len(c.mic_indices)
         self._needs_ref = extractor.needs_reference
-        self._raw_rows = self._n_mics + int(self._needs_ref)  # the drive is kept as one more raw row
+        self._drives = c.drives if self._needs_ref else 0
+        self._raw_rows = self._n_mics + self._drives  # the drive(s) kept as more raw rows
         self.reset()
 
     @property
@@ -142,7 +143,7 @@ class StreamingFeatureExtractor:
         """Forget all audio (e.g. after a gap in the stream)."""
         c = self.extractor.config
         if self.reuse_frames:
-            rows = kinds.n_rows(c.kind, self._n_mics)
+            rows = kinds.n_rows(c.kind, self._n_mics, max(self._drives, 1))
             dtype = np.complex128 if self._needs_ref else np.float64
             self._ring = _Ring(rows, self._frames_per_window, (c.n_freqs,), dtype)
             self._pending = np.zeros((self._raw_rows, 0))
@@ -166,19 +167,23 @@ class StreamingFeatureExtractor:
             return np.zeros((self._ring.data.shape[0], 0, c.n_freqs), self._ring.data.dtype)
         fe = self.extractor.front_end
         if self._needs_ref:  # the n whole frames of buf
-            units = kinds.frame_moments(fe, buf[:-1], buf[-1], c.kind)
+            units = kinds.frame_moments(fe, *self._mics_and_drive(buf), c.kind)
         else:
             units = fe.frame_power(buf)
         self._pending = buf[:, n * c.hop_length :].copy()
         return units
+
+    def _mics_and_drive(self, raw: np.ndarray):
+        """Raw rows (mics + drives, n) -> mics (M, n) and the drive (n,) or drives (G, n)."""
+        m = self._n_mics
+        return raw[:m], (raw[m] if self._drives == 1 else raw[m:])
 
     def _emit(self) -> np.ndarray:
         fx = self.extractor
         if self.reuse_frames:  # the ring holds the window's unscaled frame moments (rows, frames, n_freqs)
             avg = fx.front_end.average(self._ring.data)
         elif self._needs_ref:
-            raw = self._ring.ordered()
-            avg = fx.moments(raw[:-1], raw[-1])
+            avg = fx.moments(*self._mics_and_drive(self._ring.ordered()))
         else:
             avg = fx.front_end.mean_power(self._ring.ordered())
         return fx.features_from_moments(avg) if self._needs_ref else fx.features_from_power(avg)
@@ -201,7 +206,7 @@ class StreamingFeatureExtractor:
         x = self.extractor.prepare(block, "block", min_samples=0)
         drive = self.extractor.prepare_reference(reference, x.shape[-1])
         if drive is not None:
-            x = np.concatenate([x, drive[None]], axis=0)
+            x = np.concatenate([x, drive.reshape(self._drives, -1)], axis=0)
         self.samples_seen += x.shape[1]
         units = self._new_units(x)
         out = []

@@ -14,12 +14,23 @@ Rows for ``M`` used microphones and the drive ``x`` (the mean of the ``reference
 - transfer kinds: ``|X|^2`` (1 row), ``|Y_m|^2`` (M), ``conj(X) Y_m`` (M) and, for ``"relative"``,
   ``conj(Y_m) Y_ref`` for every used microphone, ``ref`` being the first used one (M rows): complex.
 
+With ``G = 1 + other_drives`` drives (:attr:`FeatureConfig.other_drives`: the own speaker's, then
+every other speaker a gripper's microphones hear, ``kind="transfer"`` only) the transfer rows are
+``conj(X_a) X_b`` for every pair of drives (``G * G`` rows, ``a``-major), ``|Y_m|^2`` (M) and
+``conj(X_a) Y_m`` (``G * M``, ``a``-major); for ``G = 1`` that is exactly the layout above.
+
 Averaged, these are Welch's estimates ``S_xx``, ``S_yy``, ``S_xy`` and ``S_{y_m y_ref}`` in the
 convention of :func:`scipy.signal.csd` (``csd(x, y)`` averages ``conj(X) Y``), from which
 
 - ``H1 = S_xy / S_xx`` (the transfer function from drive to microphone, unbiased by noise
   uncorrelated with the drive) and ``gamma^2 = |S_xy|^2 / (S_xx S_yy)`` (the coherence, in [0, 1]);
-- ``transfer``: ``10 log10 |H1|^2 - 10 log10 |H1_background|^2`` per microphone and bin;
+- ``transfer``: ``10 log10 |H1|^2 - 10 log10 |H1_background|^2`` per microphone and bin; with
+  ``G > 1`` drives ``H1`` is the own drive's entry of the multiple-input / single-output estimate
+  ``H = S_xx^{-1} S_xy`` per bin (``S_xx`` the ``G x G`` cross-spectral matrix of the drives; Bendat &
+  Piersol, *Random Data*, ch. 7): the other speakers' sound at the microphone is explained by their
+  drives instead of being left in the residual, so it neither biases nor adds variance to the own
+  path beyond what ``G - 1`` more unknowns per bin cost (``S_xx`` solved by pseudo-inverse: a
+  silent drive in a bin drops out);
 - ``transfer+coherence``: that block, then ``gamma^2`` per microphone and bin;
 - ``relative``: the transfer block minus its mean over microphones (per bin), then
   ``cos`` and ``sin`` of ``angle(S_{y_m y_ref})`` (the PHAT-weighted cross spectrum
@@ -38,7 +49,8 @@ import numpy as np
 from .spectrogram import power_to_db
 
 __all__ = ["KINDS", "REFERENCE_KINDS", "needs_reference", "kind_dim", "blocks_per_mic", "n_rows", "frame_moments",
-           "features_from_moments", "level_from_moments", "power_from_moments", "coherence_from_moments"]
+           "features_from_moments", "level_from_moments", "power_from_moments", "coherence_from_moments",
+           "own_transfer"]
 
 #: Every feature kind (``FeatureConfig.kind``); ``"power"`` is the paper's and the default.
 KINDS = ("power", "transfer", "transfer+coherence", "relative", "power_relative")
@@ -64,11 +76,11 @@ def kind_dim(kind: str, n_mics: int, n_freqs: int) -> int:
     return blocks_per_mic(kind) * n_mics * n_freqs
 
 
-def n_rows(kind: str, n_mics: int) -> int:
-    """Rows of :func:`frame_moments` for ``kind`` and ``n_mics`` microphones."""
+def n_rows(kind: str, n_mics: int, drives: int = 1) -> int:
+    """Rows of :func:`frame_moments` for ``kind``, ``n_mics`` microphones and ``drives`` drives."""
     if not needs_reference(kind):
         return n_mics
-    return 1 + 2 * n_mics + (n_mics if kind == "relative" else 0)
+    return drives * drives + (1 + drives) * n_mics + (n_mics if kind == "relative" else 0)
 
 
 def frame_moments(front_end, y: np.ndarray, x: np.ndarray | None, kind: str) -> np.ndarray:
@@ -79,8 +91,9 @@ def frame_moments(front_end, y: np.ndarray, x: np.ndarray | None, kind: str) -> 
     front_end : SpectralFrontEnd
     y : (..., M, samples) float64
         The used microphones, validated (:meth:`~poe.audio.FeatureExtractor.prepare`).
-    x : (..., samples) float64 or None
-        The drive (mean of the reference channels), same samples; ``None`` for the power kinds.
+    x : (..., samples) or (..., G, samples) float64, or None
+        The drive (mean of the reference channels), or ``G`` drives (own first, ``other_drives``),
+        same samples; ``None`` for the power kinds.
 
     Returns
     -------
@@ -89,44 +102,76 @@ def frame_moments(front_end, y: np.ndarray, x: np.ndarray | None, kind: str) -> 
     """
     if not needs_reference(kind):
         return front_end.frame_power(y)
-    # One framing and FFT of the microphones and the drive together (per row the same values as two
-    # calls), and the products written into one preallocated array (no concatenation copies).
-    spec = front_end.frame_spectrum(np.concatenate([y, x[..., None, :]], axis=-2))
-    Y, X = spec[..., :-1, :, :], spec[..., -1:, :, :]   # (..., M, T, F), (..., 1, T, F)
-    m = Y.shape[-3]
-    out = np.empty((*Y.shape[:-3], n_rows(kind, m), *Y.shape[-2:]), np.complex128)
-    for rows, z in ((slice(0, 1), X), (slice(1, 1 + m), Y)):
-        p = z.real**2
-        p += z.imag**2
-        out[..., rows, :, :] = p
-    np.multiply(np.conj(X), Y, out=out[..., 1 + m : 1 + 2 * m, :, :])
+    xs = x if x.ndim == y.ndim else x[..., None, :]
+    g, m = xs.shape[-2], y.shape[-2]
+    # One framing and FFT of the microphones and the drives together (per row the same values as
+    # separate calls), and the products written into one preallocated array (no concatenation copies).
+    spec = front_end.frame_spectrum(np.concatenate([y, xs], axis=-2))
+    Y, X = spec[..., :m, :, :], spec[..., m:, :, :]   # (..., M, T, F), (..., G, T, F)
+    out = np.empty((*Y.shape[:-3], n_rows(kind, m, g), *Y.shape[-2:]), np.complex128)
+    if g == 1:
+        p = X.real**2
+        p += X.imag**2
+        out[..., :1, :, :] = p
+    else:  # row a * G + b: conj(X_a) X_b
+        for a in range(g):
+            np.multiply(np.conj(X[..., a : a + 1, :, :]), X, out=out[..., a * g : (a + 1) * g, :, :])
+    p = Y.real**2
+    p += Y.imag**2
+    out[..., g * g : g * g + m, :, :] = p
+    for a in range(g):  # row g*g + m + a * M + k: conj(X_a) Y_k
+        lo = g * g + m + a * m
+        np.multiply(np.conj(X[..., a : a + 1, :, :]), Y, out=out[..., lo : lo + m, :, :])
     if kind == "relative":
-        np.multiply(np.conj(Y), Y[..., :1, :, :], out=out[..., 1 + 2 * m :, :, :])
+        np.multiply(np.conj(Y), Y[..., :1, :, :], out=out[..., g * g + m + g * m :, :, :])
     return out
 
 
-def _split(avg: np.ndarray, n_mics: int):
-    sxx = avg[..., 0:1, :].real
-    syy = avg[..., 1 : 1 + n_mics, :].real
-    sxy = avg[..., 1 + n_mics : 1 + 2 * n_mics, :]
-    return sxx, syy, sxy
+def _split(avg: np.ndarray, n_mics: int, drives: int = 1):
+    """``S_xx`` (..., G*G, F), ``S_yy`` (..., M, F) real and ``S_xy`` (..., G*M, F) of averaged moments."""
+    g2 = drives * drives
+    sxx = avg[..., :g2, :]
+    syy = avg[..., g2 : g2 + n_mics, :].real
+    sxy = avg[..., g2 + n_mics : g2 + n_mics + drives * n_mics, :]
+    return (sxx.real if drives == 1 else sxx), syy, sxy
 
 
-def level_from_moments(kind: str, avg: np.ndarray, n_mics: int) -> np.ndarray:
+def own_transfer(avg: np.ndarray, n_mics: int, drives: int) -> np.ndarray:
+    """The own drive's ``H`` (..., M, F) complex of the multiple-input estimate ``S_xx^{-1} S_xy``.
+
+    Parameters
+    ----------
+    avg : (..., G*G + M + G*M, F)
+        Averaged transfer moments of ``G = drives`` drives (module doc).
+    """
+    sxx, _, sxy = _split(avg, n_mics, drives)
+    lead, f = avg.shape[:-2], avg.shape[-1]
+    a = np.moveaxis(sxx.reshape(*lead, drives, drives, f), -1, -3)    # (..., F, G, G): [a, b] = S_{x_a x_b}
+    b = np.moveaxis(sxy.reshape(*lead, drives, n_mics, f), -1, -3)     # (..., F, G, M)
+    # S_xx is Hermitian positive semi-definite: its pseudo-inverse drops drives silent in a bin.
+    h = np.matmul(np.linalg.pinv(a, rcond=1e-10, hermitian=True), b)  # (..., F, G, M)
+    return np.moveaxis(h[..., 0, :], -2, -1)
+
+
+def level_from_moments(kind: str, avg: np.ndarray, n_mics: int, drives: int = 1) -> np.ndarray:
     """The level that a kind compares with the background's, ``(..., M, n_freqs)`` float64:
-    the power ``S_yy`` for the power kinds, ``|H1|^2 = |S_xy|^2 / S_xx^2`` for the others."""
+    the power ``S_yy`` for the power kinds, ``|H1|^2 = |S_xy|^2 / S_xx^2`` for the others (with
+    ``drives > 1``: ``|H|^2`` of the own drive's multiple-input estimate, :func:`own_transfer`)."""
     if not needs_reference(kind):
         return np.asarray(avg, dtype=np.float64)
+    if drives > 1:
+        h = own_transfer(avg, n_mics, drives)
+        return h.real**2 + h.imag**2
     sxx, _, sxy = _split(avg, n_mics)
     mag2 = sxy.real**2 + sxy.imag**2
     return np.where(sxx > _TINY, mag2 / np.maximum(sxx, _TINY) ** 2, 0.0)
 
 
-def power_from_moments(kind: str, avg: np.ndarray, n_mics: int) -> np.ndarray:
+def power_from_moments(kind: str, avg: np.ndarray, n_mics: int, drives: int = 1) -> np.ndarray:
     """The microphones' time-averaged power ``S_yy``, ``(..., M, n_freqs)`` float64, of any kind."""
     if not needs_reference(kind):
         return np.asarray(avg, dtype=np.float64)
-    return _split(avg, n_mics)[1].copy()
+    return _split(avg, n_mics, drives)[1].copy()
 
 
 def coherence_from_moments(avg: np.ndarray, n_mics: int) -> np.ndarray:
@@ -147,7 +192,7 @@ def _phat(cross: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def features_from_moments(kind: str, avg: np.ndarray, background_ref: np.ndarray, *, amin: float,
-                          db: bool = True) -> np.ndarray:
+                          db: bool = True, drives: int = 1) -> np.ndarray:
     """Feature vector(s) from time-averaged moments (:func:`frame_moments`, averaged and scaled).
 
     Parameters
@@ -160,15 +205,20 @@ def features_from_moments(kind: str, avg: np.ndarray, background_ref: np.ndarray
         (linear power for ``kind="power"`` with ``db=False``).
     amin : float
         Floor of the level before the logarithm.
+    drives : int
+        Drives in the moments (``1 + other_drives``; more than 1 for ``kind="transfer"`` only).
 
     Returns
     -------
     features : (..., dim) float64
     """
     n_mics = background_ref.shape[0]
-    level = level_from_moments(kind, avg, n_mics)
+    if np.shape(avg)[-2] != n_rows(kind, n_mics, drives):
+        raise ValueError(f"moments: expected shape (..., {n_rows(kind, n_mics, drives)}, {background_ref.shape[1]}) "
+                         f"for kind={kind!r}, got {np.shape(avg)}")
+    level = level_from_moments(kind, avg, n_mics, drives)
     if level.shape[-2:] != background_ref.shape:
-        raise ValueError(f"moments: expected shape (..., {n_rows(kind, n_mics)}, {background_ref.shape[1]}) "
+        raise ValueError(f"moments: expected shape (..., {n_rows(kind, n_mics, drives)}, {background_ref.shape[1]}) "
                          f"for kind={kind!r}, got {np.shape(avg)}")
     val = power_to_db(level, amin) if db else level
     out = val - background_ref
