@@ -22,6 +22,7 @@ gripper_table:
     - {label: naive power, crosstalk: true, scheme: same, kind: power}
     - {label: naive transfer, crosstalk: true, scheme: same, kind: transfer}
     - {label: independent transfer, crosstalk: true, scheme: independent, kind: transfer}
+    - {label: independent all-drives transfer, crosstalk: true, scheme: independent, kind: transfer, references: all}
     - {label: bands transfer, crosstalk: true, scheme: bands, kind: transfer}
     - {label: slots transfer, crosstalk: true, scheme: slots, kind: transfer}
     - {label: mls transfer, crosstalk: true, scheme: mls, kind: transfer}

@@ -25,7 +25,8 @@ def run(tmp_path_factory):
             "gripper_table.sim_overrides=[" + ", ".join(sim) + "]", "gripper_table.train_overrides=[" + ", ".join(FAST) + "]",
             "gripper_table.n_points=200", "gripper_table.bootstrap_resamples=50", "gripper_table.figure=false",
             "gripper_table.conditions=[{label: alone transfer, crosstalk: false, scheme: independent, kind: transfer},"
-            " {label: slots transfer, crosstalk: true, scheme: slots, kind: transfer}]"]
+            " {label: slots transfer, crosstalk: true, scheme: slots, kind: transfer},"
+            " {label: all drives, crosstalk: true, scheme: independent, kind: transfer, references: all}]"]
     assert evaluate.main(args) == 0
     return tmp / "gripper_table"
 
@@ -34,7 +35,9 @@ def test_rows_and_intervals(run):
     res = json.loads((run / "results.json").read_text())
     rows = {(r["method"], r["condition"], r["finger"]): r for r in res["rows"]}
     assert set(rows) == {("Position-KNN", "any", 0), ("Position-KNN", "any", 1), ("POE-M", "alone transfer", 0),
-                         ("POE-M", "alone transfer", 1), ("POE-M", "slots transfer", 0), ("POE-M", "slots transfer", 1)}
+                         ("POE-M", "alone transfer", 1), ("POE-M", "slots transfer", 0), ("POE-M", "slots transfer", 1),
+                         ("POE-M", "all drives", 0), ("POE-M", "all drives", 1)}
+    assert rows[("POE-M", "all drives", 0)]["baseline"] == "alone transfer"
     r = rows[("POE-M", "slots transfer", 1)]
     assert r["baseline"] == "alone transfer" and r["diff_ci95"][0] <= r["diff"] <= r["diff_ci95"][1]
     x = np.asarray(res["per_sample"]["POE-M slots transfer|1"])
@@ -61,6 +64,36 @@ def test_gripper_proprioceptor_matches_the_fingers(run):
             np.testing.assert_allclose(palm[i], g.poses[i].to_palm(meshes[i]))
     with pytest.raises(ValueError, match=r"channels\[1\]: expected 6 channels \(finger 1's microphones\), got 5"):
         GripperProprioceptor(fingers, channels=[range(6), range(6, 11)])
+
+
+def test_all_drives_files_and_proprioceptor(run):
+    """``references: all``: each finger's file holds every loopback, own first; its features take every
+    drive (other_drives = N - 1), and the GripperProprioceptor's default rows give the same meshes."""
+    from poe.data import PoeDataset
+    from poe.data.gripper import GripperDataset
+    from poe.models.gripper import GripperProprioceptor, default_reference_rows
+    from poe.models.proprioceptor import Proprioceptor
+
+    d = run / "data" / "crosstalk_independent"
+    fingers = [Proprioceptor.from_run(run / "all_drives" / f"finger_{i}" / "models" / "poe_m") for i in range(2)]
+    assert [p.extractor.config.other_drives for p in fingers] == [1, 1]
+    with GripperDataset(d) as g:
+        gp = GripperProprioceptor(fingers, poses=g.poses)
+        assert [list(r) for r in gp.reference_channels] == [[0, 1], [1, 0]]
+        meshes = gp.meshes(g.audio(4), g.reference(4))
+        for i in range(2):
+            with PoeDataset(d / f"all_drives_{i}.h5") as a:
+                want = np.concatenate([g.finger(i).reference(4), g.finger(1 - i).reference(4)])
+                np.testing.assert_array_equal(a.reference(4), want)
+                np.testing.assert_array_equal(a.background_reference,
+                                              np.concatenate([g.finger(i).background_reference,
+                                                              g.finger(1 - i).background_reference]))
+                np.testing.assert_array_equal(a.audio(4), g.finger(i).audio(4))
+                np.testing.assert_allclose(meshes[i], fingers[i].mesh(a.audio(4), a.reference(4)), atol=1e-9)
+    assert default_reference_rows(2, 3, 2) == [2, 0, 1] and default_reference_rows(1, 3) == [1]
+    with pytest.raises(ValueError, match=r"other_drives: expected 0 or n_fingers - 1 = 2 \(every other finger's "
+                                         r"speaker\) for the default reference rows, got 1; pass reference_channels"):
+        default_reference_rows(0, 3, 1)
 
 
 def _fingers_and_data(run):

@@ -14,7 +14,8 @@ import numpy as np
 from ..finger.gripper import MountingPose
 from .reader import PoeDataset
 
-__all__ = ["GripperDataset", "MANIFEST", "GRASP_FILE", "SHAPE_CODES", "finger_file", "separate_slots"]
+__all__ = ["GripperDataset", "MANIFEST", "GRASP_FILE", "SHAPE_CODES", "finger_file", "separate_slots",
+           "stack_references"]
 
 MANIFEST = "gripper.json"
 GRASP_FILE = "grasp.npz"
@@ -116,5 +117,41 @@ def separate_slots(src, dst, *, finger: int, n_fingers: int, guard: int) -> Path
         for key in ("samples/audio", "samples/reference", "audio/background", "audio/background_reference"):
             if key in f:
                 f[key][...] = gate_slot(f[key][...], n_clip, finger, n_fingers, guard)
+    tmp.replace(dst)
+    return dst
+
+
+def stack_references(gripper_dir, dst, *, finger: int) -> Path:
+    """Copy of finger ``finger``'s file of gripper dataset ``gripper_dir`` whose ``samples/reference``
+    and ``audio/background_reference`` hold every finger's loopback, its own first, then the others in
+    order: (N * r, n) per sample, for the multiple-input transfer (``features.other_drives = N - 1``,
+    docs/gripper.md "Separation"); returns ``dst``."""
+    import shutil
+
+    import h5py
+
+    src = Path(gripper_dir)
+    man = json.loads((src / MANIFEST).read_text())
+    files = [src / f for f in man["files"]]
+    n = len(files)
+    if not 0 <= int(finger) < n:
+        raise ValueError(f"finger: expected an index in [0, {n - 1}], got {finger}")
+    order = [int(finger)] + [j for j in range(n) if j != int(finger)]
+    dst = Path(dst)
+    tmp = dst.with_name(dst.name + ".tmp")
+    shutil.copyfile(files[int(finger)], tmp)
+    with h5py.File(tmp, "a") as f:
+        for key in ("samples/reference", "audio/background_reference"):
+            parts = []
+            for j in order:
+                with h5py.File(files[j], "r") as g:
+                    if key not in g:
+                        raise ValueError(f"{files[j]}: no {key!r}; the multiple-input transfer needs every "
+                                         "finger's loopback")
+                    parts.append(g[key][...])
+            old = f[key]
+            opts = {"compression": old.compression, "compression_opts": old.compression_opts}
+            del f[key]
+            f.create_dataset(key, data=np.concatenate(parts, axis=-2), **opts)
     tmp.replace(dst)
     return dst

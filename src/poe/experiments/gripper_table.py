@@ -2,7 +2,8 @@
 
 One gripper dataset is simulated (mechanics once, :func:`poe.sim.gripper_generate.simulate_gripper`);
 every condition re-synthesises its audio (cross-talk on / off, the excitation scheme) and applies
-the scheme's separation (transfer features against the finger's own loopback; its band; its slot).
+the scheme's separation (transfer features against the finger's own loopback, or against every
+speaker's with ``references: all``; its band; its slot).
 Each finger of each condition is a Table I on that finger's file (:func:`poe.experiments.table1.run_table1`)
 with POE-M (and Position-KNN, which ignores the audio, once); the same test samples throughout, so
 every condition is compared with the single-finger baseline of the same feature kind by a paired
@@ -23,7 +24,7 @@ import numpy as np
 from ..audio.excitation import SCHEMES, separation_overrides
 from ..config import config_hash, load_config
 from ..data import PoeDataset
-from ..data.gripper import finger_file, separate_slots
+from ..data.gripper import finger_file, separate_slots, stack_references
 from ..eval.bootstrap import paired_bootstrap
 from ..naming import slug
 from .config import Table1Config, TableRow
@@ -36,12 +37,25 @@ __all__ = ["GripperCondition", "GripperTableConfig", "run_gripper_table", "condi
 
 @dataclass
 class GripperCondition:
-    """One column of the gripper table: cross-talk on or off, the speakers' scheme, the feature kind."""
+    """One column of the gripper table: cross-talk on or off, the speakers' scheme, the feature kind.
+
+    ``references``: ``"own"`` (the finger's loopback only) or ``"all"`` (every finger's, own first:
+    the multiple-input transfer, ``features.other_drives = N - 1``; ``kind="transfer"`` only).
+    """
 
     label: str
     crosstalk: bool = True
     scheme: str = "independent"
     kind: str = "transfer"
+    references: str = "own"
+
+    def __post_init__(self) -> None:
+        if self.references not in ("own", "all"):
+            raise ValueError(f"gripper_table.conditions[{self.label!r}].references: expected 'own' or 'all', "
+                             f"got {self.references!r}")
+        if self.references == "all" and self.kind != "transfer":
+            raise ValueError(f"gripper_table.conditions[{self.label!r}].references: 'all' (the multiple-input "
+                             f"transfer) needs kind 'transfer', got {self.kind!r}")
 
 
 def default_conditions() -> list[GripperCondition]:
@@ -50,6 +64,7 @@ def default_conditions() -> list[GripperCondition]:
             GripperCondition("naive power", True, "same", "power"),
             GripperCondition("naive transfer", True, "same", "transfer"),
             GripperCondition("independent transfer", True, "independent", "transfer"),
+            GripperCondition("independent all-drives transfer", True, "independent", "transfer", "all"),
             GripperCondition("bands transfer", True, "bands", "transfer"),
             GripperCondition("slots transfer", True, "slots", "transfer"),
             GripperCondition("mls transfer", True, "mls", "transfer")]
@@ -96,7 +111,8 @@ def condition_data_dir(out: Path, cond: GripperCondition) -> Path:
 
 
 def _condition_data(base: Path, cond: GripperCondition, sim_cfg, out: Path) -> list[Path]:
-    """Finger files of ``cond``: re-synthesised audio, gated to the slot for ``slots``."""
+    """Finger files of ``cond``: re-synthesised audio, gated to the slot for ``slots``, with every
+    finger's loopback for ``references: all``."""
     from ..sim.crosstalk import CrossTalkConfig
     from ..sim.gripper_generate import resynthesize_gripper
 
@@ -105,14 +121,24 @@ def _condition_data(base: Path, cond: GripperCondition, sim_cfg, out: Path) -> l
     ex = dataclasses.replace(sim_cfg.excitation, scheme=cond.scheme)
     marker = d / "done.json"
     key = config_hash({"base": str(base), "crosstalk": dataclasses.asdict(ct), "excitation": dataclasses.asdict(ex)})
-    if not (marker.is_file() and json.loads(marker.read_text()).get("key") == key):
+    N = sim_cfg.gripper.n_fingers
+    done = marker.is_file() and json.loads(marker.read_text()).get("key") == key
+    if not done:
         resynthesize_gripper(base, d, crosstalk=CrossTalkConfig(**dataclasses.asdict(ct)), excitation=ex)
-        N = sim_cfg.gripper.n_fingers
         if cond.scheme == "slots":
             for i in range(N):
                 separate_slots(d / finger_file(i), d / f"separated_{i}.h5", finger=i, n_fingers=N, guard=ex.slot_guard)
+        for i in range(N):  # stale multiple-input copies of an earlier recording
+            (d / f"all_drives_{i}.h5").unlink(missing_ok=True)
         marker.write_text(json.dumps({"key": key}))
-    N = sim_cfg.gripper.n_fingers
+    if cond.references == "all":
+        if cond.scheme == "slots":
+            raise InputError(f"gripper_table.conditions[{cond.label!r}]: references 'all' with scheme 'slots' "
+                             "(slots separate by time; the drives of the other slots are silent)")
+        for i in range(N):
+            if not (d / f"all_drives_{i}.h5").is_file():
+                stack_references(d, d / f"all_drives_{i}.h5", finger=i)
+        return [d / f"all_drives_{i}.h5" for i in range(N)]
     return [d / (f"separated_{i}.h5" if cond.scheme == "slots" else finger_file(i)) for i in range(N)]
 
 
@@ -138,6 +164,8 @@ def run_gripper_table(cfg, out_dir: Path, *, progress: bool = True) -> dict:
         paths = _condition_data(base, cond, sim_cfg, out_dir)
         for i, path in enumerate(paths):
             sep = separation_overrides(dataclasses.replace(sim_cfg.excitation, scheme=cond.scheme), i, N)
+            if cond.references == "all":
+                sep.append(f"features.other_drives={N - 1}")
             trows = [TableRow("POE-M", gt.poem_config, "audio", [f"features.kind={cond.kind}", *sep])]
             if k == 0:
                 trows.insert(0, TableRow("Position-KNN", gt.knn_config, "servo positions"))

@@ -26,7 +26,18 @@ from ..audio.excitation import ExcitationConfig, gate_slot
 from .gripper_batch import BatchedMeshes, FastKeypoints, shared_solver
 from .proprioceptor import Proprioceptor
 
-__all__ = ["GripperProprioceptor"]
+__all__ = ["GripperProprioceptor", "default_reference_rows"]
+
+
+def default_reference_rows(finger: int, n_fingers: int, other_drives: int = 0) -> list[int]:
+    """Reference rows finger ``finger`` takes from one loopback row per finger: its own, then (with
+    ``other_drives = n_fingers - 1``) every other finger's in order."""
+    if other_drives == 0:
+        return [finger]
+    if other_drives != n_fingers - 1:
+        raise ValueError(f"other_drives: expected 0 or n_fingers - 1 = {n_fingers - 1} (every other finger's "
+                         f"speaker) for the default reference rows, got {other_drives}; pass reference_channels")
+    return [finger] + [j for j in range(n_fingers) if j != finger]
 
 
 class GripperProprioceptor:
@@ -39,7 +50,9 @@ class GripperProprioceptor:
     channels : sequence of sequence of int, optional
         Rows of the recording that are finger i's microphones (default: 6 consecutive rows per finger).
     reference_channels : sequence of sequence of int, optional
-        Rows of the reference array that are finger i's loopback (default: one row per finger).
+        Rows of the reference array that finger i's features take (default: one loopback row per
+        finger, row i; for a finger whose features have ``other_drives = N - 1`` (the multiple-input
+        transfer) its own row first, then every other finger's in order).
     excitation : ExcitationConfig, optional
         The scheme the speakers play; ``slots`` gates each finger's clip to its slot.
     poses : sequence of MountingPose, optional
@@ -72,7 +85,8 @@ class GripperProprioceptor:
             starts = np.concatenate([[0], np.cumsum(m)])
             channels = [list(range(starts[i], starts[i + 1])) for i in range(n)]
         if reference_channels is None:
-            reference_channels = [[i] for i in range(n)]
+            reference_channels = [default_reference_rows(i, n, p.extractor.config.other_drives)
+                                  for i, p in enumerate(fingers)]
         self.channels = [np.asarray(c, dtype=np.int64) for c in channels]
         self.reference_channels = [np.asarray(c, dtype=np.int64) for c in reference_channels]
         if len(self.channels) != n or len(self.reference_channels) != n:
