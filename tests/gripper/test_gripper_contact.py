@@ -98,3 +98,24 @@ def test_config_validation():
     plain = load_config(GripperSimConfig, "configs/sim/gripper.yaml")
     assert shipped.finger_contact.enabled and shipped.grasp.report_interpenetration
     assert config_to_dict(shipped)["sim"] == config_to_dict(plain)["sim"]    # the same twin otherwise
+
+
+def test_dataset_exposes_the_finger_contact_record(tmp_path):
+    """``GripperDataset.finger_contact`` (S, N, 2): the stored per-sample forces and depths; two fingers
+    push each other equally (action = reaction); None when simulated without finger contact."""
+    from poe.data.gripper import GRASP_FILE, GripperDataset
+    from poe.sim.gripper_generate import simulate_gripper
+
+    base = ["sim.n_samples=3", "sim.trajectory.samples_per_trajectory=3", "sim.camera.n_points=100",
+            "gripper.n_fingers=2", "gripper.palm_radius=12", "grasp.probability=0.0"]
+    on = load_config(GripperSimConfig, TINY, [*base, "finger_contact.enabled=true"])
+    with GripperDataset(simulate_gripper(on, tmp_path / "on", progress=False)) as g:
+        fc = g.finger_contact
+        assert fc.shape == (3, 2, 2) and fc.dtype == np.float64
+        with np.load(g.path / GRASP_FILE) as z:
+            np.testing.assert_array_equal(fc, z["finger_contact"])
+        assert (fc >= 0).all() and fc[:, 0, 0].max() > 0          # the fingers 12 mm from the axis touch
+        np.testing.assert_allclose(fc[:, 0, 0], fc[:, 1, 0], rtol=1e-9)
+    off = load_config(GripperSimConfig, TINY, base)
+    with GripperDataset(simulate_gripper(off, tmp_path / "off", progress=False)) as g:
+        assert g.finger_contact is None

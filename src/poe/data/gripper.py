@@ -43,6 +43,9 @@ class GripperDataset:
     interpenetration : (N_samples, N, N) float64 or None
         ``[k, i, j]``: how deep (mm) finger j's envelope is inside finger i's in sample k, when the
         dataset was simulated with ``grasp.report_interpenetration`` (else None).
+    finger_contact : (N_samples, N, 2) float64 or None
+        With ``finger_contact.enabled`` (else None): ``[k, i, 0]`` the contact force (N) the other
+        fingers press on finger i in sample k, ``[k, i, 1]`` the deepest penetration (mm) left there.
     """
 
     def __init__(self, path):
@@ -59,6 +62,7 @@ class GripperDataset:
         with np.load(self.path / GRASP_FILE) as z:
             self.objects = z["object"]
             self.interpenetration = z["interpenetration"] if "interpenetration" in z.files else None
+            self.finger_contact = z["finger_contact"] if "finger_contact" in z.files else None
         self._fingers = [PoeDataset(self.path / f) for f in self.manifest["files"]]
         lengths = {len(d) for d in self._fingers}
         if len(lengths) != 1 or len(self.objects) != len(self._fingers[0]):
