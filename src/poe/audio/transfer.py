@@ -113,15 +113,16 @@ def frame_moments(front_end, y: np.ndarray, x: np.ndarray | None, kind: str) -> 
         p = X.real**2
         p += X.imag**2
         out[..., :1, :, :] = p
-    else:  # row a * G + b: conj(X_a) X_b
+    cx = np.conj(X)
+    if g > 1:  # row a * G + b: conj(X_a) X_b
         for a in range(g):
-            np.multiply(np.conj(X[..., a : a + 1, :, :]), X, out=out[..., a * g : (a + 1) * g, :, :])
+            np.multiply(cx[..., a : a + 1, :, :], X, out=out[..., a * g : (a + 1) * g, :, :])
     p = Y.real**2
     p += Y.imag**2
     out[..., g * g : g * g + m, :, :] = p
     for a in range(g):  # row g*g + m + a * M + k: conj(X_a) Y_k
         lo = g * g + m + a * m
-        np.multiply(np.conj(X[..., a : a + 1, :, :]), Y, out=out[..., lo : lo + m, :, :])
+        np.multiply(cx[..., a : a + 1, :, :], Y, out=out[..., lo : lo + m, :, :])
     if kind == "relative":
         np.multiply(np.conj(Y), Y[..., :1, :, :], out=out[..., g * g + m + g * m :, :, :])
     return out
@@ -139,6 +140,10 @@ def _split(avg: np.ndarray, n_mics: int, drives: int = 1):
 def own_transfer(avg: np.ndarray, n_mics: int, drives: int) -> np.ndarray:
     """The own drive's ``H`` (..., M, F) complex of the multiple-input estimate ``S_xx^{-1} S_xy``.
 
+    ``S_xx`` is scaled to unit diagonal before it is inverted (the drives' coherence matrix: well
+    conditioned unless two drives are coherent); a drive silent in a bin (power below ``_TINY``)
+    drops out of that bin, as under a pseudo-inverse.
+
     Parameters
     ----------
     avg : (..., G*G + M + G*M, F)
@@ -147,10 +152,14 @@ def own_transfer(avg: np.ndarray, n_mics: int, drives: int) -> np.ndarray:
     sxx, _, sxy = _split(avg, n_mics, drives)
     lead, f = avg.shape[:-2], avg.shape[-1]
     a = np.moveaxis(sxx.reshape(*lead, drives, drives, f), -1, -3)    # (..., F, G, G): [a, b] = S_{x_a x_b}
-    b = np.moveaxis(sxy.reshape(*lead, drives, n_mics, f), -1, -3)     # (..., F, G, M)
-    # S_xx is Hermitian positive semi-definite: its pseudo-inverse drops drives silent in a bin.
-    h = np.matmul(np.linalg.pinv(a, rcond=1e-10, hermitian=True), b)  # (..., F, G, M)
-    return np.moveaxis(h[..., 0, :], -2, -1)
+    power = np.diagonal(a, axis1=-2, axis2=-1).real                    # (..., F, G)
+    on = power > _TINY
+    d = np.where(on, 1.0 / np.sqrt(np.where(on, power, 1.0)), 0.0)
+    scaled = d[..., :, None] * a * d[..., None, :]
+    scaled = scaled + np.eye(drives) * (~on)[..., None, :]            # a silent drive: identity row
+    row = d[..., :1] * np.linalg.inv(scaled)[..., 0, :] * d           # (..., F, G): row 0 of S_xx^{-1}
+    b = sxy.reshape(*lead, drives, n_mics, f)                          # (..., G, M, F)
+    return np.einsum("...fa,...amf->...mf", row, b)
 
 
 def level_from_moments(kind: str, avg: np.ndarray, n_mics: int, drives: int = 1) -> np.ndarray:
