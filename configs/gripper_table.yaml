@@ -26,3 +26,4 @@ gripper_table:
     - {label: bands transfer, crosstalk: true, scheme: bands, kind: transfer}
     - {label: slots transfer, crosstalk: true, scheme: slots, kind: transfer}
     - {label: mls transfer, crosstalk: true, scheme: mls, kind: transfer}
+    - {label: mls all-drives transfer, crosstalk: true, scheme: mls, kind: transfer, references: all}

@@ -67,7 +67,8 @@ def default_conditions() -> list[GripperCondition]:
             GripperCondition("independent all-drives transfer", True, "independent", "transfer", "all"),
             GripperCondition("bands transfer", True, "bands", "transfer"),
             GripperCondition("slots transfer", True, "slots", "transfer"),
-            GripperCondition("mls transfer", True, "mls", "transfer")]
+            GripperCondition("mls transfer", True, "mls", "transfer"),
+            GripperCondition("mls all-drives transfer", True, "mls", "transfer", "all")]
 
 
 @dataclass
