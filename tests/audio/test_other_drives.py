@@ -134,3 +134,16 @@ def test_other_drives_errors_quote_what_is_expected():
                                          r"\(the own speaker's channels, then each other speaker's\), got shape "
                                          r"\(2, 16000\)"):
         FeatureExtractor(FeatureConfig(kind="transfer", other_drives=2), bg, background_reference=bg_x[:2])
+
+
+def test_averaged_moments_equal_the_average_of_frame_moments():
+    """The batch path's per-bin matrix products against the streaming path's per-frame rows, averaged."""
+    from poe.audio.transfer import averaged_moments
+
+    rng = np.random.default_rng(17)
+    fe = FeatureConfig(kind="transfer", other_drives=2).front_end()
+    y, x = rng.standard_normal((2, 6, 4000)), rng.standard_normal((2, 3, 4000))
+    want = fe.average(frame_moments(fe, y, x, "transfer"))
+    got = averaged_moments(fe, y, x)
+    assert got.shape == want.shape == (2, 9 + 6 + 18, 84)
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())

@@ -88,7 +88,7 @@ class FeatureExtractor:
         self._setup(config)
         bg = self.prepare(background, "background")
         drive = self.prepare_reference(background_reference, bg.shape[-1], "background_reference")
-        avg = self.front_end.average(kinds.frame_moments(self.front_end, bg, drive, config.kind))
+        avg = self.moments(bg, drive)
         n = len(config.mic_indices)
         g = config.drives
         transfer = kinds.level_from_moments(config.kind, avg, n, g) if config.needs_reference else None
@@ -220,7 +220,10 @@ class FeatureExtractor:
         return ref.reshape(*ref.shape[:-2], g, ref.shape[-2] // g, ref.shape[-1]).mean(axis=-2)
 
     def moments(self, x: np.ndarray, drive: np.ndarray | None) -> np.ndarray:
-        """Time-averaged, scaled moments of prepared audio (:func:`poe.audio.transfer.frame_moments`)."""
+        """Time-averaged, scaled moments of prepared audio (:func:`poe.audio.transfer.frame_moments`;
+        :func:`~poe.audio.transfer.averaged_moments` with other drives)."""
+        if self.config.drives > 1:
+            return kinds.averaged_moments(self.front_end, x, drive)
         return self.front_end.average(kinds.frame_moments(self.front_end, x, drive, self.config.kind))
 
     def features_from_moments(self, avg) -> np.ndarray:

@@ -50,7 +50,7 @@ from .spectrogram import power_to_db
 
 __all__ = ["KINDS", "REFERENCE_KINDS", "needs_reference", "kind_dim", "blocks_per_mic", "n_rows", "frame_moments",
            "features_from_moments", "level_from_moments", "power_from_moments", "coherence_from_moments",
-           "own_transfer"]
+           "own_transfer", "averaged_moments"]
 
 #: Every feature kind (``FeatureConfig.kind``); ``"power"`` is the paper's and the default.
 KINDS = ("power", "transfer", "transfer+coherence", "relative", "power_relative")
@@ -125,6 +125,32 @@ def frame_moments(front_end, y: np.ndarray, x: np.ndarray | None, kind: str) -> 
         np.multiply(cx[..., a : a + 1, :, :], Y, out=out[..., lo : lo + m, :, :])
     if kind == "relative":
         np.multiply(np.conj(Y), Y[..., :1, :, :], out=out[..., g * g + m + g * m :, :, :])
+    return out
+
+
+def averaged_moments(front_end, y: np.ndarray, xs: np.ndarray) -> np.ndarray:
+    """``front_end.average(frame_moments(front_end, y, xs, "transfer"))`` of ``G > 1`` drives, formed
+    as per-bin matrix products over the frames (no per-frame product rows; equal to rounding).
+
+    Parameters
+    ----------
+    y : (..., M, samples) float64
+    xs : (..., G, samples) float64
+
+    Returns
+    -------
+    avg : (..., G*G + M + G*M, n_freqs) complex128
+    """
+    m, g = y.shape[-2], xs.shape[-2]
+    spec = front_end.frame_spectrum(np.concatenate([y, xs], axis=-2))      # (..., M+G, T, F)
+    s = np.moveaxis(spec, -1, -3)                                            # (..., F, M+G, T)
+    c = np.matmul(np.conj(s[..., m:, :]), np.swapaxes(s, -1, -2))           # (..., F, G, M+G)
+    lead, f, n_frames = spec.shape[:-3], spec.shape[-1], spec.shape[-2]
+    out = np.empty((*lead, n_rows("transfer", m, g), f), np.complex128)
+    out[..., : g * g, :] = np.moveaxis(c[..., m:], -3, -1).reshape(*lead, g * g, f)
+    out[..., g * g : g * g + m, :] = (spec[..., :m, :, :].real ** 2 + spec[..., :m, :, :].imag ** 2).sum(axis=-2)
+    out[..., g * g + m :, :] = np.moveaxis(c[..., :m], -3, -1).reshape(*lead, g * m, f)
+    out *= front_end.scale / n_frames
     return out
 
 
