@@ -67,6 +67,16 @@ def _bench(gp, g: GripperDataset, frames: np.ndarray) -> tuple[float, float]:
     return 1000 * float(np.median(t)), 1000 * float(np.median(ts[1:] or ts))
 
 
+def pick_condition(conditions):
+    """The condition drawn and timed: independent noises with every drive, else with the own loopback,
+    else the first with cross-talk, else the first."""
+    for want in ("independent all-drives transfer", "independent transfer"):
+        c = next((c for c in conditions if c.label == want), None)
+        if c is not None:
+            return c
+    return next((c for c in conditions if c.crosstalk), conditions[0])
+
+
 def figure_and_benchmark(data_dir, gt, runs: dict, sim_cfg, out_dir: Path) -> dict:
     """Draw ``gripper_meshes.png`` and time the GripperProprioceptor; returns the numbers.
 
@@ -79,9 +89,7 @@ def figure_and_benchmark(data_dir, gt, runs: dict, sim_cfg, out_dir: Path) -> di
     from ..models.gripper import GripperProprioceptor
     from ..models.proprioceptor import Proprioceptor
 
-    labels = [c.label for c in gt.conditions if c.crosstalk]
-    cond = next((c for c in gt.conditions if c.label == "independent transfer"),
-                next((c for c in gt.conditions if c.label in labels), gt.conditions[0]))
+    cond = pick_condition(gt.conditions)
     N = sim_cfg.gripper.n_fingers
     fingers = [Proprioceptor.from_run(runs[(f"POE-M {cond.label}", i)]) for i in range(N)]
     ex = dataclasses.replace(sim_cfg.excitation, scheme=cond.scheme)
