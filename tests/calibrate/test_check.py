@@ -1,0 +1,122 @@
+"""poe.calibrate.check: the target's residuals against constructed cases with known answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from poe.calibrate.check import (cluster_cut_interval, feature_split, raw_cut, shape_summary, target_residuals,
+                                 vertex_distances)
+
+
+def _constructed(n=4000, m=3, f=5, sd=2.0, seed=0):
+    """d = known offset per (mic, bin) + i.i.d. noise of sd ``sd``."""
+    rng = np.random.default_rng(seed)
+    offset = rng.uniform(-3.0, 3.0, (m, f))
+    return offset, offset[None] + sd * rng.standard_normal((n, m, f))
+
+
+def test_split_recovers_known_offset_and_noise():
+    offset, d = _constructed()
+    s = feature_split(d)
+    # oracle: the construction (sampling error of the mean ~ 2 / sqrt(4000) = 0.03 dB)
+    assert s["systematic_db"] == pytest.approx(np.sqrt(np.mean(offset**2)), abs=0.03)
+    assert s["random_db"] == pytest.approx(2.0, rel=0.02)
+    np.testing.assert_allclose(s["mean"], offset, atol=0.15)
+    np.testing.assert_allclose(s["systematic_per_mic"], np.sqrt(np.mean(offset**2, axis=1)), atol=0.05)
+    np.testing.assert_allclose(s["random_per_mic"], 2.0, rtol=0.03)
+    assert s["noise_in_systematic_db"] == pytest.approx(2.0 / np.sqrt(4000), rel=0.02)
+
+
+def test_split_is_an_exact_decomposition_and_respects_bins():
+    offset, d = _constructed(n=50, seed=1)
+    bins = np.zeros(offset.shape, bool)
+    bins[0, :2] = bins[2, 4] = True
+    s = feature_split(d, bins)
+    assert s["total_db"] ** 2 == pytest.approx(s["systematic_db"] ** 2 + s["random_db"] ** 2, rel=1e-12)
+    # naive oracle on the selected cells only
+    cells = d[:, bins]                                   # (n, 3)
+    assert s["systematic_db"] == pytest.approx(np.sqrt(np.mean(cells.mean(axis=0) ** 2)), rel=1e-12)
+    assert s["random_db"] == pytest.approx(np.sqrt(np.mean(cells.var(axis=0))), rel=1e-12)
+    assert s["n_cells"] == 3 and np.isnan(s["systematic_per_mic"][1]) and np.isnan(s["mean"][1, 0])
+
+
+def test_split_without_offset_is_noise_only():
+    rng = np.random.default_rng(2)
+    s = feature_split(3.0 * rng.standard_normal((900, 2, 4)))
+    assert s["systematic_db"] == pytest.approx(3.0 / np.sqrt(900), rel=0.3)   # the mean's own noise
+    assert s["random_db"] == pytest.approx(3.0, rel=0.03)
+
+
+def test_split_validates_shapes():
+    with pytest.raises(ValueError, match=r"d: expected shape \(n, m, f\) with n >= 1, got \(3, 4\)"):
+        feature_split(np.zeros((3, 4)))
+    with pytest.raises(ValueError, match=r"bins: expected shape \(2, 3\), got \(3, 2\)"):
+        feature_split(np.zeros((1, 2, 3)), np.ones((3, 2), bool))
+    with pytest.raises(ValueError, match="at least one selected"):
+        feature_split(np.zeros((1, 2, 3)), np.zeros((2, 3), bool))
+
+
+def test_vertex_distances_of_a_known_displacement():
+    rng = np.random.default_rng(3)
+    truth = rng.normal(size=(4, 30, 3))
+    shift = np.array([0.3, -0.4, 0.0])                   # |shift| = 0.5 mm on every vertex
+    moved = truth + shift
+    moved[1, :10] += np.array([0.0, 0.0, 1.2])            # sample 1: a third of its vertices 1.3 mm off
+    dist = vertex_distances(moved, truth)
+    np.testing.assert_allclose(dist["mean"], [0.5, (10 * 1.3 + 20 * 0.5) / 30, 0.5, 0.5], rtol=1e-12)
+    np.testing.assert_allclose(dist["rms"][1], np.sqrt((10 * 1.3**2 + 20 * 0.5**2) / 30), rtol=1e-12)
+    assert vertex_distances(moved, truth, vertex_ids=np.arange(10, 30))["mean"][1] == pytest.approx(0.5)
+    s = shape_summary(dist)
+    assert s["mean_mm"] == pytest.approx(np.mean(dist["mean"]))
+    all_d = np.linalg.norm(moved - truth, axis=2)
+    assert s["rms_mm"] == pytest.approx(np.sqrt(np.mean(all_d**2)), rel=1e-12)
+    with pytest.raises(ValueError, match=r"expected the same shape \(n, v, 3\), got \(4, 30, 3\) and \(4, 29, 3\)"):
+        vertex_distances(moved, truth[:, :29])
+
+
+def test_raw_cut_arithmetic():
+    assert raw_cut(2.0, 0.5) == pytest.approx(0.75)
+    assert raw_cut(1.0, 1.0) == 0.0
+    assert raw_cut(1.0, 1.5) == pytest.approx(-0.5)
+    with pytest.raises(ValueError, match="before: expected a residual > 0, got 0.0"):
+        raw_cut(0.0, 1.0)
+
+
+def test_cluster_cut_interval_contains_the_cut_and_is_exact_without_spread():
+    groups = np.repeat(np.arange(6), 5)
+    b = np.full(30, 2.0)
+    c = cluster_cut_interval(b, 0.25 * b, np.mean, groups, n_resamples=50)
+    assert c["cut"] == pytest.approx(0.75) and c["ci95"] == pytest.approx([0.75, 0.75])
+    rng = np.random.default_rng(4)
+    b = 2.0 + rng.normal(size=30)
+    a = 0.5 * b + 0.3 * rng.normal(size=30)
+    c = cluster_cut_interval(b, a, np.mean, groups, n_resamples=400)
+    assert c["cut"] == pytest.approx(1 - a.mean() / b.mean())
+    assert c["ci95"][0] < c["cut"] < c["ci95"][1] and c["n_clusters"] == 6
+    with pytest.raises(ValueError, match="expected the same length n >= 1, got 30, 29, 30"):
+        cluster_cut_interval(b, a[:29], np.mean, groups)
+
+
+def test_target_residuals_removes_a_known_systematic_part():
+    """before: offset + noise; after: a tenth of the offset + the same noise; floor: noise only."""
+    offset, noise = _constructed(n=60, sd=1.0, seed=5)
+    noise = noise - offset[None]
+    traj = np.repeat(np.arange(6), 10)
+
+    def twin(scale, shape_err):
+        dist = {"mean": np.full(60, shape_err), "rms": np.full(60, shape_err)}
+        return {"d": scale * offset[None] + noise, "shape_outer": dist, "shape_all": dist, "trajectory": traj,
+                "converged": np.ones(60, bool)}
+
+    out = target_residuals({"before": twin(1.0, 0.8), "after": twin(0.1, 0.2), "floor": twin(0.0, 0.0)},
+                           np.ones(offset.shape, bool), n_resamples=200)
+    c = out["cuts"]
+    assert c["shape_mean_mm"]["cut"] == pytest.approx(0.75) and c["shape_mean_mm"]["removable_share_removed"] == \
+        pytest.approx(0.75)
+    sys_b = feature_split(offset[None] + noise)["systematic_db"]
+    sys_a = feature_split(0.1 * offset[None] + noise)["systematic_db"]
+    assert c["features_systematic_db"]["cut"] == pytest.approx(1 - sys_a / sys_b)
+    assert c["features_systematic_db"]["cut"] > 0.8          # the noise's own mean keeps it below 0.9
+    assert c["features_random_db"]["cut"] == pytest.approx(0.0, abs=1e-12)   # same noise: nothing removed
+    assert out["floor"]["features"]["systematic_db"] < out["after"]["features"]["systematic_db"]
