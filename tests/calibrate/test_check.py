@@ -86,16 +86,49 @@ def test_raw_cut_arithmetic():
 def test_cluster_cut_interval_contains_the_cut_and_is_exact_without_spread():
     groups = np.repeat(np.arange(6), 5)
     b = np.full(30, 2.0)
-    c = cluster_cut_interval(b, 0.25 * b, np.mean, groups, n_resamples=50)
+    c = cluster_cut_interval(b, 0.25 * b, lambda x, g: np.mean(x), groups, n_resamples=50)
     assert c["cut"] == pytest.approx(0.75) and c["ci95"] == pytest.approx([0.75, 0.75])
     rng = np.random.default_rng(4)
     b = 2.0 + rng.normal(size=30)
     a = 0.5 * b + 0.3 * rng.normal(size=30)
-    c = cluster_cut_interval(b, a, np.mean, groups, n_resamples=400)
+    c = cluster_cut_interval(b, a, lambda x, g: np.mean(x), groups, n_resamples=400)
     assert c["cut"] == pytest.approx(1 - a.mean() / b.mean())
     assert c["ci95"][0] < c["cut"] < c["ci95"][1] and c["n_clusters"] == 6
     with pytest.raises(ValueError, match="expected the same length n >= 1, got 30, 29, 30"):
-        cluster_cut_interval(b, a[:29], np.mean, groups)
+        cluster_cut_interval(b, a[:29], lambda x, g: np.mean(x), groups)
+
+
+def test_cluster_cut_interval_gives_each_drawn_cluster_its_own_label():
+    groups = np.repeat([3, 1, 2], [4, 2, 5])
+    seen = []
+
+    def n_clusters(x, g):
+        seen.append((len(np.unique(g)), len(x)))
+        return 1.0
+
+    cluster_cut_interval(np.ones(11), np.ones(11), n_clusters, groups, n_resamples=300)
+    # oracle: unit_resamples draws 3 clusters per resample (sizes 4, 2, 5), each a label of its own
+    assert all(k == 3 for k, _ in seen)
+    assert {n for _, n in seen} >= {6, 8, 9, 11, 12, 15}
+
+
+def test_cluster_robust_noise_of_the_mean_and_debiased_part():
+    """No offset; noise shared by a trajectory (sd 1) plus per-clip noise (sd 2): var(mean) = 1/G + 4/n."""
+    rng = np.random.default_rng(6)
+    G, k, cells = 8, 25, (4, 60)
+    traj = np.repeat(np.arange(G), k)
+    d = rng.standard_normal((G,) + cells)[traj] + 2.0 * rng.standard_normal((G * k,) + cells)
+    s = feature_split(d, groups=traj)
+    expect = np.sqrt(1 / G + 4 / (G * k))               # 0.387; i.i.d. would say 2.24 / sqrt(200) = 0.158
+    assert s["noise_in_systematic_db"] == pytest.approx(expect, rel=0.15)
+    assert s["systematic_db"] == pytest.approx(expect, rel=0.15)
+    assert s["systematic_debiased_db"] < 0.4 * s["systematic_db"]
+    assert feature_split(d)["noise_in_systematic_db"] == pytest.approx(np.sqrt(5 / (G * k)), rel=0.05)
+    offset, d2 = _constructed(n=400, sd=2.0, seed=7)
+    s2 = feature_split(d2, groups=np.repeat(np.arange(16), 25))
+    assert s2["systematic_debiased_db"] == pytest.approx(np.sqrt(np.mean(offset**2)), abs=0.05)
+    with pytest.raises(ValueError, match=r"groups: expected shape \(400,\), got \(399,\)"):
+        feature_split(d2, groups=np.zeros(399))
 
 
 def test_target_residuals_removes_a_known_systematic_part():
@@ -114,8 +147,8 @@ def test_target_residuals_removes_a_known_systematic_part():
     c = out["cuts"]
     assert c["shape_mean_mm"]["cut"] == pytest.approx(0.75) and c["shape_mean_mm"]["removable_share_removed"] == \
         pytest.approx(0.75)
-    sys_b = feature_split(offset[None] + noise)["systematic_db"]
-    sys_a = feature_split(0.1 * offset[None] + noise)["systematic_db"]
+    sys_b = feature_split(offset[None] + noise, groups=traj)["systematic_db"]
+    sys_a = feature_split(0.1 * offset[None] + noise, groups=traj)["systematic_db"]
     assert c["features_systematic_db"]["cut"] == pytest.approx(1 - sys_a / sys_b)
     assert c["features_systematic_db"]["cut"] > 0.8          # the noise's own mean keeps it below 0.9
     assert c["features_random_db"]["cut"] == pytest.approx(0.0, abs=1e-12)   # same noise: nothing removed

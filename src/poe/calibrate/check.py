@@ -62,7 +62,7 @@ def shape_summary(dist: dict[str, np.ndarray]) -> dict[str, float]:
     return {"mean_mm": float(np.mean(dist["mean"])), "rms_mm": float(np.sqrt(np.mean(dist["rms"] ** 2)))}
 
 
-def feature_split(d, bins=None) -> dict:
+def feature_split(d, bins=None, groups=None) -> dict:
     """Split feature residuals ``d`` (n, m, f) (recorded - twin, dB) into systematic and random parts.
 
     Over the (mic, bin) cells selected by ``bins`` (m, f) bool (None: all):
@@ -74,8 +74,12 @@ def feature_split(d, bins=None) -> dict:
     - ``systematic_per_mic`` / ``random_per_mic`` (m,) the same per microphone; ``mean`` (m, f)
       the per-cell mean (NaN outside ``bins``); ``n_samples``, ``n_cells``.
 
-    The mean of n samples keeps ``random / sqrt(n)`` of noise: the systematic part of pure noise is
-    not zero but about ``random_db / sqrt(n)`` (reported as ``noise_in_systematic_db``).
+    The mean of n samples keeps some noise: the systematic part of pure noise is not zero but about
+    ``noise_in_systematic_db``, the RMS over cells of the mean's standard error (i.i.d. samples:
+    ``random_db / sqrt(n)``; with ``groups`` (n,) the cluster of each sample, e.g. its trajectory,
+    the cluster-robust one ``G / (G - 1) sum_g (sum_{i in g} dev_i)^2 / n^2``, since a trajectory's
+    clips share a temperature drift). ``systematic_debiased_db``: ``sqrt(max(0, systematic^2 -
+    noise_in_systematic^2))``, the systematic part with that noise taken out.
     """
     d = np.asarray(d, np.float64)
     if d.ndim != 3 or d.shape[0] < 1:
@@ -92,10 +96,24 @@ def feature_split(d, bins=None) -> dict:
     rnd_pm = np.array([np.sqrt(np.mean(dev[:, k, cells[k]] ** 2)) if cells[k].any() else np.nan for k in range(m)])
     systematic = float(np.sqrt(np.mean(mean[cells] ** 2)))
     random = float(np.sqrt(np.mean(dev[:, cells] ** 2)))
+    noise = random / np.sqrt(len(d)) if groups is None else float(np.sqrt(np.mean(_mean_variance(dev, groups)[cells])))
     return {"systematic_db": systematic, "random_db": random, "total_db": float(np.sqrt(np.mean(d[:, cells] ** 2))),
-            "noise_in_systematic_db": random / np.sqrt(len(d)), "systematic_per_mic": sys_pm,
+            "noise_in_systematic_db": float(noise),
+            "systematic_debiased_db": float(np.sqrt(max(systematic**2 - noise**2, 0.0))), "systematic_per_mic": sys_pm,
             "random_per_mic": rnd_pm, "mean": np.where(cells, mean, np.nan), "n_samples": int(len(d)),
             "n_cells": int(cells.sum())}
+
+
+def _mean_variance(dev: np.ndarray, groups) -> np.ndarray:
+    """Cluster-robust variance (m, f) of the sample mean from deviations ``dev`` (n, m, f), ``groups`` (n,)."""
+    g = np.asarray(groups)
+    if g.shape != (len(dev),):
+        raise ValueError(f"groups: expected shape ({len(dev)},), got {g.shape}")
+    _, inv = np.unique(g, return_inverse=True)
+    G = int(inv.max()) + 1
+    sums = np.zeros((G,) + dev.shape[1:])
+    np.add.at(sums, inv.ravel(), dev)
+    return G / max(G - 1, 1) * np.sum(sums**2, axis=0) / len(dev) ** 2
 
 
 def raw_cut(before: float, after: float) -> float:
@@ -110,21 +128,25 @@ def cluster_cut_interval(before, after, statistic: Callable[[np.ndarray], float]
     """The raw cut of ``statistic`` and its percentile interval from a paired bootstrap over clusters.
 
     ``before``, ``after``: per-sample arrays (n, ...) of the two twins on the same n samples (same
-    order); ``statistic(x[idx]) -> float`` a residual of a subset (e.g. ``lambda d:
-    feature_split(d, bins)["systematic_db"]``); ``groups`` (n,) the cluster (trajectory) of each
-    sample. Each resample draws the clusters with replacement (:func:`poe.eval.bootstrap.unit_resamples`)
-    and takes both twins on the same samples. Returns ``cut``, ``ci95`` [low, high], ``before``,
+    order); ``statistic(x[idx], g) -> float`` a residual of a subset, ``g`` its samples' cluster
+    labels (a cluster drawn twice gets two labels; e.g. ``lambda d, g: feature_split(d, bins,
+    g)["systematic_db"]``); ``groups`` (n,) the cluster (trajectory) of each sample. Each resample
+    draws the clusters with replacement (:func:`poe.eval.bootstrap.unit_resamples`) and takes both
+    twins on the same samples. Returns ``cut``, ``ci95`` [low, high], ``before``,
     ``after`` (the full-data statistic), ``n_clusters``, ``n_resamples``.
     """
     b, a = np.asarray(before), np.asarray(after)
     g = np.asarray(groups)
     if len(b) != len(a) or len(b) != len(g) or len(b) == 0:
         raise ValueError(f"before, after, groups: expected the same length n >= 1, got {len(b)}, {len(a)}, {len(g)}")
-    sb, sa = float(statistic(b)), float(statistic(a))
+    sb, sa = float(statistic(b, g)), float(statistic(a, g))
     draws = []
     for idx in unit_resamples(g, n_resamples, seed=seed):
-        vb = float(statistic(b[idx]))
-        draws.append(1.0 - float(statistic(a[idx])) / vb if vb > 0 else np.nan)
+        # unit_resamples lists each drawn cluster's samples in increasing order: a new draw starts
+        # where the label changes or the index does not increase
+        labels = np.cumsum(np.r_[True, (g[idx][1:] != g[idx][:-1]) | (idx[1:] <= idx[:-1])])
+        vb = float(statistic(b[idx], labels))
+        draws.append(1.0 - float(statistic(a[idx], labels)) / vb if vb > 0 else np.nan)
     return {"cut": raw_cut(sb, sa), "ci95": nan_interval(draws, confidence), "before": sb, "after": sa,
             "n_clusters": int(len(np.unique(g))), "n_resamples": int(n_resamples)}
 
@@ -197,28 +219,33 @@ def target_residuals(twins: dict[str, dict], bins, *, n_resamples: int = 1000, s
     (:func:`cluster_cut_interval`) of the shape's mean distance and RMS and of the systematic and
     random feature parts, and the removable share removed, ``(before - after) / (before - floor)``.
     """
-    def split(d, cells):
-        return {k: v for k, v in feature_split(d, cells).items() if np.isscalar(v)}
+    def split(d, cells, g):
+        return {k: v for k, v in feature_split(d, cells, g).items() if np.isscalar(v)}
 
     out: dict = {}
     for name, r in twins.items():
         out[name] = {"shape": shape_summary(r["shape_outer"]), "shape_all": shape_summary(r["shape_all"]),
-                     "features": split(r["d"], bins), "features_all_bins": split(r["d"], None),
+                     "features": split(r["d"], bins, r["trajectory"]),
+                     "features_all_bins": split(r["d"], None, r["trajectory"]),
                      "n_samples": int(len(r["d"])), "n_not_converged": int(np.sum(~r["converged"]))}
     groups = twins["before"]["trajectory"]
-    stats = {   # name: (per-sample values of a twin, statistic of a subset of them)
-        "shape_mean_mm": (lambda r: r["shape_outer"]["mean"], np.mean),
-        "shape_rms_mm": (lambda r: r["shape_outer"]["rms"], lambda x: np.sqrt(np.mean(x**2))),
-        "features_systematic_db": (lambda r: r["d"], lambda d: feature_split(d, bins)["systematic_db"]),
-        "features_random_db": (lambda r: r["d"], lambda d: feature_split(d, bins)["random_db"]),
-        "features_systematic_all_bins_db": (lambda r: r["d"], lambda d: feature_split(d)["systematic_db"]),
+    def feat(key, cells):
+        return lambda d, g: feature_split(d, cells, g)[key]
+
+    stats = {   # name: (per-sample values of a twin, statistic of a subset of them and its clusters)
+        "shape_mean_mm": (lambda r: r["shape_outer"]["mean"], lambda x, g: np.mean(x)),
+        "shape_rms_mm": (lambda r: r["shape_outer"]["rms"], lambda x, g: np.sqrt(np.mean(x**2))),
+        "features_systematic_db": (lambda r: r["d"], feat("systematic_db", bins)),
+        "features_systematic_debiased_db": (lambda r: r["d"], feat("systematic_debiased_db", bins)),
+        "features_random_db": (lambda r: r["d"], feat("random_db", bins)),
+        "features_systematic_all_bins_db": (lambda r: r["d"], feat("systematic_db", None)),
     }
     out["cuts"] = {}
     for k, (get, fn) in stats.items():
         c = cluster_cut_interval(get(twins["before"]), get(twins["after"]), fn, groups, n_resamples=n_resamples,
                                  seed=seed)
         if "floor" in twins:
-            c["floor"] = float(fn(get(twins["floor"])))
+            c["floor"] = float(fn(get(twins["floor"]), groups))
             gap = c["before"] - c["floor"]
             c["removable_share_removed"] = float((c["before"] - c["after"]) / gap) if gap > 0 else None
         out["cuts"][k] = c
