@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from poe.calibrate import CalibrateConfig, parameter_values, resolve_parameters
-from poe.calibrate.check import target_residuals, twin_residuals
+from poe.calibrate.check import reseeded, target_residuals, twin_residuals
 from poe.calibrate.mechanics import per_sample_errors
 from poe.calibrate.replay import replay, replay_config
 from poe.calibrate.run import observations
@@ -47,6 +47,8 @@ def main() -> None:
     p.add_argument("--data", required=True)
     p.add_argument("--n-resamples", type=int, default=1000, help="trajectory-bootstrap resamples of the cuts")
     p.add_argument("--no-target", action="store_true", help="skip the shape / feature residuals (two more replays)")
+    p.add_argument("--floor-seed", type=int, default=None,
+                   help="also the true config with its device stated and this seed (other excitation / noise draws)")
     args = p.parse_args()
     tic, cpu0, load0 = time.perf_counter(), _cpu(), os.getloadavg()
     res = json.loads((Path(args.run) / "results.json").read_text())
@@ -108,6 +110,9 @@ def _target(args, res, cal, ds, obs, mask, oracle, floor_rep, kw) -> dict:
     twins = {"before": twin_residuals(base, ds, obs, mask, **band, **kw),
              "after": twin_residuals(calibrated, ds, obs, mask, **band, **kw),
              "floor": twin_residuals(oracle, ds, obs, mask, **band, **kw, replayed=floor_rep)}
+    if args.floor_seed is not None:      # the true replay reused: the same mechanics, other acoustic draws
+        twins["floor_reseeded"] = twin_residuals(reseeded(oracle, ds.finger, args.floor_seed), ds, obs, mask,
+                                                 **band, **kw, replayed=floor_rep)
     bins = twins["after"]["signal_bins"]          # the calibrated twin's signal-dominated bins, one mask for all
     out = target_residuals(twins, bins, n_resamples=args.n_resamples, seed=cal.seed)
     out["n_signal_bins_per_mic"] = [int(v) for v in bins.sum(axis=1)]
@@ -116,6 +121,12 @@ def _target(args, res, cal, ds, obs, mask, oracle, floor_rep, kw) -> dict:
 
 
 def _print_target(t: dict) -> None:
+    for name in ("before", "after", "floor", "floor_reseeded"):
+        if name in t:
+            f = t[name]["features"]
+            print(f"  {name:15s} shape {t[name]['shape']['mean_mm']:.4f} mm mean, {t[name]['shape']['rms_mm']:.4f} RMS; "
+                  f"features systematic {f['systematic_db']:.3f} dB (debiased {f['systematic_debiased_db']:.3f}, "
+                  f"noise of the mean {f['noise_in_systematic_db']:.3f}), random {f['random_db']:.3f} dB")
     print(f"target residuals on {t['before']['n_samples']} compared samples "
           f"({t['cuts']['shape_mean_mm']['n_clusters']} trajectories), signal bins per mic "
           f"{t['n_signal_bins_per_mic']} of {t['n_bins_per_mic']}:")

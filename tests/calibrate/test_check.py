@@ -153,3 +153,48 @@ def test_target_residuals_removes_a_known_systematic_part():
     assert c["features_systematic_db"]["cut"] > 0.8          # the noise's own mean keeps it below 0.9
     assert c["features_random_db"]["cut"] == pytest.approx(0.0, abs=1e-12)   # same noise: nothing removed
     assert out["floor"]["features"]["systematic_db"] < out["after"]["features"]["systematic_db"]
+
+
+# -- end to end on a tiny stand-in ------------------------------------------------------------------
+STANDIN = {"name": "tiny_standin", "seed": 7, "n_samples": 8, "trajectory": {"samples_per_trajectory": 4},
+           "contact": {"episode_probability": 0.0}, "camera": {"n_points": 200},
+           "fem": {"youngs_modulus": 0.42}, "servo": {"tendon_offsets": [-0.6, 0.1, -0.9, -0.3]}}
+
+
+@pytest.fixture(scope="module")
+def standin(tmp_path_factory):
+    pytest.importorskip("gmsh")
+    from poe.config import config_from_dict
+    from poe.data import PoeDataset
+    from poe.sim import simulate
+    from poe.sim.config import SimConfig
+
+    cfg = config_from_dict(SimConfig, STANDIN)
+    path = simulate(cfg, tmp_path_factory.mktemp("check") / "standin.h5", workers=1, progress=False)
+    with PoeDataset(path) as ds:
+        yield cfg, ds
+
+
+def test_true_twin_is_the_floor_and_a_wrong_one_is_not(standin):
+    import dataclasses
+
+    from poe.calibrate.check import device_response_db, reseeded, twin_residuals
+    from poe.calibrate.replay import trajectory_runs
+    from poe.calibrate.run import observations
+
+    cfg, ds = standin
+    obs, _ = observations(ds)
+    assert [len(r) for r in trajectory_runs(ds.trajectory)] == [4, 4] and obs.use.all()
+    true = twin_residuals(cfg, ds, obs, obs.use)
+    soft = dataclasses.replace(cfg, fem=dataclasses.replace(cfg.fem, youngs_modulus=0.6))
+    wrong = twin_residuals(dataclasses.replace(soft, seed=0), ds, obs, obs.use)   # other gains and ripple too
+    # the replay of the true config reproduces the stored mesh up to the droop compensation (~0.03 mm)
+    assert true["shape_outer"]["mean"].max() < 0.1 < wrong["shape_outer"]["mean"].mean()
+    s_true = feature_split(true["d"], true["signal_bins"], true["trajectory"])
+    s_wrong = feature_split(wrong["d"], true["signal_bins"], wrong["trajectory"])
+    assert s_true["systematic_db"] < 0.5 < s_wrong["systematic_db"]
+    freqs = np.linspace(300.0, 6000.0, 7)
+    other = reseeded(cfg, ds.finger, 3)
+    assert other.seed == 3
+    np.testing.assert_allclose(device_response_db(other, ds.finger, freqs), device_response_db(cfg, ds.finger, freqs),
+                               atol=1e-9)

@@ -23,6 +23,7 @@ Nothing here is used by the calibration itself: it reads the truth.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from typing import Callable
 
@@ -36,7 +37,7 @@ from .acoustics import band_frequencies, signal_bins, twin_spectra, with_noise
 logger = logging.getLogger(__name__)
 
 __all__ = ["vertex_distances", "shape_summary", "feature_split", "raw_cut", "cluster_cut_interval",
-           "device_response_db", "twin_features", "twin_residuals", "target_residuals"]
+           "device_response_db", "reseeded", "twin_features", "twin_residuals", "target_residuals"]
 
 
 def vertex_distances(surface, truth, vertex_ids=None) -> dict[str, np.ndarray]:
@@ -156,6 +157,20 @@ def device_response_db(cfg: SimConfig, finger, freqs) -> np.ndarray:
     as :meth:`poe.sim.acoustics.AcousticModel.device_gain` applies it (drawn from the seed unless stated)."""
     model = AcousticModel(finger, cfg.acoustics, seed=cfg.seed)
     return 20.0 * np.log10(model.device_gain(np.asarray(freqs, np.float64)))
+
+
+def reseeded(cfg: SimConfig, finger, seed: int) -> SimConfig:
+    """``cfg`` with its device constants stated (the per-mic gain / ripple its seed draws) and ``seed``.
+
+    The same twin (mechanics, acoustics, device) with other excitation and noise draws: a stand-in's
+    true config shares its recording's seed, so its features share the recording's draws, which a
+    twin that does not know them cannot (the random part's floor for such a twin).
+    """
+    model = AcousticModel(finger, cfg.acoustics, seed=cfg.seed)
+    m = len(model.gain_db)
+    ac = dataclasses.replace(cfg.acoustics, mic_gain_db=tuple(float(v) for v in model.gain_db),
+                             mic_ripple_db=tuple(tuple(float(v) for v in row) for row in model._ripple.reshape(m, 6)))
+    return dataclasses.replace(cfg, acoustics=ac, seed=int(seed))
 
 
 def twin_features(cfg: SimConfig, finger, surfaces, trajectory, tensions, n_clip: int, fmin: float,
