@@ -126,7 +126,8 @@ def _print_target(t: dict) -> None:
             f = t[name]["features"]
             print(f"  {name:15s} shape {t[name]['shape']['mean_mm']:.4f} mm mean, {t[name]['shape']['rms_mm']:.4f} RMS; "
                   f"features systematic {f['systematic_db']:.3f} dB (debiased {f['systematic_debiased_db']:.3f}, "
-                  f"noise of the mean {f['noise_in_systematic_db']:.3f}), random {f['random_db']:.3f} dB")
+                  f"noise of the mean {f['noise_in_systematic_db']:.3f}), random {f['random_db']:.3f} dB; "
+                  f"systematic per mic {' / '.join(f'{v:.2f}' for v in f['systematic_per_mic'])} dB")
     print(f"target residuals on {t['before']['n_samples']} compared samples "
           f"({t['cuts']['shape_mean_mm']['n_clusters']} trajectories), signal bins per mic "
           f"{t['n_signal_bins_per_mic']} of {t['n_bins_per_mic']}:")

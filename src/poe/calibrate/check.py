@@ -229,13 +229,16 @@ def target_residuals(twins: dict[str, dict], bins, *, n_resamples: int = 1000, s
 
     ``bins`` (m, f) bool: the feature cells compared (e.g. the calibrated twin's signal bins; one
     mask for all three). Per twin: ``shape`` (outer surface; ``shape_all``: all vertices,
-    :func:`shape_summary`) and ``features`` (:func:`feature_split` on ``bins`` and on every bin,
-    arrays dropped); then the raw cuts before -> after with trajectory-bootstrap intervals
+    :func:`shape_summary`) and ``features`` (:func:`feature_split` on ``bins`` and on every bin, the
+    per-mic parts as lists, the (m, f) mean dropped); then the raw cuts before -> after with trajectory-bootstrap intervals
     (:func:`cluster_cut_interval`) of the shape's mean distance and RMS and of the systematic and
     random feature parts, and the removable share removed, ``(before - after) / (before - floor)``.
     """
     def split(d, cells, g):
-        return {k: v for k, v in feature_split(d, cells, g).items() if np.isscalar(v)}
+        s = feature_split(d, cells, g)
+        out = {k: v for k, v in s.items() if np.isscalar(v)}
+        out.update({k: [float(v) for v in s[k]] for k in ("systematic_per_mic", "random_per_mic")})
+        return out
 
     out: dict = {}
     for name, r in twins.items():
