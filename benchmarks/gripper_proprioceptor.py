@@ -17,6 +17,11 @@ machine) next to the wall time:
   ``model.predict_keypoints`` (every check per call: the path before ``FastKeypoints``; the same
   meshes, asserted).
 
+``--compare DIR`` adds ``stream_compare``: ``stream_rotations`` with the models of another condition
+folder on the same recordings (e.g. ``independent_all_drives_transfer``, whose features take every
+finger's loopback), in the same frame-by-frame rotation, and its CPU ratio to ``stream_rotations``
+(``compare_over_own``): the machine's drift cancels in it.
+
 ``stream_*_mm_to_converged`` is the mean distance (mm) of a streamed mesh to the converged solve
 (200 iterations) of the same key points. The settings take turns frame by frame, so that a drifting
 load on a shared machine hits them alike. Target: < 15 ms per frame for 3 fingers (issue 26).
@@ -70,7 +75,7 @@ def _checked_keypoints(gp):
     return keypoints
 
 
-def measure(runs: Path, data: Path, frames: int, scheme: str) -> dict:
+def measure(runs: Path, data: Path, frames: int, scheme: str, compare: Path | None = None) -> dict:
     import torch
     from threadpoolctl import threadpool_limits
 
@@ -98,6 +103,12 @@ def measure(runs: Path, data: Path, frames: int, scheme: str) -> dict:
                 gp.keypoints = _checked_keypoints(gp)
             key = (mode, label)
             gps[key], meshes[key], wall[key], cpu[key] = gp, [gp.meshes(*clips[0])], 0.0, 0.0   # first frame: untimed
+        if compare is not None:
+            other = [Proprioceptor.from_run(compare / f"finger_{i}" / "models" / "poe_m") for i in range(g.n_fingers)]
+            gp = GripperProprioceptor(other, excitation=ex, stream=True)
+            gp.warm_up()
+            key = ("stream", "compare")
+            gps[key], meshes[key], wall[key], cpu[key] = gp, [gp.meshes(*clips[0])], 0.0, 0.0
         for clip, ref in clips[1:]:   # the settings take turns frame by frame
             for key, gp in gps.items():
                 t0, c0 = time.perf_counter(), time.process_time()
@@ -107,6 +118,9 @@ def measure(runs: Path, data: Path, frames: int, scheme: str) -> dict:
         for (mode, label) in gps:
             out[f"{mode}_{label}_cpu_ms"] = round(1000 * cpu[mode, label] / (n - 1), 2)
             out[f"{mode}_{label}_wall_ms"] = round(1000 * wall[mode, label] / (n - 1), 2)
+        if compare is not None:
+            out["compare"] = str(compare)
+            out["compare_over_own"] = round(cpu["stream", "compare"] / cpu["stream", "rotations"], 3)
         for a, b in zip(meshes["stream", "rotations"], meshes["stream", "rotations_checked_kp"]):
             assert all(np.array_equal(x, y) for x, y in zip(a, b)), "FastKeypoints changed the streamed meshes"
         for a, b in zip(meshes["cold", "before"], meshes["cold", "after"]):   # stateless: the same bits
@@ -130,6 +144,7 @@ def main() -> None:
     ap.add_argument("--data")
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--scheme", default="independent")
+    ap.add_argument("--compare", help="another condition folder, timed beside --runs (stream_compare)")
     ap.add_argument("--quick", action="store_true", help="build a tiny 3-finger gripper table and time on it")
     args = ap.parse_args()
     if args.quick:
@@ -139,7 +154,8 @@ def main() -> None:
         return
     if not (args.runs and args.data):
         ap.error("--runs and --data (or --quick)")
-    print(json.dumps(measure(Path(args.runs), Path(args.data), args.frames, args.scheme), indent=1))
+    compare = Path(args.compare) if args.compare else None
+    print(json.dumps(measure(Path(args.runs), Path(args.data), args.frames, args.scheme, compare), indent=1))
 
 
 if __name__ == "__main__":
