@@ -3,6 +3,7 @@ of its runs equals each finger's Proprioceptor on that finger's separated file."
 
 from __future__ import annotations
 
+import importlib
 import json
 from pathlib import Path
 
@@ -204,6 +205,49 @@ def test_poe_live_gripper_replay(run, tmp_path):
         want = gp.meshes(rec[e - 4000:e, mics].T, rec[e - 4000:e, list(cfg.audio.reference_channels)].T)
         np.testing.assert_allclose(f["meshes"], np.stack(want), atol=1e-9)
         np.testing.assert_allclose(f["palm"][1], cfg.gripper.mounting_poses()[1].to_palm(want[1]))
+
+
+def test_poe_live_gripper_replay_with_every_drive(run, tmp_path, monkeypatch):
+    """poe-live with models whose features take every finger's drive: each finger's background gets
+    every loopback, own first (against a FeatureExtractor built by hand from the background the loop
+    recorded), and the saved frames equal a GripperProprioceptor built by hand on the same windows."""
+    from poe.audio import FeatureExtractor
+    from poe.cli import live
+    from poe.config import load_config
+    gripper_live = importlib.import_module("poe.hardware.gripper_live")
+    from poe.hardware.gripper_live import GripperLiveConfig
+    from poe.models.gripper import GripperProprioceptor
+
+    seen = {}
+    real = gripper_live._proprioceptor
+
+    def spy(cfg, models, background, refs):
+        seen.update(background=np.array(background), refs=np.array(refs))
+        seen["gp"] = real(cfg, models, background, refs)
+        return seen["gp"]
+
+    monkeypatch.setattr(gripper_live, "_proprioceptor", spy)
+    over = ["gripper.n_fingers=2", "audio.input_channels=16", "audio.reference_channels=[6, 14]",
+            "audio.channel_maps=[[0, 1, 2, 3, 4, 5], [8, 9, 10, 11, 12, 13]]", "audio.excitation.scheme=independent",
+            "max_frames=1", "hop_s=0.05", f"output={tmp_path / 'frames'}"]
+    data = run / "data" / "crosstalk_independent"
+    assert live.main(["--run", str(run / "all_drives"), "--config", str(REPO / "configs/gripper_live.yaml"),
+                      "--replay", str(data), *over]) == 0
+    bg, refs, gp = seen["background"], seen["refs"], seen["gp"]
+    assert refs.shape[0] == 2
+    for i, p in enumerate(gp.fingers):
+        assert p.extractor.config.other_drives == 1
+        want = FeatureExtractor(p.extractor.config, bg[6 * i:6 * i + 6],
+                                background_reference=refs[[i, 1 - i]]).background_transfer
+        np.testing.assert_allclose(p.extractor.background_transfer, want, rtol=1e-12)
+    cfg = load_config(GripperLiveConfig, REPO / "configs/gripper_live.yaml", over)
+    rec = live.gripper_replay_recording(data, cfg.audio)
+    f = np.load(tmp_path / "frames" / "frame_000000.npz")
+    e = int(f["end_frame"])
+    mics = [c for m in cfg.audio.channel_maps for c in m]
+    fresh = GripperProprioceptor(gp.fingers, stream=True)
+    want = fresh.meshes(rec[e - 4000:e, mics].T, rec[e - 4000:e, list(cfg.audio.reference_channels)].T)
+    np.testing.assert_allclose(f["meshes"], np.stack(want), atol=1e-9)
 
 
 def test_gripper_live_ctrl_c_keeps_the_frames(run, tmp_path):

@@ -94,13 +94,14 @@ def finger_runs(run, n_fingers: int) -> list[Path]:
 
 def _proprioceptor(cfg: GripperLiveConfig, models, background, refs):
     from ..audio.excitation import gate_slot
-    from ..models.gripper import GripperProprioceptor
+    from ..models.gripper import GripperProprioceptor, default_reference_rows
     from ..models.proprioceptor import Proprioceptor
 
     N, ex = cfg.gripper.n_fingers, cfg.audio.excitation
     props = []
     for i, m in enumerate(models):
-        bg, ref = background[6 * i:6 * i + 6], refs[i:i + 1]
+        rows = default_reference_rows(i, N, m.input.config.other_drives) if m.input.needs_reference else [i]
+        bg, ref = background[6 * i:6 * i + 6], refs[rows]   # every drive, own first, for other_drives = N - 1
         if ex.scheme == "slots":
             bg = gate_slot(bg, cfg.audio.clip_samples, i, N, ex.slot_guard)
             ref = gate_slot(ref, cfg.audio.clip_samples, i, N, ex.slot_guard)
