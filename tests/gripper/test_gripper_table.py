@@ -297,3 +297,17 @@ def test_fast_keypoints_equal_predict_keypoints(run):
         assert not np.array_equal(got[1], gp.keypoints(feats)[1])
         with pytest.raises(ValueError, match=r"inputs: expected shape \(k, \d+\), got \(1, 3\)"):
             gp.keypoints([np.zeros(3), feats[1]])
+
+
+def test_condition_validation_quotes_what_is_expected():
+    from poe.experiments.gripper_table import GripperCondition
+
+    with pytest.raises(ValueError, match=r"gripper_table.conditions\['x'\].references: expected 'own' or 'all', "
+                                         r"got 'every'"):
+        GripperCondition("x", references="every")
+    with pytest.raises(ValueError, match=r"references: 'all' \(the multiple-input transfer\) needs kind "
+                                         r"'transfer', got 'power'"):
+        GripperCondition("x", kind="power", references="all")
+    with pytest.raises(ValueError, match=r"references: 'all' with scheme 'slots'"):
+        GripperCondition("x", scheme="slots", references="all")
+    assert GripperCondition("x", references="all").references == "all"

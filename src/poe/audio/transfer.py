@@ -29,8 +29,8 @@ convention of :func:`scipy.signal.csd` (``csd(x, y)`` averages ``conj(X) Y``), f
   ``H = S_xx^{-1} S_xy`` per bin (``S_xx`` the ``G x G`` cross-spectral matrix of the drives; Bendat &
   Piersol, *Random Data*, ch. 7): the other speakers' sound at the microphone is explained by their
   drives instead of being left in the residual, so it neither biases nor adds variance to the own
-  path beyond what ``G - 1`` more unknowns per bin cost (``S_xx`` solved by pseudo-inverse: a
-  silent drive in a bin drops out);
+  path beyond what ``G - 1`` more unknowns per bin cost (:func:`own_transfer`: ``S_xx`` inverted
+  as the drives' coherence matrix; a silent drive in a bin drops out);
 - ``transfer+coherence``: that block, then ``gamma^2`` per microphone and bin;
 - ``relative``: the transfer block minus its mean over microphones (per bin), then
   ``cos`` and ``sin`` of ``angle(S_{y_m y_ref})`` (the PHAT-weighted cross spectrum

@@ -56,6 +56,9 @@ class GripperCondition:
         if self.references == "all" and self.kind != "transfer":
             raise ValueError(f"gripper_table.conditions[{self.label!r}].references: 'all' (the multiple-input "
                              f"transfer) needs kind 'transfer', got {self.kind!r}")
+        if self.references == "all" and self.scheme == "slots":
+            raise ValueError(f"gripper_table.conditions[{self.label!r}].references: 'all' with scheme 'slots' "
+                             "(slots separate by time; the other slots' drives are silent in the finger's own)")
 
 
 def default_conditions() -> list[GripperCondition]:
@@ -133,9 +136,6 @@ def _condition_data(base: Path, cond: GripperCondition, sim_cfg, out: Path) -> l
             (d / f"all_drives_{i}.h5").unlink(missing_ok=True)
         marker.write_text(json.dumps({"key": key}))
     if cond.references == "all":
-        if cond.scheme == "slots":
-            raise InputError(f"gripper_table.conditions[{cond.label!r}]: references 'all' with scheme 'slots' "
-                             "(slots separate by time; the drives of the other slots are silent)")
         for i in range(N):
             if not (d / f"all_drives_{i}.h5").is_file():
                 stack_references(d, d / f"all_drives_{i}.h5", finger=i)
