@@ -172,3 +172,11 @@ def test_score_one_run_without_retraining(tmp_path, synthetic, capsys, caplog):
     assert "| position_knn |" in capsys.readouterr().out and "dataset content sha256" in (out / "table.md").read_text()
     assert sorted(p.name for p in run_dir.iterdir() if p.name != "score-syn") == before   # nothing retrained
     assert evaluate.main(["--run", str(tmp_path / "nothing")]) == 2
+
+
+def test_fingerprint_line_names_the_dataset_or_says_there_is_none():
+    from poe.experiments.fingerprint import fingerprint, fingerprint_markdown
+
+    assert fingerprint_markdown(fingerprint("ab12")).startswith("Made from dataset content sha256 `ab12` with poe ")
+    line = fingerprint_markdown(fingerprint(None))     # tasks over several datasets (gripper, sensitivity)
+    assert line.startswith("Made from datasets named in results.json (no one dataset) with poe ")

@@ -89,8 +89,9 @@ def fingerprint_markdown(fp: dict) -> str:
     e = fp["environment"]
     threads = ", ".join(f"{k}={e[k]}" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
                         if e.get(k) is not None) or "thread variables unset"
-    data = fp["dataset_content_sha256"] or "per point (see results.json)"
-    return (f"Made from dataset content sha256 `{data}` with poe {e['poe']}, numpy {e['numpy']}, scipy {e['scipy']}, "
+    sha = fp["dataset_content_sha256"]
+    data = f"dataset content sha256 `{sha}`" if sha else "datasets named in results.json (no one dataset)"
+    return (f"Made from {data} with poe {e['poe']}, numpy {e['numpy']}, scipy {e['scipy']}, "
             f"torch {e['torch']} ({e['torch_threads']} torch threads, {e['cpu_count']} CPUs, {threads}).")
 
 
