@@ -61,7 +61,8 @@ def test_each_task_dispatches_with_the_same_flags(name, synthetic, tmp_path, mon
     assert progress is False and out == tmp_path / "r" / "x" and (out / "config.yaml").is_file()
     assert ds_path == (synthetic if task.opens_dataset else None)
     printed = capsys.readouterr().out
-    assert f"| {name} |" in printed and "Made from dataset content sha256" in printed     # the runner's fingerprint line
+    line = "Made from dataset content sha256" if task.opens_dataset else "Made from datasets named in results.json"
+    assert f"| {name} |" in printed and line in printed     # the runner's fingerprint line
     res = json.loads((out / "results.json").read_text())
     assert res["fingerprint"]["environment"]["numpy"] == np.__version__
     # the same one-line error and exit status 2 for an unknown key of the task's first section
