@@ -181,3 +181,23 @@ def test_calibrate_writes_acoustic_fields(robot, tmp_path):
     saved = yaml.safe_load((tmp_path / "out" / "calibrated.yaml").read_text())
     assert saved["acoustics"]["mic_height_offset"][2] == pytest.approx(row["estimate"])
     assert "acoustics.mic_height_offset[2]" in (tmp_path / "out" / "report.md").read_text()
+
+
+def test_an_unidentified_height_stays_at_the_base_value(robot):
+    """The calibrated config states an estimate only where the data pins it down (``unidentified: base``,
+    the default); ``unidentified: estimate`` writes every estimate."""
+    params = resolve_parameters(["acoustics.mic_height_offset[2]", "acoustics.mic_height_offset[5]",
+                                 "acoustics.temperature"])
+    kw = dict(max_nfev=6, nonlinear_samples=2)
+    out = fit_acoustics_at(AcousticFitConfig(**kw), robot["base"], params, robot["rec"], robot["args"], robot["freqs"])
+    nl = out["nonlinear"]
+    ident = nl["identifiability"]["identifiable"]
+    written = acoustic_values(out["config"], params)
+    for k, p in enumerate(params):
+        want = nl["estimate"][k] if ident[k] else nl["start"][k]
+        assert written[k] == pytest.approx(want), p.name
+    assert nl["kept_at_base"] == [p.name for p, i in zip(params, ident) if not i]
+    every = fit_acoustics_at(AcousticFitConfig(unidentified="estimate", **kw), robot["base"], params, robot["rec"],
+                             robot["args"], robot["freqs"])
+    np.testing.assert_allclose(acoustic_values(every["config"], params), every["nonlinear"]["estimate"])
+    assert not all(ident)          # the case this test is about: at least one not pinned down by 2 samples

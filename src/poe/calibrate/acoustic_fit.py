@@ -207,7 +207,9 @@ def fit_acoustics_at(fit_cfg, calibrated: SimConfig, params: list[Parameter], re
     intervals over trajectories of the nonlinear estimates (``nonlinear["interval95"]``). Returns the closed-form
     results (``gain``, ``ripple``, ``speaker``, RMS residuals per mic: ``rms_before`` no device,
     ``rms_linear_only`` the closed form at the start values, ``rms_after``), ``nonlinear`` (the fit of
-    :func:`fit_nonlinear`, or None) and ``config``: ``calibrated`` with every fitted value stated.
+    :func:`fit_nonlinear`, or None; its ``written`` values are the estimates, except that a parameter
+    not identifiable stays at its start value with ``fit_cfg.unidentified = "base"``, listed in
+    ``kept_at_base``) and ``config``: ``calibrated`` with those values stated.
     """
     nonlin = [p for p in params if not p.linear]
     speaker = next((p for p in params if p.name == _SPEAKER), None)
@@ -240,7 +242,13 @@ def fit_acoustics_at(fit_cfg, calibrated: SimConfig, params: list[Parameter], re
             out.update(_joint_linear_sd(nl["jacobian_raw"], dev_sub, nl["residual"], len(sub), speaker))
         for key in ("jacobian", "jacobian_raw", "residual"):
             nl.pop(key)
-        cfg = apply_acoustic(calibrated, nonlin, nl["estimate"])
+        ok = np.asarray(nl["identifiability"]["identifiable"], bool) | (fit_cfg.unidentified == "estimate")
+        nl["written"] = np.where(ok, nl["estimate"], nl["start"])     # what the calibrated config states
+        nl["kept_at_base"] = [p.name for p, k in zip(nonlin, ok) if not k]
+        if nl["kept_at_base"]:
+            logger.warning("acoustic fit: %s not identifiable on these samples: kept at the base value",
+                           ", ".join(nl["kept_at_base"]))
+        cfg = apply_acoustic(calibrated, nonlin, nl["written"])
         d = rec - with_noise(twin_spectra(cfg, *args), noise)
         out["nonlinear"] = nl
     coef = dev.coefficients(d)

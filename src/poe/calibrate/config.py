@@ -55,8 +55,13 @@ class AcousticFitConfig:
     f_scale: float = 3.0           # dB, where soft_l1 turns linear
     xtol: float = 1e-3
     ftol: float = 1e-4
+    # a nonlinear parameter the data does not pin down (identifiability): "base" writes the base twin's
+    # value into the calibrated config (and reports the estimate), "estimate" writes the estimate
+    unidentified: Literal["base", "estimate"] = "base"
 
     def __post_init__(self) -> None:
+        if self.unidentified not in ("base", "estimate"):
+            raise ValueError(f"acoustics.unidentified: expected 'base' or 'estimate', got {self.unidentified!r}")
         if self.nonlinear_samples is not None:
             check_int("acoustics.nonlinear_samples", self.nonlinear_samples, minimum=1)
         check_int("acoustics.max_nfev", self.max_nfev, minimum=1)

@@ -55,13 +55,14 @@ def _acoustic_extra(acoustic: dict) -> dict:
         ident, known = nl["identifiability"], nl["identifiability_known_device"]
         out["nonlinear"] = {"n_renders": nl["n_renders"], "n_samples": nl["n_samples"], "cost_start": nl["cost_start"],
                             "cost": nl["cost"], "message": nl["message"], "identifiability": ident,
-                            "identifiability_known_device": known}
+                            "identifiability_known_device": known, "kept_at_base": nl["kept_at_base"]}
         out["parameters"] = [{"name": p.name, "unit": p.unit, "bounds": list(p.bounds), "start": nl["start"][k],
                               "estimate": nl["estimate"][k], "fisher_sd": ident["sd_scaled"][k] * p.span,
                               "halfwidth95": 1.96 * ident["sd_scaled"][k] * p.span,
                               "halfwidth95_sandwich": 1.96 * ident["sd_sandwich_scaled"][k] * p.span,
                               "halfwidth95_known_device": 1.96 * known["sd_scaled"][k] * p.span,
                               "identifiable": ident["identifiable"][k],
+                              "written": float(nl["written"][k]),    # into the calibrated config
                               "interval95": None if "interval95" not in nl else list(nl["interval95"][k]),
                               "at_bound": bool(min(nl["u"][k], 1 - nl["u"][k]) < 1e-3)}
                              for k, p in enumerate(nl["params"])]
@@ -91,6 +92,9 @@ def _acoustic_md(a: dict) -> list[str]:
                          f"{p['halfwidth95']:.2g} | "
                          f"{p['halfwidth95_known_device']:.2g} | {p['halfwidth95_sandwich']:.2g} | "
                          f"{'yes' if p['identifiable'] else 'no'} |")
+        if nl.get("kept_at_base"):
+            lines += ["", "Not identifiable, so the calibrated config keeps the base value (`acoustics.unidentified: "
+                      "base`): " + ", ".join(nl["kept_at_base"]) + "."]
         lines += ["", "RMS residual per mic with the closed form alone at the start values: "
                   + ", ".join(f"{v:.2f}" for v in a["rms_linear_only"]) + " dB.", ""]
     return lines
