@@ -104,25 +104,33 @@ class GripperDataset:
         self.close()
 
 
-def separate_slots(src, dst, *, finger: int, n_fingers: int, guard: int) -> Path:
-    """Copy of finger ``finger``'s file ``src`` with its clips, references and background gated to its
-    time slot (``excitation.scheme = slots``, :func:`poe.audio.excitation.gate_slot`); returns ``dst``."""
+def _edited_copy(src: Path, dst: Path, edit) -> Path:
+    """Copy ``src`` to ``dst`` with ``edit(h5py.File)`` applied to the copy (written beside, then
+    renamed: a crash leaves no half-edited ``dst``); returns ``dst``."""
     import shutil
 
     import h5py
 
-    from ..audio.excitation import gate_slot
-
-    src, dst = Path(src), Path(dst)
     tmp = dst.with_name(dst.name + ".tmp")
     shutil.copyfile(src, tmp)
     with h5py.File(tmp, "a") as f:
+        edit(f)
+    tmp.replace(dst)
+    return dst
+
+
+def separate_slots(src, dst, *, finger: int, n_fingers: int, guard: int) -> Path:
+    """Copy of finger ``finger``'s file ``src`` with its clips, references and background gated to its
+    time slot (``excitation.scheme = slots``, :func:`poe.audio.excitation.gate_slot`); returns ``dst``."""
+    from ..audio.excitation import gate_slot
+
+    def gate(f):
         n_clip = f["samples/audio"].shape[-1]
         for key in ("samples/audio", "samples/reference", "audio/background", "audio/background_reference"):
             if key in f:
                 f[key][...] = gate_slot(f[key][...], n_clip, finger, n_fingers, guard)
-    tmp.replace(dst)
-    return dst
+
+    return _edited_copy(Path(src), Path(dst), gate)
 
 
 def stack_references(gripper_dir, dst, *, finger: int) -> Path:
@@ -130,8 +138,6 @@ def stack_references(gripper_dir, dst, *, finger: int) -> Path:
     and ``audio/background_reference`` hold every finger's loopback, its own first, then the others in
     order: (N * r, n) per sample, for the multiple-input transfer (``features.other_drives = N - 1``,
     docs/gripper.md "Separation"); returns ``dst``."""
-    import shutil
-
     import h5py
 
     src = Path(gripper_dir)
@@ -141,10 +147,8 @@ def stack_references(gripper_dir, dst, *, finger: int) -> Path:
     if not 0 <= int(finger) < n:
         raise ValueError(f"finger: expected an index in [0, {n - 1}], got {finger}")
     order = [int(finger)] + [j for j in range(n) if j != int(finger)]
-    dst = Path(dst)
-    tmp = dst.with_name(dst.name + ".tmp")
-    shutil.copyfile(files[int(finger)], tmp)
-    with h5py.File(tmp, "a") as f:
+
+    def stack(f):
         for key in ("samples/reference", "audio/background_reference"):
             parts = []
             for j in order:
@@ -157,5 +161,5 @@ def stack_references(gripper_dir, dst, *, finger: int) -> Path:
             opts = {"compression": old.compression, "compression_opts": old.compression_opts}
             del f[key]
             f.create_dataset(key, data=np.concatenate(parts, axis=-2), **opts)
-    tmp.replace(dst)
-    return dst
+
+    return _edited_copy(files[int(finger)], Path(dst), stack)
