@@ -109,12 +109,12 @@ def frame_moments(front_end, y: np.ndarray, x: np.ndarray | None, kind: str) -> 
     spec = front_end.frame_spectrum(np.concatenate([y, xs], axis=-2))
     Y, X = spec[..., :m, :, :], spec[..., m:, :, :]   # (..., M, T, F), (..., G, T, F)
     out = np.empty((*Y.shape[:-3], n_rows(kind, m, g), *Y.shape[-2:]), np.complex128)
+    cx = np.conj(X)
     if g == 1:
         p = X.real**2
         p += X.imag**2
         out[..., :1, :, :] = p
-    cx = np.conj(X)
-    if g > 1:  # row a * G + b: conj(X_a) X_b
+    else:  # row a * G + b: conj(X_a) X_b
         for a in range(g):
             np.multiply(cx[..., a : a + 1, :, :], X, out=out[..., a * g : (a + 1) * g, :, :])
     p = Y.real**2

@@ -100,8 +100,8 @@ def _proprioceptor(cfg: GripperLiveConfig, models, background, refs):
     N, ex = cfg.gripper.n_fingers, cfg.audio.excitation
     props = []
     for i, m in enumerate(models):
-        rows = default_reference_rows(i, N, m.input.config.other_drives) if m.input.needs_reference else [i]
-        bg, ref = background[6 * i:6 * i + 6], refs[rows]   # every drive, own first, for other_drives = N - 1
+        rows = default_reference_rows(i, N, m.input.config.other_drives)   # [i], or every drive, own first
+        bg, ref = background[6 * i:6 * i + 6], refs[rows]
         if ex.scheme == "slots":
             bg = gate_slot(bg, cfg.audio.clip_samples, i, N, ex.slot_guard)
             ref = gate_slot(ref, cfg.audio.clip_samples, i, N, ex.slot_guard)
