@@ -22,6 +22,15 @@ folder on the same recordings (e.g. ``independent_all_drives_transfer``, whose f
 finger's loopback), in the same frame-by-frame rotation, and its CPU ratio to ``stream_rotations``
 (``compare_over_own``): the machine's drift cancels in it.
 
+``push`` / ``push_2iters`` (the live loop's path): the frames' clips joined into one continuous
+recording, pushed in blocks of one hop (1/30 s) through :meth:`GripperProprioceptor.push`
+(streaming features: each FFT frame computed once; each finger's ShapeStream, its
+``poem.stream_max_iters`` / 2 iterations): CPU ms per window, ``push_features_cpu_ms`` the feature
+part of ``push``; ``window``: the same windows each given whole to :meth:`~GripperProprioceptor.meshes`
+(the live loop before ``push``), and ``push_over_window``. ``reference_open3d_cpu_ms``: Open3D's smoothed ARAP on the same envelope and
+handles, 3 iterations for each of the fingers, timed in the same rotation (a reference for the
+machine's speed: ``push_over_open3d`` carries across machines and hours where milliseconds do not).
+
 ``stream_*_mm_to_converged`` is the mean distance (mm) of a streamed mesh to the converged solve
 (200 iterations) of the same key points. The settings take turns frame by frame, so that a drifting
 load on a shared machine hits them alike. Target: < 15 ms per frame for 3 fingers (issue 26).
@@ -134,7 +143,61 @@ def measure(runs: Path, data: Path, frames: int, scheme: str, compare: Path | No
             d = [np.linalg.norm(m - c, axis=1).mean() for ms, cs in zip(meshes["stream", label][1:], conv)
                  for m, c in zip(ms, cs)]
             out[f"stream_{label}_mm_to_converged"] = round(float(np.mean(d)), 3)
+        out.update(measure_push(fingers, clips, ex))
         out["loadavg_after"] = list(os.getloadavg())
+    return out
+
+
+def measure_push(fingers, clips, ex) -> dict:
+    """The ``push`` settings and the Open3D reference (module doc), block by block in turn."""
+    from poe.arap.open3d_compat import open3d_deform
+    from poe.audio.stream import StreamingFeatureExtractor
+    from poe.models.gripper import GripperProprioceptor
+
+    rec = np.concatenate([c for c, _ in clips], axis=1)
+    ref = np.concatenate([r for _, r in clips], axis=1)
+    gps = {"push": GripperProprioceptor(fingers, excitation=ex, stream=True),
+           "push_2iters": GripperProprioceptor(fingers, excitation=ex, stream=True, stream_iters=2)}
+    main = gps["push"]
+    hop, first = main.feature_streams[0].hop_samples, main.feature_streams[0].window_samples
+    for gp in gps.values():
+        gp.warm_up()
+        gp.push(rec[:, :first], ref[:, :first])   # the first window: a cold solve, untimed
+    feats = [StreamingFeatureExtractor(p.extractor, main.hop_s) for p in fingers]   # the feature part alone
+    for i, fs in enumerate(feats):
+        fs.push(rec[main.channels[i], :first], reference=main._push_reference(i, ref[:, :first]))
+    m = fingers[0].model.mesher
+    handles = [m.handle_positions(k) for k in main.keypoints(main.features(*clips[1]))]
+    rest, faces = np.array(m.rest_vertices), np.array(m.faces)   # Open3D needs writeable arrays
+    whole = GripperProprioceptor(fingers, excitation=ex, stream=True)   # the same windows, each whole
+    whole.warm_up()
+    whole.meshes(rec[:, :first], ref[:, :first])
+    cpu = {k: 0.0 for k in (*gps, "window", "push_features", "reference_open3d")}
+    windows, blocks = {k: 0 for k in gps}, 0
+    for a in range(first, rec.shape[1] - hop + 1, hop):
+        for key, gp in gps.items():
+            c0 = time.process_time()
+            windows[key] += len(gp.push(rec[:, a:a + hop], ref[:, a:a + hop]))
+            cpu[key] += time.process_time() - c0
+        c0 = time.process_time()
+        whole.meshes(rec[:, a + hop - first:a + hop], ref[:, a + hop - first:a + hop])
+        cpu["window"] += time.process_time() - c0
+        c0 = time.process_time()
+        for i, fs in enumerate(feats):
+            fs.push(rec[main.channels[i], a:a + hop], reference=main._push_reference(i, ref[:, a:a + hop]))
+        c1 = time.process_time()
+        for h in handles:
+            open3d_deform(rest, faces, m.handle_ids, h, lam=m.lam, max_iters=3)
+        cpu["push_features"] += c1 - c0
+        cpu["reference_open3d"] += time.process_time() - c1
+        blocks += 1
+    out = {f"{k}_cpu_ms": round(1000 * cpu[k] / max(windows[k], 1), 2) for k in gps}
+    out["window_cpu_ms"] = round(1000 * cpu["window"] / blocks, 2)
+    out["push_over_window"] = round(out["push_cpu_ms"] / out["window_cpu_ms"], 3)
+    out["push_features_cpu_ms"] = round(1000 * cpu["push_features"] / max(windows["push"], 1), 2)
+    out["push_windows"] = windows["push"]
+    out["reference_open3d_cpu_ms"] = round(1000 * cpu["reference_open3d"] / blocks, 2)
+    out["push_over_open3d"] = round(out["push_cpu_ms"] / out["reference_open3d_cpu_ms"], 3)
     return out
 
 

@@ -97,12 +97,12 @@ def test_all_drives_files_and_proprioceptor(run):
         default_reference_rows(0, 3, 1)
 
 
-def _fingers_and_data(run):
+def _fingers_and_data(run, condition="slots_transfer", data="crosstalk_slots"):
     from poe.data.gripper import GripperDataset
     from poe.models.proprioceptor import Proprioceptor
 
-    fingers = [Proprioceptor.from_run(run / "slots_transfer" / f"finger_{i}" / "models" / "poe_m") for i in range(2)]
-    return fingers, GripperDataset(run / "data" / "crosstalk_slots")
+    fingers = [Proprioceptor.from_run(run / condition / f"finger_{i}" / "models" / "poe_m") for i in range(2)]
+    return fingers, GripperDataset(run / "data" / data)
 
 
 def test_batched_steps_equal_each_finger_alone(run):
@@ -165,8 +165,62 @@ def test_batched_stream_equals_per_finger_previous_mesh_solves(run):
             got = rot.meshes(g.audio(k), g.reference(k))
             for i, (c, r) in enumerate(rot.split(g.audio(k), g.reference(k))):
                 np.testing.assert_array_equal(got[i], own[i].mesh(c, r))
-        with pytest.raises(ValueError, match=r"stream_iters: only with stream=True and warm_start='mesh'"):
-            GripperProprioceptor(fingers, stream=True, stream_iters=2)
+        # stream_iters reaches each finger's ShapeStream (oracle: p.stream(2)); refused without stream
+        two = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), stream=True, stream_iters=2)
+        own2 = [p.stream(2) for p in fingers]
+        for k in frames:
+            got = two.meshes(g.audio(k), g.reference(k))
+            for i, (c, r) in enumerate(two.split(g.audio(k), g.reference(k))):
+                np.testing.assert_array_equal(got[i], own2[i].mesh(c, r))
+        assert not np.array_equal(got[0], own[0].previous)   # 2 iterations are not the default 3
+        with pytest.raises(ValueError, match=r"stream_iters: only with stream=True"):
+            GripperProprioceptor(fingers, stream_iters=2)
+
+
+def test_push_equals_whole_window_features_and_streams(run):
+    """push(): a continuous recording in uneven blocks; every window's meshes equal, frame by frame,
+    the oracle's: each finger's FeatureExtractor.transform of the window (cut by latest_end), its
+    MLP and its own ShapeStream; newest= solves only the newest windows; slots and missing
+    references are refused."""
+    from poe.audio.excitation import ExcitationConfig
+    from poe.models.gripper import GripperProprioceptor
+
+    fingers, g = _fingers_and_data(run, "all_drives", "crosstalk_independent")
+    with g:
+        rec = np.concatenate([g.audio(k) for k in range(3)], axis=1)
+        ref = np.concatenate([g.reference(k) for k in range(3)], axis=1)
+    ex = ExcitationConfig(scheme="independent")
+    gp = GripperProprioceptor(fingers, excitation=ex, stream=True, hop_s=0.05)
+    oracle = GripperProprioceptor(fingers, excitation=ex)
+    own = [p.stream() for p in fingers]
+    cuts = [0, 1000, 4100, 4101, 6000, 9000, rec.shape[1]]
+    n_windows, w = 0, gp.feature_streams[0].window_samples
+    hop = gp.feature_streams[0].hop_samples
+    assert hop == 840 and w == 3948    # 0.05 s at 16 kHz: 10 FFT hops of 84
+    for a, b in zip(cuts[:-1], cuts[1:]):
+        done = gp.push(rec[:, a:b], ref[:, a:b])
+        for k, meshes in enumerate(done):
+            end = gp.latest_end - hop * (len(done) - 1 - k)
+            feats = oracle.features(rec[:, end - w:end], ref[:, end - w:end])
+            kps = oracle.keypoints(feats)
+            for i in range(len(fingers)):
+                np.testing.assert_allclose(meshes[i], own[i].shape_from_keypoints(kps[i]), rtol=0, atol=1e-8)
+            n_windows += 1
+    assert n_windows == 1 + (rec.shape[1] - w) // hop
+    gp.reset()
+    assert gp.latest_end is None
+    assert len(gp.push(rec, ref, newest=2)) == 2   # every window's features, the newest two solved
+    assert gp.latest_end == w + hop * (n_windows - 1)
+    with pytest.raises(ValueError, match=r"references: finger 0's features \(kind='transfer'\) need the loopback rows"):
+        gp.push(rec[:, :100])
+    with pytest.raises(ValueError, match=r"block: expected shape \(channels, samples\), got \(100,\)"):
+        gp.push(rec[0, :100], ref[:, :100])
+    with pytest.raises(ValueError, match=r"newest: expected an integer >= 1 or None, got 0"):
+        gp.push(rec[:, :100], ref[:, :100], newest=0)
+    with pytest.raises(ValueError, match=r"push: the slots scheme gates each window to its loop"):
+        GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots")).push(rec, ref)
+    with pytest.raises(ValueError, match=r"hop_s: expected a positive float \(seconds between windows\), got 0"):
+        GripperProprioceptor(fingers, hop_s=0)
 
 
 def test_poe_live_gripper_replay(run, tmp_path):
@@ -229,7 +283,7 @@ def test_poe_live_gripper_replay_with_every_drive(run, tmp_path, monkeypatch):
     monkeypatch.setattr(gripper_live, "_proprioceptor", spy)
     over = ["gripper.n_fingers=2", "audio.input_channels=16", "audio.reference_channels=[6, 14]",
             "audio.channel_maps=[[0, 1, 2, 3, 4, 5], [8, 9, 10, 11, 12, 13]]", "audio.excitation.scheme=independent",
-            "max_frames=1", "hop_s=0.05", f"output={tmp_path / 'frames'}"]
+            "max_frames=3", "hop_s=0.05", f"output={tmp_path / 'frames'}"]
     data = run / "data" / "crosstalk_independent"
     assert live.main(["--run", str(run / "all_drives"), "--config", str(REPO / "configs/gripper_live.yaml"),
                       "--replay", str(data), *over]) == 0
@@ -242,12 +296,16 @@ def test_poe_live_gripper_replay_with_every_drive(run, tmp_path, monkeypatch):
         np.testing.assert_allclose(p.extractor.background_transfer, want, rtol=1e-12)
     cfg = load_config(GripperLiveConfig, REPO / "configs/gripper_live.yaml", over)
     rec = live.gripper_replay_recording(data, cfg.audio)
-    f = np.load(tmp_path / "frames" / "frame_000000.npz")
-    e = int(f["end_frame"])
     mics = [c for m in cfg.audio.channel_maps for c in m]
-    fresh = GripperProprioceptor(gp.fingers, stream=True)
-    want = fresh.meshes(rec[e - 4000:e, mics].T, rec[e - 4000:e, list(cfg.audio.reference_channels)].T)
-    np.testing.assert_allclose(f["meshes"], np.stack(want), atol=1e-9)
+    fresh = GripperProprioceptor(gp.fingers, stream=True)   # fed the windows the loop solved, in order
+    w, hop, ends = gp.feature_streams[0].window_samples, gp.feature_streams[0].hop_samples, []
+    for k in range(3):   # pushed: the streaming window (3948 samples), warm-started after the first
+        f = np.load(tmp_path / "frames" / f"frame_{k:06d}.npz")
+        e = int(f["end_frame"])
+        ends.append(e)
+        want = fresh.meshes(rec[e - w:e, mics].T, rec[e - w:e, list(cfg.audio.reference_channels)].T)
+        np.testing.assert_allclose(f["meshes"], np.stack(want), atol=1e-8)
+    assert all(b > a and (b - a) % hop == 0 for a, b in zip(ends[:-1], ends[1:]))
 
 
 def test_gripper_live_ctrl_c_keeps_the_frames(run, tmp_path):

@@ -1,10 +1,12 @@
 """``poe-live`` for a gripper: one mesh per finger from the N arrays, continuously.
 
 After the start-up background (every finger's six microphones and loopback, 1.0 s, gated to the
-finger's slot for ``slots``), the newest clip window (ending on a loop boundary for ``slots``,
-:meth:`GripperAudio.latest_window`) goes every ``hop_s`` through a streaming
-:class:`~poe.models.gripper.GripperProprioceptor` (``warm_start``: each finger's ShapeStream, or
-one ARAP batch from the previous meshes). Frames are written as ``frame_<k>.npz`` (``meshes`` (N, n, 3) in the finger frames,
+finger's slot for ``slots``), a streaming :class:`~poe.models.gripper.GripperProprioceptor`
+(``warm_start``: each finger's ShapeStream, or one ARAP batch from the previous meshes) gets the
+samples since its last read (:meth:`~poe.models.gripper.GripperProprioceptor.push`: streaming
+features, every FFT frame computed once, a set of meshes every ``hop_s``; of a backlog only the
+newest ``max_backlog`` windows are solved), or for ``slots`` every ``hop_s`` the newest clip window
+ending on a loop boundary (:meth:`GripperAudio.latest_window`, features of the whole window). Frames are written as ``frame_<k>.npz`` (``meshes`` (N, n, 3) in the finger frames,
 ``palm`` (N, n, 3) in the palm frame, ``end_frame``, ``t``), each file whole (written, then renamed),
 so Ctrl-C keeps every frame written. Finger i's model: ``<run>/finger_<i>/models/poe_m`` (a condition
 folder of ``poe-eval --config configs/gripper_table.yaml``).
@@ -35,8 +37,9 @@ class GripperLiveConfig:
     """``poe-live`` for a gripper (``configs/gripper_live.yaml``).
 
     ``max_frames`` (0: no limit) and ``duration_s`` (0: until Ctrl-C) end the run; ``batch``,
-    ``warm_start`` and ``stream_iters`` (``warm_start: mesh`` only; 0: each model's
-    ``poem.stream_max_iters``) go to the GripperProprioceptor.
+    ``warm_start``, ``hop_s`` and ``stream_iters`` (0: each model's ``poem.stream_max_iters``) go to
+    the GripperProprioceptor; ``max_backlog``: windows solved per read when the loop fell behind
+    (the newest; not for ``slots``).
     """
 
     run: Optional[Path] = None
@@ -51,6 +54,7 @@ class GripperLiveConfig:
     batch: bool = True
     warm_start: Literal["rotations", "mesh"] = "rotations"
     stream_iters: int = 0
+    max_backlog: int = 2
 
     def __post_init__(self) -> None:
         check_float("hop_s", self.hop_s)
@@ -58,6 +62,7 @@ class GripperLiveConfig:
         check_int("max_frames", self.max_frames, minimum=0)
         check_int("save_every", self.save_every)
         check_int("stream_iters", self.stream_iters, minimum=0)
+        check_int("max_backlog", self.max_backlog)
         if self.audio.n_fingers != self.gripper.n_fingers:
             raise ValueError(f"audio.channel_maps: expected {self.gripper.n_fingers} microphone maps (one per "
                              f"finger), got {self.audio.n_fingers}")
@@ -107,7 +112,7 @@ def _proprioceptor(cfg: GripperLiveConfig, models, background, refs):
             ref = gate_slot(ref, cfg.audio.clip_samples, i, N, ex.slot_guard)
         props.append(Proprioceptor(m, bg, cfg.audio.sr, background_reference=ref if m.input.needs_reference else None))
     gp = GripperProprioceptor(props, excitation=ex, poses=cfg.gripper.mounting_poses(), stream=True, batch=cfg.batch,
-                              warm_start=cfg.warm_start, stream_iters=cfg.stream_iters or None)
+                              warm_start=cfg.warm_start, stream_iters=cfg.stream_iters or None, hop_s=cfg.hop_s)
     gp.warm_up()
     return gp
 
@@ -143,24 +148,15 @@ def run_gripper_live(cfg: GripperLiveConfig, models=None, *, audio=None,
     out = None if cfg.output is None else Path(cfg.output)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    n_clip = cfg.audio.clip_samples
     with audio:
         background, refs = audio.background()
         gp = _proprioceptor(cfg, models, background, refs)
         logger.info("gripper live: %d fingers, %s excitation, background recorded", N, cfg.audio.excitation.scheme)
+        windows = _slot_windows(cfg, audio, gp) if cfg.audio.excitation.scheme == "slots" else _pushed_windows(cfg, audio, gp)
         t0 = last_report = time.monotonic()
-        last_end = -1
-        while not (cfg.max_frames and stats.frames >= cfg.max_frames) and not (
-                cfg.duration_s and time.monotonic() - t0 >= cfg.duration_s):
-            rec, ref, end = audio.latest_window(n_clip)
-            if end == last_end:
-                time.sleep(min(cfg.hop_s, 0.005))
-                continue
-            last_end = end
-            w0, c0 = time.perf_counter(), time.process_time()
-            meshes = gp.meshes(rec, ref)
-            stats.ms.append(1000 * (time.perf_counter() - w0))
-            stats.cpu_ms.append(1000 * (time.process_time() - c0))
+        for meshes, end, w0, ms, cpu_ms in windows:
+            stats.ms.append(ms)
+            stats.cpu_ms.append(cpu_ms)
             if out is not None and stats.frames % cfg.save_every == 0:
                 _save(out, stats.frames, meshes, gp.poses, end, time.monotonic() - t0)
                 stats.saved += 1
@@ -170,7 +166,49 @@ def run_gripper_live(cfg: GripperLiveConfig, models=None, *, audio=None,
             if time.monotonic() - last_report >= cfg.report_every_s:
                 logger.info("gripper live: %s", stats.summary())
                 last_report = time.monotonic()
-            wait = cfg.hop_s - (time.perf_counter() - w0)
-            if wait > 0:
-                time.sleep(wait)
+            if (cfg.max_frames and stats.frames >= cfg.max_frames) or (
+                    cfg.duration_s and time.monotonic() - t0 >= cfg.duration_s):
+                break
     return stats
+
+
+def _slot_windows(cfg: GripperLiveConfig, audio, gp):
+    """``slots``: every ``hop_s`` the newest clip window ending on a loop boundary, through
+    :meth:`GripperProprioceptor.meshes`; yields ``(meshes, end_frame, t_start, ms, cpu_ms)``."""
+    last_end = -1
+    while True:
+        rec, ref, end = audio.latest_window(cfg.audio.clip_samples)
+        if end == last_end:
+            time.sleep(min(cfg.hop_s, 0.005))
+            continue
+        last_end = end
+        w0, c0 = time.perf_counter(), time.process_time()
+        meshes = gp.meshes(rec, ref)
+        yield meshes, end, w0, 1000 * (time.perf_counter() - w0), 1000 * (time.process_time() - c0)
+        wait = cfg.hop_s - (time.perf_counter() - w0)
+        if wait > 0:
+            time.sleep(wait)
+
+
+def _pushed_windows(cfg: GripperLiveConfig, audio, gp):
+    """Every other scheme: the samples since the last read go into :meth:`GripperProprioceptor.push`
+    (streaming features, a window every ``hop_s``; of a backlog only the newest ``max_backlog``
+    windows are solved); a gap in the samples (the input ring overran) restarts the streams. Yields
+    ``(meshes, end_frame, t_start, ms, cpu_ms)``, the time of a push shared by its windows."""
+    frame0 = frame = audio.frames_received
+    timeout = max(2.0, 10 * cfg.hop_s)
+    while True:
+        rec, ref, end = audio.read_since(frame, timeout_s=timeout, with_reference=True)
+        if end - rec.shape[1] > frame:   # samples lost: start the streams again at the oldest one kept
+            logger.warning("gripper live: %d samples lost; the streams restart", end - rec.shape[1] - frame)
+            gp.reset()
+            frame0 = end - rec.shape[1]
+        frame = end
+        w0, c0 = time.perf_counter(), time.process_time()
+        done = gp.push(rec, ref, newest=cfg.max_backlog)
+        if not done:
+            continue
+        ms, cpu_ms = 1000 * (time.perf_counter() - w0) / len(done), 1000 * (time.process_time() - c0) / len(done)
+        hop = gp.feature_streams[0].hop_samples
+        for k, meshes in enumerate(done):
+            yield meshes, frame0 + gp.latest_end - hop * (len(done) - 1 - k), w0, ms, cpu_ms

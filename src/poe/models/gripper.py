@@ -13,7 +13,9 @@ By default (``batch=True``) the N fingers' stateless ARAP problems are one solve
 one shared solver (:mod:`poe.models.gripper_batch`); every finger's mesh equals its own predictor's
 (:meth:`Proprioceptor.mesh`, bit for bit). ``stream=True`` warm-starts each finger through its own
 :class:`ShapeStream` (the single finger's rotation warm start), or, with ``warm_start="mesh"``, as one
-batch from each finger's previous mesh.
+batch from each finger's previous mesh. A continuous recording goes in block by block through
+:meth:`GripperProprioceptor.push` (streaming features: every FFT frame computed once, a window every
+``hop_s``), the live loop's path; :meth:`~GripperProprioceptor.meshes` takes one whole window.
 """
 
 from __future__ import annotations
@@ -64,18 +66,21 @@ class GripperProprioceptor:
         one rest envelope, else finger by finger). ``False``: finger by finger.
     warm_start : {"rotations", "mesh"}
         Streaming: ``"rotations"`` (default) one :class:`ShapeStream` per finger, the single finger's
-        warm start (previous vertices and extrapolated rotations, ``poem.stream_max_iters``
-        iterations); ``"mesh"`` one ARAP batch of the N fingers, each started from its previous mesh
-        (``initial=previous``; :mod:`poe.arap` carries rotations for single frames only), with
-        ``stream_iters`` iterations. Measured in docs/gripper.md ("Timings").
+        warm start (previous vertices and extrapolated rotations); ``"mesh"`` one ARAP batch of the
+        N fingers, each started from its previous mesh (``initial=previous``; :mod:`poe.arap`
+        carries rotations for single frames only). Measured in docs/gripper.md ("Timings").
     stream_iters : int, optional
-        ``warm_start="mesh"``: iterations of every frame after the first (default: each finger's
+        Streaming: ARAP iterations of every frame after the first (default: each finger's
         ``poem.stream_max_iters``).
+    hop_s : float
+        :meth:`push`: time between windows (default 1/30 s; rounded to whole FFT hops, as
+        :class:`~poe.audio.StreamingFeatureExtractor` does).
     """
 
     def __init__(self, fingers: Sequence[Proprioceptor], channels=None, reference_channels=None, *,
                  excitation: ExcitationConfig | None = None, poses=None, stream: bool = False,
-                 batch: bool = True, warm_start: str = "rotations", stream_iters: int | None = None):
+                 batch: bool = True, warm_start: str = "rotations", stream_iters: int | None = None,
+                 hop_s: float = 1.0 / 30.0):
         fingers = list(fingers)
         if not fingers or not all(isinstance(p, Proprioceptor) for p in fingers):
             raise TypeError("fingers: expected a non-empty sequence of poe.models.Proprioceptor")
@@ -100,8 +105,8 @@ class GripperProprioceptor:
         self.poses = None if poses is None else list(poses)
         if warm_start not in ("rotations", "mesh"):
             raise ValueError(f"warm_start: expected 'rotations' or 'mesh', got {warm_start!r}")
-        if stream_iters is not None and not (stream and warm_start == "mesh"):
-            raise ValueError("stream_iters: only with stream=True and warm_start='mesh'")
+        if stream_iters is not None and not stream:
+            raise ValueError("stream_iters: only with stream=True")
         self.batch, self.warm_start = bool(batch), warm_start
         solver = shared_solver(fingers) if self.batch or (stream and warm_start == "mesh") else None
         mesh_stream = stream and warm_start == "mesh"
@@ -109,8 +114,12 @@ class GripperProprioceptor:
             raise ValueError("warm_start: 'mesh' needs POE-M fingers on one rest envelope (one shared ARAP solver)")
         self.batched = None if solver is None else BatchedMeshes(fingers, solver, stream=mesh_stream,
                                                                  stream_iters=stream_iters)
-        self.streams = [p.stream() for p in fingers] if stream and not mesh_stream else None
+        self.streams = [p.stream(stream_iters) for p in fingers] if stream and not mesh_stream else None
         self._keypoints: FastKeypoints | None = None
+        if not float(hop_s) > 0:
+            raise ValueError(f"hop_s: expected a positive float (seconds between windows), got {hop_s!r}")
+        self.hop_s = float(hop_s)
+        self._feature_streams: list | None = None   # push(): one StreamingFeatureExtractor per finger
 
     @property
     def n_fingers(self) -> int:
@@ -165,8 +174,71 @@ class GripperProprioceptor:
             raise ValueError("poses: the mounting poses are needed for palm-frame meshes")
         return [pose.to_palm(V) for pose, V in zip(self.poses, self.meshes(recording, references))]
 
+    def push(self, block: np.ndarray, references: np.ndarray | None = None, *,
+             newest: int | None = None) -> list[list[np.ndarray]]:
+        """Add the next samples of a continuous recording; one mesh (n, 3) mm per finger for every
+        window it completes (oldest first; empty between hops).
+
+        Each finger's features come from its own :class:`~poe.audio.StreamingFeatureExtractor` (every
+        FFT frame computed once, windows every :attr:`hop_s`), the vector :meth:`features` gives for
+        the same window (without the per-window check for a clip with no usable microphone); the
+        meshes as :meth:`meshes_from_features`. Not for ``slots`` (each window must end on a loop
+        boundary: :meth:`meshes` on such windows). :attr:`latest_end` is where the last window ends.
+
+        Parameters
+        ----------
+        block : (channels, n) int16 or float
+            The next ``n >= 0`` samples of every microphone row of the recording.
+        references : (r, n) int16 or float, optional
+            The loopback rows of the same samples (required for the reference kinds).
+        newest : int, optional
+            Meshes for the newest ``newest`` windows only (a live loop that fell behind); the older
+            windows' features still enter the streams. Default: every window.
+        """
+        if self.excitation.scheme == "slots":
+            raise ValueError("push: the slots scheme gates each window to its loop; call meshes() on windows that "
+                             "end on a loop boundary")
+        if newest is not None and (isinstance(newest, bool) or not isinstance(newest, int) or newest < 1):
+            raise ValueError(f"newest: expected an integer >= 1 or None, got {newest!r}")
+        y = np.asarray(block)
+        if y.ndim != 2:
+            raise ValueError(f"block: expected shape (channels, samples), got {y.shape}")
+        feats = [fs.push(y[self.channels[i]], reference=self._push_reference(i, references))
+                 for i, fs in enumerate(self.feature_streams)]
+        counts = [len(f) for f in feats]
+        if len(set(counts)) != 1:
+            raise ValueError(f"push: the fingers' feature streams emitted {counts} windows; expected the same count "
+                             "(one sample rate, FFT hop and clip length for every finger's features)")
+        first = 0 if newest is None else max(0, counts[0] - newest)
+        return [self.meshes_from_features([f[k] for f in feats]) for k in range(first, counts[0])]
+
+    @property
+    def feature_streams(self) -> list:
+        """:meth:`push`'s :class:`~poe.audio.StreamingFeatureExtractor` of every finger (made on first use)."""
+        if self._feature_streams is None:
+            from ..audio.stream import StreamingFeatureExtractor
+
+            self._feature_streams = [StreamingFeatureExtractor(p.extractor, self.hop_s) for p in self.fingers]
+        return self._feature_streams
+
+    @property
+    def latest_end(self) -> int | None:
+        """:meth:`push`: stream position (samples since the start or :meth:`reset`, exclusive) where
+        the latest window ends (None before the first)."""
+        return None if self._feature_streams is None else self._feature_streams[0].latest_end
+
+    def _push_reference(self, i: int, references):
+        p = self.fingers[i]
+        if not p.needs_reference:
+            return None
+        if references is None:
+            raise ValueError(f"references: finger {i}'s features (kind={p.extractor.config.kind!r}) need the loopback "
+                             "rows of every block")
+        return np.asarray(references)[self.reference_channels[i]]
+
     def reset(self) -> None:
-        """Forget every finger's previous frame (streaming)."""
+        """Forget every finger's previous frame and, for :meth:`push`, its audio (streaming)."""
+        self._feature_streams = None
         for s in self.streams or []:
             s.reset()
         if self.batched is not None:

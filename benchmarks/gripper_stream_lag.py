@@ -1,0 +1,86 @@
+"""How far a warm-started gripper stream trails the converged ARAP answer, per iteration budget.
+
+The accuracy side of ``benchmarks/gripper_proprioceptor.py``'s timings: finger i's key points of
+``--clips`` consecutive clips of a gripper dataset (its POE-M on each whole clip) are joined into
+smooth motion by linear interpolation, ``--steps`` frames per transition (8 frames at 30 Hz: a pose
+change every 0.27 s, fast; 30: slow), and every finger's stream (:meth:`poe.arap.SmoothedARAP.solve`
+with ``warm_start=True``, the ShapeStream path) solves each frame with 2 and 3 iterations, with and
+without the rotations' extrapolation in time. Printed: the mean (and 95th percentile) distance,
+mm, of a streamed mesh's vertices to the 200-iteration solve of the same key points, after the first
+transition; and how far the converged mesh moves per frame.
+
+    python benchmarks/gripper_stream_lag.py --runs runs/gripper_table/independent_all_drives_transfer \
+        --data runs/gripper_table/data/crosstalk_independent [--steps 8 30] [--clips 12]
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+
+def smooth_sequence(keypoints: list, steps: int) -> list:
+    """Frames ``[(7, 3) per finger]`` interpolated linearly between consecutive clips' key points."""
+    out = []
+    for a, b in zip(keypoints[:-1], keypoints[1:]):
+        for t in range(steps):
+            w = t / steps
+            out.append([(1 - w) * x + w * y for x, y in zip(a, b)])
+    return out
+
+
+def lag(fingers, seq, converged, iters: int, extrapolate: bool, skip: int) -> list[float]:
+    """Mean vertex distance (mm) of each streamed mesh (after ``skip`` frames) to the converged one."""
+    solvers = [p.model.mesher.solver.fork() for p in fingers]
+    for s in solvers:
+        s.reset()
+    d = []
+    for t, kk in enumerate(seq):
+        for i, (p, k) in enumerate(zip(fingers, kk)):
+            m, sol = p.model.mesher, solvers[i]
+            h = m.handle_positions(np.asarray(k, np.float64))
+            if t == 0:   # the first frame: the stateless solve (nearest anchor)
+                V = sol.solve(h, max_iters=m.max_iters, tol=m.tol, initial=m.anchor_meshes()[m.nearest_anchor(k)]).vertices
+            else:
+                if not extrapolate:
+                    sol._prev_q = None   # no linear extrapolation of the rotations: the previous ones
+                V = sol.solve(h, max_iters=iters, tol=m.tol, warm_start=True).vertices
+            if t > skip:
+                d.append(float(np.linalg.norm(V - converged[t][i], axis=1).mean()))
+    return d
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", required=True)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--scheme", default="independent")
+    ap.add_argument("--steps", type=int, nargs="+", default=[8, 30])
+    ap.add_argument("--clips", type=int, default=12)
+    args = ap.parse_args()
+    from poe.audio.excitation import ExcitationConfig
+    from poe.data.gripper import GripperDataset
+    from poe.models.gripper import GripperProprioceptor
+    from poe.models.proprioceptor import Proprioceptor
+
+    with GripperDataset(Path(args.data)) as g:
+        fingers = [Proprioceptor.from_run(Path(args.runs) / f"finger_{i}" / "models" / "poe_m") for i in range(g.n_fingers)]
+        gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme=args.scheme))
+        K = [gp.keypoints(gp.features(g.audio(k), g.reference(k))) for k in range(min(args.clips, len(g)))]
+    for steps in args.steps:
+        seq = smooth_sequence(K, steps)
+        conv = [[p.model.mesher.mesh(k, max_iters=200) for p, k in zip(fingers, kk)] for kk in seq]
+        move = np.mean([np.linalg.norm(a - b, axis=1).mean() for t in range(1, len(seq)) for a, b in zip(conv[t], conv[t - 1])])
+        print(f"{steps} frames per transition ({len(seq)} frames, {len(fingers)} fingers): converged mesh moves "
+              f"{move:.3f} mm per frame")
+        for iters in (2, 3):
+            for ext in (True, False):
+                d = lag(fingers, seq, conv, iters, ext, skip=steps)
+                print(f"  {iters} iterations, extrapolated rotations {str(ext):5s}: {np.mean(d):.3f} mm to converged "
+                      f"(95th percentile {np.percentile(d, 95):.3f})")
+
+
+if __name__ == "__main__":
+    main()
