@@ -25,5 +25,6 @@ gripper_table:
     - {label: independent all-drives transfer, crosstalk: true, scheme: independent, kind: transfer, references: all}
     - {label: bands transfer, crosstalk: true, scheme: bands, kind: transfer}
     - {label: slots transfer, crosstalk: true, scheme: slots, kind: transfer}
+    - {label: alone mls transfer, crosstalk: false, scheme: mls, kind: transfer}   # the MLS rows' baseline
     - {label: mls transfer, crosstalk: true, scheme: mls, kind: transfer}
     - {label: mls all-drives transfer, crosstalk: true, scheme: mls, kind: transfer, references: all}

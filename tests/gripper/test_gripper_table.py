@@ -369,3 +369,18 @@ def test_condition_validation_quotes_what_is_expected():
     with pytest.raises(ValueError, match=r"references: 'all' with scheme 'slots'"):
         GripperCondition("x", scheme="slots", references="all")
     assert GripperCondition("x", references="all").references == "all"
+
+
+def test_baseline_condition_prefers_the_same_scheme():
+    """A condition's baseline: the first cross-talk-free condition of its kind and scheme, else the
+    first of its kind, else None (oracle: the hand-picked labels)."""
+    from poe.experiments.gripper_table import GripperCondition, baseline_condition, default_conditions
+
+    conds = default_conditions()
+    by = {c.label: c for c in conds}
+    want = {"naive transfer": "alone transfer", "independent transfer": "alone transfer",
+            "mls transfer": "alone mls transfer", "mls all-drives transfer": "alone mls transfer",
+            "bands transfer": "alone transfer", "naive power": "alone power", "alone mls transfer": "alone mls transfer"}
+    for label, base in want.items():
+        assert baseline_condition(conds, by[label]).label == base, label
+    assert baseline_condition(conds[2:], GripperCondition("x", True, "same", "power")) is None

@@ -6,8 +6,8 @@ the scheme's separation (transfer features against the finger's own loopback, or
 speaker's with ``references: all``; its band; its slot).
 Each finger of each condition is a Table I on that finger's file (:func:`poe.experiments.table1.run_table1`)
 with POE-M (and Position-KNN, which ignores the audio, once); the same test samples throughout, so
-every condition is compared with the single-finger baseline of the same feature kind by a paired
-bootstrap of the mean. docs/gripper.md.
+every condition is compared with the single-finger baseline of the same feature kind (and scheme,
+when the table has one: :func:`baseline_condition`) by a paired bootstrap of the mean. docs/gripper.md.
 """
 
 from __future__ import annotations
@@ -70,6 +70,7 @@ def default_conditions() -> list[GripperCondition]:
             GripperCondition("independent all-drives transfer", True, "independent", "transfer", "all"),
             GripperCondition("bands transfer", True, "bands", "transfer"),
             GripperCondition("slots transfer", True, "slots", "transfer"),
+            GripperCondition("alone mls transfer", False, "mls", "transfer"),
             GripperCondition("mls transfer", True, "mls", "transfer"),
             GripperCondition("mls all-drives transfer", True, "mls", "transfer", "all")]
 
@@ -84,6 +85,7 @@ class GripperTableConfig:
     data_dir : where the simulated gripper dataset is cached (by config hash)
     poem_config, knn_config : the row configs (features.kind and the separation are overridden per condition)
     conditions : the columns; the baseline of a condition is the first cross-talk-free one of its kind
+        and scheme, else of its kind (:func:`baseline_condition`)
     train_overrides, n_points, bootstrap_resamples : as in ``table1``
     figure : draw the finger meshes on a grasped object next to the ground truth
     """
@@ -143,8 +145,12 @@ def _condition_data(base: Path, cond: GripperCondition, sim_cfg, out: Path) -> l
     return [d / (f"separated_{i}.h5" if cond.scheme == "slots" else finger_file(i)) for i in range(N)]
 
 
-def _baseline(conds: list[GripperCondition], cond: GripperCondition) -> GripperCondition | None:
-    return next((c for c in conds if not c.crosstalk and c.kind == cond.kind), None)
+def baseline_condition(conds: list[GripperCondition], cond: GripperCondition) -> GripperCondition | None:
+    """The single-finger (cross-talk-free) condition ``cond`` is compared with: the first of its kind
+    and scheme when there is one (e.g. ``alone mls transfer`` for the MLS rows: the same sequence
+    without the neighbours), else the first of its kind; None for none."""
+    alone = [c for c in conds if not c.crosstalk and c.kind == cond.kind]
+    return next((c for c in alone if c.scheme == cond.scheme), alone[0] if alone else None)
 
 
 def run_gripper_table(cfg, out_dir: Path, *, progress: bool = True) -> dict:
@@ -199,7 +205,7 @@ def _intervals(rows, per_sample, gt, seed) -> None:
         key = (r["method"] if r["method"] == "Position-KNN" else f"POE-M {r['condition']}", r["finger"])
         x = per_sample[key]
         r["ci95"] = paired_bootstrap(x, np.zeros_like(x), n_resamples=gt.bootstrap_resamples, seed=seed).ci95
-        base = _baseline(gt.conditions, conds[r["condition"]]) if r["condition"] in conds else None
+        base = baseline_condition(gt.conditions, conds[r["condition"]]) if r["condition"] in conds else None
         if base is None or base.label == r["condition"]:
             continue
         y = per_sample[(f"POE-M {base.label}", r["finger"])]
