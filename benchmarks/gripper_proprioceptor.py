@@ -25,7 +25,8 @@ finger's loopback), in the same frame-by-frame rotation, and its CPU ratio to ``
 ``push`` / ``push_2iters`` (the live loop's path): the frames' clips joined into one continuous
 recording, pushed in blocks of one hop (1/30 s) through :meth:`GripperProprioceptor.push`
 (streaming features: each FFT frame computed once; each finger's ShapeStream, its
-``poem.stream_max_iters`` / 2 iterations): CPU ms per window, ``push_features_cpu_ms`` the feature
+``poem.stream_max_iters`` / 2 iterations; ``push_2iters_damped`` with ``extrapolation="damped"``,
+the same cost): CPU ms per window, ``push_features_cpu_ms`` the feature
 part of ``push``; ``window``: the same windows each given whole to :meth:`~GripperProprioceptor.meshes`
 (the live loop before ``push``), and ``push_over_window``. ``reference_open3d_cpu_ms``: Open3D's smoothed ARAP on the same envelope and
 handles, 3 iterations for each of the fingers, timed in the same rotation (a reference for the
@@ -157,7 +158,9 @@ def measure_push(fingers, clips, ex) -> dict:
     rec = np.concatenate([c for c, _ in clips], axis=1)
     ref = np.concatenate([r for _, r in clips], axis=1)
     gps = {"push": GripperProprioceptor(fingers, excitation=ex, stream=True),
-           "push_2iters": GripperProprioceptor(fingers, excitation=ex, stream=True, stream_iters=2)}
+           "push_2iters": GripperProprioceptor(fingers, excitation=ex, stream=True, stream_iters=2),
+           "push_2iters_damped": GripperProprioceptor(fingers, excitation=ex, stream=True, stream_iters=2,
+                                                      extrapolation="damped")}
     main = gps["push"]
     hop, first = main.feature_streams[0].hop_samples, main.feature_streams[0].window_samples
     for gp in gps.values():

@@ -4,13 +4,13 @@ The accuracy side of ``benchmarks/gripper_proprioceptor.py``'s timings: finger i
 ``--clips`` consecutive clips of a gripper dataset (its POE-M on each whole clip) are joined into
 smooth motion by linear interpolation, ``--steps`` frames per transition (8 frames at 30 Hz: a pose
 change every 0.27 s, fast; 30: slow), and every finger's stream (:meth:`poe.arap.SmoothedARAP.solve`
-with ``warm_start=True``, the ShapeStream path) solves each frame with 2 and 3 iterations, with and
-without the rotations' extrapolation in time. Printed: the mean (and 95th percentile) distance,
+with ``warm_start=True``, the ShapeStream path) solves each frame with 2 and 3 iterations and each
+``extrapolation`` of the rotations in time (:mod:`poe.arap.warm_start`: linear, damped, none). Printed: the mean (and 95th percentile) distance,
 mm, of a streamed mesh's vertices to the 200-iteration solve of the same key points, after the first
 transition; and how far the converged mesh moves per frame.
 
     python benchmarks/gripper_stream_lag.py --runs runs/gripper_table/independent_all_drives_transfer \
-        --data runs/gripper_table/data/crosstalk_independent [--steps 8 30] [--clips 12]
+        --data runs/gripper_table/data/crosstalk_independent [--steps 1 8 30] [--clips 12]
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ def smooth_sequence(keypoints: list, steps: int) -> list:
     return out
 
 
-def lag(fingers, seq, converged, iters: int, extrapolate: bool, skip: int) -> list[float]:
+def lag(fingers, seq, converged, iters: int, extrapolation: str, skip: int) -> list[float]:
     """Mean vertex distance (mm) of each streamed mesh (after ``skip`` frames) to the converged one."""
     solvers = [p.model.mesher.solver.fork() for p in fingers]
     for s in solvers:
@@ -44,9 +44,7 @@ def lag(fingers, seq, converged, iters: int, extrapolate: bool, skip: int) -> li
             if t == 0:   # the first frame: the stateless solve (nearest anchor)
                 V = sol.solve(h, max_iters=m.max_iters, tol=m.tol, initial=m.anchor_meshes()[m.nearest_anchor(k)]).vertices
             else:
-                if not extrapolate:
-                    sol._prev_q = None   # no linear extrapolation of the rotations: the previous ones
-                V = sol.solve(h, max_iters=iters, tol=m.tol, warm_start=True).vertices
+                V = sol.solve(h, max_iters=iters, tol=m.tol, warm_start=True, extrapolation=extrapolation).vertices
             if t > skip:
                 d.append(float(np.linalg.norm(V - converged[t][i], axis=1).mean()))
     return d
@@ -76,9 +74,9 @@ def main() -> None:
         print(f"{steps} frames per transition ({len(seq)} frames, {len(fingers)} fingers): converged mesh moves "
               f"{move:.3f} mm per frame")
         for iters in (2, 3):
-            for ext in (True, False):
+            for ext in ("linear", "damped", "none"):
                 d = lag(fingers, seq, conv, iters, ext, skip=steps)
-                print(f"  {iters} iterations, extrapolated rotations {str(ext):5s}: {np.mean(d):.3f} mm to converged "
+                print(f"  {iters} iterations, extrapolation {ext:6s}: {np.mean(d):.3f} mm to converged "
                       f"(95th percentile {np.percentile(d, 95):.3f})")
 
 

@@ -330,3 +330,49 @@ def test_blas_runs_on_one_thread_inside_a_solve_and_gets_its_threads_back(icosph
         assert blas_threads() == before
     assert before and all(t == 2 for t in before)
     assert seen and all(t == 1 for s in seen for t in s) and all(t == 1 for t in inside)
+
+
+def test_extrapolation_weight_against_hand_cases():
+    """``a`` of poe.arap.warm_start: 1 for linear, 0 for none; damped: the handles' new step
+    projected on their previous one, clipped to [0, 1] (oracle: hand-computed steps)."""
+    from poe.arap.warm_start import extrapolation_weight
+
+    prev, last = np.zeros((3, 2)), np.ones((3, 2))
+    for new, a in [(2 * np.ones((3, 2)), 1.0), (1.5 * np.ones((3, 2)), 0.5), (np.ones((3, 2)), 0.0),
+                   (np.zeros((3, 2)), 0.0), (3 * np.ones((3, 2)), 1.0)]:
+        assert extrapolation_weight("damped", new, last, prev) == pytest.approx(a, abs=1e-15)
+    side = last + np.array([[1.0, -1.0], [0.0, 0.0], [0.0, 0.0]])   # a step orthogonal to the last one
+    assert extrapolation_weight("damped", side, last, prev) == pytest.approx(0.0, abs=1e-15)
+    assert extrapolation_weight("damped", last, last, last) == 0.0   # no previous step
+    assert extrapolation_weight("linear", side, last, prev) == 1.0
+    assert extrapolation_weight("none", 2 * last, last, prev) == 0.0
+
+
+def test_damped_extrapolation_starts_a_held_frame_from_the_last_rotations(icosphere, bend):
+    """A tip moving at constant speed, then held. On the moving frames damped is linear (a = 1 to
+    rounding); from the same stream state (copies of one solver) the held frame's damped start is
+    none's (a = 0: the same bits) while linear extrapolates past it, and with three iterations the
+    damped frame is closer to the converged answer."""
+    import copy
+
+    V, F = icosphere
+    ids, targets = bend(V)
+    tip = slice(len(ids) // 2, None)
+    frames = []
+    for k in range(4):
+        t = targets.copy()
+        t[tip] += [0.05 * k, 0.0, 0.0]
+        frames.append(t)
+    streams = {m: SmoothedARAP(V, F, ids, lam=5e-4) for m in ("linear", "damped", "none")}
+    moving = {m: [s.solve(t, max_iters=3 if k else 200, warm_start=True, extrapolation=m).vertices
+                  for k, t in enumerate(frames)] for m, s in streams.items()}
+    assert np.abs(moving["damped"][3] - moving["linear"][3]).max() < 1e-9
+    assert np.abs(moving["damped"][3] - moving["none"][3]).max() > 1e-6
+    held = {m: copy.copy(streams["damped"]).solve(frames[-1], max_iters=3, warm_start=True, extrapolation=m).vertices
+            for m in ("linear", "damped", "none")}
+    assert np.array_equal(held["damped"], held["none"])
+    assert np.abs(held["damped"] - held["linear"]).max() > 1e-6
+    ref = SmoothedARAP(V, F, ids, lam=5e-4).solve(frames[-1], max_iters=3000, tol=1e-12).vertices
+    assert np.abs(held["damped"] - ref).mean() < np.abs(held["linear"] - ref).mean()
+    with pytest.raises(ValueError, match=r"extrapolation: expected one of \['linear', 'damped', 'none'\], got 'cubic'"):
+        SmoothedARAP(V, F, ids).solve(targets, warm_start=True, extrapolation="cubic")

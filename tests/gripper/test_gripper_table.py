@@ -252,7 +252,8 @@ def test_poe_live_gripper_replay(run, tmp_path):
         bg = gate_slot(rec[16000:32000, list(cfg.audio.channel_maps[i])].T, 4000, i, 2, ex.slot_guard)
         ref = gate_slot(rec[16000:32000, [cfg.audio.reference_channels[i]]].T, 4000, i, 2, ex.slot_guard)
         props.append(Proprioceptor(m, bg, 16000, background_reference=ref))
-    gp = GripperProprioceptor(props, excitation=ex, stream=True)
+    gp = GripperProprioceptor(props, excitation=ex, stream=True, extrapolation=cfg.extrapolation)
+    assert cfg.extrapolation == "damped"   # the shipped config's
     for f in frames:
         e = int(f["end_frame"])
         assert e % 16000 == 0 and f["meshes"].shape == (2, len(props[0].model.mesher.rest_vertices), 3)
@@ -297,7 +298,7 @@ def test_poe_live_gripper_replay_with_every_drive(run, tmp_path, monkeypatch):
     cfg = load_config(GripperLiveConfig, REPO / "configs/gripper_live.yaml", over)
     rec = live.gripper_replay_recording(data, cfg.audio)
     mics = [c for m in cfg.audio.channel_maps for c in m]
-    fresh = GripperProprioceptor(gp.fingers, stream=True)   # fed the windows the loop solved, in order
+    fresh = GripperProprioceptor(gp.fingers, stream=True, extrapolation=cfg.extrapolation)   # the windows solved, in order
     w, hop, ends = gp.feature_streams[0].window_samples, gp.feature_streams[0].hop_samples, []
     for k in range(3):   # pushed: the streaming window (3948 samples), warm-started after the first
         f = np.load(tmp_path / "frames" / f"frame_{k:06d}.npz")

@@ -52,6 +52,30 @@ def test_stream_reset_restores_the_cold_result(prop):
     np.testing.assert_array_equal(stream.mesh(clips[0]), cold)
 
 
+def test_stream_extrapolation_reaches_the_solver(prop):
+    """ShapeStream(extrapolation=...) is the solver's warm start with that extrapolation (oracle: a
+    fork of the model's solver driven by hand with the same key points); damped differs from linear."""
+    ds, model, p = prop
+    clips = [ds.audio(int(i)) for i in ds.split["test"][:5]]
+    kps = [model.predict_keypoints(p.features(c)[None])[0] for c in clips]
+    out = {}
+    for mode in ("linear", "damped"):
+        stream = p.stream(extrapolation=mode)
+        got = [stream.shape_from_keypoints(k) for k in kps]
+        solver = model.mesher.solver.fork()
+        m = model.mesher
+        first = m.anchor_meshes()[m.nearest_anchor(kps[0])] if model.start_mode() == "anchor" and m.anchors is not None else None
+        want = [solver.solve(m.handle_positions(kps[0]), max_iters=m.max_iters, tol=m.tol, initial=first).vertices]
+        want += [solver.solve(m.handle_positions(k), max_iters=model.config.poem.stream_max_iters, tol=m.tol,
+                              warm_start=True, extrapolation=mode).vertices for k in kps[1:]]
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+        out[mode] = got
+    assert np.abs(out["damped"][-1] - out["linear"][-1]).max() > 1e-9
+    with pytest.raises(ValueError, match=r"extrapolation: expected one of \['linear', 'damped', 'none'\], got 'x'"):
+        p.stream(extrapolation="x")
+
+
 def test_stream_on_a_still_finger_converges_to_the_stateless_result(prop):
     ds, model, p = prop
     clip = ds.audio(int(ds.split["test"][2]))

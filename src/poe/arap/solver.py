@@ -51,7 +51,7 @@ from .kernels import IterationKernels, edge_energy, frame_dot
 from .linalg import factorize, one_blas_thread
 from .mesh import connected_parts, edge_graph, mesh_edges, prepare_mesh, validate_handles, validate_positions
 from .operators import ARAPOperators, sparse_times_dense
-from .polar import quaternions_to_rotations
+from .warm_start import check_extrapolation, extrapolation_weight, warm_rotations
 from .weights import cotangent_laplacian, cotangent_weights
 
 logger = logging.getLogger(__name__)
@@ -180,7 +180,7 @@ class SmoothedARAP:
         self._setup_operators(V, edges, w, constrained, factorization, _background_factorization)
         # previous solution: the buffer X (positions, rotations; new vertex order), quaternions (4, n)
         self._last: tuple[np.ndarray, np.ndarray] | None = None
-        self._prev_q: np.ndarray | None = None
+        self._prev_q = self._prev_handles = None  # the frame before: quaternions (4, n), handles (3, k)
         logger.debug("SmoothedARAP: n=%d, handles=%d, edges=%d, lam=%g, area=%g", n, len(h), len(edges), lam, self.area)
 
     def _unconstrained(self, edges, w, h) -> np.ndarray:
@@ -278,7 +278,8 @@ class SmoothedARAP:
         return edge_energy(P, R, self.rest, self.edges, self.weights, self.lam * self.area, kind, self.valence)
 
     def solve(self, handle_positions, *, max_iters: int = 50, tol: float = 1e-6, initial=None,
-              warm_start: bool = False, anderson: int = 5, callback=None) -> ARAPResult:
+              warm_start: bool = False, anderson: int = 5, callback=None,
+              extrapolation: str = "linear") -> ARAPResult:
         """Deform so that the handles reach ``handle_positions`` (one frame or a batch).
 
         Parameters
@@ -297,8 +298,8 @@ class SmoothedARAP:
             Start positions (default scheme only); the handles are replaced by their targets.
         warm_start : bool
             Opt-in streaming (single frames only): without ``initial``, start from the rotations
-            of this solver's previous solution when there is one (from their linear extrapolation
-            in time after two warm solutions: successive frames of a stream), else from the rest
+            of this solver's previous solution when there is one (extrapolated in time after two
+            warm solutions, ``extrapolation``: successive frames of a stream), else from the rest
             pose. Default False: every call starts from the rest pose (or ``initial``), so the
             answer does not depend on earlier calls. :meth:`reset` forgets the previous solutions.
         anderson : int
@@ -309,6 +310,8 @@ class SmoothedARAP:
             Default scheme, single frames only: ``callback(iteration, vertices, energy)`` after
             every iteration (``iteration`` from 1; ``vertices`` (n, 3) is the current iterate, do
             not modify it), e.g. to record the error per iteration.
+        extrapolation : {"linear", "damped", "none"}
+            ``warm_start``: how the rotations are extrapolated in time (:mod:`poe.arap.warm_start`).
 
         Returns
         -------
@@ -317,6 +320,7 @@ class SmoothedARAP:
         """
         T, B, batched = pack_targets(handle_positions, len(self.handle_ids), self._pinned_rest)
         max_iters, tol, anderson = check_solve_args(max_iters, tol, anderson, callback)
+        extrapolation = check_extrapolation(extrapolation)
         if batched and warm_start:
             raise ValueError("warm_start: not available for a batch (each frame starts from the rest pose or initial)")
         if batched and callback is not None:
@@ -331,7 +335,7 @@ class SmoothedARAP:
                                 initial=None if P0 is None else P0[i:i + chunk]) for i in range(0, B, chunk)]
             return concatenate(parts)
         with one_blas_thread:  # SuperLU's multi-column kernels: threads slow them down (linalg)
-            return self._solve(T, B, batched, initial, warm_start, max_iters, tol, anderson, callback)
+            return self._solve(T, B, batched, initial, warm_start, max_iters, tol, anderson, callback, extrapolation)
 
     def _solve_frames(self, hp, initial, max_iters, tol, anderson) -> ARAPResult:
         """A batch ``hp (B, k, 3)`` of large frames, one by one on the single-frame path; the
@@ -339,15 +343,16 @@ class SmoothedARAP:
         B = len(hp)
         if initial is not None and np.shape(initial) != (B, self.n, 3):
             raise ValueError(f"initial: expected shape ({B}, {self.n}, 3), got {np.shape(initial)}")
-        saved = self._last, self._prev_q
+        saved = self._last, self._prev_q, self._prev_handles
         try:
             parts = [self.solve(hp[b], max_iters=max_iters, tol=tol, anderson=anderson,
                                 initial=None if initial is None else np.asarray(initial)[b]) for b in range(B)]
         finally:
-            self._last, self._prev_q = saved
+            self._last, self._prev_q, self._prev_handles = saved
         return stack_frames(parts)
 
-    def _solve(self, T, B, batched, initial, warm_start, max_iters, tol, anderson, callback) -> ARAPResult:
+    def _solve(self, T, B, batched, initial, warm_start, max_iters, tol, anderson, callback,
+               extrapolation="linear") -> ARAPResult:
         ops, kern = self.operators, self._kernels
         LPh = sparse_times_dense(self.L_fh, T)  # (n_free, 3B)
         chh = frame_dot(T, sparse_times_dense(self.L_hh, T))
@@ -363,29 +368,25 @@ class SmoothedARAP:
             X, energies, converged, rejected, _ = solve_default(kern, X, None, LPh, chh, max_iters, tol, anderson)
             return unpack_result(X, ops, energies, converged, rejected, True, self.unconstrained_ids)
         # one frame: on the transposed buffer, which is also what a stream keeps between frames
-        XT, q0 = self._start_single(T, initial, warm_start)
+        XT, q0 = self._start_single(T, initial, warm_start, extrapolation)
         XT, energies, converged, rejected, q_final = solve_single(kern, XT, q0, np.ascontiguousarray(LPh.T),
                                                                   float(chh[0]), max_iters, tol, anderson, callback)
         streaming = self._last is not None and initial is None and warm_start
-        self._prev_q = self._last[1] if streaming else None
+        self._prev_q, self._prev_handles = (self._last[1], self._last[0][:, ops.nf:self.n].copy()) if streaming else (None, None)
         self._last = (XT, q_final)
         return unpack_single(XT, ops, energies, converged, rejected, self.unconstrained_ids)
 
-    def _start_single(self, T, initial, warm_start):
+    def _start_single(self, T, initial, warm_start, extrapolation="linear"):
         """Start of a single-frame solve as the transposed buffer ``XT (3, 4n)``, and the start
-        rotations' quaternions when known (warm start)."""
+        rotations' quaternions when known (warm start; :mod:`poe.arap.warm_start`)."""
         if initial is not None or not warm_start or self._last is None:
             return np.ascontiguousarray(self._start(self.operators.new_buffer(1), T, initial, False).T), None
         n, nf = self.n, self.operators.nf
         XT = self._last[0].copy()
         q0 = self._last[1]
-        if self._prev_q is not None:  # streaming: extrapolate the rotations linearly in time
-            q_prev = self._prev_q * np.where(np.einsum("an,an->n", self._prev_q, q0) < 0, -1.0, 1.0)
-            q_ext = 2.0 * q0 - q_prev
-            norm = np.sqrt(np.einsum("an,an->n", q_ext, q_ext))
-            if np.all(norm > 0.5):
-                q0 = q_ext / norm
-                quaternions_to_rotations(q0, out=XT[:, n:].reshape(3, 3, n))
+        if self._prev_q is not None:  # streaming: extrapolate the rotations in time
+            a = extrapolation_weight(extrapolation, T.T, XT[:, nf:n], self._prev_handles)
+            q0 = warm_rotations(XT, q0, self._prev_q, a, n)
         XT[:, nf:n] = T.T
         return XT, q0
 
@@ -411,7 +412,7 @@ class SmoothedARAP:
     def reset(self) -> None:
         """Forget the previous solutions (the next ``warm_start=True`` solve starts from the rest pose)."""
         self._last = None
-        self._prev_q = None
+        self._prev_q = self._prev_handles = None
 
 def deform(vertices, faces, handle_ids, handle_positions, *, lam: float = 5e-4, max_iters: int = 50,
            tol: float = 1e-6, compat: str | None = None, rotation_weights: str = "valence",

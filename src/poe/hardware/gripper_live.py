@@ -37,8 +37,8 @@ class GripperLiveConfig:
     """``poe-live`` for a gripper (``configs/gripper_live.yaml``).
 
     ``max_frames`` (0: no limit) and ``duration_s`` (0: until Ctrl-C) end the run; ``batch``,
-    ``warm_start``, ``hop_s`` and ``stream_iters`` (0: each model's ``poem.stream_max_iters``) go to
-    the GripperProprioceptor; ``max_backlog``: windows solved per read when the loop fell behind
+    ``warm_start``, ``hop_s``, ``stream_iters`` (0: each model's ``poem.stream_max_iters``) and
+    ``extrapolation`` go to the GripperProprioceptor; ``max_backlog``: windows solved per read when the loop fell behind
     (the newest; not for ``slots``).
     """
 
@@ -54,6 +54,7 @@ class GripperLiveConfig:
     batch: bool = True
     warm_start: Literal["rotations", "mesh"] = "rotations"
     stream_iters: int = 0
+    extrapolation: Literal["linear", "damped", "none"] = "linear"
     max_backlog: int = 2
 
     def __post_init__(self) -> None:
@@ -112,7 +113,8 @@ def _proprioceptor(cfg: GripperLiveConfig, models, background, refs):
             ref = gate_slot(ref, cfg.audio.clip_samples, i, N, ex.slot_guard)
         props.append(Proprioceptor(m, bg, cfg.audio.sr, background_reference=ref if m.input.needs_reference else None))
     gp = GripperProprioceptor(props, excitation=ex, poses=cfg.gripper.mounting_poses(), stream=True, batch=cfg.batch,
-                              warm_start=cfg.warm_start, stream_iters=cfg.stream_iters or None, hop_s=cfg.hop_s)
+                              warm_start=cfg.warm_start, stream_iters=cfg.stream_iters or None,
+                              extrapolation=cfg.extrapolation, hop_s=cfg.hop_s)
     gp.warm_up()
     return gp
 

@@ -72,6 +72,9 @@ class GripperProprioceptor:
     stream_iters : int, optional
         Streaming: ARAP iterations of every frame after the first (default: each finger's
         ``poem.stream_max_iters``).
+    extrapolation : {"linear", "damped", "none"}
+        Streaming with ``warm_start="rotations"``: each ShapeStream's extrapolation of the rotations
+        in time (:mod:`poe.arap.warm_start`).
     hop_s : float
         :meth:`push`: time between windows (default 1/30 s; rounded to whole FFT hops, as
         :class:`~poe.audio.StreamingFeatureExtractor` does).
@@ -80,7 +83,7 @@ class GripperProprioceptor:
     def __init__(self, fingers: Sequence[Proprioceptor], channels=None, reference_channels=None, *,
                  excitation: ExcitationConfig | None = None, poses=None, stream: bool = False,
                  batch: bool = True, warm_start: str = "rotations", stream_iters: int | None = None,
-                 hop_s: float = 1.0 / 30.0):
+                 extrapolation: str = "linear", hop_s: float = 1.0 / 30.0):
         fingers = list(fingers)
         if not fingers or not all(isinstance(p, Proprioceptor) for p in fingers):
             raise TypeError("fingers: expected a non-empty sequence of poe.models.Proprioceptor")
@@ -114,7 +117,8 @@ class GripperProprioceptor:
             raise ValueError("warm_start: 'mesh' needs POE-M fingers on one rest envelope (one shared ARAP solver)")
         self.batched = None if solver is None else BatchedMeshes(fingers, solver, stream=mesh_stream,
                                                                  stream_iters=stream_iters)
-        self.streams = [p.stream(stream_iters) for p in fingers] if stream and not mesh_stream else None
+        self.streams = ([p.stream(stream_iters, extrapolation) for p in fingers] if stream and not mesh_stream
+                        else None)
         self._keypoints: FastKeypoints | None = None
         if not float(hop_s) > 0:
             raise ValueError(f"hop_s: expected a positive float (seconds between windows), got {hop_s!r}")

@@ -230,10 +230,11 @@ class Proprioceptor:
         """
         return self.health_monitor.check(clip)
 
-    def stream(self, stream_max_iters: int | None = None) -> "ShapeStream":
+    def stream(self, stream_max_iters: int | None = None, extrapolation: str = "linear") -> "ShapeStream":
         """A new :class:`ShapeStream` (warm-started frames) on this predictor; ``stream_max_iters``
-        replaces the model's ``poem.stream_max_iters`` for its warm-started frames (None: keep it)."""
-        return ShapeStream(self, stream_max_iters=stream_max_iters)
+        replaces the model's ``poem.stream_max_iters`` for its warm-started frames (None: keep it);
+        ``extrapolation``: of the rotations in time (:mod:`poe.arap.warm_start`)."""
+        return ShapeStream(self, stream_max_iters=stream_max_iters, extrapolation=extrapolation)
 
     def _require_mesh(self) -> None:
         if not self.predicts_meshes:
@@ -264,12 +265,19 @@ class ShapeStream:
         The stream's solver (POE-M), holding the previous solution.
     stream_max_iters : int or None
         ARAP iterations of a warm-started frame; None: the model's ``poem.stream_max_iters``.
+    extrapolation : {"linear", "damped", "none"}
+        How a warm-started frame extrapolates the rotations in time (:mod:`poe.arap.warm_start`;
+        ``"damped"`` measured closer to the converged mesh on a gripper's key points, docs/gripper.md).
     cpu_s : dict
         CPU time (``time.thread_time``, s) spent since the start in ``"keypoints"`` (features -> key
         points, POE-M; the whole model otherwise) and ``"arap"`` (key points -> mesh).
     """
 
-    def __init__(self, proprioceptor: Proprioceptor, *, stream_max_iters: int | None = None):
+    def __init__(self, proprioceptor: Proprioceptor, *, stream_max_iters: int | None = None,
+                 extrapolation: str = "linear"):
+        from ..arap.warm_start import check_extrapolation
+
+        self.extrapolation = check_extrapolation(extrapolation)
         if stream_max_iters is not None and (isinstance(stream_max_iters, bool) or not isinstance(stream_max_iters, int)):
             raise TypeError(f"stream_max_iters: expected an int or None, got {type(stream_max_iters).__name__}")
         if stream_max_iters is not None and stream_max_iters < 1:
@@ -348,7 +356,8 @@ class ShapeStream:
                                     warm_start=False)
         else:
             iters = poem.stream_max_iters if self.stream_max_iters is None else self.stream_max_iters
-            res = self.solver.solve(handles, max_iters=iters, tol=mesher.tol, warm_start=True)
+            res = self.solver.solve(handles, max_iters=iters, tol=mesher.tol, warm_start=True,
+                                    extrapolation=self.extrapolation)
         self.previous = res.vertices
         self.cpu_s["arap"] += time.thread_time() - c0
         return res.vertices
