@@ -372,7 +372,9 @@ class SmoothedARAP:
         XT, energies, converged, rejected, q_final = solve_single(kern, XT, q0, np.ascontiguousarray(LPh.T),
                                                                   float(chh[0]), max_iters, tol, anderson, callback)
         streaming = self._last is not None and initial is None and warm_start
-        self._prev_q, self._prev_handles = (self._last[1], self._last[0][:, ops.nf:self.n].copy()) if streaming else (None, None)
+        self._prev_q, self._prev_handles = None, None
+        if streaming:  # the frame before this one: its quaternions and handle targets
+            self._prev_q, self._prev_handles = self._last[1], self._last[0][:, ops.nf:self.n].copy()
         self._last = (XT, q_final)
         return unpack_single(XT, ops, energies, converged, rejected, self.unconstrained_ids)
 

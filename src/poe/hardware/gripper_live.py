@@ -6,8 +6,9 @@ finger's slot for ``slots``), a streaming :class:`~poe.models.gripper.GripperPro
 samples since its last read (:meth:`~poe.models.gripper.GripperProprioceptor.push`: streaming
 features, every FFT frame computed once, a set of meshes every ``hop_s``; of a backlog only the
 newest ``max_backlog`` windows are solved), or for ``slots`` every ``hop_s`` the newest clip window
-ending on a loop boundary (:meth:`GripperAudio.latest_window`, features of the whole window). Frames are written as ``frame_<k>.npz`` (``meshes`` (N, n, 3) in the finger frames,
-``palm`` (N, n, 3) in the palm frame, ``end_frame``, ``t``), each file whole (written, then renamed),
+ending on a loop boundary (:meth:`GripperAudio.latest_window`, features of the whole window).
+Frames are written as ``frame_<k>.npz`` (``meshes`` (N, n, 3) in the finger frames, ``palm``
+(N, n, 3) in the palm frame, ``end_frame``, ``t``), each file whole (written, then renamed),
 so Ctrl-C keeps every frame written. Finger i's model: ``<run>/finger_<i>/models/poe_m`` (a condition
 folder of ``poe-eval --config configs/gripper_table.yaml``).
 """
@@ -38,8 +39,8 @@ class GripperLiveConfig:
 
     ``max_frames`` (0: no limit) and ``duration_s`` (0: until Ctrl-C) end the run; ``batch``,
     ``warm_start``, ``hop_s``, ``stream_iters`` (0: each model's ``poem.stream_max_iters``) and
-    ``extrapolation`` go to the GripperProprioceptor; ``max_backlog``: windows solved per read when the loop fell behind
-    (the newest; not for ``slots``).
+    ``extrapolation`` go to the GripperProprioceptor; ``max_backlog``: windows solved per read when
+    the loop fell behind (the newest; not for ``slots``).
     """
 
     run: Optional[Path] = None
@@ -154,9 +155,10 @@ def run_gripper_live(cfg: GripperLiveConfig, models=None, *, audio=None,
         background, refs = audio.background()
         gp = _proprioceptor(cfg, models, background, refs)
         logger.info("gripper live: %d fingers, %s excitation, background recorded", N, cfg.audio.excitation.scheme)
-        windows = _slot_windows(cfg, audio, gp) if cfg.audio.excitation.scheme == "slots" else _pushed_windows(cfg, audio, gp)
+        slots = cfg.audio.excitation.scheme == "slots"
+        windows = _slot_windows(cfg, audio, gp) if slots else _pushed_windows(cfg, audio, gp)
         t0 = last_report = time.monotonic()
-        for meshes, end, w0, ms, cpu_ms in windows:
+        for meshes, end, ms, cpu_ms in windows:
             stats.ms.append(ms)
             stats.cpu_ms.append(cpu_ms)
             if out is not None and stats.frames % cfg.save_every == 0:
@@ -176,7 +178,7 @@ def run_gripper_live(cfg: GripperLiveConfig, models=None, *, audio=None,
 
 def _slot_windows(cfg: GripperLiveConfig, audio, gp):
     """``slots``: every ``hop_s`` the newest clip window ending on a loop boundary, through
-    :meth:`GripperProprioceptor.meshes`; yields ``(meshes, end_frame, t_start, ms, cpu_ms)``."""
+    :meth:`GripperProprioceptor.meshes`; yields ``(meshes, end_frame, ms, cpu_ms)``."""
     last_end = -1
     while True:
         rec, ref, end = audio.latest_window(cfg.audio.clip_samples)
@@ -186,7 +188,7 @@ def _slot_windows(cfg: GripperLiveConfig, audio, gp):
         last_end = end
         w0, c0 = time.perf_counter(), time.process_time()
         meshes = gp.meshes(rec, ref)
-        yield meshes, end, w0, 1000 * (time.perf_counter() - w0), 1000 * (time.process_time() - c0)
+        yield meshes, end, 1000 * (time.perf_counter() - w0), 1000 * (time.process_time() - c0)
         wait = cfg.hop_s - (time.perf_counter() - w0)
         if wait > 0:
             time.sleep(wait)
@@ -196,7 +198,7 @@ def _pushed_windows(cfg: GripperLiveConfig, audio, gp):
     """Every other scheme: the samples since the last read go into :meth:`GripperProprioceptor.push`
     (streaming features, a window every ``hop_s``; of a backlog only the newest ``max_backlog``
     windows are solved); a gap in the samples (the input ring overran) restarts the streams. Yields
-    ``(meshes, end_frame, t_start, ms, cpu_ms)``, the time of a push shared by its windows."""
+    ``(meshes, end_frame, ms, cpu_ms)``, the time of a push shared by its windows."""
     frame0 = frame = audio.frames_received
     timeout = max(2.0, 10 * cfg.hop_s)
     while True:
@@ -213,4 +215,4 @@ def _pushed_windows(cfg: GripperLiveConfig, audio, gp):
         ms, cpu_ms = 1000 * (time.perf_counter() - w0) / len(done), 1000 * (time.process_time() - c0) / len(done)
         hop = gp.feature_streams[0].hop_samples
         for k, meshes in enumerate(done):
-            yield meshes, frame0 + gp.latest_end - hop * (len(done) - 1 - k), w0, ms, cpu_ms
+            yield meshes, frame0 + gp.latest_end - hop * (len(done) - 1 - k), ms, cpu_ms
