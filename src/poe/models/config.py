@@ -302,16 +302,46 @@ class InitConfig:
         Early stopping counts the loaded weights as epoch 0 (True, default): their validation loss
         on the new samples is the one to beat, and if no epoch beats it the loaded weights are kept
         bit-identically, so fine-tuning is never worse than its start on the validation split.
+    select : {"cv", "split"}
+        How fine-tuning chooses its learning rate and number of epochs (:mod:`poe.models.finetune_select`).
+        ``"cv"`` (default): cross-validation over whole trajectories of the training samples
+        (``cv_folds`` folds; every candidate ``train.lr * s``, s in ``lr_scales``, and every epoch,
+        epoch 0 = the loaded weights with ``keep_start``), then one training on all of them for the
+        chosen learning rate and epochs. ``"split"``: early stopping on the ``train.val_fraction``
+        random split, as a fresh run (a few samples, neighbours in time of the fitted ones: see
+        docs/calibration.md, "Transfer").
+    cv_folds : int
+        Folds of ``select: cv`` (>= 2; fewer when the samples hold fewer trajectories).
+    lr_scales : list of float
+        Learning-rate candidates of ``select: cv``, as multiples of ``train.lr`` (each > 0).
+    cv_rule : {"one_se", "min"}
+        ``select: cv``'s choice: the one-standard-error rule towards the loaded weights (default)
+        or the smallest mean held-out loss.
     """
 
     from_run: str | None = None
     freeze: Literal["none", "hidden", "encoder", "decoder"] = "none"
     keep_normalization: bool = True
     keep_start: bool = True
+    select: Literal["cv", "split"] = "cv"
+    cv_folds: int = 5
+    lr_scales: list[float] = field(default_factory=lambda: [1.0, 0.3, 0.1])
+    cv_rule: Literal["one_se", "min"] = "one_se"
 
     def __post_init__(self) -> None:
         if self.freeze not in ("none", "hidden", "encoder", "decoder"):
             raise ValueError(f"init.freeze: expected 'none', 'hidden', 'encoder' or 'decoder', got {self.freeze!r}")
+        if self.select not in ("cv", "split"):
+            raise ValueError(f"init.select: expected 'cv' or 'split', got {self.select!r}")
+        if self.cv_rule not in ("one_se", "min"):
+            raise ValueError(f"init.cv_rule: expected 'one_se' or 'min', got {self.cv_rule!r}")
+        check_int("init.cv_folds", self.cv_folds, minimum=2)
+        if (not isinstance(self.lr_scales, (list, tuple)) or not self.lr_scales
+                or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in self.lr_scales)):
+            raise TypeError(f"init.lr_scales: expected a non-empty list of numbers, got {self.lr_scales!r}")
+        if any(not (float(v) > 0.0 and float(v) < float("inf")) for v in self.lr_scales):
+            raise ValueError(f"init.lr_scales: expected positive finite multiples of train.lr, got {self.lr_scales!r}")
+        self.lr_scales = [float(v) for v in self.lr_scales]
         if self.from_run is not None and (not isinstance(self.from_run, str) or not self.from_run.strip()):
             raise ValueError(f"init.from_run: expected a run directory or null, got {self.from_run!r}")
 

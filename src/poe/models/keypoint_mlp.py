@@ -112,7 +112,7 @@ class KeypointRegressor:
         if require_visible and not vis.any():
             raise ValueError("visible: no key point is visible; cannot train the key-point model")
         mask = np.repeat(vis, 3, axis=1)
-        return np.where(mask, disp.reshape(n, -1), 0.0).astype(np.float32), mask
+        return np.where(mask, disp.reshape(n, 3 * self.n_keypoints), 0.0).astype(np.float32), mask
 
     # -- training --------------------------------------------------------------------------
     def fit(self, x, disp, vis, x_val, disp_val, vis_val, train: TrainConfig, *, device=None,

@@ -14,6 +14,8 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..config import config_hash
 from .config import RunConfig
 from .loop import MetricsLog, resolve_device, seed_everything
@@ -103,24 +105,33 @@ def _train_run(cfg: RunConfig, ds, out_dir, requested_hash: str) -> tuple:
 
         check_finite_audio(ds, ds.split["train"])
     seed_everything(cfg.train.seed)
+    cv = cfg.init.from_run is not None and cfg.init.select == "cv"   # poe.models.finetune_select
     fit_idx, val_idx = validation_split(ds.split["train"], cfg.train.val_fraction, cfg.train.seed)
     if len(fit_idx) == 0 or len(val_idx) == 0:
         raise ValueError(f"{getattr(ds, 'path', 'dataset')}: training split of {len(ds.split['train'])} samples is "
                          f"too small for a validation fraction of {cfg.train.val_fraction}")
+    if cv:   # every training sample is held out once by the folds, then fitted
+        fit_idx, val_idx = np.sort(np.asarray(ds.split["train"], np.int64)), np.zeros(0, np.int64)
     out = None if out_dir is None else Path(out_dir)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "summary.json").unlink(missing_ok=True)
     metrics = MetricsLog(None if out is None else out / "metrics.jsonl")
-    model = model_class(cfg.model)(cfg, ds.finger)
-    t0 = time.perf_counter()
-    info = model.fit(ds, fit_idx, val_idx, metrics=metrics)
+    if cv:
+        from .finetune_select import fit_with_cv
+
+        t0 = time.perf_counter()
+        model, info = fit_with_cv(cfg, ds, fit_idx, metrics=metrics)
+    else:
+        model = model_class(cfg.model)(cfg, ds.finger)
+        t0 = time.perf_counter()
+        info = model.fit(ds, fit_idx, val_idx, metrics=metrics)
     train_seconds = time.perf_counter() - t0
     summary = {"name": cfg.name, "model": cfg.model, "dataset": str(getattr(ds, "path", "")),
                "n_fit": int(len(fit_idx)), "n_val": int(len(val_idx)), "n_test_untouched": int(len(ds.split["test"])),
                "train_seconds": round(train_seconds, 3), "device": str(resolve_device(cfg.train.device)),
                "torch_threads": torch.get_num_threads(), **info}
-    if cfg.train.val_chamfer:
+    if cfg.train.val_chamfer and len(val_idx):
         t1 = time.perf_counter()
         summary["val_chamfer"] = validation_chamfer(model, ds, val_idx)
         # a lookup table (KNN) holds the validation samples: its score is 0 and validates nothing
