@@ -100,6 +100,9 @@ def test_tiny_grid_dispatches_and_scores_what_it_trained(tiny_files, tmp_path, c
     assert rows[("robot-only", 20)]["n_fit"] + rows[("robot-only", 20)]["n_val"] == 20
     ft = json.loads((Path(rows[("calibrated", 40)]["run_dir"]) / "summary.json").read_text())
     assert ft["init_from_run"] == str(out / "models" / "twin_calibrated_robot") and ft["n_fit"] + ft["n_val"] == 40
+    # init.select=cv (the default): 40 samples = trajectories 0 and 1 -> 2 folds; the choice is in the row
+    assert ft["n_val"] == 0 and rows[("calibrated", 40)]["fine_tune_choice"]["folds"] == 2
+    assert rows[("calibrated", 40)]["fine_tune_choice"]["epochs"] == ft["cv"]["epochs"] == ft["best_epoch"]
     assert set(res["targets"]["robot"]) >= {"reference", "zero-shot from the calibrated twin within 2x of robot-only"}
     assert "| robot-only |" in (out / "table.md").read_text()
     comp = {(c["n"], c["b"]): c for c in res["comparisons"]}

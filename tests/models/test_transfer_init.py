@@ -156,7 +156,8 @@ def test_deepsoro_freezing_keeps_frozen_weights_bit_identical(learnable, deepsor
 
 
 def test_fine_tuning_early_stops_on_the_new_datas_validation_split(learnable, deepsoro_source, tmp_path):
-    """The loop validates on the new file's validation part and keeps the best state (patience)."""
+    """init.select=split: the loop validates on the new file's validation part and keeps the best
+    state (patience)."""
     import json
 
     from poe.data import validation_split
@@ -164,7 +165,7 @@ def test_fine_tuning_early_stops_on_the_new_datas_validation_split(learnable, de
     path, _ = learnable
     src_dir, _ = deepsoro_source
     cfg = _deepsoro(epochs=200, lr=3e-2, patience=2)
-    cfg.init = InitConfig(from_run=str(src_dir))
+    cfg.init = InitConfig(from_run=str(src_dir), select="split")
     with PoeDataset(path) as ds:
         _, summary = train_run(cfg, ds, tmp_path / "ft")
         _, val = validation_split(ds.split["train"], cfg.train.val_fraction, cfg.train.seed)

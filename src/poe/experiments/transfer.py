@@ -311,8 +311,12 @@ def train_job(job: dict) -> dict:
     scores = {name: _cached_score(model, sha, run_dir, name, path, test, job["n_points"])
               for name, (path, test) in job["score"].items()}
     keep = ("n_fit", "n_val", "epochs", "best_epoch", "stopped", "train_seconds", "init_from_run", "init_freeze")
+    kept = {k: summary.get(k) for k in keep}
+    if summary.get("cv"):   # init.select=cv (poe.models.finetune_select): what the folds chose
+        kept["fine_tune_choice"] = {k: summary["cv"].get(k) for k in ("folds", "rule", "lr", "epochs", "held_out_loss",
+                                                                      "start_loss")}
     return {"label": job["label"], "run_dir": job["run_dir"], "reused": reused, "scores": scores,
-            "summary": {k: summary.get(k) for k in keep}, "train_wall_s": round(t_train, 2),
+            "summary": kept, "train_wall_s": round(t_train, 2),
             "wall_s": round(time.perf_counter() - tic, 2)}
 
 

@@ -59,7 +59,8 @@ def _rows(cfg, jobs: list[dict], done: list[dict]) -> tuple[list[dict], dict]:
             rows.append({"standin": standin, "start": job["start"], "mode": mode, "n": job["n"],
                          **row_stats(v, tr.bootstrap_resamples, cfg.seed), "run_dir": res["run_dir"],
                          "reused": res["reused"], "train_wall_s": res["train_wall_s"], "wall_s": res["wall_s"],
-                         **{k: res["summary"].get(k) for k in ("n_fit", "n_val", "epochs", "best_epoch", "stopped")}})
+                         **{k: res["summary"].get(k) for k in ("n_fit", "n_val", "epochs", "best_epoch", "stopped",
+                                                               "fine_tune_choice")}})
     return rows, values
 
 

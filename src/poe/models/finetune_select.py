@@ -125,9 +125,12 @@ def fit_with_cv(cfg, ds, train_idx, *, metrics=None) -> tuple:
     """Fine-tune ``cfg``'s model (``init.from_run`` set) on ``train_idx`` (n,) of ``ds``: the learning
     rate and epochs chosen by :func:`trajectory_folds` cross-validation, then one training on all of
     ``train_idx``. Returns ``(model, info)``; ``info`` holds the train-loop summary and ``cv``."""
+    import time
+
     from .loop import seed_everything
     from .registry import model_class
 
+    tic = time.perf_counter()
     train_idx = np.sort(np.asarray(train_idx, np.int64))
     traj = getattr(ds, "trajectory", None)   # without trajectories: contiguous blocks of samples
     groups = np.zeros(len(train_idx)) if traj is None else np.asarray(traj)[train_idx]
@@ -153,7 +156,8 @@ def fit_with_cv(cfg, ds, train_idx, *, metrics=None) -> tuple:
     model = model_class(cfg.model)(final, ds.finger)
     info = model.fit(ds, train_idx, np.zeros(0, np.int64), metrics=metrics)
     model.config.train = copy.deepcopy(cfg.train)   # the run's own config, as requested
-    info.update({"best_epoch": epoch, "best_val_loss": loss, "stopped": "cv", "epochs": epoch})
+    info.update({"best_epoch": epoch, "best_val_loss": loss, "stopped": "cv", "epochs": epoch,
+                 "final_train_seconds": info.get("train_seconds"), "train_seconds": time.perf_counter() - tic})
     info["cv"] = {"folds": len(folds), "fold_sizes": sizes, "rule": cfg.init.cv_rule, "lr": lr, "epochs": epoch,
                   "held_out_loss": loss, "start_loss": start_loss,
                   "fold_curves": {f"{k:.6g}": np.round(a, 5).tolist() for k, a in folds_loss.items()}}
