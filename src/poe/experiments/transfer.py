@@ -15,8 +15,10 @@ N's training samples), then simulated at the twin size.
 
 The robot test split is the last whole trajectories holding at least ``transfer.n_test`` samples;
 the training pool is every other sample in recording order and N samples are its first N (a lab
-records them in that order). Training runs early-stop on the validation part of their own
-training samples (``train.val_fraction``). Runs are trained (or reused: same config, dataset file
+records them in that order). Robot-only and twin runs early-stop on the validation part of their
+own training samples (``train.val_fraction``); fine-tuning runs choose their learning rate and
+epochs by cross-validation over whole trajectories (``init.select: cv``, the default,
+:mod:`poe.models.finetune_select`; the choice is in each row's ``fine_tune_choice``). Runs are trained (or reused: same config, dataset file
 and training split, :func:`poe.experiments.table1.train_or_reuse`) in parallel through
 :func:`poe.parallel.run_jobs` (``transfer.workers``, ``transfer.backend``: process or ray): first
 the twin runs, then every robot-only and fine-tuning run. Scores, intervals, targets, the table

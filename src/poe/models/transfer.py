@@ -3,11 +3,12 @@
 POE-M (its key-point network) and POE-DeepSoRo (encoder and folding decoder). The source run
 (trained on the twin: default, calibrated or randomised) gives the network's weights and, with
 ``init.keep_normalization``, its input (and, for POE-M, target) standardisation; the new run then
-trains on the robot samples with the usual early stopping on the validation part of their training
-split (``train.patience``, :func:`poe.models.loop.train_loop`: best validation state restored).
-With ``init.keep_start`` (default) the loaded weights are epoch 0 of that early stopping: when no
-epoch beats their validation loss on the new samples, they are kept bit-identically, so fine-tuning
-is never worse than its start on the validation split.
+trains on the robot samples. ``init.select: cv`` (default): learning rate and epochs chosen by
+cross-validation over whole trajectories, then one training on all of them
+(:mod:`poe.models.finetune_select`). ``init.select: split``: the usual early stopping on the
+validation part of the training split (``train.patience``, :func:`poe.models.loop.train_loop`: best
+validation state restored). With ``init.keep_start`` (default) the loaded weights are epoch 0 of
+either: when no epoch beats their held-out loss, they are kept bit-identically.
 
 ``init.freeze`` (docs/calibration.md, "Transfer"):
 
