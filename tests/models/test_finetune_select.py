@@ -106,6 +106,11 @@ def test_without_keep_start_epoch_0_never_wins():
     assert choose(folds, [1, 1], False, "one_se")[1] == 1
 
 
+def test_a_start_without_a_finite_loss_is_no_candidate():
+    folds = {1e-3: np.array([[np.nan, 5.0, 4.0], [np.nan, 6.0, 7.0]])}
+    assert choose(folds, [1, 1], True, "min")[1:] == (1, 5.5)
+
+
 def test_fold_matrix_cuts_to_the_shortest_fold_and_choose_checks_shapes():
     assert fold_matrix([[1.0, 2.0, 3.0], [4.0, 5.0]]).tolist() == [[1.0, 2.0], [4.0, 5.0]]
     with pytest.raises(ValueError, match=r"^folds\[0.001\]: expected \(3, L\) per-fold losses, got shape \(2, 2\)$"):

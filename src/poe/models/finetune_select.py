@@ -88,8 +88,9 @@ def choose(folds: dict, weights, keep_start: bool, rule: str = "one_se") -> tupl
                   if (e > 0 or keep_start) and np.all(np.isfinite(arr[:, e]))]
     if not cands:
         raise ValueError("init.select=cv: no finite held-out loss in any fold (no visible markers held out?)")
-    if keep_start:   # epoch 0 is one candidate, whatever the lr
-        cands = [c for c in cands if c[1] > 0] + [min((c for c in cands if c[1] == 0), key=lambda c: c[0])]
+    starts = [c for c in cands if c[1] == 0]
+    if starts:   # epoch 0 is one candidate, whatever the lr
+        cands = [c for c in cands if c[1] > 0] + [min(starts, key=lambda c: c[0])]
     means = [float(w @ c[2]) for c in cands]
     best = min(range(len(cands)), key=lambda k: (means[k], cands[k][1], cands[k][0]))
     if rule == "min":
