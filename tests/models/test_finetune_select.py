@@ -186,3 +186,23 @@ def test_split_keeps_the_early_stopping_of_a_fresh_run(learnable, source_dir):
     with PoeDataset(path) as ds:
         _, summary = train_run(cfg, ds)
     assert "cv" not in summary and summary["n_val"] > 0 and summary["stopped"] != "cv"
+
+
+def test_every_fold_runs_to_the_longest_folds_last_epoch(learnable, source_dir):
+    """Early stopping per fold (patience 3) ends the folds at different epochs; the folds that stopped
+    first are trained on to the longest one's end, their first epochs unchanged (same seed)."""
+    from poe.models.finetune_select import _fold_curve
+
+    path, _ = learnable
+    cfg = fast_config("poem", epochs=40, patience=3, lr=1e-3)
+    cfg.init = InitConfig(from_run=str(source_dir), lr_scales=[1.0])
+    with PoeDataset(path) as ds:
+        train = np.sort(ds.split["train"])
+        folds = trajectory_folds(np.asarray(ds.trajectory)[train], 5)
+        alone = [_fold_curve(cfg, ds, train, held, 1e-3) for held in folds]
+        _, summary = train_run(cfg, ds)
+    got = summary["cv"]["fold_curves"]["0.001"]
+    assert len({len(c) for c in alone}) > 1                       # the folds did stop at different epochs
+    assert all(len(c) == max(len(a) for a in alone) for c in got)
+    for c, a in zip(got, alone):
+        np.testing.assert_allclose(c[: len(a)], a, rtol=0, atol=6e-6)   # stored to 5 decimals

@@ -10,9 +10,10 @@ fine-tuning whose every epoch was worse than the loaded weights on the held-out 
 Here instead the training samples' trajectories are cut into ``init.cv_folds`` contiguous groups;
 each fold starts from the loaded weights, trains on the other folds at each candidate learning rate
 ``train.lr * s`` (``init.lr_scales``) with the usual early stopping on the held-out fold (patience
-``train.patience``), and records the held-out loss per epoch (epoch 0: the loaded weights). The
-held-out losses, weighted by the fold sizes, are averaged per (learning rate, epoch) over the epochs
-every fold reached. ``init.cv_rule: one_se`` (default) takes, of the candidates within one standard
+``train.patience``), and records the held-out loss per epoch (epoch 0: the loaded weights); a fold
+that stopped before another is trained again (same seed, so the same epochs, then more) to the
+longest fold's last epoch, so no fold's early stop cuts the others' curves short. The held-out
+losses, weighted by the fold sizes, are averaged per (learning rate, epoch). ``init.cv_rule: one_se`` (default) takes, of the candidates within one standard
 error of the smallest mean, the one that moves least from the loaded weights (epoch 0 first, with
 ``init.keep_start``): the minimum of ~100 noisy candidates is biased low, and with four trajectories
 one of them can carry the whole gain (robot_b, N = 100). ``min`` takes the smallest mean. One last
@@ -108,11 +109,17 @@ def choose(folds: dict, weights, keep_start: bool, rule: str = "one_se") -> tupl
     return cands[pick][0], cands[pick][1], means[pick]
 
 
-def _fold_curve(cfg, ds, train_idx, held: np.ndarray, lr: float) -> list[float]:
+def _fold_curve(cfg, ds, train_idx, held: np.ndarray, lr: float, epochs: int | None = None) -> list[float]:
+    """Held-out loss per epoch (0 = the loaded weights) of one fold at ``lr``: early stopping on the
+    held-out fold (``train.patience``), or exactly ``epochs`` epochs when given."""
+    from .loop import seed_everything
     from .registry import model_class
 
+    seed_everything(cfg.train.seed)
     fcfg = copy.deepcopy(cfg)
     fcfg.train.lr, fcfg.init.keep_start, fcfg.train.progress = lr, True, False
+    if epochs is not None:
+        fcfg.train.epochs = fcfg.train.patience = max(int(epochs), 1)
     rec: list[dict] = []
     fit = np.setdiff1d(np.arange(len(train_idx)), held)
     model_class(cfg.model)(fcfg, ds.finger).fit(ds, train_idx[fit], train_idx[held], metrics=rec.append)
@@ -140,10 +147,10 @@ def fit_with_cv(cfg, ds, train_idx, *, metrics=None) -> tuple:
     lrs = sorted({float(cfg.train.lr) * s for s in cfg.init.lr_scales}, reverse=True)
     folds_loss = {}
     for lr in lrs:
-        runs = []
-        for held in folds:
-            seed_everything(cfg.train.seed)
-            runs.append(_fold_curve(cfg, ds, train_idx, held, lr))
+        runs = [_fold_curve(cfg, ds, train_idx, held, lr) for held in folds]
+        length = max(len(c) for c in runs)   # every fold through every epoch any fold's early stopping reached
+        runs = [c if len(c) == length else _fold_curve(cfg, ds, train_idx, held, lr, epochs=length - 1)
+                for c, held in zip(runs, folds)]
         folds_loss[lr] = fold_matrix(runs)
     lr, epoch, loss = choose(folds_loss, sizes, cfg.init.keep_start, cfg.init.cv_rule)
     w = np.asarray(sizes, np.float64) / sum(sizes)
