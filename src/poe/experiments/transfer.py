@@ -15,8 +15,10 @@ N's training samples), then simulated at the twin size.
 
 The robot test split is the last whole trajectories holding at least ``transfer.n_test`` samples;
 the training pool is every other sample in recording order and N samples are its first N (a lab
-records them in that order). Training runs early-stop on the validation part of their own
-training samples (``train.val_fraction``). Runs are trained (or reused: same config, dataset file
+records them in that order). Robot-only and twin runs early-stop on the validation part of their
+own training samples (``train.val_fraction``); fine-tuning runs choose their learning rate and
+epochs by cross-validation over whole trajectories (``init.select: cv``, the default,
+:mod:`poe.models.finetune_select`; the choice is in each row's ``fine_tune_choice``). Runs are trained (or reused: same config, dataset file
 and training split, :func:`poe.experiments.table1.train_or_reuse`) in parallel through
 :func:`poe.parallel.run_jobs` (``transfer.workers``, ``transfer.backend``: process or ray): first
 the twin runs, then every robot-only and fine-tuning run. Scores, intervals, targets, the table
@@ -311,8 +313,12 @@ def train_job(job: dict) -> dict:
     scores = {name: _cached_score(model, sha, run_dir, name, path, test, job["n_points"])
               for name, (path, test) in job["score"].items()}
     keep = ("n_fit", "n_val", "epochs", "best_epoch", "stopped", "train_seconds", "init_from_run", "init_freeze")
+    kept = {k: summary.get(k) for k in keep}
+    if summary.get("cv"):   # init.select=cv (poe.models.finetune_select): what the folds chose
+        kept["fine_tune_choice"] = {k: summary["cv"].get(k) for k in ("folds", "rule", "lr", "epochs", "held_out_loss",
+                                                                      "start_loss")}
     return {"label": job["label"], "run_dir": job["run_dir"], "reused": reused, "scores": scores,
-            "summary": {k: summary.get(k) for k in keep}, "train_wall_s": round(t_train, 2),
+            "summary": kept, "train_wall_s": round(t_train, 2),
             "wall_s": round(time.perf_counter() - tic, 2)}
 
 
