@@ -167,8 +167,8 @@ def measure_push(fingers, clips, ex) -> dict:
         gp.warm_up()
         gp.push(rec[:, :first], ref[:, :first])   # the first window: a cold solve, untimed
     feats = [StreamingFeatureExtractor(p.extractor, main.hop_s) for p in fingers]   # the feature part alone
-    for i, fs in enumerate(feats):
-        fs.push(rec[main.channels[i], :first], reference=main._push_reference(i, ref[:, :first]))
+    for fs, (clip, r) in zip(feats, main.split(rec[:, :first], ref[:, :first])):
+        fs.push(clip, reference=r)
     m = fingers[0].model.mesher
     handles = [m.handle_positions(k) for k in main.keypoints(main.features(*clips[1]))]
     rest, faces = np.array(m.rest_vertices), np.array(m.faces)   # Open3D needs writeable arrays
@@ -186,8 +186,8 @@ def measure_push(fingers, clips, ex) -> dict:
         whole.meshes(rec[:, a + hop - first:a + hop], ref[:, a + hop - first:a + hop])
         cpu["window"] += time.process_time() - c0
         c0 = time.process_time()
-        for i, fs in enumerate(feats):
-            fs.push(rec[main.channels[i], a:a + hop], reference=main._push_reference(i, ref[:, a:a + hop]))
+        for fs, (clip, r) in zip(feats, main.split(rec[:, a:a + hop], ref[:, a:a + hop])):
+            fs.push(clip, reference=r)
         c1 = time.process_time()
         for h in handles:
             open3d_deform(rest, faces, m.handle_ids, h, lam=m.lam, max_iters=3)

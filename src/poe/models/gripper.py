@@ -207,8 +207,12 @@ class GripperProprioceptor:
         y = np.asarray(block)
         if y.ndim != 2:
             raise ValueError(f"block: expected shape (channels, samples), got {y.shape}")
-        feats = [fs.push(y[self.channels[i]], reference=self._push_reference(i, references))
-                 for i, fs in enumerate(self.feature_streams)]
+        feats = []
+        for i, (p, fs, (clip, ref)) in enumerate(zip(self.fingers, self.feature_streams, self.split(y, references))):
+            if p.needs_reference and ref is None:
+                raise ValueError(f"references: finger {i}'s features (kind={p.extractor.config.kind!r}) need the "
+                                 "loopback rows of every block")
+            feats.append(fs.push(clip, reference=ref if p.needs_reference else None))
         counts = [len(f) for f in feats]
         if len(set(counts)) != 1:
             raise ValueError(f"push: the fingers' feature streams emitted {counts} windows; expected the same count "
@@ -230,15 +234,6 @@ class GripperProprioceptor:
         """:meth:`push`: stream position (samples since the start or :meth:`reset`, exclusive) where
         the latest window ends (None before the first)."""
         return None if self._feature_streams is None else self._feature_streams[0].latest_end
-
-    def _push_reference(self, i: int, references):
-        p = self.fingers[i]
-        if not p.needs_reference:
-            return None
-        if references is None:
-            raise ValueError(f"references: finger {i}'s features (kind={p.extractor.config.kind!r}) need the loopback "
-                             "rows of every block")
-        return np.asarray(references)[self.reference_channels[i]]
 
     def reset(self) -> None:
         """Forget every finger's previous frame and, for :meth:`push`, its audio (streaming)."""

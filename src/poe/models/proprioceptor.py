@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from ..arap.warm_start import check_extrapolation
 from .base import MeshModel, ShapeModel
 
 logger = logging.getLogger(__name__)
@@ -275,8 +276,6 @@ class ShapeStream:
 
     def __init__(self, proprioceptor: Proprioceptor, *, stream_max_iters: int | None = None,
                  extrapolation: str = "linear"):
-        from ..arap.warm_start import check_extrapolation
-
         self.extrapolation = check_extrapolation(extrapolation)
         if stream_max_iters is not None and (isinstance(stream_max_iters, bool) or not isinstance(stream_max_iters, int)):
             raise TypeError(f"stream_max_iters: expected an int or None, got {type(stream_max_iters).__name__}")
