@@ -18,13 +18,16 @@ See docs/arap.md for the energy, the weight conventions and the Open3D compatibi
 """
 
 from .polar import fit_rotations, fit_rotations_svd
-from .solver import ARAPResult, SmoothedARAP, deform
+from .deform import deform
+from .lockstep import solve_streams
+from .solver import ARAPResult, SmoothedARAP
 from .weights import cotangent_laplacian, cotangent_weights, surface_area, validate_mesh
 
 __all__ = [
     "ARAPResult",
     "SmoothedARAP",
     "deform",
+    "solve_streams",
     "fit_rotations",
     "fit_rotations_svd",
     "cotangent_weights",

@@ -56,7 +56,7 @@ from .weights import cotangent_laplacian, cotangent_weights
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["ARAPResult", "SmoothedARAP", "deform"]
+__all__ = ["ARAPResult", "SmoothedARAP"]
 
 # a batch is solved in groups of about this many cells (frames x vertices): measured here, the
 # rotation fit of 64 frames x 2k cells in one go took 2.4x as long per cell as in groups of 4 frames
@@ -371,12 +371,29 @@ class SmoothedARAP:
         XT, q0 = self._start_single(T, initial, warm_start, extrapolation)
         XT, energies, converged, rejected, q_final = solve_single(kern, XT, q0, np.ascontiguousarray(LPh.T),
                                                                   float(chh[0]), max_iters, tol, anderson, callback)
-        streaming = self._last is not None and initial is None and warm_start
+        self.remember_single(XT, q_final, streaming=initial is None and warm_start)
+        return unpack_single(XT, ops, energies, converged, rejected, self.unconstrained_ids)
+
+    def single_start(self, handle_positions, extrapolation: str = "linear"):
+        """The start of a warm-started single frame (what :meth:`solve` with ``warm_start=True``
+        iterates from, for :mod:`poe.arap.lockstep`): ``(XT (3, 4n), q0 (4, n) or None,
+        LPhT (3, nf), chh float)``."""
+        T, _, batched = pack_targets(handle_positions, len(self.handle_ids), self._pinned_rest)
+        if batched:
+            raise ValueError(f"handle_positions: expected shape ({len(self.handle_ids)}, 3), got {np.shape(handle_positions)}")
+        LPh = sparse_times_dense(self.L_fh, T)
+        chh = float(frame_dot(T, sparse_times_dense(self.L_hh, T))[0])
+        XT, q0 = self._start_single(T, None, True, extrapolation)
+        return XT, q0, np.ascontiguousarray(LPh.T), chh
+
+    def remember_single(self, XT, q_final, *, streaming: bool) -> None:
+        """Keep a single frame's solution ``XT (3, 4n)`` and quaternions for the next warm start
+        (``streaming``: a warm-started frame, so the one before it is kept too)."""
+        streaming = streaming and self._last is not None
         self._prev_q, self._prev_handles = None, None
         if streaming:  # the frame before this one: its quaternions and handle targets
-            self._prev_q, self._prev_handles = self._last[1], self._last[0][:, ops.nf:self.n].copy()
+            self._prev_q, self._prev_handles = self._last[1], self._last[0][:, self.operators.nf:self.n].copy()
         self._last = (XT, q_final)
-        return unpack_single(XT, ops, energies, converged, rejected, self.unconstrained_ids)
 
     def _start_single(self, T, initial, warm_start, extrapolation="linear"):
         """Start of a single-frame solve as the transposed buffer ``XT (3, 4n)``, and the start
@@ -415,35 +432,3 @@ class SmoothedARAP:
         """Forget the previous solutions (the next ``warm_start=True`` solve starts from the rest pose)."""
         self._last = None
         self._prev_q = self._prev_handles = None
-
-def deform(vertices, faces, handle_ids, handle_positions, *, lam: float = 5e-4, max_iters: int = 50,
-           tol: float = 1e-6, compat: str | None = None, rotation_weights: str = "valence",
-           factorization: str = "auto", anderson: int = 5, weight_floor: float = 1e-4) -> ARAPResult:
-    """Deform a mesh as rigidly as possible with smoothed rotations (one-shot).
-
-    Parameters
-    ----------
-    vertices : (n, 3) float
-        Rest positions.
-    faces : (m, 3) int
-    handle_ids : (k,) int
-        Distinct prescribed vertices.
-    handle_positions : (k, 3) float, or (B, k, 3) for a batch
-        Their targets.
-    lam : float
-        Smoothing weight (0: plain ARAP).
-    max_iters, tol, anderson
-        See :meth:`SmoothedARAP.solve`.
-    compat : None or "open3d"
-        See :class:`SmoothedARAP`.
-    rotation_weights, factorization, weight_floor
-        See :class:`SmoothedARAP`.
-
-    Returns
-    -------
-    ARAPResult
-        ``unconstrained_ids`` lists the vertices of parts without a handle (left at rest).
-    """
-    solver = SmoothedARAP(vertices, faces, handle_ids, lam=lam, compat=compat, rotation_weights=rotation_weights,
-                          factorization=factorization, weight_floor=weight_floor, _background_factorization=True)
-    return solver.solve(handle_positions, max_iters=max_iters, tol=tol, anderson=anderson)

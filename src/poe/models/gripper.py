@@ -12,8 +12,9 @@ own background. With mounting poses the meshes come back in the palm frame too (
 By default (``batch=True``) the N fingers' stateless ARAP problems are one solve of N frames through
 one shared solver (:mod:`poe.models.gripper_batch`); every finger's mesh equals its own predictor's
 (:meth:`Proprioceptor.mesh`, bit for bit). ``stream=True`` warm-starts each finger through its own
-:class:`ShapeStream` (the single finger's rotation warm start), or, with ``warm_start="mesh"``, as one
-batch from each finger's previous mesh. A continuous recording goes in block by block through
+:class:`ShapeStream` (the single finger's rotation warm start; with ``batch=True`` the N streams' frames
+are solved in lockstep, :mod:`poe.models.stream_group`, the same bits), or, with
+``warm_start="mesh"``, as one batch from each finger's previous mesh. A continuous recording goes in block by block through
 :meth:`GripperProprioceptor.push` (streaming features: every FFT frame computed once, a window every
 ``hop_s``), the live loop's path; :meth:`~GripperProprioceptor.meshes` takes one whole window.
 """
@@ -26,7 +27,8 @@ import numpy as np
 
 from ..audio.excitation import ExcitationConfig, gate_slot
 from .gripper_batch import BatchedMeshes, FastKeypoints, shared_solver
-from .proprioceptor import Proprioceptor
+from .proprioceptor import Proprioceptor, ShapeStream
+from .stream_group import shapes_from_keypoints
 
 __all__ = ["GripperProprioceptor", "default_reference_rows"]
 
@@ -62,8 +64,10 @@ class GripperProprioceptor:
     stream : bool
         Warm-start every finger's frames from its previous one (live use), as ``warm_start`` says.
     batch : bool
-        Solve the N fingers' stateless ARAP problems as one batch (default; needs POE-M fingers on
-        one rest envelope, else finger by finger). ``False``: finger by finger.
+        Solve the N fingers' stateless ARAP problems as one batch and, streaming, their
+        warm-started frames in lockstep (:func:`poe.arap.solve_streams`) (default; needs POE-M
+        fingers on one rest envelope, else finger by finger). ``False``: finger by finger. The same
+        meshes either way.
     warm_start : {"rotations", "mesh"}
         Streaming: ``"rotations"`` (default) one :class:`ShapeStream` per finger, the single finger's
         warm start (previous vertices and extrapolated rotations); ``"mesh"`` one ARAP batch of the
@@ -117,8 +121,8 @@ class GripperProprioceptor:
             raise ValueError("warm_start: 'mesh' needs POE-M fingers on one rest envelope (one shared ARAP solver)")
         self.batched = None if solver is None else BatchedMeshes(fingers, solver, stream=mesh_stream,
                                                                  stream_iters=stream_iters)
-        self.streams = ([p.stream(stream_iters, extrapolation) for p in fingers] if stream and not mesh_stream
-                        else None)
+        self.streams = ([ShapeStream(p, stream_max_iters=stream_iters, extrapolation=extrapolation, solver=solver)
+                         for p in fingers] if stream and not mesh_stream else None)
         self._keypoints: FastKeypoints | None = None
         if not float(hop_s) > 0:
             raise ValueError(f"hop_s: expected a positive float (seconds between windows), got {hop_s!r}")
@@ -167,7 +171,7 @@ class GripperProprioceptor:
             raise ValueError(f"features: expected {self.n_fingers} feature vectors (one per finger), got {len(features)}")
         kps = self.keypoints(features)
         if self.streams is not None:
-            return [s.shape_from_keypoints(k) for s, k in zip(self.streams, kps)]
+            return shapes_from_keypoints(self.streams, kps)
         if self.batched is not None:
             return self.batched.meshes(kps)
         return [p.model.mesher.mesh(k, start=p.model.start_mode()) for p, k in zip(self.fingers, kps)]

@@ -275,7 +275,7 @@ class ShapeStream:
     """
 
     def __init__(self, proprioceptor: Proprioceptor, *, stream_max_iters: int | None = None,
-                 extrapolation: str = "linear"):
+                 extrapolation: str = "linear", solver=None):
         self.extrapolation = check_extrapolation(extrapolation)
         if stream_max_iters is not None and (isinstance(stream_max_iters, bool) or not isinstance(stream_max_iters, int)):
             raise TypeError(f"stream_max_iters: expected an int or None, got {type(stream_max_iters).__name__}")
@@ -288,7 +288,10 @@ class ShapeStream:
         self.frames = 0
         self.solver = None
         if proprioceptor.predicts_meshes:
-            self.solver = proprioceptor.model.mesher.solver.fork()  # shares the factorisation
+            own = proprioceptor.model.mesher.solver
+            if solver is not None and (not isinstance(solver, type(own)) or solver.n != own.n):
+                raise ValueError(f"solver: expected a SmoothedARAP on this model's {own.n}-vertex mesh, got {solver!r}")
+            self.solver = (solver if solver is not None else own).fork()  # shares the factorisation
             self.solver.reset()
 
     @property
@@ -354,12 +357,28 @@ class ShapeStream:
             res = self.solver.solve(handles, max_iters=mesher.max_iters, tol=mesher.tol, initial=initial,
                                     warm_start=False)
         else:
-            iters = poem.stream_max_iters if self.stream_max_iters is None else self.stream_max_iters
-            res = self.solver.solve(handles, max_iters=iters, tol=mesher.tol, warm_start=True,
+            res = self.solver.solve(handles, max_iters=self.warm_iters, tol=mesher.tol, warm_start=True,
                                     extrapolation=self.extrapolation)
-        self.previous = res.vertices
-        self.cpu_s["arap"] += time.thread_time() - c0
-        return res.vertices
+        return self.accept(res.vertices, time.thread_time() - c0)
+
+    @property
+    def warm(self) -> bool:
+        """Whether the next frame is warm-started (POE-M with a previous frame and ``poem.warm_start``)."""
+        return (self.solver is not None and self.previous is not None
+                and self.proprioceptor.model.config.poem.warm_start)
+
+    @property
+    def warm_iters(self) -> int:
+        """ARAP iterations of a warm-started frame."""
+        return self.proprioceptor.model.config.poem.stream_max_iters if self.stream_max_iters is None \
+            else self.stream_max_iters
+
+    def accept(self, vertices: np.ndarray, arap_cpu_s: float) -> np.ndarray:
+        """Record a solved frame (its mesh (n, 3) and the CPU seconds its ARAP took); returns the mesh
+        (:func:`poe.models.stream_group.shapes_from_keypoints` solves several streams' frames together)."""
+        self.previous = vertices
+        self.cpu_s["arap"] += arap_cpu_s
+        return vertices
 
     def mesh(self, clip, reference=None) -> np.ndarray:
         """Mesh (n, 3) of the next frame from a raw clip (POE-M only) and its speaker drive when needed."""
