@@ -4,13 +4,13 @@ Loads finger i's POE-M from ``<runs>/finger_<i>/models/poe_m`` (a condition fold
 ``poe-eval --config configs/gripper_table.yaml``) and plays the gripper dataset ``--data`` (that
 condition's re-synthesised recordings, un-gated) in time order. Four settings, each CPU ms per
 frame (one thread; the CPU time is the better estimate of the idle-machine wall time on a shared
-machine) next to the wall time:
+machine) next to the wall time (the ``stream_*`` settings: 3 iterations, ``"linear"``):
 
 - ``cold_before`` / ``cold_after``: stateless calls (the evaluation's settings: ``poem.max_iters``
   from the nearest anchor), finger by finger (``batch=False``) / one ARAP batch of N frames
   (``batch=True``; the same bits, asserted);
 - ``stream_rotations``: warm-started frames (live use), one ShapeStream per finger (the single
-  finger's rotation warm start, ``poem.stream_max_iters`` iterations; the path before batching);
+  finger's rotation warm start, ``poem.stream_max_iters`` iterations, ``"linear"``, in lockstep);
 - ``stream_mesh``: one ARAP batch of N frames, each from its finger's previous mesh
   (``warm_start="mesh"``), the same iterations; ``stream_mesh_2iters``: that with 2 iterations;
 - ``stream_rotations_checked_kp``: ``stream_rotations`` with the key points through each finger's
@@ -22,13 +22,16 @@ folder on the same recordings (e.g. ``independent_all_drives_transfer``, whose f
 finger's loopback), in the same frame-by-frame rotation, and its CPU ratio to ``stream_rotations``
 (``compare_over_own``): the machine's drift cancels in it.
 
-``push`` / ``push_2iters`` (the live loop's path): the frames' clips joined into one continuous
-recording, pushed in blocks of one hop (1/30 s) through :meth:`GripperProprioceptor.push`
-(streaming features: each FFT frame computed once; each finger's ShapeStream, its
-``poem.stream_max_iters`` / 2 iterations; ``push_2iters_damped`` with ``extrapolation="damped"``,
-the same cost): CPU ms per window, ``push_features_cpu_ms`` the feature
-part of ``push``; ``window``: the same windows each given whole to :meth:`~GripperProprioceptor.meshes`
-(the live loop before ``push``), and ``push_over_window``. ``reference_open3d_cpu_ms``: Open3D's smoothed ARAP on the same envelope and
+``push`` (the live loop's path, the GripperProprioceptor's streaming defaults: 2 iterations,
+``extrapolation="damped"``, the fingers' streams in lockstep): the frames' clips joined into one
+continuous recording, pushed in blocks of one hop (1/30 s) through :meth:`GripperProprioceptor.push`
+(streaming features: each FFT frame computed once); ``push_separate``: the same with ``batch=False``
+(each finger's stream solved on its own; the same meshes, asserted) and ``push_over_separate``;
+``push_3iters_damped``: 3 iterations; ``push_3iters_linear``: 3 iterations, ``"linear"`` (the
+defaults until 2026-12-25, the single finger's): CPU ms per window, ``push_features_cpu_ms`` the
+feature part of ``push``; ``window``: the same windows each given whole to
+:meth:`~GripperProprioceptor.meshes` (the live loop before ``push``), and ``push_over_window``.
+``reference_open3d_cpu_ms``: Open3D's smoothed ARAP on the same envelope and
 handles, 3 iterations for each of the fingers, timed in the same rotation (a reference for the
 machine's speed: ``push_over_open3d`` carries across machines and hours where milliseconds do not).
 
@@ -107,7 +110,7 @@ def measure(runs: Path, data: Path, frames: int, scheme: str, compare: Path | No
         gps, meshes, wall, cpu = {}, {}, {}, {}
         for mode, label, batch, iters, warm in settings:
             gp = GripperProprioceptor(fingers, excitation=ex, stream=mode == "stream", batch=batch, warm_start=warm,
-                                      stream_iters=iters)
+                                      stream_iters=(iters or 0) if mode == "stream" else None, extrapolation="linear")
             gp.warm_up()
             if label == "rotations_checked_kp":   # the key points as before FastKeypoints (every check per call)
                 gp.keypoints = _checked_keypoints(gp)
@@ -115,7 +118,7 @@ def measure(runs: Path, data: Path, frames: int, scheme: str, compare: Path | No
             gps[key], meshes[key], wall[key], cpu[key] = gp, [gp.meshes(*clips[0])], 0.0, 0.0   # first frame: untimed
         if compare is not None:
             other = [Proprioceptor.from_run(compare / f"finger_{i}" / "models" / "poe_m") for i in range(g.n_fingers)]
-            gp = GripperProprioceptor(other, excitation=ex, stream=True)
+            gp = GripperProprioceptor(other, excitation=ex, stream=True, stream_iters=0, extrapolation="linear")
             gp.warm_up()
             key = ("stream", "compare")
             gps[key], meshes[key], wall[key], cpu[key] = gp, [gp.meshes(*clips[0])], 0.0, 0.0
@@ -158,9 +161,10 @@ def measure_push(fingers, clips, ex) -> dict:
     rec = np.concatenate([c for c, _ in clips], axis=1)
     ref = np.concatenate([r for _, r in clips], axis=1)
     gps = {"push": GripperProprioceptor(fingers, excitation=ex, stream=True),
-           "push_2iters": GripperProprioceptor(fingers, excitation=ex, stream=True, stream_iters=2),
-           "push_2iters_damped": GripperProprioceptor(fingers, excitation=ex, stream=True, stream_iters=2,
-                                                      extrapolation="damped")}
+           "push_separate": GripperProprioceptor(fingers, excitation=ex, stream=True, batch=False),
+           "push_3iters_damped": GripperProprioceptor(fingers, excitation=ex, stream=True, stream_iters=3),
+           "push_3iters_linear": GripperProprioceptor(fingers, excitation=ex, stream=True, stream_iters=0,
+                                                      extrapolation="linear")}
     main = gps["push"]
     hop, first = main.feature_streams[0].hop_samples, main.feature_streams[0].window_samples
     for gp in gps.values():
@@ -178,10 +182,14 @@ def measure_push(fingers, clips, ex) -> dict:
     cpu = {k: 0.0 for k in (*gps, "window", "push_features", "reference_open3d")}
     windows, blocks = {k: 0 for k in gps}, 0
     for a in range(first, rec.shape[1] - hop + 1, hop):
+        got = {}
         for key, gp in gps.items():
             c0 = time.process_time()
-            windows[key] += len(gp.push(rec[:, a:a + hop], ref[:, a:a + hop]))
+            got[key] = gp.push(rec[:, a:a + hop], ref[:, a:a + hop])
             cpu[key] += time.process_time() - c0
+            windows[key] += len(got[key])
+        for x, y in zip(got["push"], got["push_separate"]):   # lockstep: the same bits
+            assert all(np.array_equal(u, v) for u, v in zip(x, y)), "push: lockstep meshes differ from separate streams"
         c0 = time.process_time()
         whole.meshes(rec[:, a + hop - first:a + hop], ref[:, a + hop - first:a + hop])
         cpu["window"] += time.process_time() - c0
@@ -195,6 +203,7 @@ def measure_push(fingers, clips, ex) -> dict:
         cpu["reference_open3d"] += time.process_time() - c1
         blocks += 1
     out = {f"{k}_cpu_ms": round(1000 * cpu[k] / max(windows[k], 1), 2) for k in gps}
+    out["push_over_separate"] = round(out["push_cpu_ms"] / out["push_separate_cpu_ms"], 3)
     out["window_cpu_ms"] = round(1000 * cpu["window"] / blocks, 2)
     out["push_over_window"] = round(out["push_cpu_ms"] / out["window_cpu_ms"], 3)
     out["push_features_cpu_ms"] = round(1000 * cpu["push_features"] / max(windows["push"], 1), 2)

@@ -23,6 +23,6 @@ save_every: 1
 report_every_s: 2.0
 batch: true               # one ARAP batch for the N fingers' stateless (first) frames
 warm_start: rotations     # rotations: one ShapeStream per finger | mesh: one ARAP batch from the previous meshes
-stream_iters: 0           # ARAP iterations of a warm-started frame; 0: each model's poem.stream_max_iters
+stream_iters: 2           # ARAP iterations of a warm-started frame; 0: each model's poem.stream_max_iters (3)
 extrapolation: damped     # rotations' extrapolation in time of a warm-started frame: linear | damped | none (docs/gripper.md)
 max_backlog: 2            # windows solved per read when the loop fell behind (the newest; not for slots)

@@ -133,7 +133,7 @@ def test_batched_steps_equal_each_finger_alone(run):
 
 def test_batched_stream_equals_per_finger_previous_mesh_solves(run):
     """Streaming: frame 1 as a stateless call, later frames from each finger's previous mesh with
-    poem.stream_max_iters iterations; oracle: each finger's own solver, one finger at a time."""
+    the gripper's 2 iterations; oracle: each finger's own solver, one finger at a time."""
     from poe.audio.excitation import ExcitationConfig
     from poe.models.gripper import GripperProprioceptor
 
@@ -150,7 +150,7 @@ def test_batched_stream_equals_per_finger_previous_mesh_solves(run):
                 if step == 0:
                     want = p.mesh(c, r)
                 else:
-                    want = m.solver.solve(m.handle_positions(kp), max_iters=p.model.config.poem.stream_max_iters,
+                    want = m.solver.solve(m.handle_positions(kp), max_iters=2,   # the gripper's STREAM_ITERS
                                           tol=m.tol, initial=prev[i]).vertices
                 np.testing.assert_array_equal(got[i], want)
                 prev[i] = want
@@ -158,23 +158,29 @@ def test_batched_stream_equals_per_finger_previous_mesh_solves(run):
         gp.reset()   # after a reset: a cold frame again
         again = gp.meshes(g.audio(5), g.reference(5))
         np.testing.assert_array_equal(again[0], fingers[0].mesh(*gp.split(g.audio(5), g.reference(5))[0]))
-        # the default warm start: one ShapeStream per finger (oracle: each finger's own stream)
+        # the default warm start: one ShapeStream per finger, 2 iterations, damped (oracle: each
+        # finger's own stream with those settings; the gripper's streams run in lockstep)
         rot = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), stream=True)
-        own = [p.stream() for p in fingers]
+        own = [p.stream(2, "damped") for p in fingers]
         for k in frames:
             got = rot.meshes(g.audio(k), g.reference(k))
             for i, (c, r) in enumerate(rot.split(g.audio(k), g.reference(k))):
                 np.testing.assert_array_equal(got[i], own[i].mesh(c, r))
-        # stream_iters reaches each finger's ShapeStream (oracle: p.stream(2)); refused without stream
-        two = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), stream=True, stream_iters=2)
-        own2 = [p.stream(2) for p in fingers]
+        # stream_iters and extrapolation reach each finger's ShapeStream (0: the model's
+        # poem.stream_max_iters; oracle: p.stream(), 3 iterations, linear); refused without stream
+        three = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme="slots"), stream=True, stream_iters=0,
+                                     extrapolation="linear")
+        own3 = [p.stream() for p in fingers]
         for k in frames:
-            got = two.meshes(g.audio(k), g.reference(k))
-            for i, (c, r) in enumerate(two.split(g.audio(k), g.reference(k))):
-                np.testing.assert_array_equal(got[i], own2[i].mesh(c, r))
-        assert not np.array_equal(got[0], own[0].previous)   # 2 iterations are not the default 3
+            got = three.meshes(g.audio(k), g.reference(k))
+            for i, (c, r) in enumerate(three.split(g.audio(k), g.reference(k))):
+                np.testing.assert_array_equal(got[i], own3[i].mesh(c, r))
+        assert not np.array_equal(got[0], own[0].previous)   # 3 linear iterations are not the default
         with pytest.raises(ValueError, match=r"stream_iters: only with stream=True"):
             GripperProprioceptor(fingers, stream_iters=2)
+        with pytest.raises(ValueError, match=r"stream_iters: expected an integer >= 0 \(0: each model's "
+                                             r"poem.stream_max_iters\) or None, got -1"):
+            GripperProprioceptor(fingers, stream=True, stream_iters=-1)
 
 
 def test_push_equals_whole_window_features_and_streams(run):
@@ -192,7 +198,7 @@ def test_push_equals_whole_window_features_and_streams(run):
     ex = ExcitationConfig(scheme="independent")
     gp = GripperProprioceptor(fingers, excitation=ex, stream=True, hop_s=0.05)
     oracle = GripperProprioceptor(fingers, excitation=ex)
-    own = [p.stream() for p in fingers]
+    own = [p.stream(2, "damped") for p in fingers]   # the gripper's stream defaults
     cuts = [0, 1000, 4100, 4101, 6000, 9000, rec.shape[1]]
     n_windows, w = 0, gp.feature_streams[0].window_samples
     hop = gp.feature_streams[0].hop_samples
@@ -252,8 +258,9 @@ def test_poe_live_gripper_replay(run, tmp_path):
         bg = gate_slot(rec[16000:32000, list(cfg.audio.channel_maps[i])].T, 4000, i, 2, ex.slot_guard)
         ref = gate_slot(rec[16000:32000, [cfg.audio.reference_channels[i]]].T, 4000, i, 2, ex.slot_guard)
         props.append(Proprioceptor(m, bg, 16000, background_reference=ref))
-    gp = GripperProprioceptor(props, excitation=ex, stream=True, extrapolation=cfg.extrapolation)
-    assert cfg.extrapolation == "damped"   # the shipped config's
+    # oracle: each finger's own stream (batch=False: not in lockstep) with the shipped config's settings
+    gp = GripperProprioceptor(props, excitation=ex, stream=True, batch=False, stream_iters=2, extrapolation="damped")
+    assert cfg.extrapolation == "damped" and cfg.stream_iters == 2
     for f in frames:
         e = int(f["end_frame"])
         assert e % 16000 == 0 and f["meshes"].shape == (2, len(props[0].model.mesher.rest_vertices), 3)
@@ -298,7 +305,8 @@ def test_poe_live_gripper_replay_with_every_drive(run, tmp_path, monkeypatch):
     cfg = load_config(GripperLiveConfig, REPO / "configs/gripper_live.yaml", over)
     rec = live.gripper_replay_recording(data, cfg.audio)
     mics = [c for m in cfg.audio.channel_maps for c in m]
-    fresh = GripperProprioceptor(gp.fingers, stream=True, extrapolation=cfg.extrapolation)   # the windows solved, in order
+    fresh = GripperProprioceptor(gp.fingers, stream=True, stream_iters=cfg.stream_iters,
+                                 extrapolation=cfg.extrapolation)   # the windows solved, in order
     w, hop, ends = gp.feature_streams[0].window_samples, gp.feature_streams[0].hop_samples, []
     for k in range(3):   # pushed: the streaming window (3948 samples), warm-started after the first
         f = np.load(tmp_path / "frames" / f"frame_{k:06d}.npz")

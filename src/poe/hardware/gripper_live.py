@@ -39,7 +39,7 @@ class GripperLiveConfig:
 
     ``max_frames`` (0: no limit) and ``duration_s`` (0: until Ctrl-C) end the run; ``batch``,
     ``warm_start``, ``hop_s``, ``stream_iters`` (0: each model's ``poem.stream_max_iters``) and
-    ``extrapolation`` go to the GripperProprioceptor; ``max_backlog``: windows solved per read when
+    ``extrapolation`` go to the GripperProprioceptor (its defaults: 2 iterations, ``damped``); ``max_backlog``: windows solved per read when
     the loop fell behind (the newest; not for ``slots``).
     """
 
@@ -54,8 +54,8 @@ class GripperLiveConfig:
     report_every_s: float = 2.0
     batch: bool = True
     warm_start: Literal["rotations", "mesh"] = "rotations"
-    stream_iters: int = 0
-    extrapolation: Literal["linear", "damped", "none"] = "linear"
+    stream_iters: int = 2
+    extrapolation: Literal["linear", "damped", "none"] = "damped"
     max_backlog: int = 2
 
     def __post_init__(self) -> None:
@@ -114,7 +114,7 @@ def _proprioceptor(cfg: GripperLiveConfig, models, background, refs):
             ref = gate_slot(ref, cfg.audio.clip_samples, i, N, ex.slot_guard)
         props.append(Proprioceptor(m, bg, cfg.audio.sr, background_reference=ref if m.input.needs_reference else None))
     gp = GripperProprioceptor(props, excitation=ex, poses=cfg.gripper.mounting_poses(), stream=True, batch=cfg.batch,
-                              warm_start=cfg.warm_start, stream_iters=cfg.stream_iters or None,
+                              warm_start=cfg.warm_start, stream_iters=cfg.stream_iters,
                               extrapolation=cfg.extrapolation, hop_s=cfg.hop_s)
     gp.warm_up()
     return gp

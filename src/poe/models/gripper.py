@@ -30,7 +30,10 @@ from .gripper_batch import BatchedMeshes, FastKeypoints, shared_solver
 from .proprioceptor import Proprioceptor, ShapeStream
 from .stream_group import shapes_from_keypoints
 
-__all__ = ["GripperProprioceptor", "default_reference_rows"]
+__all__ = ["GripperProprioceptor", "STREAM_ITERS", "default_reference_rows"]
+
+STREAM_ITERS = 2
+"""ARAP iterations of a gripper stream's warm-started frame (``GripperProprioceptor(stream_iters=None)``)."""
 
 
 def default_reference_rows(finger: int, n_fingers: int, other_drives: int = 0) -> list[int]:
@@ -74,11 +77,15 @@ class GripperProprioceptor:
         N fingers, each started from its previous mesh (``initial=previous``; :mod:`poe.arap`
         carries rotations for single frames only). Measured in docs/gripper.md ("Timings").
     stream_iters : int, optional
-        Streaming: ARAP iterations of every frame after the first (default: each finger's
-        ``poem.stream_max_iters``).
-    extrapolation : {"linear", "damped", "none"}
+        Streaming: ARAP iterations of every frame after the first; default (None)
+        :data:`STREAM_ITERS` = 2; ``0``: each finger's ``poem.stream_max_iters`` (the single
+        finger's 3).
+    extrapolation : {"damped", "linear", "none"}
         Streaming with ``warm_start="rotations"``: each ShapeStream's extrapolation of the rotations
-        in time (:mod:`poe.arap.warm_start`).
+        in time (:mod:`poe.arap.warm_start`). The defaults, 2 iterations ``"damped"``, were measured
+        at least as close to the ground truth as the single finger's 3 ``"linear"`` ones in every
+        motion regime, at two thirds of the ARAP cost (docs/gripper.md, "Timings";
+        ``benchmarks/gripper_stream_accuracy.py``).
     hop_s : float
         :meth:`push`: time between windows (default 1/30 s; rounded to whole FFT hops, as
         :class:`~poe.audio.StreamingFeatureExtractor` does).
@@ -87,7 +94,7 @@ class GripperProprioceptor:
     def __init__(self, fingers: Sequence[Proprioceptor], channels=None, reference_channels=None, *,
                  excitation: ExcitationConfig | None = None, poses=None, stream: bool = False,
                  batch: bool = True, warm_start: str = "rotations", stream_iters: int | None = None,
-                 extrapolation: str = "linear", hop_s: float = 1.0 / 30.0):
+                 extrapolation: str = "damped", hop_s: float = 1.0 / 30.0):
         fingers = list(fingers)
         if not fingers or not all(isinstance(p, Proprioceptor) for p in fingers):
             raise TypeError("fingers: expected a non-empty sequence of poe.models.Proprioceptor")
@@ -114,6 +121,11 @@ class GripperProprioceptor:
             raise ValueError(f"warm_start: expected 'rotations' or 'mesh', got {warm_start!r}")
         if stream_iters is not None and not stream:
             raise ValueError("stream_iters: only with stream=True")
+        if stream_iters is not None and (isinstance(stream_iters, bool) or not isinstance(stream_iters, int)
+                                         or stream_iters < 0):
+            raise ValueError(f"stream_iters: expected an integer >= 0 (0: each model's poem.stream_max_iters) or "
+                             f"None, got {stream_iters!r}")
+        stream_iters = STREAM_ITERS if stream_iters is None else (stream_iters or None)
         self.batch, self.warm_start = bool(batch), warm_start
         solver = shared_solver(fingers) if self.batch or (stream and warm_start == "mesh") else None
         mesh_stream = stream and warm_start == "mesh"
