@@ -212,6 +212,9 @@ class FeatureExtractor:
             want = f"({batch_size}, r, {n_samples})" if batch else f"(r, {n_samples})"
             raise ValueError(f"{name}: expected shape {want} like the audio, got {ref.shape}")
         g = self.config.drives
+        if ref.shape[-2] == g:  # one channel per drive: its mean is 0.0 + x (what .mean computes, bit for bit)
+            out = np.add(ref, 0.0)
+            return out[..., 0, :] if g == 1 else out
         if g == 1:
             return ref.mean(axis=-2)
         if ref.shape[-2] % g:

@@ -217,7 +217,12 @@ class SpectralFrontEnd:
     def _frames(self, x: np.ndarray) -> np.ndarray:
         if x.shape[-1] < self.n_fft:
             raise ValueError(f"audio: expected at least {self.n_fft} samples (shape (..., samples)), got {x.shape}")
-        return np.lib.stride_tricks.sliding_window_view(x, self.n_fft, axis=-1)[..., :: self.hop_length, :]
+        # the view np.lib.stride_tricks.sliding_window_view(x, n_fft, axis=-1)[..., ::hop, :] gives,
+        # made directly (that function's checks cost as much as the FFT of a streaming hop)
+        n = frame_count(x.shape[-1], self.n_fft, self.hop_length)
+        step = x.strides[-1]
+        return np.lib.stride_tricks.as_strided(x, (*x.shape[:-1], n, self.n_fft),
+                                               (*x.strides[:-1], step * self.hop_length, step), writeable=False)
 
     # -- the computations --------------------------------------------------------------
     def frame_power(self, x: np.ndarray) -> np.ndarray:
@@ -242,7 +247,9 @@ class SpectralFrontEnd:
         win = self.window
         weighted = frames * win
         if self.detrend:  # w * (f - mean f), computed as w * f - mean(f) * w
-            weighted -= frames.mean(axis=-1, keepdims=True) * win
+            mean = np.add.reduce(frames, axis=-1, keepdims=True)  # frames.mean's sum and division
+            np.true_divide(mean, self.n_fft, out=mean)
+            weighted -= mean * win
         return scipy.fft.rfft(weighted, axis=-1)
 
     def frame_spectrum(self, x: np.ndarray) -> np.ndarray:

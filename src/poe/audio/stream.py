@@ -61,6 +61,18 @@ class _Ring:
             return self.data
         return np.concatenate([self.data[:, self.pos :], self.data[:, : self.pos]], axis=1)
 
+    def slots(self, n: int) -> np.ndarray | None:
+        """The next ``n`` slots as a view ``(rows, n, *tail)`` to fill in place (then :meth:`advance`),
+        or None where they wrap around (or ``n`` fills the ring)."""
+        if n >= self.capacity or self.pos + n > self.capacity:
+            return None
+        return self.data[:, self.pos : self.pos + n]
+
+    def advance(self, n: int) -> None:
+        """Count the ``n`` slots of :meth:`slots` as written."""
+        self.pos = (self.pos + n) % self.capacity
+        self.count = min(self.capacity, self.count + n)
+
     def clear(self) -> None:
         self.pos = 0
         self.count = 0
@@ -147,6 +159,10 @@ class StreamingFeatureExtractor:
             dtype = np.complex128 if self._needs_ref else np.float64
             self._ring = _Ring(rows, self._frames_per_window, (c.n_freqs,), dtype)
             self._pending = np.zeros((self._raw_rows, 0))
+            # the rows the features read (the others stay 0 in the window's average)
+            self._avg = np.zeros((rows, c.n_freqs), dtype)
+            self._avg_rows = kinds.feature_rows(c.kind, self._n_mics, max(self._drives, 1))
+            self._in_ring = 0  # units of the last _new_units already written into the ring
         else:
             self._ring = _Ring(self._raw_rows, self.window_samples)
         self._units_done = 0
@@ -155,19 +171,39 @@ class StreamingFeatureExtractor:
         self.latest: np.ndarray | None = None
         self.latest_end: int | None = None
 
-    def _new_units(self, x: np.ndarray) -> np.ndarray:
-        """Frame spectra (mics, n, n_freqs) or raw samples (mics, n) that ``x`` completes."""
+    def _raw(self, x: np.ndarray, drive: np.ndarray | None) -> np.ndarray:
+        """The pending samples, then ``x`` (mics, n) and the drive(s): (raw rows, pending + n)."""
+        p, n, m = self._pending.shape[1], x.shape[1], self._n_mics
+        buf = np.empty((self._raw_rows, p + n))
+        buf[:, :p] = self._pending
+        buf[:m, p:] = x
+        if drive is not None:
+            buf[m:, p:] = drive.reshape(self._drives, -1)
+        return buf
+
+    def _new_units(self, x: np.ndarray, drive: np.ndarray | None) -> np.ndarray:
+        """Frame moments (rows, n, n_freqs) or raw samples (raw rows, n) that ``x`` and ``drive`` complete.
+
+        With the reference kinds and ``reuse_frames``, moments that fit before the next window
+        without wrapping are written into the ring directly (``self._in_ring`` of them)."""
+        self._in_ring = 0
         if not self.reuse_frames:
+            if drive is not None:
+                x = np.concatenate([x, drive.reshape(self._drives, -1)], axis=0)
             return x
         c = self.extractor.config
-        buf = np.concatenate([self._pending, x], axis=1) if self._pending.shape[1] else x
+        buf = self._raw(x, drive)
         n = frame_count(buf.shape[1], c.n_fft, c.hop_length)
         if n == 0:
-            self._pending = buf.copy()  # never keep a view of the caller's block
+            self._pending = buf
             return np.zeros((self._ring.data.shape[0], 0, c.n_freqs), self._ring.data.dtype)
         fe = self.extractor.front_end
-        if self._needs_ref:  # the n whole frames of buf
-            units = kinds.frame_moments(fe, *self._mics_and_drive(buf), c.kind)
+        if self._needs_ref:  # the n whole frames of buf; the same values as kinds.frame_moments
+            view = self._ring.slots(n) if n <= self._next_emit - self._units_done else None
+            units = kinds.moments_from_spectrum(fe.frame_spectrum(buf), self._n_mics, c.kind, out=view)
+            if view is not None:
+                self._ring.advance(n)
+                self._in_ring = n
         else:
             units = fe.frame_power(buf)
         self._pending = buf[:, n * c.hop_length :].copy()
@@ -180,7 +216,16 @@ class StreamingFeatureExtractor:
 
     def _emit(self) -> np.ndarray:
         fx = self.extractor
-        if self.reuse_frames:  # the ring holds the window's unscaled frame moments (rows, frames, n_freqs)
+        if self.reuse_frames and self._needs_ref:
+            # front_end.average of the ring's frame moments (rows, frames, n_freqs), formed as
+            # mean(axis=-2) * scale forms it (the same sums and divisions) for the rows the features use
+            avg, data = self._avg, self._ring.data
+            for rows in self._avg_rows:
+                np.add.reduce(data[rows], axis=1, out=avg[rows])
+            np.true_divide(avg, np.intp(data.shape[1]), out=avg, casting="unsafe")
+            np.multiply(avg, fx.front_end.scale, out=avg)
+            return fx.features_from_moments(avg)
+        if self.reuse_frames:  # the ring holds the window's unscaled frame powers (rows, frames, n_freqs)
             avg = fx.front_end.average(self._ring.data)
         elif self._needs_ref:
             avg = fx.moments(*self._mics_and_drive(self._ring.ordered()))
@@ -205,15 +250,14 @@ class StreamingFeatureExtractor:
         """
         x = self.extractor.prepare(block, "block", min_samples=0)
         drive = self.extractor.prepare_reference(reference, x.shape[-1])
-        if drive is not None:
-            x = np.concatenate([x, drive.reshape(self._drives, -1)], axis=0)
         self.samples_seen += x.shape[1]
-        units = self._new_units(x)
+        units = self._new_units(x, drive)
         out = []
         pos, n = 0, units.shape[1]
         while pos < n:
             take = min(self._next_emit - self._units_done, n - pos)
-            self._ring.write(units[:, pos : pos + take])
+            if pos >= self._in_ring:  # (units written into the ring by _new_units are there already)
+                self._ring.write(units[:, pos : pos + take])
             pos += take
             self._units_done += take
             if self._units_done == self._next_emit:

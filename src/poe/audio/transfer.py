@@ -50,7 +50,7 @@ from .spectrogram import power_to_db
 
 __all__ = ["KINDS", "REFERENCE_KINDS", "needs_reference", "kind_dim", "blocks_per_mic", "n_rows", "frame_moments",
            "features_from_moments", "level_from_moments", "power_from_moments", "coherence_from_moments",
-           "own_transfer", "averaged_moments"]
+           "own_transfer", "averaged_moments", "moments_from_spectrum", "feature_rows"]
 
 #: Every feature kind (``FeatureConfig.kind``); ``"power"`` is the paper's and the default.
 KINDS = ("power", "transfer", "transfer+coherence", "relative", "power_relative")
@@ -103,29 +103,68 @@ def frame_moments(front_end, y: np.ndarray, x: np.ndarray | None, kind: str) -> 
     if not needs_reference(kind):
         return front_end.frame_power(y)
     xs = x if x.ndim == y.ndim else x[..., None, :]
-    g, m = xs.shape[-2], y.shape[-2]
     # One framing and FFT of the microphones and the drives together (per row the same values as
     # separate calls), and the products written into one preallocated array (no concatenation copies).
     spec = front_end.frame_spectrum(np.concatenate([y, xs], axis=-2))
+    return moments_from_spectrum(spec, y.shape[-2], kind)
+
+
+def moments_from_spectrum(spec: np.ndarray, n_mics: int, kind: str, out: np.ndarray | None = None) -> np.ndarray:
+    """:func:`frame_moments` from the frame spectra of the microphones and the drives.
+
+    Parameters
+    ----------
+    spec : (..., M + G, n_frames, n_freqs) complex128
+        :meth:`~poe.audio.SpectralFrontEnd.frame_spectrum` of the ``M = n_mics`` microphones, then the
+        ``G`` drives (a reference kind's).
+    out : (..., rows, n_frames, n_freqs) complex128, optional
+        Where to write the moments (e.g. a view of a ring buffer).
+
+    Returns
+    -------
+    moments : (..., rows, n_frames, n_freqs) complex128
+    """
+    if not needs_reference(kind):
+        raise ValueError(f"kind: expected one of {sorted(REFERENCE_KINDS)} (the power kinds are frame_power), got {kind!r}")
+    m = n_mics
+    g = spec.shape[-3] - m
     Y, X = spec[..., :m, :, :], spec[..., m:, :, :]   # (..., M, T, F), (..., G, T, F)
-    out = np.empty((*Y.shape[:-3], n_rows(kind, m, g), *Y.shape[-2:]), np.complex128)
-    cx = np.conj(X)
+    shape = (*Y.shape[:-3], n_rows(kind, m, g), *Y.shape[-2:])
+    if out is None:
+        out = np.empty(shape, np.complex128)
+    elif out.shape != shape or out.dtype != np.complex128:
+        raise ValueError(f"out: expected a complex128 array of shape {shape}, got {out.dtype} {out.shape}")
+    lead, tf = Y.shape[:-3], Y.shape[-2:]
+    cx = np.conj(X)[..., :, None, :, :]                # (..., G, 1, T, F)
     if g == 1:
         p = X.real**2
         p += X.imag**2
         out[..., :1, :, :] = p
-    else:  # row a * G + b: conj(X_a) X_b
-        for a in range(g):
-            np.multiply(cx[..., a : a + 1, :, :], X, out=out[..., a * g : (a + 1) * g, :, :])
+    else:  # row a * G + b: conj(X_a) X_b (one broadcast product: the same values as row by row)
+        np.multiply(cx, X[..., None, :, :, :], out=out[..., : g * g, :, :].reshape(*lead, g, g, *tf))
     p = Y.real**2
     p += Y.imag**2
     out[..., g * g : g * g + m, :, :] = p
-    for a in range(g):  # row g*g + m + a * M + k: conj(X_a) Y_k
-        lo = g * g + m + a * m
-        np.multiply(cx[..., a : a + 1, :, :], Y, out=out[..., lo : lo + m, :, :])
+    lo = g * g + m  # row lo + a * M + k: conj(X_a) Y_k
+    np.multiply(cx, Y[..., None, :, :, :], out=out[..., lo : lo + g * m, :, :].reshape(*lead, g, m, *tf))
     if kind == "relative":
-        np.multiply(np.conj(Y), Y[..., :1, :, :], out=out[..., g * g + m + g * m :, :, :])
+        np.multiply(np.conj(Y), Y[..., :1, :, :], out=out[..., lo + g * m :, :, :])
     return out
+
+
+def feature_rows(kind: str, n_mics: int, drives: int = 1) -> tuple[slice, ...]:
+    """The rows of the moments (:func:`frame_moments`) that :func:`features_from_moments` reads.
+
+    The others (``S_yy`` of ``"transfer"`` and ``"relative"``) may hold anything: a streaming
+    extractor need not average them.  ``(slice(0, n_mics),)`` for the power kinds.
+    """
+    if not needs_reference(kind):
+        return (slice(0, n_mics),)
+    g2 = drives * drives
+    rows = n_rows(kind, n_mics, drives)
+    if kind == "transfer+coherence":
+        return (slice(0, rows),)
+    return (slice(0, g2), slice(g2 + n_mics, rows))
 
 
 def averaged_moments(front_end, y: np.ndarray, xs: np.ndarray) -> np.ndarray:
@@ -177,12 +216,19 @@ def own_transfer(avg: np.ndarray, n_mics: int, drives: int) -> np.ndarray:
     """
     sxx, _, sxy = _split(avg, n_mics, drives)
     lead, f = avg.shape[:-2], avg.shape[-1]
-    a = np.moveaxis(sxx.reshape(*lead, drives, drives, f), -1, -3)    # (..., F, G, G): [a, b] = S_{x_a x_b}
+    k = len(lead)
+    # (..., F, G, G): [a, b] = S_{x_a x_b} (a view, as np.moveaxis gives it)
+    a = sxx.reshape(*lead, drives, drives, f).transpose(*range(k), k + 2, k, k + 1)
     power = np.diagonal(a, axis1=-2, axis2=-1).real                    # (..., F, G)
     on = power > _TINY
-    d = np.where(on, 1.0 / np.sqrt(np.where(on, power, 1.0)), 0.0)
-    scaled = d[..., :, None] * a * d[..., None, :]
-    scaled = scaled + np.eye(drives) * (~on)[..., None, :]            # a silent drive: identity row
+    if on.all():  # the same values as the general branch (np.where picks every first value; + 0.0 kept)
+        d = 1.0 / np.sqrt(power)
+        scaled = d[..., :, None] * a * d[..., None, :]
+        scaled += 0.0
+    else:
+        d = np.where(on, 1.0 / np.sqrt(np.where(on, power, 1.0)), 0.0)
+        scaled = d[..., :, None] * a * d[..., None, :]
+        scaled = scaled + np.eye(drives) * (~on)[..., None, :]        # a silent drive: identity row
     row = d[..., :1] * np.linalg.inv(scaled)[..., 0, :] * d           # (..., F, G): row 0 of S_xx^{-1}
     b = sxy.reshape(*lead, drives, n_mics, f)                          # (..., G, M, F)
     return np.einsum("...fa,...amf->...mf", row, b)
