@@ -221,8 +221,12 @@ class SpectralFrontEnd:
         # made directly (that function's checks cost as much as the FFT of a streaming hop)
         n = frame_count(x.shape[-1], self.n_fft, self.hop_length)
         step = x.strides[-1]
-        return np.lib.stride_tricks.as_strided(x, (*x.shape[:-1], n, self.n_fft),
-                                               (*x.strides[:-1], step * self.hop_length, step), writeable=False)
+        shape, strides = (*x.shape[:-1], n, self.n_fft), (*x.strides[:-1], step * self.hop_length, step)
+        if not x.flags.c_contiguous:
+            return np.lib.stride_tricks.as_strided(x, shape, strides, writeable=False)
+        frames = np.ndarray(shape, x.dtype, buffer=x, strides=strides)  # a view of x's memory
+        frames.flags.writeable = False
+        return frames
 
     # -- the computations --------------------------------------------------------------
     def frame_power(self, x: np.ndarray) -> np.ndarray:

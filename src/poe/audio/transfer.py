@@ -109,7 +109,8 @@ def frame_moments(front_end, y: np.ndarray, x: np.ndarray | None, kind: str) -> 
     return moments_from_spectrum(spec, y.shape[-2], kind)
 
 
-def moments_from_spectrum(spec: np.ndarray, n_mics: int, kind: str, out: np.ndarray | None = None) -> np.ndarray:
+def moments_from_spectrum(spec: np.ndarray, n_mics: int, kind: str, out: np.ndarray | None = None, *,
+                          power: bool = True) -> np.ndarray:
     """:func:`frame_moments` from the frame spectra of the microphones and the drives.
 
     Parameters
@@ -119,6 +120,9 @@ def moments_from_spectrum(spec: np.ndarray, n_mics: int, kind: str, out: np.ndar
         ``G`` drives (a reference kind's).
     out : (..., rows, n_frames, n_freqs) complex128, optional
         Where to write the moments (e.g. a view of a ring buffer).
+    power : bool
+        Write the microphones' ``|Y_m|^2`` rows (default); False leaves those rows of ``out`` as they
+        are (a streaming extractor whose kind never reads them, :func:`feature_rows`).
 
     Returns
     -------
@@ -131,6 +135,8 @@ def moments_from_spectrum(spec: np.ndarray, n_mics: int, kind: str, out: np.ndar
     Y, X = spec[..., :m, :, :], spec[..., m:, :, :]   # (..., M, T, F), (..., G, T, F)
     shape = (*Y.shape[:-3], n_rows(kind, m, g), *Y.shape[-2:])
     if out is None:
+        if not power:
+            raise ValueError("power=False: needs out= (the |Y_m|^2 rows would be left uninitialised)")
         out = np.empty(shape, np.complex128)
     elif out.shape != shape or out.dtype != np.complex128:
         raise ValueError(f"out: expected a complex128 array of shape {shape}, got {out.dtype} {out.shape}")
@@ -142,9 +148,10 @@ def moments_from_spectrum(spec: np.ndarray, n_mics: int, kind: str, out: np.ndar
         out[..., :1, :, :] = p
     else:  # row a * G + b: conj(X_a) X_b (one broadcast product: the same values as row by row)
         np.multiply(cx, X[..., None, :, :, :], out=out[..., : g * g, :, :].reshape(*lead, g, g, *tf))
-    p = Y.real**2
-    p += Y.imag**2
-    out[..., g * g : g * g + m, :, :] = p
+    if power:
+        p = Y.real**2
+        p += Y.imag**2
+        out[..., g * g : g * g + m, :, :] = p
     lo = g * g + m  # row lo + a * M + k: conj(X_a) Y_k
     np.multiply(cx, Y[..., None, :, :, :], out=out[..., lo : lo + g * m, :, :].reshape(*lead, g, m, *tf))
     if kind == "relative":
@@ -153,10 +160,16 @@ def moments_from_spectrum(spec: np.ndarray, n_mics: int, kind: str, out: np.ndar
 
 
 def feature_rows(kind: str, n_mics: int, drives: int = 1) -> tuple[slice, ...]:
-    """The rows of the moments (:func:`frame_moments`) that :func:`features_from_moments` reads.
+    """Row blocks of the moments (:func:`frame_moments`) that :func:`features_from_moments` may read.
 
-    The others (``S_yy`` of ``"transfer"`` and ``"relative"``) may hold anything: a streaming
-    extractor need not average them.  ``(slice(0, n_mics),)`` for the power kinds.
+    The rows outside (``S_yy`` of ``"transfer"`` and ``"relative"``) may hold anything, NaN included:
+    a streaming extractor need not form or average them.  ``(slice(0, n_mics),)`` for the power kinds.
+
+    Returns
+    -------
+    blocks : tuple of slice
+        ``(slice(0, G*G), slice(G*G + M, rows))`` for ``"transfer"`` and ``"relative"``,
+        ``(slice(0, rows),)`` for ``"transfer+coherence"``.
     """
     if not needs_reference(kind):
         return (slice(0, n_mics),)
