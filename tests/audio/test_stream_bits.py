@@ -145,15 +145,16 @@ def test_feature_rows_are_the_rows_read(kind, drives):
     assert kinds.feature_rows("power", 6) == (slice(0, 6),)
 
 
-def test_window_sum_equals_reduce():
+@pytest.mark.parametrize("bins", [2, 7, 84])
+def test_window_sum_equals_reduce(bins):
     """The ring's running window sum against np.add.reduce over the whole ring, after random writes."""
     rng = np.random.default_rng(3)
-    ring = _Ring(5, 46, (7,), np.complex128)
+    ring = _Ring(5, 46, (bins,), np.complex128)
     blocks = (slice(0, 2), slice(3, 5))
     ws = _WindowSum(ring, blocks)
-    avg = np.zeros((5, 7), complex)
+    avg = np.zeros((5, bins), complex)
     for n in [46, *rng.integers(1, 30, 60), 46, 6, 6, 50, 6]:
-        ring.write(np.exp(rng.uniform(-30, 30, (5, n, 7))) * (rng.standard_normal((5, n, 7)) + 1j))
+        ring.write(np.exp(rng.uniform(-30, 30, (5, n, bins))) * (rng.standard_normal((5, n, bins)) + 1j))
         ws(avg)
         for b in blocks:
             assert np.array_equal(avg[b], np.add.reduce(ring.data[b], axis=1))

@@ -17,6 +17,13 @@ Kinds that need the speaker drive (``transfer``, ``transfer+coherence``, ``relat
 reference channels with every block (``push(block, reference=ref_block)``, as many samples); the
 ring then holds each frame's cross-spectral moments (:func:`poe.audio.transfer.frame_moments`),
 whose mean over the window is exactly the batch extractor's Welch average.
+
+Per window the reference kinds (with ``reuse_frames``) do only what changed: each hop's frame
+moments are written straight into the ring (:func:`poe.audio.transfer.moments_from_spectrum`),
+only the rows the features read are formed and averaged (:func:`poe.audio.transfer.feature_rows`:
+not the microphones' ``|Y|^2`` for ``"transfer"``), and the window's sum re-adds only the slots
+written since the previous window (``_WindowSum``). Every feature keeps the bits of the plain
+``front_end.average(ring)`` (tests/audio/test_stream_bits.py; ``benchmarks/stream_features.py``).
 """
 
 from __future__ import annotations
