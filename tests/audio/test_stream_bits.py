@@ -1,7 +1,6 @@
 """The per-window rewrite of the streaming features (issue 26) keeps every bit: the streaming and
 the batch features against the frozen implementation in benchmarks/stream_features.py, and the new
-helpers (:func:`feature_rows`, :func:`moments_from_spectrum`, the ring's window sum) against naive
-oracles."""
+helpers (:func:`feature_rows`, :func:`moments_from_spectrum`) against naive oracles."""
 
 from __future__ import annotations
 
@@ -13,7 +12,6 @@ import pytest
 
 from poe.audio import FeatureConfig, FeatureExtractor, StreamingFeatureExtractor
 from poe.audio import transfer as kinds
-from poe.audio.stream import _Ring, _WindowSum
 
 _BENCH = Path(__file__).resolve().parents[2] / "benchmarks" / "stream_features.py"
 
@@ -70,7 +68,7 @@ def test_stream_equals_frozen(frozen, kind, drives, per):
 
 
 def test_stream_one_bin_equals_frozen(frozen):
-    """One kept bin: the window sum takes the plain reduction (whose order may then differ)."""
+    """One kept bin (numpy may then reduce along the frames, pairwise): the same bits."""
     fx, y, ref = _setup("transfer", 3, fmin=7950.0)
     assert fx.config.n_freqs == 1
     new = StreamingFeatureExtractor(fx)
@@ -143,18 +141,3 @@ def test_feature_rows_are_the_rows_read(kind, drives):
         assert np.array_equal(fx.features_from_moments(bad), want) == (r in unread), f"row {r}"
         assert used[r] or r in unread
     assert kinds.feature_rows("power", 6) == (slice(0, 6),)
-
-
-@pytest.mark.parametrize("bins", [2, 7, 84])
-def test_window_sum_equals_reduce(bins):
-    """The ring's running window sum against np.add.reduce over the whole ring, after random writes."""
-    rng = np.random.default_rng(3)
-    ring = _Ring(5, 46, (bins,), np.complex128)
-    blocks = (slice(0, 2), slice(3, 5))
-    ws = _WindowSum(ring, blocks)
-    avg = np.zeros((5, bins), complex)
-    for n in [46, *rng.integers(1, 30, 60), 46, 6, 6, 50, 6]:
-        ring.write(np.exp(rng.uniform(-30, 30, (5, n, bins))) * (rng.standard_normal((5, n, bins)) + 1j))
-        ws(avg)
-        for b in blocks:
-            assert np.array_equal(avg[b], np.add.reduce(ring.data[b], axis=1))

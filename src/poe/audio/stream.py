@@ -20,9 +20,8 @@ whose mean over the window is exactly the batch extractor's Welch average.
 
 Per window the reference kinds (with ``reuse_frames``) do only what changed: each hop's frame
 moments are written straight into the ring (:func:`poe.audio.transfer.moments_from_spectrum`),
-only the rows the features read are formed and averaged (:func:`poe.audio.transfer.feature_rows`:
-not the microphones' ``|Y|^2`` for ``"transfer"``), and the window's sum re-adds only the slots
-written since the previous window (``_WindowSum``). Every feature keeps the bits of the plain
+and only the rows the features read are formed and averaged (:func:`poe.audio.transfer.feature_rows`:
+not the microphones' ``|Y|^2`` for ``"transfer"``). Every feature keeps the bits of the plain
 ``front_end.average(ring)`` (tests/audio/test_stream_bits.py; ``benchmarks/stream_features.py``).
 """
 
@@ -45,15 +44,9 @@ class _Ring:
         self.capacity = capacity
         self.pos = 0  # next write position
         self.count = 0
-        self.dirty = 0  # lowest slot written since the last clean() (capacity: none)
-
-    def _mark(self, n: int) -> None:
-        """Slots pos .. pos + n - 1 are about to be written."""
-        self.dirty = 0 if n >= self.capacity or self.pos + n > self.capacity else min(self.dirty, self.pos)
 
     def write(self, x: np.ndarray) -> None:
         n = x.shape[1]
-        self._mark(n)
         if n >= self.capacity:
             self.data[:] = x[:, n - self.capacity :]
             self.pos = 0
@@ -83,64 +76,12 @@ class _Ring:
 
     def advance(self, n: int) -> None:
         """Count the ``n`` slots of :meth:`slots` as written."""
-        self._mark(n)
         self.pos = (self.pos + n) % self.capacity
         self.count = min(self.capacity, self.count + n)
 
     def clear(self) -> None:
         self.pos = 0
         self.count = 0
-        self.dirty = 0
-
-
-class _WindowSum:
-    """``np.add.reduce(ring.data[rows], axis=1)`` of chosen row blocks, re-adding only the slots
-    written since the last call: the same sums, bit for bit.
-
-    That reduction adds the slots one after another (slot order, 0 first; for more than one bin the
-    bins are the inner loop). So the partial sum over slots ``0 .. pos - 1`` (``pos`` the ring's next
-    write position) stays valid while the next writes start at ``pos`` without wrapping: it is kept,
-    and the next call continues from it, by reducing ``[partial, slot q, ..., slot e - 1]`` (the
-    partial sum put into slot ``q - 1`` for the call, that slot's values put back after).
-    """
-
-    def __init__(self, ring: _Ring, blocks: tuple[slice, ...]) -> None:
-        self.ring, self.blocks = ring, blocks
-        self._partial: list[np.ndarray] | None = None  # per block: sum of slots 0 .. _upto - 1
-        self._upto = 0
-
-    def _reduce(self, block: slice, partial: np.ndarray | None, lo: int, hi: int, out: np.ndarray) -> None:
-        data = self.ring.data
-        if partial is None:
-            np.add.reduce(data[block, lo:hi], axis=1, out=out)
-            return
-        keep = data[block, lo - 1].copy()
-        data[block, lo - 1] = partial
-        try:
-            np.add.reduce(data[block, lo - 1 : hi], axis=1, out=out)
-        finally:
-            data[block, lo - 1] = keep
-
-    def __call__(self, avg: np.ndarray) -> None:
-        """Write the sums over all slots into ``avg[block]`` for every block."""
-        ring, cap = self.ring, self.ring.capacity
-        q, r = ring.dirty, ring.pos
-        partial = self._partial if (self._partial is not None and q == self._upto and 0 < q < cap) else None
-        if partial is None:
-            q = 0
-        new_partial = None
-        if 0 < r < cap and r > q:  # the partial sum up to the next write position, then the rest from it
-            new_partial = []
-            for k, block in enumerate(self.blocks):
-                tmp = np.empty_like(avg[block])
-                self._reduce(block, None if partial is None else partial[k], q, r, tmp)
-                new_partial.append(tmp)
-                self._reduce(block, tmp, r, cap, avg[block]) if r < cap else avg[block].__setitem__(..., tmp)
-        else:
-            for k, block in enumerate(self.blocks):
-                self._reduce(block, None if partial is None else partial[k], q, cap, avg[block])
-        self._partial, self._upto = new_partial, r
-        ring.dirty = cap
 
 
 class StreamingFeatureExtractor:
@@ -227,7 +168,6 @@ class StreamingFeatureExtractor:
             # the rows the features read (the others stay 0 in the window's average)
             self._avg = np.zeros((rows, c.n_freqs), dtype)
             self._avg_rows = kinds.feature_rows(c.kind, self._n_mics, max(self._drives, 1))
-            self._window_sum = _WindowSum(self._ring, self._avg_rows) if c.n_freqs > 1 else None
             # the |Y_m|^2 rows (kinds.feature_rows leaves them out for "transfer" and "relative") are
             # then neither formed nor written: the ring's memory traffic is that of the rows used
             g2 = max(self._drives, 1) ** 2
@@ -291,11 +231,8 @@ class StreamingFeatureExtractor:
             # front_end.average of the ring's frame moments (rows, frames, n_freqs), formed as
             # mean(axis=-2) * scale forms it (the same sums and divisions) for the rows the features use
             avg, data = self._avg, self._ring.data
-            if self._window_sum is not None:
-                self._window_sum(avg)
-            else:  # one bin: the reduction may run along the slots (pairwise): all of them every time
-                for rows in self._avg_rows:
-                    np.add.reduce(data[rows], axis=1, out=avg[rows])
+            for rows in self._avg_rows:
+                np.add.reduce(data[rows], axis=1, out=avg[rows])
             np.true_divide(avg, np.intp(data.shape[1]), out=avg, casting="unsafe")
             np.multiply(avg, fx.front_end.scale, out=avg)
             return fx.features_from_moments(avg)
