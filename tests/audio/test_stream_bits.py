@@ -141,3 +141,48 @@ def test_feature_rows_are_the_rows_read(kind, drives):
         assert np.array_equal(fx.features_from_moments(bad), want) == (r in unread), f"row {r}"
         assert used[r] or r in unread
     assert kinds.feature_rows("power", 6) == (slice(0, 6),)
+
+
+def _coherence_matrices(rng, f, g, silent=()):
+    """Unit-diagonal Hermitian (f, g, g) matrices (a drive in ``silent`` as own_transfer leaves it: identity)."""
+    z = rng.standard_normal((f, g, 3 * g)) + 1j * rng.standard_normal((f, g, 3 * g))
+    s = z @ np.conj(np.swapaxes(z, -1, -2))
+    d = 1 / np.sqrt(np.diagonal(s, axis1=-2, axis2=-1).real)
+    s = d[..., :, None] * s * d[..., None, :]
+    for k in silent:
+        s[:, k, :] = s[:, :, k] = 0
+        s[:, k, k] = 1
+    return s
+
+
+@pytest.mark.parametrize("g,silent", [(1, ()), (2, ()), (3, ()), (3, (1,))])
+def test_first_row_of_inverse_against_inv(g, silent):
+    s = _coherence_matrices(np.random.default_rng(4), 84, g, silent)
+    want = np.linalg.inv(s)[:, 0, :]
+    np.testing.assert_allclose(kinds.first_row_of_inverse(s), want, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(kinds.first_row_of_inverse(s.real), np.linalg.inv(s.real)[:, 0, :], rtol=1e-12)
+
+
+def test_first_row_of_inverse_errors():
+    with pytest.raises(np.linalg.LinAlgError, match="Singular matrix"):
+        kinds.first_row_of_inverse(np.ones((2, 3, 3), complex))
+    with pytest.raises(ValueError, match=r"a: expected shape \(\.\.\., G, G\) with G in 1..3, got \(4, 4\)"):
+        kinds.first_row_of_inverse(np.eye(4))
+    with pytest.raises(ValueError, match=r"inverse: expected one of \('lapack', 'adjugate'\), got 'qr'"):
+        kinds.own_transfer(np.zeros((33, 84), complex), 6, 3, inverse="qr")
+
+
+def test_stream_adjugate_is_opt_in_and_close(frozen):
+    fx, y, ref = _setup("transfer", 3)
+    with pytest.raises(ValueError, match=r"inverse: expected one of \('lapack', 'adjugate'\), got 'LU'"):
+        StreamingFeatureExtractor(fx, inverse="LU")
+    sizes = [3948] + [504] * 20
+    default = _feed(StreamingFeatureExtractor(fx), y, ref, sizes)
+    adj = _feed(StreamingFeatureExtractor(fx, inverse="adjugate"), y, ref, sizes)
+    np.testing.assert_allclose(np.array(adj), np.array(default), rtol=0, atol=1e-9)
+    assert not np.array_equal(np.array(adj), np.array(default))   # a different rounding (so: opt-in)
+    # four drives: the adjugate is not used (LAPACK, the same bits)
+    fx4, y4, ref4 = _setup("transfer", 4)
+    sizes = [3948] + [504] * 4
+    assert np.array_equal(np.array(_feed(StreamingFeatureExtractor(fx4, inverse="adjugate"), y4, ref4, sizes)),
+                          np.array(_feed(StreamingFeatureExtractor(fx4), y4, ref4, sizes)))

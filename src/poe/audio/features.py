@@ -229,10 +229,11 @@ class FeatureExtractor:
             return kinds.averaged_moments(self.front_end, x, drive)
         return self.front_end.average(kinds.frame_moments(self.front_end, x, drive, self.config.kind))
 
-    def features_from_moments(self, avg) -> np.ndarray:
-        """Feature vector(s) ``(..., dim)`` from time-averaged moments ``(..., rows, n_freqs)``."""
-        return kinds.features_from_moments(self.config.kind, np.asarray(avg), self._bg_ref,
-                                           amin=self.config.amin, db=self.config.db, drives=self.config.drives)
+    def features_from_moments(self, avg, *, inverse: str = "lapack") -> np.ndarray:
+        """Feature vector(s) ``(..., dim)`` from time-averaged moments ``(..., rows, n_freqs)``
+        (``inverse``: :func:`poe.audio.transfer.own_transfer`'s, with other drives)."""
+        return kinds.features_from_moments(self.config.kind, np.asarray(avg), self._bg_ref, amin=self.config.amin,
+                                           db=self.config.db, drives=self.config.drives, inverse=inverse)
 
     def features_from_power(self, power) -> np.ndarray:
         """Feature vector(s) from time-averaged clip power of the used mics (the power kinds).

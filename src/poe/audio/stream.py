@@ -97,6 +97,11 @@ class StreamingFeatureExtractor:
         Window length (default ``extractor.config.clip_s``, 0.25 s).
     reuse_frames : bool
         Compute every FFT frame once (default True).
+    inverse : {"lapack", "adjugate"}
+        With other drives (``kind="transfer"``, ``other_drives > 0``): how the drives' matrices are
+        inverted per window (:func:`poe.audio.transfer.own_transfer`). ``"lapack"`` (default) gives
+        the batch extractor's bits; ``"adjugate"`` (opt-in, at most 3 drives) is cheaper and equal to
+        rounding only (about 1e-12 dB).
 
     Attributes
     ----------
@@ -119,6 +124,7 @@ class StreamingFeatureExtractor:
         *,
         window_seconds: float | None = None,
         reuse_frames: bool = True,
+        inverse: str = "lapack",
     ) -> None:
         if not isinstance(extractor, FeatureExtractor):
             raise TypeError(f"extractor: expected a FeatureExtractor, got {type(extractor).__name__}")
@@ -131,6 +137,9 @@ class StreamingFeatureExtractor:
             raise ValueError(
                 f"window_seconds: expected at least n_fft / sr = {c.n_fft / c.sr:.4g} s, got {window_seconds!r}"
             )
+        if inverse not in kinds.INVERSES:
+            raise ValueError(f"inverse: expected one of {kinds.INVERSES}, got {inverse!r}")
+        self.inverse = inverse
         self.extractor = extractor
         self.reuse_frames = bool(reuse_frames)
         hop = float(hop_seconds) * c.sr
@@ -235,14 +244,14 @@ class StreamingFeatureExtractor:
                 np.add.reduce(data[rows], axis=1, out=avg[rows])
             np.true_divide(avg, np.intp(data.shape[1]), out=avg, casting="unsafe")
             np.multiply(avg, fx.front_end.scale, out=avg)
-            return fx.features_from_moments(avg)
+            return fx.features_from_moments(avg, inverse=self.inverse)
         if self.reuse_frames:  # the ring holds the window's unscaled frame powers (rows, frames, n_freqs)
             avg = fx.front_end.average(self._ring.data)
         elif self._needs_ref:
             avg = fx.moments(*self._mics_and_drive(self._ring.ordered()))
         else:
             avg = fx.front_end.mean_power(self._ring.ordered())
-        return fx.features_from_moments(avg) if self._needs_ref else fx.features_from_power(avg)
+        return fx.features_from_moments(avg, inverse=self.inverse) if self._needs_ref else fx.features_from_power(avg)
 
     def push(self, block, reference=None) -> list[np.ndarray]:
         """Add audio and return the feature vectors of all windows completed by it.

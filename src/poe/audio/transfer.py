@@ -50,12 +50,16 @@ from .spectrogram import power_to_db
 
 __all__ = ["KINDS", "REFERENCE_KINDS", "needs_reference", "kind_dim", "blocks_per_mic", "n_rows", "frame_moments",
            "features_from_moments", "level_from_moments", "power_from_moments", "coherence_from_moments",
-           "own_transfer", "averaged_moments", "moments_from_spectrum", "feature_rows"]
+           "own_transfer", "averaged_moments", "moments_from_spectrum", "feature_rows",
+           "first_row_of_inverse", "INVERSES"]
 
 #: Every feature kind (``FeatureConfig.kind``); ``"power"`` is the paper's and the default.
 KINDS = ("power", "transfer", "transfer+coherence", "relative", "power_relative")
 #: Kinds that need the speaker drive (the ``reference`` channels) next to every clip.
 REFERENCE_KINDS = frozenset({"transfer", "transfer+coherence", "relative"})
+
+#: How :func:`own_transfer` inverts the drives' coherence matrices (``"lapack"``: the default).
+INVERSES = ("lapack", "adjugate")
 
 # S_xx below this (full-scale^2 / Hz) counts as a silent drive: H1 is then 0 in that bin.
 _TINY = 1e-30
@@ -215,7 +219,48 @@ def _split(avg: np.ndarray, n_mics: int, drives: int = 1):
     return (sxx.real if drives == 1 else sxx), syy, sxy
 
 
-def own_transfer(avg: np.ndarray, n_mics: int, drives: int) -> np.ndarray:
+def _check_inverse(inverse) -> None:
+    if inverse not in INVERSES:
+        raise ValueError(f"inverse: expected one of {INVERSES}, got {inverse!r}")
+
+
+def first_row_of_inverse(a: np.ndarray) -> np.ndarray:
+    """Row 0 of ``inv(a)`` per matrix by the adjugate (closed form, no pivoting), ``G <= 3``.
+
+    For the drives' unit-diagonal coherence matrices (:func:`own_transfer`); equal to
+    ``numpy.linalg.inv(a)[..., 0, :]`` to rounding, not bit for bit.
+
+    Parameters
+    ----------
+    a : (..., G, G) complex or float, G in 1..3
+
+    Returns
+    -------
+    row : (..., G)
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        A singular matrix (determinant 0), as ``numpy.linalg.inv`` raises.
+    """
+    g = a.shape[-1]
+    if a.ndim < 2 or a.shape[-2] != g or not 1 <= g <= 3:
+        raise ValueError(f"a: expected shape (..., G, G) with G in 1..3, got {a.shape}")
+    if g == 1:
+        cof = [np.ones_like(a[..., 0, 0])]
+    elif g == 2:
+        cof = [a[..., 1, 1], -a[..., 0, 1]]
+    else:
+        m = [[a[..., i, j] for j in range(3)] for i in range(3)]
+        cof = [m[1][1] * m[2][2] - m[1][2] * m[2][1], m[0][2] * m[2][1] - m[0][1] * m[2][2],
+               m[0][1] * m[1][2] - m[0][2] * m[1][1]]
+    det = sum(a[..., j, 0] * c for j, c in enumerate(cof))   # expansion along the first column
+    if np.any(det == 0):
+        raise np.linalg.LinAlgError("Singular matrix")
+    return np.stack(cof, axis=-1) / det[..., None]
+
+
+def own_transfer(avg: np.ndarray, n_mics: int, drives: int, *, inverse: str = "lapack") -> np.ndarray:
     """The own drive's ``H`` (..., M, F) complex of the multiple-input estimate ``S_xx^{-1} S_xy``.
 
     ``S_xx`` is scaled to unit diagonal before it is inverted (the drives' coherence matrix: well
@@ -226,7 +271,12 @@ def own_transfer(avg: np.ndarray, n_mics: int, drives: int) -> np.ndarray:
     ----------
     avg : (..., G*G + M + G*M, F)
         Averaged transfer moments of ``G = drives`` drives (module doc).
+    inverse : {"lapack", "adjugate"}
+        ``numpy.linalg.inv`` (default; the bits of every stored result) or, for ``G <= 3``,
+        :func:`first_row_of_inverse` (opt-in: cheaper per call, equal to rounding only; LAPACK for
+        more drives).
     """
+    _check_inverse(inverse)
     sxx, _, sxy = _split(avg, n_mics, drives)
     lead, f = avg.shape[:-2], avg.shape[-1]
     k = len(lead)
@@ -242,19 +292,25 @@ def own_transfer(avg: np.ndarray, n_mics: int, drives: int) -> np.ndarray:
         d = np.where(on, 1.0 / np.sqrt(np.where(on, power, 1.0)), 0.0)
         scaled = d[..., :, None] * a * d[..., None, :]
         scaled = scaled + np.eye(drives) * (~on)[..., None, :]        # a silent drive: identity row
-    row = d[..., :1] * np.linalg.inv(scaled)[..., 0, :] * d           # (..., F, G): row 0 of S_xx^{-1}
+    if inverse == "adjugate" and drives <= 3:
+        first = first_row_of_inverse(scaled)
+    else:
+        first = np.linalg.inv(scaled)[..., 0, :]
+    row = d[..., :1] * first * d                                       # (..., F, G): row 0 of S_xx^{-1}
     b = sxy.reshape(*lead, drives, n_mics, f)                          # (..., G, M, F)
     return np.einsum("...fa,...amf->...mf", row, b)
 
 
-def level_from_moments(kind: str, avg: np.ndarray, n_mics: int, drives: int = 1) -> np.ndarray:
+def level_from_moments(kind: str, avg: np.ndarray, n_mics: int, drives: int = 1, *,
+                       inverse: str = "lapack") -> np.ndarray:
     """The level that a kind compares with the background's, ``(..., M, n_freqs)`` float64:
     the power ``S_yy`` for the power kinds, ``|H1|^2 = |S_xy|^2 / S_xx^2`` for the others (with
-    ``drives > 1``: ``|H|^2`` of the own drive's multiple-input estimate, :func:`own_transfer`)."""
+    ``drives > 1``: ``|H|^2`` of the own drive's multiple-input estimate, :func:`own_transfer`
+    with ``inverse``)."""
     if not needs_reference(kind):
         return np.asarray(avg, dtype=np.float64)
     if drives > 1:
-        h = own_transfer(avg, n_mics, drives)
+        h = own_transfer(avg, n_mics, drives, inverse=inverse)
         return h.real**2 + h.imag**2
     sxx, _, sxy = _split(avg, n_mics)
     mag2 = sxy.real**2 + sxy.imag**2
@@ -286,7 +342,7 @@ def _phat(cross: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def features_from_moments(kind: str, avg: np.ndarray, background_ref: np.ndarray, *, amin: float,
-                          db: bool = True, drives: int = 1) -> np.ndarray:
+                          db: bool = True, drives: int = 1, inverse: str = "lapack") -> np.ndarray:
     """Feature vector(s) from time-averaged moments (:func:`frame_moments`, averaged and scaled).
 
     Parameters
@@ -301,6 +357,9 @@ def features_from_moments(kind: str, avg: np.ndarray, background_ref: np.ndarray
         Floor of the level before the logarithm.
     drives : int
         Drives in the moments (``1 + other_drives``; more than 1 for ``kind="transfer"`` only).
+    inverse : {"lapack", "adjugate"}
+        How :func:`own_transfer` inverts the drives' matrices (``drives > 1``; default the bits of
+        every stored result, ``"adjugate"`` opt-in, equal to rounding).
 
     Returns
     -------
@@ -310,7 +369,8 @@ def features_from_moments(kind: str, avg: np.ndarray, background_ref: np.ndarray
     if np.shape(avg)[-2] != n_rows(kind, n_mics, drives):
         raise ValueError(f"moments: expected shape (..., {n_rows(kind, n_mics, drives)}, {background_ref.shape[1]}) "
                          f"for kind={kind!r}, got {np.shape(avg)}")
-    level = level_from_moments(kind, avg, n_mics, drives)
+    _check_inverse(inverse)
+    level = level_from_moments(kind, avg, n_mics, drives, inverse=inverse)
     if level.shape[-2:] != background_ref.shape:
         raise ValueError(f"moments: expected shape (..., {n_rows(kind, n_mics, drives)}, {background_ref.shape[1]}) "
                          f"for kind={kind!r}, got {np.shape(avg)}")
