@@ -7,7 +7,9 @@ extractor taking turns block by block (which one goes first alternates), CPU tim
 feature vector must be bit-identical (``np.array_equal``) between the two, and so must the batch
 features (:meth:`FeatureExtractor.transform_batch` of the same windows as whole clips, new against
 the frozen batch path). Prints one JSON object: CPU ms per finger-window of both, ``new_over_old``,
-the wall times, the load average before and after.
+the wall times, the load average before and after; ``adjugate_*``: a third stream per finger with
+the opt-in ``inverse="adjugate"`` in the same rotation (its features differ from the default's by
+rounding: the largest difference in dB).
 
     python benchmarks/stream_features.py --quick        # synthetic 3-finger drives, < 1 min
     python benchmarks/stream_features.py --runs /tmp/gt2/off/gripper_table/independent_all_drives_transfer \\
@@ -229,21 +231,22 @@ def measure(inputs, max_batch: int = 64) -> dict:
 
     out = {"loadavg_before": [round(v, 2) for v in os.getloadavg()]}
     with threadpool_limits(limits=1):
-        news = [StreamingFeatureExtractor(fx) for fx, _, _ in inputs]
-        olds = [OldStream(s) for s in news]
-        hop, first = news[0].hop_samples, news[0].window_samples
+        streams = {"new": [StreamingFeatureExtractor(fx) for fx, _, _ in inputs]}
+        streams["old"] = [OldStream(s) for s in streams["new"]]
+        streams["adjugate"] = [StreamingFeatureExtractor(fx, inverse="adjugate") for fx, _, _ in inputs]
+        hop, first = streams["new"][0].hop_samples, streams["new"][0].window_samples
         total = min(y.shape[1] for _, y, _ in inputs)
-        cpu, wall, windows = {"new": 0.0, "old": 0.0}, {"new": 0.0, "old": 0.0}, 0
-        feats = {"new": [[] for _ in inputs], "old": [[] for _ in inputs]}
+        cpu, wall, windows = dict.fromkeys(streams, 0.0), dict.fromkeys(streams, 0.0), 0
+        feats = {key: [[] for _ in inputs] for key in streams}
+        names = list(streams)
         for k, start in enumerate([0, *range(first, total - hop + 1, hop)]):
             stop = first if k == 0 else start + hop
-            order = ("new", "old") if k % 2 else ("old", "new")
-            for i, ((fx, y, r), new, old) in enumerate(zip(inputs, news, olds)):
+            order = names[k % 3:] + names[: k % 3]   # who goes first rotates
+            for i, (fx, y, r) in enumerate(inputs):
                 for which in order:
-                    s = new if which == "new" else old
+                    s = streams[which][i]
                     t0, c0 = time.perf_counter(), time.process_time()
-                    got = s.push(y[:, start:stop], reference=r[:, start:stop]) if which == "new" else \
-                        s.push(y[:, start:stop], r[:, start:stop])
+                    got = s.push(y[:, start:stop], r[:, start:stop])
                     if k:  # the first window (a whole window's frames) is not timed
                         cpu[which] += time.process_time() - c0
                         wall[which] += time.perf_counter() - t0
@@ -252,6 +255,7 @@ def measure(inputs, max_batch: int = 64) -> dict:
         for i in range(len(inputs)):
             a, b = np.array(feats["new"][i]), np.array(feats["old"][i])
             assert a.shape == b.shape and np.array_equal(a, b), f"stream {i}: the features differ from the frozen code"
+            adj_diff = max(adj_diff if i else 0.0, float(np.abs(np.array(feats["adjugate"][i]) - a).max()))
         # the batch path: the same windows as whole clips
         batch_windows = 0
         for fx, y, r in inputs:
@@ -268,6 +272,9 @@ def measure(inputs, max_batch: int = 64) -> dict:
                 "new_wall_ms_per_finger_window": round(1000 * wall["new"] / n, 4),
                 "old_wall_ms_per_finger_window": round(1000 * wall["old"] / n, 4),
                 "new_over_old_cpu": round(cpu["new"] / cpu["old"], 4),
+                "adjugate_cpu_ms_per_finger_window": round(1000 * cpu["adjugate"] / n, 4),
+                "adjugate_over_old_cpu": round(cpu["adjugate"] / cpu["old"], 4),
+                "adjugate_max_abs_diff_db": adj_diff,
                 "bit_identical_stream": True, "bit_identical_batch_windows": batch_windows,
                 "loadavg_after": [round(v, 2) for v in os.getloadavg()]})
     return out

@@ -246,18 +246,24 @@ def first_row_of_inverse(a: np.ndarray) -> np.ndarray:
     g = a.shape[-1]
     if a.ndim < 2 or a.shape[-2] != g or not 1 <= g <= 3:
         raise ValueError(f"a: expected shape (..., G, G) with G in 1..3, got {a.shape}")
+    m = np.moveaxis(a, (-2, -1), (0, 1))               # m[i, j]: (...,) each
+    row = np.empty(a.shape[:-1], np.result_type(a.dtype, np.float64))
+    cof = np.moveaxis(row, -1, 0)                       # cof[j]: the cofactor of a[j, 0]
     if g == 1:
-        cof = [np.ones_like(a[..., 0, 0])]
+        cof[0] = 1.0
     elif g == 2:
-        cof = [a[..., 1, 1], -a[..., 0, 1]]
+        cof[0], cof[1] = m[1, 1], -m[0, 1]
     else:
-        m = [[a[..., i, j] for j in range(3)] for i in range(3)]
-        cof = [m[1][1] * m[2][2] - m[1][2] * m[2][1], m[0][2] * m[2][1] - m[0][1] * m[2][2],
-               m[0][1] * m[1][2] - m[0][2] * m[1][1]]
-    det = sum(a[..., j, 0] * c for j, c in enumerate(cof))   # expansion along the first column
-    if np.any(det == 0):
+        np.subtract(m[1, 1] * m[2, 2], m[1, 2] * m[2, 1], out=cof[0])
+        np.subtract(m[0, 2] * m[2, 1], m[0, 1] * m[2, 2], out=cof[1])
+        np.subtract(m[0, 1] * m[1, 2], m[0, 2] * m[1, 1], out=cof[2])
+    det = m[0, 0] * cof[0]                              # expansion along the first column
+    for j in range(1, g):
+        det += m[j, 0] * cof[j]
+    if not det.all():
         raise np.linalg.LinAlgError("Singular matrix")
-    return np.stack(cof, axis=-1) / det[..., None]
+    row /= det[..., None]
+    return row
 
 
 def own_transfer(avg: np.ndarray, n_mics: int, drives: int, *, inverse: str = "lapack") -> np.ndarray:
