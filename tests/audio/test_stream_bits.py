@@ -168,6 +168,8 @@ def test_first_row_of_inverse_errors():
         kinds.first_row_of_inverse(np.ones((2, 3, 3), complex))
     with pytest.raises(ValueError, match=r"a: expected shape \(\.\.\., G, G\) with G in 1..3, got \(4, 4\)"):
         kinds.first_row_of_inverse(np.eye(4))
+    with pytest.raises(ValueError, match=r"got \(3,\)"):
+        kinds.first_row_of_inverse(np.ones(3))
     with pytest.raises(ValueError, match=r"inverse: expected one of \('lapack', 'adjugate'\), got 'qr'"):
         kinds.own_transfer(np.zeros((33, 84), complex), 6, 3, inverse="qr")
 

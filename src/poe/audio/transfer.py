@@ -243,9 +243,10 @@ def first_row_of_inverse(a: np.ndarray) -> np.ndarray:
     numpy.linalg.LinAlgError
         A singular matrix (determinant 0), as ``numpy.linalg.inv`` raises.
     """
-    g = a.shape[-1]
-    if a.ndim < 2 or a.shape[-2] != g or not 1 <= g <= 3:
+    a = np.asarray(a)
+    if a.ndim < 2 or a.shape[-2] != a.shape[-1] or not 1 <= a.shape[-1] <= 3:
         raise ValueError(f"a: expected shape (..., G, G) with G in 1..3, got {a.shape}")
+    g = a.shape[-1]
     m = np.moveaxis(a, (-2, -1), (0, 1))               # m[i, j]: (...,) each
     row = np.empty(a.shape[:-1], np.result_type(a.dtype, np.float64))
     cof = np.moveaxis(row, -1, 0)                       # cof[j]: the cofactor of a[j, 0]
