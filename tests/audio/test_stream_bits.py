@@ -29,7 +29,8 @@ def _setup(kind, drives=1, channels_per_drive=1, seed=0, n=24000, **cfg):
     rng = np.random.default_rng(seed)
     x = 0.3 * rng.uniform(-1, 1, (drives, n + 16000))
     y = np.clip(rng.standard_normal((6, drives)) @ x * 0.2 + 0.01 * rng.standard_normal((6, n + 16000)), -1, 1)
-    ref = np.repeat(x, channels_per_drive, axis=0) + 1e-3 * rng.standard_normal((drives * channels_per_drive, n + 16000))
+    r = drives * channels_per_drive
+    ref = np.repeat(x, channels_per_drive, axis=0) + 1e-3 * rng.standard_normal((r, n + 16000))
     ref = np.clip(ref, -1, 1)
     c = FeatureConfig(kind=kind, other_drives=drives - 1, **cfg)
     fx = FeatureExtractor(c, y[:, :16000], background_reference=ref[:, :16000])
@@ -89,7 +90,8 @@ def test_batch_equals_frozen(frozen, kind, drives, per):
     clips = np.stack([y[:, s : s + 4000] for s in starts])
     refs = np.stack([ref[:, s : s + 4000] for s in starts])
     assert np.array_equal(fx.transform_batch(clips, reference=refs), frozen.old_transform_batch(fx, clips, refs))
-    assert np.array_equal(fx.transform(clips[3], reference=refs[3]), frozen.old_transform_batch(fx, clips[3:4], refs[3:4])[0])
+    one = frozen.old_transform_batch(fx, clips[3:4], refs[3:4])[0]
+    assert np.array_equal(fx.transform(clips[3], reference=refs[3]), one)
 
 
 def test_frame_power_equals_frozen(frozen):

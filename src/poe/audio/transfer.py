@@ -133,7 +133,8 @@ def moments_from_spectrum(spec: np.ndarray, n_mics: int, kind: str, out: np.ndar
     moments : (..., rows, n_frames, n_freqs) complex128
     """
     if not needs_reference(kind):
-        raise ValueError(f"kind: expected one of {sorted(REFERENCE_KINDS)} (the power kinds are frame_power), got {kind!r}")
+        raise ValueError(f"kind: expected one of {sorted(REFERENCE_KINDS)} (the power kinds are frame_power), "
+                         f"got {kind!r}")
     m = n_mics
     g = spec.shape[-3] - m
     Y, X = spec[..., :m, :, :], spec[..., m:, :, :]   # (..., M, T, F), (..., G, T, F)
