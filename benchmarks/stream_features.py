@@ -251,10 +251,11 @@ def measure(inputs, max_batch: int = 64) -> dict:
                         cpu[which] += time.process_time() - c0
                         wall[which] += time.perf_counter() - t0
                     feats[which][i] += got
-            windows += k > 0
+            windows += k > 0   # (each hop after the first window completes one window)
         for i in range(len(inputs)):
             a, b = np.array(feats["new"][i]), np.array(feats["old"][i])
-            assert a.shape == b.shape and np.array_equal(a, b), f"stream {i}: the features differ from the frozen code"
+            if not (a.shape == b.shape and np.array_equal(a, b)):   # (not assert: also under python -O)
+                raise AssertionError(f"stream {i}: the features differ from the frozen code")
             adj_diff = max(adj_diff if i else 0.0, float(np.abs(np.array(feats["adjugate"][i]) - a).max()))
         # the batch path: the same windows as whole clips
         batch_windows = 0
@@ -263,9 +264,12 @@ def measure(inputs, max_batch: int = 64) -> dict:
             clips = np.stack([y[:, s : s + 4000] for s in starts])
             refs = np.stack([r[:, s : s + 4000] for s in starts])
             new_b, old_b = fx.transform_batch(clips, reference=refs), old_transform_batch(fx, clips, refs)
-            assert np.array_equal(new_b, old_b), "transform_batch differs from the frozen batch path"
+            if not np.array_equal(new_b, old_b):
+                raise AssertionError("transform_batch differs from the frozen batch path")
             batch_windows += len(starts)
     n = windows * len(inputs)
+    if sum(len(f) for f in feats["new"]) != n + len(inputs):
+        raise AssertionError("expected one window per hop")
     out.update({"streams": len(inputs), "windows": windows, "finger_windows": n,
                 "new_cpu_ms_per_finger_window": round(1000 * cpu["new"] / n, 4),
                 "old_cpu_ms_per_finger_window": round(1000 * cpu["old"] / n, 4),
