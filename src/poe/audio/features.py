@@ -212,6 +212,9 @@ class FeatureExtractor:
             want = f"({batch_size}, r, {n_samples})" if batch else f"(r, {n_samples})"
             raise ValueError(f"{name}: expected shape {want} like the audio, got {ref.shape}")
         g = self.config.drives
+        if ref.shape[-2] == g:  # one channel per drive: its mean is 0.0 + x (what .mean computes, bit for bit)
+            out = np.add(ref, 0.0)
+            return out[..., 0, :] if g == 1 else out
         if g == 1:
             return ref.mean(axis=-2)
         if ref.shape[-2] % g:
@@ -226,10 +229,11 @@ class FeatureExtractor:
             return kinds.averaged_moments(self.front_end, x, drive)
         return self.front_end.average(kinds.frame_moments(self.front_end, x, drive, self.config.kind))
 
-    def features_from_moments(self, avg) -> np.ndarray:
-        """Feature vector(s) ``(..., dim)`` from time-averaged moments ``(..., rows, n_freqs)``."""
-        return kinds.features_from_moments(self.config.kind, np.asarray(avg), self._bg_ref,
-                                           amin=self.config.amin, db=self.config.db, drives=self.config.drives)
+    def features_from_moments(self, avg, *, inverse: str = "lapack") -> np.ndarray:
+        """Feature vector(s) ``(..., dim)`` from time-averaged moments ``(..., rows, n_freqs)``
+        (``inverse``: :func:`poe.audio.transfer.own_transfer`'s, with other drives)."""
+        return kinds.features_from_moments(self.config.kind, np.asarray(avg), self._bg_ref, amin=self.config.amin,
+                                           db=self.config.db, drives=self.config.drives, inverse=inverse)
 
     def features_from_power(self, power) -> np.ndarray:
         """Feature vector(s) from time-averaged clip power of the used mics (the power kinds).

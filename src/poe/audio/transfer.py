@@ -50,12 +50,16 @@ from .spectrogram import power_to_db
 
 __all__ = ["KINDS", "REFERENCE_KINDS", "needs_reference", "kind_dim", "blocks_per_mic", "n_rows", "frame_moments",
            "features_from_moments", "level_from_moments", "power_from_moments", "coherence_from_moments",
-           "own_transfer", "averaged_moments"]
+           "own_transfer", "averaged_moments", "moments_from_spectrum", "feature_rows",
+           "first_row_of_inverse", "INVERSES"]
 
 #: Every feature kind (``FeatureConfig.kind``); ``"power"`` is the paper's and the default.
 KINDS = ("power", "transfer", "transfer+coherence", "relative", "power_relative")
 #: Kinds that need the speaker drive (the ``reference`` channels) next to every clip.
 REFERENCE_KINDS = frozenset({"transfer", "transfer+coherence", "relative"})
+
+#: How :func:`own_transfer` inverts the drives' coherence matrices (``"lapack"``: the default).
+INVERSES = ("lapack", "adjugate")
 
 # S_xx below this (full-scale^2 / Hz) counts as a silent drive: H1 is then 0 in that bin.
 _TINY = 1e-30
@@ -103,29 +107,82 @@ def frame_moments(front_end, y: np.ndarray, x: np.ndarray | None, kind: str) -> 
     if not needs_reference(kind):
         return front_end.frame_power(y)
     xs = x if x.ndim == y.ndim else x[..., None, :]
-    g, m = xs.shape[-2], y.shape[-2]
     # One framing and FFT of the microphones and the drives together (per row the same values as
     # separate calls), and the products written into one preallocated array (no concatenation copies).
     spec = front_end.frame_spectrum(np.concatenate([y, xs], axis=-2))
+    return moments_from_spectrum(spec, y.shape[-2], kind)
+
+
+def moments_from_spectrum(spec: np.ndarray, n_mics: int, kind: str, out: np.ndarray | None = None, *,
+                          power: bool = True) -> np.ndarray:
+    """:func:`frame_moments` from the frame spectra of the microphones and the drives.
+
+    Parameters
+    ----------
+    spec : (..., M + G, n_frames, n_freqs) complex128
+        :meth:`~poe.audio.SpectralFrontEnd.frame_spectrum` of the ``M = n_mics`` microphones, then the
+        ``G`` drives (a reference kind's).
+    out : (..., rows, n_frames, n_freqs) complex128, optional
+        Where to write the moments (e.g. a view of a ring buffer).
+    power : bool
+        Write the microphones' ``|Y_m|^2`` rows (default); False leaves those rows of ``out`` as they
+        are (a streaming extractor whose kind never reads them, :func:`feature_rows`).
+
+    Returns
+    -------
+    moments : (..., rows, n_frames, n_freqs) complex128
+    """
+    if not needs_reference(kind):
+        raise ValueError(f"kind: expected one of {sorted(REFERENCE_KINDS)} (the power kinds are frame_power), "
+                         f"got {kind!r}")
+    m = n_mics
+    g = spec.shape[-3] - m
     Y, X = spec[..., :m, :, :], spec[..., m:, :, :]   # (..., M, T, F), (..., G, T, F)
-    out = np.empty((*Y.shape[:-3], n_rows(kind, m, g), *Y.shape[-2:]), np.complex128)
-    cx = np.conj(X)
+    shape = (*Y.shape[:-3], n_rows(kind, m, g), *Y.shape[-2:])
+    if out is None:
+        if not power:
+            raise ValueError("power=False: needs out= (the |Y_m|^2 rows would be left uninitialised)")
+        out = np.empty(shape, np.complex128)
+    elif out.shape != shape or out.dtype != np.complex128:
+        raise ValueError(f"out: expected a complex128 array of shape {shape}, got {out.dtype} {out.shape}")
+    lead, tf = Y.shape[:-3], Y.shape[-2:]
+    cx = np.conj(X)[..., :, None, :, :]                # (..., G, 1, T, F)
     if g == 1:
         p = X.real**2
         p += X.imag**2
         out[..., :1, :, :] = p
-    else:  # row a * G + b: conj(X_a) X_b
-        for a in range(g):
-            np.multiply(cx[..., a : a + 1, :, :], X, out=out[..., a * g : (a + 1) * g, :, :])
-    p = Y.real**2
-    p += Y.imag**2
-    out[..., g * g : g * g + m, :, :] = p
-    for a in range(g):  # row g*g + m + a * M + k: conj(X_a) Y_k
-        lo = g * g + m + a * m
-        np.multiply(cx[..., a : a + 1, :, :], Y, out=out[..., lo : lo + m, :, :])
+    else:  # row a * G + b: conj(X_a) X_b (one broadcast product: the same values as row by row)
+        np.multiply(cx, X[..., None, :, :, :], out=out[..., : g * g, :, :].reshape(*lead, g, g, *tf))
+    if power:
+        p = Y.real**2
+        p += Y.imag**2
+        out[..., g * g : g * g + m, :, :] = p
+    lo = g * g + m  # row lo + a * M + k: conj(X_a) Y_k
+    np.multiply(cx, Y[..., None, :, :, :], out=out[..., lo : lo + g * m, :, :].reshape(*lead, g, m, *tf))
     if kind == "relative":
-        np.multiply(np.conj(Y), Y[..., :1, :, :], out=out[..., g * g + m + g * m :, :, :])
+        np.multiply(np.conj(Y), Y[..., :1, :, :], out=out[..., lo + g * m :, :, :])
     return out
+
+
+def feature_rows(kind: str, n_mics: int, drives: int = 1) -> tuple[slice, ...]:
+    """Row blocks of the moments (:func:`frame_moments`) that :func:`features_from_moments` may read.
+
+    The rows outside (``S_yy`` of ``"transfer"`` and ``"relative"``) may hold anything, NaN included:
+    a streaming extractor need not form or average them.  ``(slice(0, n_mics),)`` for the power kinds.
+
+    Returns
+    -------
+    blocks : tuple of slice
+        ``(slice(0, G*G), slice(G*G + M, rows))`` for ``"transfer"`` and ``"relative"``,
+        ``(slice(0, rows),)`` for ``"transfer+coherence"``.
+    """
+    if not needs_reference(kind):
+        return (slice(0, n_mics),)
+    g2 = drives * drives
+    rows = n_rows(kind, n_mics, drives)
+    if kind == "transfer+coherence":
+        return (slice(0, rows),)
+    return (slice(0, g2), slice(g2 + n_mics, rows))
 
 
 def averaged_moments(front_end, y: np.ndarray, xs: np.ndarray) -> np.ndarray:
@@ -163,7 +220,55 @@ def _split(avg: np.ndarray, n_mics: int, drives: int = 1):
     return (sxx.real if drives == 1 else sxx), syy, sxy
 
 
-def own_transfer(avg: np.ndarray, n_mics: int, drives: int) -> np.ndarray:
+def _check_inverse(inverse) -> None:
+    if inverse not in INVERSES:
+        raise ValueError(f"inverse: expected one of {INVERSES}, got {inverse!r}")
+
+
+def first_row_of_inverse(a: np.ndarray) -> np.ndarray:
+    """Row 0 of ``inv(a)`` per matrix by the adjugate (closed form, no pivoting), ``G <= 3``.
+
+    For the drives' unit-diagonal coherence matrices (:func:`own_transfer`); equal to
+    ``numpy.linalg.inv(a)[..., 0, :]`` to rounding, not bit for bit.
+
+    Parameters
+    ----------
+    a : (..., G, G) complex or float, G in 1..3
+
+    Returns
+    -------
+    row : (..., G)
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        A singular matrix (determinant 0), as ``numpy.linalg.inv`` raises.
+    """
+    a = np.asarray(a)
+    if a.ndim < 2 or a.shape[-2] != a.shape[-1] or not 1 <= a.shape[-1] <= 3:
+        raise ValueError(f"a: expected shape (..., G, G) with G in 1..3, got {a.shape}")
+    g = a.shape[-1]
+    m = np.moveaxis(a, (-2, -1), (0, 1))               # m[i, j]: (...,) each
+    row = np.empty(a.shape[:-1], np.result_type(a.dtype, np.float64))
+    cof = np.moveaxis(row, -1, 0)                       # cof[j]: the cofactor of a[j, 0]
+    if g == 1:
+        cof[0] = 1.0
+    elif g == 2:
+        cof[0], cof[1] = m[1, 1], -m[0, 1]
+    else:
+        np.subtract(m[1, 1] * m[2, 2], m[1, 2] * m[2, 1], out=cof[0])
+        np.subtract(m[0, 2] * m[2, 1], m[0, 1] * m[2, 2], out=cof[1])
+        np.subtract(m[0, 1] * m[1, 2], m[0, 2] * m[1, 1], out=cof[2])
+    det = m[0, 0] * cof[0]                              # expansion along the first column
+    for j in range(1, g):
+        det += m[j, 0] * cof[j]
+    if not det.all():
+        raise np.linalg.LinAlgError("Singular matrix")
+    row /= det[..., None]
+    return row
+
+
+def own_transfer(avg: np.ndarray, n_mics: int, drives: int, *, inverse: str = "lapack") -> np.ndarray:
     """The own drive's ``H`` (..., M, F) complex of the multiple-input estimate ``S_xx^{-1} S_xy``.
 
     ``S_xx`` is scaled to unit diagonal before it is inverted (the drives' coherence matrix: well
@@ -174,28 +279,46 @@ def own_transfer(avg: np.ndarray, n_mics: int, drives: int) -> np.ndarray:
     ----------
     avg : (..., G*G + M + G*M, F)
         Averaged transfer moments of ``G = drives`` drives (module doc).
+    inverse : {"lapack", "adjugate"}
+        ``numpy.linalg.inv`` (default; the bits of every stored result) or, for ``G <= 3``,
+        :func:`first_row_of_inverse` (opt-in: cheaper per call, equal to rounding only; LAPACK for
+        more drives).
     """
+    _check_inverse(inverse)
     sxx, _, sxy = _split(avg, n_mics, drives)
     lead, f = avg.shape[:-2], avg.shape[-1]
-    a = np.moveaxis(sxx.reshape(*lead, drives, drives, f), -1, -3)    # (..., F, G, G): [a, b] = S_{x_a x_b}
+    k = len(lead)
+    # (..., F, G, G): [a, b] = S_{x_a x_b} (a view, as np.moveaxis gives it)
+    a = sxx.reshape(*lead, drives, drives, f).transpose(*range(k), k + 2, k, k + 1)
     power = np.diagonal(a, axis1=-2, axis2=-1).real                    # (..., F, G)
     on = power > _TINY
-    d = np.where(on, 1.0 / np.sqrt(np.where(on, power, 1.0)), 0.0)
-    scaled = d[..., :, None] * a * d[..., None, :]
-    scaled = scaled + np.eye(drives) * (~on)[..., None, :]            # a silent drive: identity row
-    row = d[..., :1] * np.linalg.inv(scaled)[..., 0, :] * d           # (..., F, G): row 0 of S_xx^{-1}
+    if on.all():  # the same values as the general branch (np.where picks every first value; + 0.0 kept)
+        d = 1.0 / np.sqrt(power)
+        scaled = d[..., :, None] * a * d[..., None, :]
+        scaled += 0.0
+    else:
+        d = np.where(on, 1.0 / np.sqrt(np.where(on, power, 1.0)), 0.0)
+        scaled = d[..., :, None] * a * d[..., None, :]
+        scaled = scaled + np.eye(drives) * (~on)[..., None, :]        # a silent drive: identity row
+    if inverse == "adjugate" and drives <= 3:
+        first = first_row_of_inverse(scaled)
+    else:
+        first = np.linalg.inv(scaled)[..., 0, :]
+    row = d[..., :1] * first * d                                       # (..., F, G): row 0 of S_xx^{-1}
     b = sxy.reshape(*lead, drives, n_mics, f)                          # (..., G, M, F)
     return np.einsum("...fa,...amf->...mf", row, b)
 
 
-def level_from_moments(kind: str, avg: np.ndarray, n_mics: int, drives: int = 1) -> np.ndarray:
+def level_from_moments(kind: str, avg: np.ndarray, n_mics: int, drives: int = 1, *,
+                       inverse: str = "lapack") -> np.ndarray:
     """The level that a kind compares with the background's, ``(..., M, n_freqs)`` float64:
     the power ``S_yy`` for the power kinds, ``|H1|^2 = |S_xy|^2 / S_xx^2`` for the others (with
-    ``drives > 1``: ``|H|^2`` of the own drive's multiple-input estimate, :func:`own_transfer`)."""
+    ``drives > 1``: ``|H|^2`` of the own drive's multiple-input estimate, :func:`own_transfer`
+    with ``inverse``)."""
     if not needs_reference(kind):
         return np.asarray(avg, dtype=np.float64)
     if drives > 1:
-        h = own_transfer(avg, n_mics, drives)
+        h = own_transfer(avg, n_mics, drives, inverse=inverse)
         return h.real**2 + h.imag**2
     sxx, _, sxy = _split(avg, n_mics)
     mag2 = sxy.real**2 + sxy.imag**2
@@ -227,7 +350,7 @@ def _phat(cross: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def features_from_moments(kind: str, avg: np.ndarray, background_ref: np.ndarray, *, amin: float,
-                          db: bool = True, drives: int = 1) -> np.ndarray:
+                          db: bool = True, drives: int = 1, inverse: str = "lapack") -> np.ndarray:
     """Feature vector(s) from time-averaged moments (:func:`frame_moments`, averaged and scaled).
 
     Parameters
@@ -242,6 +365,9 @@ def features_from_moments(kind: str, avg: np.ndarray, background_ref: np.ndarray
         Floor of the level before the logarithm.
     drives : int
         Drives in the moments (``1 + other_drives``; more than 1 for ``kind="transfer"`` only).
+    inverse : {"lapack", "adjugate"}
+        How :func:`own_transfer` inverts the drives' matrices (``drives > 1``; default the bits of
+        every stored result, ``"adjugate"`` opt-in, equal to rounding).
 
     Returns
     -------
@@ -251,7 +377,8 @@ def features_from_moments(kind: str, avg: np.ndarray, background_ref: np.ndarray
     if np.shape(avg)[-2] != n_rows(kind, n_mics, drives):
         raise ValueError(f"moments: expected shape (..., {n_rows(kind, n_mics, drives)}, {background_ref.shape[1]}) "
                          f"for kind={kind!r}, got {np.shape(avg)}")
-    level = level_from_moments(kind, avg, n_mics, drives)
+    _check_inverse(inverse)
+    level = level_from_moments(kind, avg, n_mics, drives, inverse=inverse)
     if level.shape[-2:] != background_ref.shape:
         raise ValueError(f"moments: expected shape (..., {n_rows(kind, n_mics, drives)}, {background_ref.shape[1]}) "
                          f"for kind={kind!r}, got {np.shape(avg)}")
