@@ -9,7 +9,8 @@ extrapolation). At the frames whose key points are a sample's own (every ``steps
 the first), each finger's streamed mesh is scored as the evaluation scores POE-M (unidirectional
 Chamfer, mm, from the sample's camera cloud to the mesh's surface samples), next to the stateless
 mesh of the same key points (the evaluation's setting). Printed per budget: the mean over samples
-(and fingers) and the paired difference to the stateless mesh with its 95 % bootstrap interval
+(and fingers), the paired difference to the stateless mesh and to the 3-iteration linear budget
+(the single finger's defaults), each with its 95 % bootstrap interval
 (:func:`poe.eval.bootstrap.paired_bootstrap` over samples, each sample's fingers averaged).
 
     python benchmarks/gripper_stream_accuracy.py --runs runs/gripper_table/independent_all_drives_transfer \\
@@ -25,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 BUDGETS = [(2, "linear"), (2, "damped"), (3, "linear"), (3, "damped")]
+REFERENCE = (3, "linear")   # each budget is also compared, paired, with the single finger's defaults
 
 
 def streamed_at_samples(fingers, K: list, steps: int, iters: int, extrapolation: str) -> list:
@@ -88,13 +90,19 @@ def main() -> None:
                   for k in scored})
     report = {"samples": len(scored), "fingers": len(fingers), "stateless_mm": round(float(cold.mean()), 4)}
     for steps in args.steps:
+        scores = {}
         for iters, ext in BUDGETS:
             got = streamed_at_samples(fingers, K, steps, iters, ext)
-            s = score({k: got[k - 1] for k in scored})
+            scores[iters, ext] = s = score({k: got[k - 1] for k in scored})
             d = paired_bootstrap(s, cold, n_resamples=5000)
             report[f"steps{steps}_{iters}iters_{ext}"] = {"mean_mm": round(float(s.mean()), 4),
                                                           "minus_stateless_mm": round(d.difference, 4),
                                                           "ci95": [round(c, 4) for c in d.ci95]}
+        for iters, ext in BUDGETS:   # against REFERENCE (the single finger's defaults), paired
+            if (iters, ext) != REFERENCE:
+                d = paired_bootstrap(scores[iters, ext], scores[REFERENCE], n_resamples=5000)
+                report[f"steps{steps}_{iters}iters_{ext}"].update(
+                    minus_3iters_linear_mm=round(d.difference, 4), minus_3iters_linear_ci95=[round(c, 4) for c in d.ci95])
     print(json.dumps(report, indent=1))
 
 
