@@ -98,6 +98,8 @@ def test_validation_quotes_what_is_expected(capsule, bend):
     s = SmoothedARAP(V, F, ids)
     with pytest.raises(ValueError, match=r"solvers: expected at least one SmoothedARAP"):
         solve_streams([], [])
+    with pytest.raises(ValueError, match=r"solvers: expected one solver per stream .* got the same solver twice"):
+        solve_streams([s, s], [targets, targets])
     with pytest.raises(ValueError, match=r"handle_positions: expected 2 frames \(one per solver\), got 1"):
         solve_streams([s, s.fork()], [targets])
     with pytest.raises(ValueError, match=rf"handle_positions: expected shape \(2, k, 3\), got \({len(ids)}, 3\)"):

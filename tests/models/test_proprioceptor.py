@@ -76,6 +76,41 @@ def test_stream_extrapolation_reaches_the_solver(prop):
         p.stream(extrapolation="x")
 
 
+def test_streams_together_equal_streams_one_by_one(prop):
+    """shapes_from_keypoints: streams forked from one solver (ShapeStream(solver=...)) give, frame by
+    frame, the meshes and states of the same streams stepped one by one (oracle), their frame counts
+    and CPU accounting kept; a cold frame among them (after a reset) is solved on its own."""
+    from poe.models.proprioceptor import ShapeStream
+    from poe.models.stream_group import shapes_from_keypoints
+
+    ds, model, p = prop
+    clips = [ds.audio(int(i)) for i in ds.split["test"][:6]]
+    kps = [model.predict_keypoints(p.features(c)[None])[0] for c in clips]
+    shared = model.mesher.solver.fork()
+    together = [ShapeStream(p, solver=shared, extrapolation="damped") for _ in range(2)] + [p.stream(extrapolation="damped")]
+    alone = [p.stream(extrapolation="damped") for _ in range(3)]
+    for t in range(4):
+        frame = [kps[t], kps[t + 1], kps[t + 2]]
+        if t == 2:   # a cold frame among warm ones: solved on its own
+            together[1].reset()
+            alone[1].reset()
+        got = shapes_from_keypoints(together, frame)
+        want = [s.shape_from_keypoints(k) for s, k in zip(alone, frame)]
+        for a, b in zip(got, want):
+            np.testing.assert_array_equal(a, b)
+    assert [s.frames for s in together] == [4, 2, 4] == [s.frames for s in alone]
+    assert all(s.cpu_s["arap"] > 0 for s in together)
+    assert together[0].solver.operators is together[2].solver.operators   # forks of the model's solver
+    with pytest.raises(ValueError, match=r"keypoints: expected 3 key-point sets \(one per stream\), got 2"):
+        shapes_from_keypoints(together, kps[:2])
+    V, F = model.mesher.rest_vertices, model.mesher.faces
+    from poe.arap import SmoothedARAP
+    other = SmoothedARAP(V, F, model.mesher.handle_ids[:-1], lam=model.mesher.lam)
+    with pytest.raises(ValueError, match=r"solver: expected a SmoothedARAP on this model's mesh \(its rest vertices, "
+                                         r"handle ids and lam\)"):
+        ShapeStream(p, solver=other)
+
+
 def test_stream_on_a_still_finger_converges_to_the_stateless_result(prop):
     ds, model, p = prop
     clip = ds.audio(int(ds.split["test"][2]))

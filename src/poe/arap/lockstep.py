@@ -19,7 +19,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .frames import ARAPResult, check_solve_args, pack_targets, unpack_single
+from .frames import ARAPResult, check_solve_args, unpack_single
 from .kernels import IterationKernels, frame_columns
 from .linalg import AndersonAccelerator, one_blas_thread
 from .polar import _MIN, _einsum, quaternions_to_rotations, rotations_to_quaternions
@@ -53,6 +53,9 @@ def solve_streams(solvers: Sequence, handle_positions, *, max_iters: int = 50, t
     solvers = list(solvers)
     if not solvers:
         raise ValueError("solvers: expected at least one SmoothedARAP")
+    if len({id(s) for s in solvers}) != len(solvers):
+        raise ValueError("solvers: expected one solver per stream (a solver holds its stream's state; fork() one "
+                         "for each), got the same solver twice")
     if isinstance(handle_positions, np.ndarray) and handle_positions.ndim != 3:
         raise ValueError(f"handle_positions: expected shape ({len(solvers)}, k, 3), got {handle_positions.shape}")
     if len(handle_positions) != len(solvers):

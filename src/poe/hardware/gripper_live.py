@@ -39,8 +39,9 @@ class GripperLiveConfig:
 
     ``max_frames`` (0: no limit) and ``duration_s`` (0: until Ctrl-C) end the run; ``batch``,
     ``warm_start``, ``hop_s``, ``stream_iters`` (0: each model's ``poem.stream_max_iters``) and
-    ``extrapolation`` go to the GripperProprioceptor (its defaults: 2 iterations, ``damped``); ``max_backlog``: windows solved per read when
-    the loop fell behind (the newest; not for ``slots``).
+    ``extrapolation`` go to the GripperProprioceptor (its defaults: 2 iterations, ``damped``);
+    ``max_backlog``: windows solved per read when the loop fell behind (the newest; not for
+    ``slots``).
     """
 
     run: Optional[Path] = None

@@ -263,7 +263,9 @@ class ShapeStream:
     frames : int
         Frames since the start or the last :meth:`reset`.
     solver : poe.arap.SmoothedARAP or None
-        The stream's solver (POE-M), holding the previous solution.
+        The stream's solver (POE-M), holding the previous solution: a fork of the model's, or of the
+        ``solver`` given (one on the same mesh; streams forked from one solver can be solved in
+        lockstep, :func:`poe.models.stream_group.shapes_from_keypoints`).
     stream_max_iters : int or None
         ARAP iterations of a warm-started frame; None: the model's ``poem.stream_max_iters``.
     extrapolation : {"linear", "damped", "none"}
@@ -289,8 +291,11 @@ class ShapeStream:
         self.solver = None
         if proprioceptor.predicts_meshes:
             own = proprioceptor.model.mesher.solver
-            if solver is not None and (not isinstance(solver, type(own)) or solver.n != own.n):
-                raise ValueError(f"solver: expected a SmoothedARAP on this model's {own.n}-vertex mesh, got {solver!r}")
+            if solver is not None and not (isinstance(solver, type(own)) and solver.lam == own.lam
+                                           and np.array_equal(solver.rest, own.rest)
+                                           and np.array_equal(solver.handle_ids, own.handle_ids)):
+                raise ValueError("solver: expected a SmoothedARAP on this model's mesh (its rest vertices, handle ids "
+                                 f"and lam), got {solver!r}")
             self.solver = (solver if solver is not None else own).fork()  # shares the factorisation
             self.solver.reset()
 
