@@ -82,10 +82,10 @@ class GripperProprioceptor:
         finger's 3).
     extrapolation : {"damped", "linear", "none"}
         Streaming with ``warm_start="rotations"``: each ShapeStream's extrapolation of the rotations
-        in time (:mod:`poe.arap.warm_start`). The defaults, 2 iterations ``"damped"``, were measured
-        at least as close to the ground truth as the single finger's 3 ``"linear"`` ones in every
-        motion regime, at two thirds of the ARAP cost (docs/gripper.md, "Timings";
-        ``benchmarks/gripper_stream_accuracy.py``).
+        in time (:mod:`poe.arap.warm_start`). The defaults, 2 iterations ``"damped"``, cost two
+        thirds of the single finger's 3 ``"linear"`` ones; against the ground truth they were
+        measured better on jumping key points and within 0.03 mm on smooth motion (docs/gripper.md,
+        "Timings"; ``benchmarks/gripper_stream_accuracy.py``).
     hop_s : float
         :meth:`push`: time between windows (default 1/30 s; rounded to whole FFT hops, as
         :class:`~poe.audio.StreamingFeatureExtractor` does).
