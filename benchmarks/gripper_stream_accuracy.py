@@ -21,63 +21,47 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # gripper_stream_lag, beside this script
+from gripper_stream_lag import add_arguments, fingers_and_keypoints, smooth_sequence, start_streams  # noqa: E402
 
 BUDGETS = [(2, "linear"), (2, "damped"), (3, "linear"), (3, "damped")]
 REFERENCE = (3, "linear")   # each budget is also compared, paired, with the single finger's defaults
 
 
 def streamed_at_samples(fingers, K: list, steps: int, iters: int, extrapolation: str) -> list:
-    """Each finger's streamed mesh at the frames ``k * steps`` (``k >= 1``), the key points of sample
-    ``k``; the stream starts with a stateless solve of sample 0's key points."""
+    """Each finger's streamed mesh at the frames ``k * steps`` (``k >= 1``) of
+    ``smooth_sequence(K, steps)``, the key points of sample ``k`` (samples 1 .. len(K) - 2); the
+    stream starts with the stateless solve of sample 0's key points."""
     from poe.arap import solve_streams
 
-    solvers = [p.model.mesher.solver.fork() for p in fingers]
-    for s in solvers:
-        s.reset()
+    seq = smooth_sequence(K, steps)
+    solvers, _ = start_streams(fingers, seq[0])
     out = []
-    for k in range(len(K) - 1):
-        a, b = K[k], K[k + 1]
-        for t in range(steps):
-            w = t / steps
-            kk = [(1 - w) * x + w * y for x, y in zip(a, b)]
-            hs = [p.model.mesher.handle_positions(np.asarray(x, np.float64)) for p, x in zip(fingers, kk)]
-            if k == 0 and t == 0:
-                for p, s, h, x in zip(fingers, solvers, hs, kk):
-                    m = p.model.mesher
-                    s.solve(h, max_iters=m.max_iters, tol=m.tol, initial=m.anchor_meshes()[m.nearest_anchor(x)],
-                            warm_start=True)
-                continue
-            res = solve_streams(solvers, hs, max_iters=iters, tol=fingers[0].model.mesher.tol,
-                                extrapolation=extrapolation)
-            if t == 0:
-                out.append([r.vertices for r in res])
-    return out   # samples 1 .. len(K) - 2
+    for t, kk in enumerate(seq[1:], start=1):
+        hs = [p.model.mesher.handle_positions(np.asarray(x, np.float64)) for p, x in zip(fingers, kk)]
+        res = solve_streams(solvers, hs, max_iters=iters, tol=fingers[0].model.mesher.tol, extrapolation=extrapolation)
+        if t % steps == 0:
+            out.append([r.vertices for r in res])
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", required=True)
-    ap.add_argument("--data", required=True)
-    ap.add_argument("--scheme", default="independent")
-    ap.add_argument("--steps", type=int, nargs="+", default=[1, 8])
-    ap.add_argument("--clips", type=int, default=60)
+    add_arguments(ap, steps=[1, 8], clips=60)
     ap.add_argument("--test-only", action="store_true", help="score only the samples of the test split")
     args = ap.parse_args()
-    from poe.audio.excitation import ExcitationConfig
     from poe.data.gripper import GripperDataset
     from poe.eval.bootstrap import paired_bootstrap
     from poe.eval.chamfer import unidirectional_chamfer
-    from poe.models.gripper import GripperProprioceptor
-    from poe.models.proprioceptor import Proprioceptor
 
     with GripperDataset(Path(args.data)) as g:
-        fingers = [Proprioceptor.from_run(Path(args.runs) / f"finger_{i}" / "models" / "poe_m") for i in range(g.n_fingers)]
-        gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme=args.scheme))
-        n = min(args.clips, len(g))
-        K = [gp.keypoints(gp.features(g.audio(k), g.reference(k))) for k in range(n)]
+        fingers, K = fingers_and_keypoints(g, args.runs, args.scheme, args.clips)
+        n = len(K)
         clouds = [[g.finger(i).cloud(k) for i in range(g.n_fingers)] for k in range(n)]
         test = set(g.finger(0).split["test"].tolist())
     scored = [k for k in range(1, n - 1) if not args.test_only or k in test]

@@ -31,42 +31,63 @@ def smooth_sequence(keypoints: list, steps: int) -> list:
     return out
 
 
+def start_streams(fingers, keypoints) -> tuple[list, list]:
+    """One solver fork per finger, started on ``keypoints`` (7, 3) per finger by the stateless solve
+    (the nearest anchor, the model's iterations): ``(solvers, meshes)``."""
+    solvers, meshes = [], []
+    for p, k in zip(fingers, keypoints):
+        m = p.model.mesher
+        sol = m.solver.fork()
+        sol.reset()
+        meshes.append(sol.solve(m.handle_positions(np.asarray(k, np.float64)), max_iters=m.max_iters, tol=m.tol,
+                                initial=m.anchor_meshes()[m.nearest_anchor(k)]).vertices)
+        solvers.append(sol)
+    return solvers, meshes
+
+
 def lag(fingers, seq, converged, iters: int, extrapolation: str, skip: int) -> list[float]:
     """Mean vertex distance (mm) of each streamed mesh (after ``skip`` frames) to the converged one."""
-    solvers = [p.model.mesher.solver.fork() for p in fingers]
-    for s in solvers:
-        s.reset()
+    solvers, _ = start_streams(fingers, seq[0])
     d = []
-    for t, kk in enumerate(seq):
+    for t, kk in enumerate(seq[1:], start=1):
         for i, (p, k) in enumerate(zip(fingers, kk)):
-            m, sol = p.model.mesher, solvers[i]
-            h = m.handle_positions(np.asarray(k, np.float64))
-            if t == 0:   # the first frame: the stateless solve (nearest anchor)
-                V = sol.solve(h, max_iters=m.max_iters, tol=m.tol, initial=m.anchor_meshes()[m.nearest_anchor(k)]).vertices
-            else:
-                V = sol.solve(h, max_iters=iters, tol=m.tol, warm_start=True, extrapolation=extrapolation).vertices
+            m = p.model.mesher
+            V = solvers[i].solve(m.handle_positions(np.asarray(k, np.float64)), max_iters=iters, tol=m.tol,
+                                 warm_start=True, extrapolation=extrapolation).vertices
             if t > skip:
                 d.append(float(np.linalg.norm(V - converged[t][i], axis=1).mean()))
     return d
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(ap: argparse.ArgumentParser, steps: list[int], clips: int) -> None:
+    """The options this benchmark shares with ``gripper_stream_accuracy.py``."""
     ap.add_argument("--runs", required=True)
     ap.add_argument("--data", required=True)
     ap.add_argument("--scheme", default="independent")
-    ap.add_argument("--steps", type=int, nargs="+", default=[8, 30])
-    ap.add_argument("--clips", type=int, default=12)
-    args = ap.parse_args()
+    ap.add_argument("--steps", type=int, nargs="+", default=steps)
+    ap.add_argument("--clips", type=int, default=clips)
+
+
+def fingers_and_keypoints(g, runs, scheme: str, clips: int) -> tuple[list, list]:
+    """Each finger's POE-M of the condition folder ``runs`` and its key points on the first ``clips``
+    clips of the open GripperDataset ``g`` (whole clips, in time order)."""
     from poe.audio.excitation import ExcitationConfig
-    from poe.data.gripper import GripperDataset
     from poe.models.gripper import GripperProprioceptor
     from poe.models.proprioceptor import Proprioceptor
 
+    fingers = [Proprioceptor.from_run(Path(runs) / f"finger_{i}" / "models" / "poe_m") for i in range(g.n_fingers)]
+    gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme=scheme))
+    return fingers, [gp.keypoints(gp.features(g.audio(k), g.reference(k))) for k in range(min(clips, len(g)))]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(ap, steps=[8, 30], clips=12)
+    args = ap.parse_args()
+    from poe.data.gripper import GripperDataset
+
     with GripperDataset(Path(args.data)) as g:
-        fingers = [Proprioceptor.from_run(Path(args.runs) / f"finger_{i}" / "models" / "poe_m") for i in range(g.n_fingers)]
-        gp = GripperProprioceptor(fingers, excitation=ExcitationConfig(scheme=args.scheme))
-        K = [gp.keypoints(gp.features(g.audio(k), g.reference(k))) for k in range(min(args.clips, len(g)))]
+        fingers, K = fingers_and_keypoints(g, args.runs, args.scheme, args.clips)
     for steps in args.steps:
         seq = smooth_sequence(K, steps)
         conv = [[p.model.mesher.mesh(k, max_iters=200) for p, k in zip(fingers, kk)] for kk in seq]
