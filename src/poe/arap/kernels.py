@@ -40,8 +40,7 @@ def _dot_rows(aT: np.ndarray, bT: np.ndarray) -> float:
     """:func:`frame_dot` of one frame given transposed, ``(3, rows)`` C-contiguous, as a float:
     the same products in the same order (one contiguous row), the same sum. (Until 2026-12-24 the
     sums ran row by row, ``(rows, 3)``; on the transposed buffer that order needs a transposing
-    copy, 45 us per product at 2.5k vertices.) ``bT`` may have any strides: the product is a
-    fresh array and ``ravel`` reads it in the logical (C) order, so the sum is the same."""
+    copy, 45 us per product at 2.5k vertices.)"""
     return float(np.add.reduce((aT * bT).ravel()))
 
 
@@ -141,25 +140,14 @@ class IterationKernels:
         transposed (``MoT.reshape(3, 3, n)`` is ``local_view(Mo)``)."""
         nf, n = self.nf, self.n
         BRT = sparse_times_rows(self.operators.B, XT[:, n:])
-        PfT = self._global_rows(XT, BRT[:, :nf], LPhT)
-        MoT = sparse_times_rows(self.local_operator, XT)
-        return MoT, self._energy_rows(XT, PfT, BRT, LPhT, MoT, chh)
-
-    def _global_rows(self, XT: np.ndarray, BqT: np.ndarray, LPhT: np.ndarray) -> np.ndarray:
-        """Global step of one row buffer (any strides): the free positions (3, nf), also written
-        into ``XT``."""
-        Pf = self._solve((BqT - LPhT).T)  # (nf, 3); Fortran order: SuperLU's own layout
+        BqT = BRT[:, :nf]
+        Pf = self._solve((BqT - LPhT).T)  # (nf, 3), Fortran order: SuperLU's own layout
         PfT = Pf.T
-        XT[:, :self.nf] = PfT
-        return PfT
-
-    def _energy_rows(self, XT, PfT, BRT, LPhT, MoT, chh: float) -> float:
-        """``E(P, R)`` of one row buffer from its products (``BRT (3, n)``, ``MoT (3, 3n)``, any
-        strides: each inner product runs over a fresh C-ordered array, see :func:`_dot_rows`)."""
-        n, nf = self.n, self.nf
-        quad = _dot_rows(PfT, BRT[:, :nf] + LPhT) + chh
+        XT[:, :nf] = PfT
+        MoT = sparse_times_rows(self.local_operator, XT)
+        quad = _dot_rows(PfT, BqT + LPhT) + chh
         cross = 2.0 * _dot_rows(XT[:, :n], BRT)
-        return 2.0 * quad + self._const - cross - _dot_rows(XT[:, n:], MoT)
+        return MoT, 2.0 * quad + self._const - cross - _dot_rows(XT[:, n:], MoT)
 
     # ------------------------------------------------------------------ local step
     def fit(self, M: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
