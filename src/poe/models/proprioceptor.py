@@ -350,10 +350,10 @@ class ShapeStream:
             self.frames += 1
         c0 = time.thread_time()
         model = p.model
-        mesher, poem = model.mesher, model.config.poem
+        mesher = model.mesher
         kp = np.asarray(keypoints, dtype=np.float64)
         handles = mesher.handle_positions(kp)
-        if self.previous is None or not poem.warm_start:
+        if not self.warm:
             start = model.start_mode()
             initial = None
             if start == "anchor" and mesher.anchors is not None:
