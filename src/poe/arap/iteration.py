@@ -18,7 +18,7 @@ from .kernels import IterationKernels, frame_columns, frame_dot
 from .operators import sparse_times_dense
 from .polar import _MIN, _einsum, quaternions_to_rotations, rotations_to_quaternions
 
-__all__ = ["solve_default", "solve_open3d", "solve_single"]
+__all__ = ["accelerated_step", "solve_default", "solve_open3d", "solve_single"]
 
 
 def _per_frame(q: np.ndarray, B: int) -> np.ndarray:
@@ -170,28 +170,32 @@ def solve_single(kern: IterationKernels, XT, q, LPhT, chh: float, max_iters: int
             kern.fit(M, out=Rv)
             continue
         R_default = kern.fit(M)
-        q_default = rotations_to_quaternions(R_default)
-        np.negative(q_default, out=q_default, where=_einsum("an,an->n", q_default, q) < 0)
-        cand = accel.step_single(q.reshape(-1), q_default.reshape(-1))
-        is_cand = False
-        if cand is not None:
-            cand = cand.reshape(4, -1)
-            norm = np.sqrt(_einsum("an,an->n", cand, cand))
-            if _MIN(norm) > 1e-8:  # (norm > 1e-8).all(), NaN included, in one reduction
-                is_cand = True
-            else:
-                accel.reset()
-        if is_cand:
-            q = cand / norm
-            quaternions_to_rotations(q, out=Rv)
-        else:
-            Rv[...] = R_default
-            q = q_default
+        q, is_cand, q_default = accelerated_step(accel, q, R_default, Rv)
     if accel is not None:
         kern.release_accelerator(accel)
     if accel is None or q is None:  # plain steps do not track the quaternions
         q = rotations_to_quaternions(Rv)
     return XT, np.array([energies]), np.array([converged]), np.array([rejected], dtype=np.int64), q
+
+
+def accelerated_step(accel, q: np.ndarray, R_default: np.ndarray, Rv: np.ndarray):
+    """One frame's accelerated local step: the Anderson candidate from the quaternions ``q (4, n)``
+    and those of the plain step's rotations ``R_default (3, 3, n)``, kept when every normalised
+    quaternion is defined, else the plain step; the rotations written into ``Rv``. Returns
+    ``(q, is_candidate, q_default)``."""
+    q_default = rotations_to_quaternions(R_default)
+    np.negative(q_default, out=q_default, where=_einsum("an,an->n", q_default, q) < 0)
+    cand = accel.step_single(q.reshape(-1), q_default.reshape(-1))
+    if cand is not None:
+        cand = cand.reshape(4, -1)
+        norm = np.sqrt(_einsum("an,an->n", cand, cand))
+        if _MIN(norm) > 1e-8:  # (norm > 1e-8).all(), NaN included, in one reduction
+            q_new = cand / norm
+            quaternions_to_rotations(q_new, out=Rv)
+            return q_new, True, q_default
+        accel.reset()
+    Rv[...] = R_default
+    return q_default, False, q_default
 
 
 def _cell_mask(frames: np.ndarray, n: int) -> np.ndarray:

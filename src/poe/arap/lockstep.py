@@ -22,7 +22,8 @@ import numpy as np
 from .frames import ARAPResult, check_solve_args, unpack_single
 from .kernels import IterationKernels, frame_columns
 from .linalg import AndersonAccelerator, one_blas_thread
-from .polar import _MIN, _einsum, quaternions_to_rotations, rotations_to_quaternions
+from .iteration import accelerated_step
+from .polar import rotations_to_quaternions
 from .warm_start import check_extrapolation
 
 __all__ = ["solve_streams", "solve_lockstep"]
@@ -175,28 +176,11 @@ def solve_lockstep(kern: IterationKernels, XTs: list, qs: list, LPhTs: list, chh
             if accel[f] is None:
                 cols.Rv[j][...] = Rf
             else:
-                q[f], is_cand[f], R_default[f], q_default[f] = _accelerated(accel[f], q[f], np.array(Rf), cols.Rv[j])
+                R_default[f] = np.array(Rf)
+                q[f], is_cand[f], q_default[f] = accelerated_step(accel[f], q[f], R_default[f], cols.Rv[j])
     cols.keep([], final)
     for f in range(B):
         if accel[f] is None or q[f] is None:  # plain steps do not track the quaternions
             q[f] = rotations_to_quaternions(final[f][:, n:].reshape(3, 3, n))
     return [(final[f], np.array([energies[f]]), np.array([converged[f]]), np.array([rejected[f]], dtype=np.int64),
              q[f]) for f in range(B)]
-
-
-def _accelerated(accel: AndersonAccelerator, q, R_default, Rv):
-    """One frame's accelerated local step (as :func:`poe.arap.iteration.solve_single`): the
-    rotations written into ``Rv``; returns ``(q, is_candidate, R_default, q_default)``."""
-    q_default = rotations_to_quaternions(R_default)
-    np.negative(q_default, out=q_default, where=_einsum("an,an->n", q_default, q) < 0)
-    cand = accel.step_single(q.reshape(-1), q_default.reshape(-1))
-    if cand is not None:
-        cand = cand.reshape(4, -1)
-        norm = np.sqrt(_einsum("an,an->n", cand, cand))
-        if _MIN(norm) > 1e-8:  # (norm > 1e-8).all(), NaN included, in one reduction
-            q_new = cand / norm
-            quaternions_to_rotations(q_new, out=Rv)
-            return q_new, True, R_default, q_default
-        accel.reset()
-    Rv[...] = R_default
-    return q_default, False, R_default, q_default
