@@ -354,8 +354,7 @@ class SmoothedARAP:
     def _solve(self, T, B, batched, initial, warm_start, max_iters, tol, anderson, callback,
                extrapolation="linear") -> ARAPResult:
         ops, kern = self.operators, self._kernels
-        LPh = sparse_times_dense(self.L_fh, T)  # (n_free, 3B)
-        chh = frame_dot(T, sparse_times_dense(self.L_hh, T))
+        LPh, chh = self._handle_terms(T)
         if self.compat == "open3d":
             if initial is not None:
                 raise ValueError("initial: not supported with compat='open3d' (Open3D starts at the rest pose)")
@@ -381,10 +380,13 @@ class SmoothedARAP:
         T, _, batched = pack_targets(handle_positions, len(self.handle_ids), self._pinned_rest)
         if batched:
             raise ValueError(f"handle_positions: expected shape ({len(self.handle_ids)}, 3), got {np.shape(handle_positions)}")
-        LPh = sparse_times_dense(self.L_fh, T)
-        chh = float(frame_dot(T, sparse_times_dense(self.L_hh, T))[0])
+        LPh, chh = self._handle_terms(T)
         XT, q0 = self._start_single(T, None, True, extrapolation)
-        return XT, q0, np.ascontiguousarray(LPh.T), chh
+        return XT, q0, np.ascontiguousarray(LPh.T), float(chh[0])
+
+    def _handle_terms(self, T: np.ndarray):
+        """The targets' terms of the global step: ``L_fh T`` (n_free, 3B) and ``<T, L_hh T>`` (B,)."""
+        return sparse_times_dense(self.L_fh, T), frame_dot(T, sparse_times_dense(self.L_hh, T))
 
     def remember_single(self, XT, q_final, *, streaming: bool) -> None:
         """Keep a single frame's solution ``XT (3, 4n)`` and quaternions for the next warm start
